@@ -1,0 +1,179 @@
+"""Reading a synthesised dataset split (DESIGN.md, "Dataset on disk").
+
+A split folder holds ``annotations.json`` (COCO detection, with vlink's extra fields),
+``rgb/NNNNNN.png`` (8-bit RGB) and ``depth/NNNNNN.png`` (uint16 millimetres, 0 = invalid).
+This module is the one reader that training, evaluation and localisation share.
+
+>>> split = DatasetSplit("out/test")                      # doctest: +SKIP
+>>> frame = split[0]; frame.rgb.shape, frame.depth_m.dtype  # doctest: +SKIP
+((424, 512, 3), dtype('float32'))
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from vlink.errors import DataError
+
+
+@dataclass(frozen=True)
+class BallLabel:
+    """One labelled ball of a frame. Box in edge-coordinate ``xyxy`` pixels."""
+
+    id: int
+    class_id: int  # 0-based index into DatasetSplit.class_names
+    class_name: str
+    box_xyxy: np.ndarray  # (4,) float64
+    iscrowd: bool
+    area: float
+    center_cam: np.ndarray  # (3,) [m]
+    center_world: np.ndarray  # (3,) [m]
+    radius: float  # [m]
+    visible_fraction: float
+    segmentation: dict[str, Any] = field(repr=False, default_factory=dict)  # COCO RLE
+
+    def mask(self, height: int, width: int) -> np.ndarray:
+        """(H, W) bool mask decoded from the RLE."""
+        from pycocotools import mask as mask_utils
+
+        rle = dict(self.segmentation)
+        if isinstance(rle.get("counts"), str):
+            rle["counts"] = rle["counts"].encode("ascii")
+        if not rle:
+            raise DataError(f"annotation {self.id} has no segmentation")
+        m = mask_utils.decode(rle)
+        if m.shape != (height, width):
+            raise DataError(f"annotation {self.id}: mask shape {m.shape} != {(height, width)}")
+        return m.astype(bool)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One RGB-D frame with its camera and labels."""
+
+    image_id: int
+    rgb: np.ndarray  # (H, W, 3) uint8 RGB
+    depth_m: np.ndarray  # (H, W) float32 metres, 0 = invalid
+    K: np.ndarray  # (3, 3) float64, pixel-index coordinates
+    T_world_cam: np.ndarray  # (4, 4) float64
+    labels: list[BallLabel]
+
+
+class DatasetSplit:
+    """A COCO split on disk: ``len(split)``, ``split[i]`` -> :class:`Frame`, iteration."""
+
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        self.root = Path(root)
+        ann = self.root / "annotations.json"
+        if not ann.is_file():
+            raise DataError(f"{str(self.root)!r} is not a dataset split: no annotations.json")
+        try:
+            self.coco: dict[str, Any] = json.loads(ann.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise DataError(f"{str(ann)!r} is not valid JSON: {e}") from None
+        for key in ("images", "annotations", "categories"):
+            if key not in self.coco:
+                raise DataError(f"{str(ann)!r} lacks the COCO key {key!r}")
+        cats = sorted(self.coco["categories"], key=lambda c: c["id"])
+        self.category_ids: list[int] = [c["id"] for c in cats]
+        self.class_names: list[str] = [c["name"] for c in cats]
+        self._cat_index = {cid: i for i, cid in enumerate(self.category_ids)}
+        self.images: list[dict[str, Any]] = sorted(self.coco["images"], key=lambda im: im["id"])
+        self._anns: dict[int, list[dict[str, Any]]] = {im["id"]: [] for im in self.images}
+        for a in self.coco["annotations"]:
+            self._anns.setdefault(a["image_id"], []).append(a)
+
+    @property
+    def annotation_file(self) -> Path:
+        return self.root / "annotations.json"
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def __getitem__(self, i: int) -> Frame:
+        im = self.images[i]
+        return Frame(
+            image_id=im["id"],
+            rgb=self.read_rgb(i),
+            depth_m=self.read_depth(i),
+            K=np.asarray(im["K"], dtype=np.float64),
+            T_world_cam=np.asarray(im["T_world_cam"], dtype=np.float64),
+            labels=self.labels(i),
+        )
+
+    def labels(self, i: int) -> list[BallLabel]:
+        """The labels of image ``i`` (by position), without reading its pixels."""
+        out = []
+        for a in self._anns.get(self.images[i]["id"], []):
+            x, y, w, h = a["bbox"]
+            cls = self._cat_index[a["category_id"]]
+            out.append(
+                BallLabel(
+                    id=a["id"],
+                    class_id=cls,
+                    class_name=self.class_names[cls],
+                    box_xyxy=np.array([x, y, x + w, y + h], dtype=np.float64),
+                    iscrowd=bool(a.get("iscrowd", 0)),
+                    area=float(a.get("area", w * h)),
+                    center_cam=np.asarray(a["center_cam"], dtype=np.float64),
+                    center_world=np.asarray(a["center_world"], dtype=np.float64),
+                    radius=float(a["radius"]),
+                    visible_fraction=float(a.get("visible_fraction", 1.0)),
+                    segmentation=a.get("segmentation") or {},
+                )
+            )
+        return out
+
+    def read_rgb(self, i: int) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of image ``i``."""
+        path = self.root / self.images[i]["file_name"]
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise DataError(f"cannot read colour image {str(path)!r}")
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+    def read_depth(self, i: int) -> np.ndarray:
+        """(H, W) float32 depth [m] of image ``i``; 0 = invalid."""
+        im = self.images[i]
+        path = self.root / im["depth_file"]
+        raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if raw is None or raw.dtype != np.uint16 or raw.ndim != 2:
+            raise DataError(f"cannot read 16-bit depth image {str(path)!r}")
+        return raw.astype(np.float32) * np.float32(im.get("depth_scale", 0.001))
+
+
+def write_depth_png(
+    path: str | os.PathLike[str], depth_m: np.ndarray, scale: float = 0.001
+) -> None:
+    """Atomically write float metres as a uint16 PNG in units of ``scale`` (0 = invalid)."""
+    from vlink.io import write_bytes
+
+    d = np.nan_to_num(np.asarray(depth_m, dtype=np.float64), nan=0.0)
+    units = np.rint(d / scale)
+    units[(units < 0) | (units > 65535)] = 0
+    ok, buf = cv2.imencode(".png", units.astype(np.uint16))
+    if not ok:
+        raise DataError(f"PNG encoding failed for {str(path)!r}")
+    write_bytes(path, buf.tobytes())
+
+
+def write_rgb_png(path: str | os.PathLike[str], rgb: np.ndarray) -> None:
+    """Atomically write an (H, W, 3) uint8 RGB image as PNG."""
+    from vlink.io import write_bytes
+
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise DataError(f"PNG encoding failed for {str(path)!r}")
+    write_bytes(path, buf.tobytes())

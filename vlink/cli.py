@@ -1,0 +1,75 @@
+"""The ``vlink`` console command: one subcommand per job.
+
+    vlink synth [CONFIG] --out DIR [--frames N] [--seed S] [--workers W] [key=value ...]
+    vlink show DATASET --out sheet.png
+    vlink train [CONFIG] --data DIR --out DIR
+    vlink val --model PATH --data DIR/test
+    vlink export --checkpoint PATH --out model.onnx
+    vlink eval-loc --data DIR/test --out REPORT
+    vlink run [CONFIG] --out DIR
+    vlink experiment [CONFIG] --episodes N --out DIR
+    vlink perceive [CONFIG]
+    vlink demo
+
+Each job lives in its stage's package and is imported only when called, so
+``vlink --help`` stays fast. A :class:`~vlink.errors.VlinkError` (a user's mistake)
+prints as one line and exits 2; Ctrl-C exits 130.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+from vlink import __version__
+from vlink.errors import VlinkError
+
+#: subcommand -> (module with ``main(argv) -> int``, one-line help)
+JOBS: dict[str, tuple[str, str]] = {
+    "synth": ("vlink.data.synth_job", "synthesise a Kinect v2-style RGB-D dataset of ball scenes"),
+    "show": ("vlink.data.show_job", "draw a contact sheet of a dataset (colour, depth, boxes)"),
+    "train": ("vlink.training.train_job", "train YOLOv2 on a synthesised dataset"),
+    "val": ("vlink.training.val_job", "COCO mAP of a checkpoint or ONNX model on a split"),
+    "export": ("vlink.detector.export_job", "export a checkpoint to ONNX and check it"),
+    "eval-loc": ("vlink.localizer.eval_job", "compare obstacle localisation methods on a split"),
+    "run": ("vlink.runtime.run_job", "simulate teleoperation episodes with shared control"),
+    "experiment": ("vlink.runtime.experiment_job", "the paper's experiment: all conditions"),
+    "perceive": ("vlink.runtime.perceive_job", "stream obstacle estimates over TCP"),
+    "demo": ("vlink.runtime.demo_job", "short experiment with the shipped detector in the loop"),
+}
+
+
+def _usage() -> str:
+    lines = [f"vlink {__version__}: usage: vlink <job> [args]  (vlink <job> --help)", ""]
+    lines += [f"  {name:<11} {help_}" for name, (_, help_) in JOBS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0
+    if argv[0] == "--version":
+        print(__version__)
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in JOBS:
+        print(f"vlink: error: unknown job {name!r}; jobs: {', '.join(JOBS)}", file=sys.stderr)
+        return 2
+    try:
+        module = importlib.import_module(JOBS[name][0])
+        return int(module.main(rest) or 0)
+    except VlinkError as e:
+        print(f"vlink {name}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            f"vlink {name}: interrupted; finished work is kept, run again to resume",
+            file=sys.stderr,
+        )
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

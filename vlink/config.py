@@ -1,0 +1,157 @@
+"""Typed configs: YAML file + ``key.sub=value`` overrides -> a validated, frozen model.
+
+Every job's config is a :class:`Config` subclass (pydantic v2): unknown keys are
+forbidden, values are validated once at load, and the model is frozen afterwards.
+A bad key or value raises :class:`~vlink.errors.ConfigError` naming the key's dotted
+path and what it accepts, before any work starts.
+
+>>> from pydantic import Field
+>>> class Cam(Config):
+...     fx: float = Field(365.0, gt=0)
+>>> class Job(Config):
+...     cam: Cam = Cam()
+...     frames: int = 10
+>>> load_config(Job, None, ["cam.fx=360", "frames=4"]).cam.fx
+360.0
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from vlink.errors import ConfigError
+from vlink.io import write_text
+
+C = TypeVar("C", bound="Config")
+
+
+class Config(BaseModel):
+    """Base of every vlink config: strict keys, validated on assignment, frozen."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+    def to_yaml(self) -> str:
+        """The fully resolved config as YAML (every key, defaults included)."""
+        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Atomically write :meth:`to_yaml` to ``path``."""
+        write_text(path, self.to_yaml())
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """Split ``"a.b.c=value"`` into ``(["a", "b", "c"], value)``.
+
+    The value is read as a YAML scalar or flow collection, so ``3``, ``0.5``,
+    ``false``, ``null``, ``[1, 2]`` and ``{a: 1}`` mean what they look like;
+    anything else stays a string.
+    """
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise ConfigError(f"override {item!r} is not of the form key.sub=value")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    return key.split("."), value
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Return a copy of ``data`` with each ``key.sub=value`` set (nested dicts made as needed)."""
+    out: dict[str, Any] = _deepcopy(data)
+    for item in overrides:
+        path, value = parse_override(item)
+        node = out
+        for i, part in enumerate(path[:-1]):
+            child = node.get(part)
+            if child is None:
+                child = node[part] = {}
+            elif not isinstance(child, dict):
+                where = ".".join(path[: i + 1])
+                raise ConfigError(f"override {item!r}: {where} is a value, not a section")
+            node = child
+        node[path[-1]] = value
+    return out
+
+
+def read_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read a YAML mapping from ``path``; an empty file is an empty mapping."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file {str(p)!r} not found")
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except yaml.YAMLError as e:
+        raise ConfigError(f"config file {str(p)!r} is not valid YAML: {e}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {str(p)!r} must hold a mapping, not {type(data).__name__}")
+    return data
+
+
+def load_config(
+    cls: type[C],
+    path: str | os.PathLike[str] | None,
+    overrides: list[str] | None = None,
+) -> C:
+    """Load ``cls`` from the YAML at ``path`` (None: defaults only) plus ``overrides``."""
+    data = read_yaml(path) if path is not None else {}
+    data = apply_overrides(data, list(overrides or []))
+    return validate_config(cls, data, source=str(path) if path else "defaults")
+
+
+def validate_config(cls: type[C], data: dict[str, Any], *, source: str = "config") -> C:
+    """Validate a plain mapping into ``cls``; errors name the dotted key path."""
+    try:
+        return cls.model_validate(data)
+    except ValidationError as e:
+        raise ConfigError(format_validation_error(e, source, cls)) from None
+
+
+def format_validation_error(
+    e: ValidationError, source: str, cls: type[BaseModel] | None = None
+) -> str:
+    """One line per problem: ``<source>: key.path: message (got value)``.
+
+    An unknown key lists the keys its section accepts.
+    """
+    lines = []
+    for err in e.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "<root>"
+        if err["type"] == "extra_forbidden":
+            known = _fields_at(cls, err["loc"][:-1]) if cls is not None else None
+            msg = "unknown key" + (f"; accepted: {', '.join(known)}" if known else "")
+        else:
+            msg = err["msg"]
+        got = err.get("input")
+        shown = "" if isinstance(got, dict) or err["type"] == "missing" else f" (got {got!r})"
+        lines.append(f"{loc}: {msg}{shown}")
+    head = f"invalid {source}: " if len(lines) == 1 else f"invalid {source}:\n  "
+    return head + "\n  ".join(lines)
+
+
+def _fields_at(cls: type[BaseModel], loc: tuple[Any, ...]) -> list[str] | None:
+    """Field names of the nested model that ``loc`` points into, if it is one."""
+    model: Any = cls
+    for part in loc:
+        fields = getattr(model, "model_fields", None)
+        if fields is None or part not in fields:
+            return None
+        model = fields[part].annotation
+    fields = getattr(model, "model_fields", None)
+    return list(fields) if fields else None
+
+
+def _deepcopy(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _deepcopy(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_deepcopy(v) for v in obj]
+    return obj

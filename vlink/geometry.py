@@ -1,0 +1,137 @@
+"""Camera and rigid-transform geometry shared by every stage.
+
+Conventions (DESIGN.md, "Frames, units, conventions"), written once here:
+
+- Camera frame: OpenCV optical frame, x right, y down, z forward, metres.
+- Pixel *indices*: the pixel at column ``u``, row ``v`` (integers, ``depth[v, u]``)
+  looks along ``((u - cx)/fx, (v - cy)/fy, 1)``. ``K`` acts on indices, so a pixel's
+  centre sits at integer coordinates.
+- Boxes are COCO-style *edge* coordinates: pixel ``(u, v)`` covers ``[u, u+1) x [v, v+1)``,
+  so the tight box of pixels ``u0..u1`` is ``x1 = u0, x2 = u1 + 1``. Moving from edge to
+  index coordinates subtracts half a pixel (:func:`box_center_index`).
+- ``T_a_b`` (4, 4) maps points in frame b to frame a: ``p_a = T_a_b @ [p_b, 1]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+F64 = NDArray[np.float64]
+
+
+def check_K(K: ArrayLike) -> F64:
+    """Validate a 3x3 pinhole intrinsic matrix; return it as float64.
+
+    Raises ValueError when the shape is not (3, 3), an entry is not finite, or
+    fx, fy are not positive.
+    """
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3):
+        raise ValueError(f"K must have shape (3, 3), got {K.shape}")
+    if not np.all(np.isfinite(K)):
+        raise ValueError("K has non-finite entries")
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(f"K must have positive fx, fy, got fx={K[0, 0]}, fy={K[1, 1]}")
+    return K
+
+
+def intrinsics(fx: float, fy: float, cx: float, cy: float) -> F64:
+    """K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] in pixel-index coordinates."""
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def project(p_cam: ArrayLike, K: ArrayLike) -> F64:
+    """Pixel indices (u, v) of camera-frame points.
+
+    Args:
+        p_cam: (..., 3) points in the camera frame [m], z > 0.
+        K: (3, 3) intrinsics.
+
+    Returns:
+        (..., 2) pixel-index coordinates ``u = fx x/z + cx``, ``v = fy y/z + cy``.
+    """
+    p = np.asarray(p_cam, dtype=np.float64)
+    K = check_K(K)
+    z = p[..., 2]
+    u = K[0, 0] * p[..., 0] / z + K[0, 1] * p[..., 1] / z + K[0, 2]
+    v = K[1, 1] * p[..., 1] / z + K[1, 2]
+    return np.stack([u, v], axis=-1)
+
+
+def deproject(u: ArrayLike, v: ArrayLike, z: ArrayLike, K: ArrayLike) -> F64:
+    """Camera-frame points of pixel indices ``(u, v)`` at depth ``z``.
+
+    Args:
+        u, v: pixel-index coordinates (broadcastable), z: depth along the optical axis [m].
+        K: (3, 3) intrinsics.
+
+    Returns:
+        (..., 3) points ``z * ((u - cx)/fx, (v - cy)/fy, 1)`` [m] (skew honoured).
+    """
+    K = check_K(K)
+    u = np.asarray(u, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    z = np.asarray(z, dtype=np.float64)
+    y = (v - K[1, 2]) / K[1, 1]
+    x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.stack(np.broadcast_arrays(x * z, y * z, z), axis=-1)
+
+
+def depth_to_points(
+    depth_m: ArrayLike, K: ArrayLike, mask: ArrayLike | None = None
+) -> tuple[F64, NDArray[np.intp], NDArray[np.intp]]:
+    """Deproject the valid pixels of a depth image.
+
+    Args:
+        depth_m: (H, W) depth [m]; 0 or NaN is invalid.
+        K: (3, 3) intrinsics.
+        mask: optional (H, W) bool, pixels to use.
+
+    Returns:
+        ``(points (N, 3) [m], v (N,), u (N,))`` for the valid (and masked) pixels.
+    """
+    d = np.asarray(depth_m, dtype=np.float64)
+    if d.ndim != 2:
+        raise ValueError(f"depth must have shape (H, W), got {d.shape}")
+    valid = np.isfinite(d) & (d > 0)
+    if mask is not None:
+        m = np.asarray(mask, dtype=bool)
+        if m.shape != d.shape:
+            raise ValueError(f"mask shape {m.shape} differs from depth shape {d.shape}")
+        valid &= m
+    v, u = np.nonzero(valid)
+    return deproject(u, v, d[v, u], K), v, u
+
+
+def box_center_index(box_xyxy: ArrayLike) -> F64:
+    """Centre of an edge-coordinate box in pixel-index coordinates, shape (2,)."""
+    b = np.asarray(box_xyxy, dtype=np.float64)
+    return np.array([(b[0] + b[2]) / 2 - 0.5, (b[1] + b[3]) / 2 - 0.5])
+
+
+def transform_points(T_a_b: ArrayLike, p_b: ArrayLike) -> F64:
+    """Map (..., 3) points from frame b into frame a with the 4x4 ``T_a_b``."""
+    T = np.asarray(T_a_b, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise ValueError(f"transform must have shape (4, 4), got {T.shape}")
+    p = np.asarray(p_b, dtype=np.float64)
+    return p @ T[:3, :3].T + T[:3, 3]
+
+
+def invert_transform(T_a_b: ArrayLike) -> F64:
+    """``T_b_a`` from ``T_a_b`` (rigid: R^T, -R^T t)."""
+    T = np.asarray(T_a_b, dtype=np.float64)
+    R, t = T[:3, :3], T[:3, 3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ t
+    return out
+
+
+def make_transform(R: ArrayLike, t: ArrayLike) -> F64:
+    """4x4 transform from a (3, 3) rotation and a (3,) translation."""
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(R, dtype=np.float64)
+    T[:3, 3] = np.asarray(t, dtype=np.float64)
+    return T

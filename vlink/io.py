@@ -1,0 +1,89 @@
+"""Atomic, never-half-written file output.
+
+Every file vlink writes goes through :func:`atomic_write` (or a helper built on it):
+the bytes land in a temporary file in the same folder, are flushed and fsync'd, then
+renamed over the target with :func:`os.replace`, which is atomic on POSIX. A killed
+process leaves at worst a stray ``.tmp-*`` file, never a truncated target, so a
+resumed job may trust every file whose final name exists.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from vlink.errors import DataError
+
+TMP_PREFIX = ".tmp-"
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
+    """Open a binary file that appears at ``path`` only once fully written.
+
+    >>> with atomic_write("/tmp/vlink-doctest.bin") as f:
+    ...     _ = f.write(b"abc")
+    """
+    path = Path(path)
+    ensure_writable_dir(path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Atomically write ``data`` to ``path``."""
+    with atomic_write(path) as f:
+        f.write(data)
+
+
+def write_text(path: str | os.PathLike[str], text: str) -> None:
+    """Atomically write UTF-8 ``text`` to ``path``."""
+    write_bytes(path, text.encode("utf-8"))
+
+
+def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2) -> None:
+    """Atomically write ``obj`` as JSON (keys in insertion order, UTF-8)."""
+    write_text(path, json.dumps(obj, indent=indent, ensure_ascii=False) + "\n")
+
+
+def ensure_writable_dir(path: str | os.PathLike[str]) -> Path:
+    """Create ``path`` (and parents) if needed and check that files can be written in it.
+
+    Raises :class:`DataError` naming the folder when it cannot be created or written.
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise DataError(f"cannot create output folder {str(path)!r}: {e.strerror}") from None
+    if not path.is_dir():
+        raise DataError(f"output path {str(path)!r} exists and is not a folder")
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise DataError(f"output folder {str(path)!r} is not writable")
+    return path
+
+
+def remove_stale_tmp(folder: str | os.PathLike[str]) -> int:
+    """Delete ``.tmp-*`` leftovers of a killed run in ``folder``; return how many."""
+    n = 0
+    folder = Path(folder)
+    if folder.is_dir():
+        for p in folder.glob(TMP_PREFIX + "*"):
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+                n += 1
+    return n

@@ -1,0 +1,84 @@
+"""What every ``vlink <job>`` shares: ``[CONFIG] [key=value ...]`` parsing and a closing summary.
+
+A job module (``vlink.data.synth_job`` and friends) has a docstring with example
+command lines, a typed config, a plain ``run(cfg, ...)`` that tests call, and
+``main(argv)`` for the console, built on :func:`job_parser` and :func:`resolve_config`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TypeVar
+
+from vlink.config import Config, load_config
+from vlink.errors import ConfigError
+
+C = TypeVar("C", bound=Config)
+
+#: Repository root when running from a checkout (configs/ and models/ live there).
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def default_path(rel: str) -> Path:
+    """A shipped file (``configs/...``, ``models/...``) by its repository-relative path."""
+    return REPO_ROOT / rel
+
+
+def job_parser(prog: str, doc: str | None, default_config: str | None) -> argparse.ArgumentParser:
+    """An argparse parser taking ``[CONFIG] [key=value ...]`` as trailing positionals."""
+    p = argparse.ArgumentParser(
+        prog=f"vlink {prog}",
+        description=(doc or "").strip().split("\n\n")[0],
+        epilog=(doc or "").strip().partition("\n\n")[2] or None,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    help_cfg = "YAML config" + (f" (default: {default_config})" if default_config else "")
+    p.add_argument(
+        "rest",
+        nargs="*",
+        metavar="[CONFIG] [key.sub=value ...]",
+        help=help_cfg + ", then overrides of its keys",
+    )
+    p.set_defaults(_default_config=default_config)
+    return p
+
+
+def split_rest(rest: list[str], default_config: str | None) -> tuple[Path | None, list[str]]:
+    """Split trailing positionals into the config path (first non-``=`` item) and overrides."""
+    config: Path | None = None
+    overrides: list[str] = []
+    for i, item in enumerate(rest):
+        if "=" in item:
+            overrides.append(item)
+        elif i == 0:
+            config = Path(item)
+        else:
+            raise ConfigError(
+                f"unexpected argument {item!r}: the config path comes first, "
+                "then overrides of the form key.sub=value"
+            )
+    if config is None and default_config is not None:
+        config = default_path(default_config)
+    return config, overrides
+
+
+def resolve_config(cls: type[C], args: argparse.Namespace, extra: list[str] | None = None) -> C:
+    """Load the job's config from ``args.rest``, then apply ``extra`` overrides (from flags)."""
+    path, overrides = split_rest(args.rest, args._default_config)
+    return load_config(cls, path, overrides + list(extra or []))
+
+
+def print_summary(title: str, outputs: dict[str, str | Path], headline: dict[str, object]) -> None:
+    """Every job ends by printing where its outputs are and its headline numbers."""
+    print(f"\n== {title} ==")
+    for k, v in headline.items():
+        print(f"  {k:<28} {_fmt(v)}")
+    for k, v in outputs.items():
+        print(f"  {k:<28} {v}")
+
+
+def _fmt(v: object) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
