@@ -1,0 +1,47 @@
+# vlink perceive: the perception process (detection PC of the paper, sec. 4.1).
+# Every key can be overridden on the command line: vlink perceive transport.port=6000
+perception:
+  model: models/yolov2_balls.onnx   # exported detector (vlink export); repo-relative or absolute
+  detector_kind: onnx         # onnx (deployed) | color (learning-free reference, for tests)
+  threads: 1                  # onnxruntime intra-op threads
+  conf_threshold: null        # null: the model's operating threshold (ONNX metadata)
+  obstacle_classes: [blue_ball]
+  method: sphere              # sphere | kmeans | kmeans+bc | bbox_center | bbox_center+bc
+  rate_hz: 30.0               # Kinect v2 frame rate [Hz]
+  latency_s: 0.05             # frame -> estimate latency on the simulation clock [s]
+  stale_after_s: 0.5          # informative; the controller's own stale_after_s decides
+  renderer: auto              # auto (EGL, else TinyRenderer) | egl | tiny
+  depth_noise: true           # Kinect v2 depth noise (vlink.data.kinect)
+  sigma_floor_m: 0.003        # least reported 1-sigma of a centre [m]
+  mode: inprocess             # (controller side) inprocess | tcp
+  tracking:
+    min_score: 0.3            # detections below this score are ignored
+    radius_range: [0.015, 0.12]   # plausible fitted ball radius [m]
+    workspace_min: [-0.2, -1.0, -0.2]   # plausible ball centres, world frame [m]
+    workspace_max: [1.6, 1.0, 1.2]
+    depth_tol_m: 0.04         # |front-surface depth - (z_c - r)| allowed [m]
+    assoc_gate_m: 0.08        # association gate between a detection and a track [m]
+    confirm_hits: 2           # hits before a track is reported
+    forget_misses: 15         # frames seeing through a track's place before it is dropped
+    process_noise_m2ps: 1.0e-5   # random-walk variance rate of a ball centre [m^2/s]
+    sigma_growth_mps: 0.02    # growth of the reported sigma with the age of the last hit [m/s]
+  faults:
+    drop_frac: 0.0            # fraction of frames lost
+    extra_latency_s: 0.0      # added latency [s]
+    false_per_frame: 0.0      # mean false obstacle-class boxes per frame
+    misclass_frac: 0.0        # fraction of other balls relabelled as the obstacle class
+    garbage_frac: 0.0         # fraction of estimates replaced by garbage bytes on the socket
+  transport:                  # (controller side, mode: tcp)
+    host: 127.0.0.1
+    port: 5555
+    frame_timeout_s: 0.5
+    reconnect_s: 0.1
+transport:
+  host: 127.0.0.1             # loopback only: estimates are unauthenticated
+  port: 5555
+  frame_timeout_s: 0.5        # (unused by the server)
+  reconnect_s: 0.1            # (unused by the server)
+max_frames: null              # stop after this many frames (null: serve until Ctrl-C)
+idle_exit_s: null             # stop after this long without a frame [s] (null: never)
+seed: 0                       # faults and depth noise
+progress: true

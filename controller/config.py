@@ -1,0 +1,158 @@
+"""Typed configs of the shared controller and its simulated teleoperation experiment.
+
+Every key is documented in ``configs/sim/teleop.yaml``. Validation happens once, at
+load (:func:`vlink.config.load_config`); the models are frozen afterwards.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from vlink.config import Config
+
+Vec3 = tuple[float, float, float]
+
+
+class ArmConfig(Config):
+    """The slave arm: tool point and control rate."""
+
+    tool_offset: Vec3 = (0.0, 0.0, 0.145)
+    tool_radius_m: float = Field(0.025, gt=0, le=0.2)
+    control_rate_hz: float = Field(500.0, ge=100, le=5000)
+
+
+class ControllerConfig(Config):
+    """Eq. (1), (5), (6) and everything the paper leaves open (DESIGN.md)."""
+
+    threshold_m: float = Field(0.175, gt=0.02, le=1.0)
+    k_lin: float = Field(1.0, gt=0, le=10)
+    k_ori: float = Field(5.0, ge=0, le=100)
+    lam_max: float = Field(0.05, ge=0, le=1)
+    lam_min: float = Field(0.001, ge=0, le=1)
+    manipulability_w0: float = Field(0.01, gt=0)
+    virtual_weight: float = Field(0.001, gt=0, le=100)
+    arm_metric: Literal["cartesian", "joint"] = "cartesian"
+    arm_metric_reg: float = Field(1e-3, gt=0, le=1)
+    m_gain: float = Field(1.0, gt=0, le=10)
+    hold_orientation: bool = True
+    drift_gain: float = Field(10.0, ge=0, le=200)
+    drift_max_speed: float = Field(0.3, gt=0, le=5)
+    activate_cos: float = Field(0.0, ge=-1, le=1)
+    release_cos: float = Field(0.1, ge=0, le=1)
+    release_margin_m: float = Field(0.03, gt=0, le=0.5)
+    bias_ratio: float = Field(0.5, ge=0, le=10)
+    bias_direction: Vec3 = (0.0, 0.0, 1.0)
+    min_elevation_deg: float = Field(-15.0, ge=-90, le=0)
+    command_max_speed: float = Field(0.5, gt=0, le=5)
+    command_deadband: float = Field(1e-4, ge=0)
+    stale_after_s: float = Field(0.25, gt=0)
+    stale_policy: Literal["hold", "stop"] = "hold"
+    joint_limit_margin_deg: float = Field(2.0, ge=0, le=20)
+    reanchor_rad: float = Field(0.5, gt=0, le=1.2)
+    obstacle_classes: tuple[str, ...] = ("blue_ball",)
+
+    @model_validator(mode="after")
+    def _hysteresis(self) -> ControllerConfig:
+        if self.release_cos < 0 or -self.release_cos > self.activate_cos:
+            raise ValueError("need -release_cos <= activate_cos (a hysteresis band)")
+        if not any(abs(c) > 0 for c in self.bias_direction):
+            raise ValueError("bias_direction must not be the zero vector")
+        return self
+
+
+class FeedbackConfig(Config):
+    """Eq. (6): damper gains (diagonal of K_m) and the device's force limit."""
+
+    damping: Vec3 = (30.0, 30.0, 30.0)
+    f_max: float = Field(12.0, gt=0, le=100)
+
+    @field_validator("damping")
+    @classmethod
+    def _positive(cls, v: Vec3) -> Vec3:
+        if any(not x > 0 for x in v):
+            raise ValueError("damping gains must be > 0")
+        return v
+
+
+class OperatorConfig(Config):
+    """Simulated operators behind the MasterDevice interface."""
+
+    speed: float = Field(0.15, gt=0, le=1.0)
+    approach_gain: float = Field(1.5, gt=0, le=20)
+    reaction_delay_s: float = Field(0.15, ge=0, le=2)
+    rate_hz: float = Field(100.0, gt=0, le=1000)
+    heading_noise: float = Field(0.15, ge=0, le=2)
+    noise_tau_s: float = Field(0.5, gt=0)
+    guess_sigma_m: float = Field(0.02, ge=0, le=0.5)
+    careful_margin_m: float = Field(0.10, ge=0, le=1)
+    careful_speed_factor: float = Field(0.85, gt=0, le=1.5)
+
+
+class PerceptionConfig(Config):
+    """Oracle perception parameters (and pass-through options for the detector)."""
+
+    noise_sigma_m: float = Field(0.0, ge=0, le=0.5)
+    delay_s: float = Field(0.0, ge=0, le=2)
+    rate_hz: float = Field(30.0, gt=0, le=1000)
+    detector: dict[str, Any] = Field(default_factory=dict)
+
+
+class SceneConfig(Config):
+    """The Fig. 7 workspace: start, goals and the randomised obstacle."""
+
+    start: Vec3 = (0.40, -0.35, 0.25)
+    goals: dict[str, Vec3] = Field(
+        default_factory=lambda: {
+            "red_ball": (0.55, 0.35, 0.25),
+            "yellow_ball": (0.70, 0.20, 0.25),
+            "white_ball": (0.75, -0.05, 0.25),
+        }
+    )
+    goal_radius_m: float = Field(0.03, gt=0, le=0.2)
+    obstacle_radius_m: tuple[float, float] = (0.04, 0.08)
+    obstacle_along: tuple[float, float] = (0.4, 0.6)
+    obstacle_lateral: tuple[float, float] = (-0.8, 0.8)
+    obstacle_vertical: tuple[float, float] = (-0.3, 0.3)
+    obstacle_speed: float = Field(0.0, ge=0, le=1)
+
+    @field_validator("obstacle_radius_m", "obstacle_along", "obstacle_lateral", "obstacle_vertical")
+    @classmethod
+    def _range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[0] > v[1]:
+            raise ValueError(f"range must be (low, high) with low <= high, got {v}")
+        return v
+
+    @field_validator("goals")
+    @classmethod
+    def _goals(cls, v: dict[str, Vec3]) -> dict[str, Vec3]:
+        if not v:
+            raise ValueError("at least one goal is needed")
+        return v
+
+
+class EpisodeConfig(Config):
+    """One episode's limits."""
+
+    time_limit_s: float = Field(20.0, gt=0, le=600)
+    goal_tolerance_m: float = Field(0.02, gt=0, le=0.5)
+
+
+class TeleopConfig(Config):
+    """``vlink run`` / ``vlink experiment``: everything of one simulated teleoperation study."""
+
+    arm: ArmConfig = ArmConfig()
+    controller: ControllerConfig = ControllerConfig()
+    feedback: FeedbackConfig = FeedbackConfig()
+    operator: OperatorConfig = OperatorConfig()
+    perception: PerceptionConfig = PerceptionConfig()
+    scene: SceneConfig = SceneConfig()
+    episode: EpisodeConfig = EpisodeConfig()
+    perception_kind: Literal["oracle", "detector"] = "oracle"
+    operators: tuple[Literal["direct", "careful"], ...] = ("direct",)
+    avoidance: tuple[bool, ...] = (True,)
+    episodes: int = Field(4, ge=1, le=100000)
+    seed: int = Field(0, ge=0)
+    workers: int = Field(0, ge=0, le=64)
+    plot: bool = True

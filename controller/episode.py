@@ -1,0 +1,162 @@
+"""One simulated teleoperation episode: operator -> master -> controller -> arm -> world.
+
+Rates: the controller and the kinematic integration q ← q + q̇ dt run at
+``arm.control_rate_hz`` (500 Hz); the operator decides at ``operator.rate_hz`` from what it
+saw ``reaction_delay_s`` ago; the perception measures at its own rate. The episode ends
+when the tool is within ``goal_tolerance_m`` of the goal (success) or at the time limit.
+
+Collision checking is exact and cheap: pybullet's closest points between every link's
+collision geometry (tool included) and the ball are queried only when the arm may have
+come close. After a query that found distance D, no point of the arm can have moved more
+than B = Σ_t (ρ Σ_i |q̇_i| + |v_obs|) dt (ρ = 1.3 m bounds any point's distance from any
+joint axis), so the next query is due once B reaches D − 5 mm. The minimum over the
+episode is exact whenever it is below the query radius (0.3 m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vlink.controller.config import TeleopConfig
+from vlink.controller.kinematics import ArmModel
+from vlink.controller.master import SimulatedOperator
+from vlink.controller.perception import ObstaclePerception, WorldState
+from vlink.controller.scene import Scene
+from vlink.controller.shared import SharedController
+from vlink.controller.sim import SimWorld
+
+F64 = NDArray[np.float64]
+
+#: The tool points straight down (its z axis along −z of the world), the paper's pose.
+R_TOOL_DOWN = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
+REACH_RHO_M = 1.3
+QUERY_M = 0.3
+SAFETY_M = 0.005
+
+
+@dataclass
+class EpisodeResult:
+    """Per-episode figures (JSON-ready through :meth:`to_dict`)."""
+
+    operator: str
+    avoidance: bool
+    perception: str
+    seed: int
+    index: int
+    goal: str
+    obstacle_radius_m: float
+    success: bool
+    collided: bool
+    completion_time_s: float | None
+    min_tool_obstacle_m: float
+    min_link_obstacle_m: float
+    path_length_m: float
+    active_time_s: float
+    peak_force_n: float
+    max_orientation_err_deg: float
+    max_speed_ratio: float
+    active_distance_dev_mm: float
+    commands_rejected: int
+    outcome: str
+    trajectory: list[list[float]] = field(default_factory=list, repr=False)
+
+    def to_dict(self, with_trajectory: bool = False) -> dict:
+        d = asdict(self)
+        if not with_trajectory:
+            d.pop("trajectory")
+        return d
+
+
+def run_episode(
+    cfg: TeleopConfig,
+    scene: Scene,
+    operator: str,
+    avoidance: bool,
+    perception: ObstaclePerception,
+    perception_name: str,
+    rng: np.random.Generator,
+    world: SimWorld,
+    arm: ArmModel,
+    seed: int = 0,
+    record_every: int = 0,
+) -> EpisodeResult:
+    """Run one episode; ``record_every`` > 0 keeps every n-th tool position (for plots)."""
+    dt = 1.0 / cfg.arm.control_rate_hz
+    q = arm.solve_ik(scene.start, R_TOOL_DOWN)
+    ctl = SharedController(arm, cfg.controller, cfg.feedback, avoidance)
+    ctl.reset(q, R_TOOL_DOWN)
+    op = SimulatedOperator(operator, scene.goal, cfg.operator, rng, scene.obstacles,
+                           cfg.arm.tool_radius_m)  # fmt: skip
+    perception.reset()
+    world.set_obstacles(scene.obstacles)
+    world.set_q(q)
+    moving = any(np.any(b.velocity != 0) for b in scene.obstacles)
+    v_obs_max = max((float(np.linalg.norm(b.velocity)) for b in scene.obstacles), default=0.0)
+    d = cfg.controller.threshold_m
+    n_steps = int(round(cfg.episode.time_limit_s / dt))
+
+    p, _ = arm.tool_pose(q)
+    balls = scene.obstacles_at(0.0)
+    min_tool = min((float(np.linalg.norm(p - b.center_world)) for b in balls), default=np.inf)
+    min_link, _ = world.link_distance(QUERY_M)
+    last_check, budget = min_link, 0.0
+    path = active = peak_ori = peak_speed = dev = 0.0
+    rejected = 0
+    success, t_done = False, None
+    traj: list[list[float]] = [[0.0, *p.tolist(), 0.0]] if record_every else []
+    for k in range(n_steps):
+        t = k * dt
+        if moving:
+            balls = scene.obstacles_at(t)
+        op.observe(t, p)
+        xdot = op.read_twist(t)
+        ests = perception.estimates(t, WorldState(t, q, balls, scene.others))
+        res = ctl.step(q, xdot, t, ests, dt)
+        op.apply_force(res.force)
+        q = np.clip(q + res.qdot * dt, arm.q_min, arm.q_max)
+        p_new, _ = arm.tool_pose(q)
+        path += float(np.linalg.norm(p_new - p))
+        p = p_new
+        rejected += res.command_status == "rejected"
+        peak_ori = max(peak_ori, res.ori_err_rad)
+        peak_speed = max(peak_speed, float(np.max(np.abs(res.qdot) / arm.qd_max)))
+        t1 = t + dt
+        if moving:
+            balls = scene.obstacles_at(t1)
+        for b in balls:
+            dist = float(np.linalg.norm(p - b.center_world))
+            min_tool = min(min_tool, dist)
+        if res.mode == "shared":
+            active += dt
+            for b in balls:
+                dev = max(dev, abs(float(np.linalg.norm(p - b.center_world)) - d))
+        budget += (REACH_RHO_M * float(np.sum(np.abs(res.qdot))) + v_obs_max) * dt
+        done = float(np.linalg.norm(p - scene.goal)) < cfg.episode.goal_tolerance_m
+        if budget >= last_check - SAFETY_M or done:
+            world.set_q(q)
+            if moving:
+                world.move_obstacles(balls)
+            last_check, _ = world.link_distance(QUERY_M)
+            min_link = min(min_link, last_check)
+            budget = 0.0
+        if record_every and (k % record_every == 0 or done):
+            traj.append([t1, *p.tolist(), float(res.mode == "shared")])
+        if done:
+            success, t_done = True, t1
+            break
+    collided = min_link <= 0.0
+    outcome = "collision" if collided else ("success" if success else "timeout")
+    return EpisodeResult(
+        operator=operator, avoidance=avoidance, perception=perception_name, seed=seed,
+        index=scene.index, goal=scene.goal_name,
+        obstacle_radius_m=float(scene.obstacles[0].radius) if scene.obstacles else 0.0,
+        success=success, collided=collided, completion_time_s=t_done,
+        min_tool_obstacle_m=float(min_tool), min_link_obstacle_m=float(min_link),
+        path_length_m=path, active_time_s=active, peak_force_n=op.peak_force,
+        max_orientation_err_deg=float(np.degrees(peak_ori)), max_speed_ratio=peak_speed,
+        active_distance_dev_mm=1000.0 * dev, commands_rejected=rejected, outcome=outcome,
+        trajectory=traj,
+    )  # fmt: skip

@@ -1,0 +1,182 @@
+"""Kinect v2 depth noise, applied to a clean rendered depth image.
+
+The parts, each switched by its section of :class:`~vlink.data.config.NoiseConfig`
+(``noise.enabled=false`` turns them all off), applied in this order:
+
+1. **Lateral noise**: each pixel takes the depth of a neighbour displaced by
+   ``round(N(0, sigma_px))`` in u and v (the edge jitter of a time-of-flight camera; ~1.6 px).
+   It moves depth edges; on a surface facing the camera it changes nothing.
+2. **Flying pixels**: a pixel on a depth edge (a 4-neighbour more than ``edge_threshold_m``
+   away) takes, with probability ``prob``, a depth between its own and that neighbour's,
+   ``z + t (z_nb - z)``, ``t ~ U(0, 1)`` (mixed returns of a ToF pixel straddling the edge).
+3. **Axial noise**: ``z += N(0, sigma_z(z, theta))`` with the model fitted by Fankhauser et
+   al. (ICAR 2015) for the Kinect v2 (:func:`axial_sigma`), ``theta`` the incidence angle
+   between the surface normal and the viewing ray.
+4. **Dropouts**: 0 (no return) outside ``[min_range_m, max_range_m]`` (0.5..4.5 m), where
+   ``theta > max_incidence_deg`` (grazing surfaces) and at random with ``random_prob``.
+5. **Quantisation**: rounded to ``step_m`` (1 mm, as the uint16 files store it).
+
+The incidence angle comes from the clean depth's normals (:func:`incidence_angle`), so the
+runtime can call :func:`apply_kinect_noise` on any simulated frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vlink.data.config import NoiseConfig
+from vlink.geometry import check_K
+
+F32 = NDArray[np.float32]
+
+
+def axial_sigma(
+    z: NDArray[np.floating] | float, theta: NDArray[np.floating] | float
+) -> NDArray[np.floating]:
+    """Axial (depth) noise standard deviation of the Kinect v2 [m].
+
+        sigma_z [mm] = 1.5 - 0.5 z + 0.3 z^2 + 0.1 z^1.5 theta^2 / (pi/2 - theta)^2
+
+    with ``z`` [m] the depth and ``theta`` [rad] the incidence angle (Fankhauser et al. 2015).
+    ``theta`` is clipped to 89.9 deg. float32 inputs give float32 (speed), others float64.
+
+    >>> round(float(axial_sigma(1.0, 0.0)) * 1000, 3)
+    1.3
+    """
+    z = np.asarray(z)
+    theta = np.asarray(theta)
+    dt = np.float32 if z.dtype == theta.dtype == np.float32 else np.float64
+    z = z.astype(dt, copy=False)
+    th = np.clip(theta.astype(dt, copy=False), 0, dt(np.deg2rad(89.9)))
+    g = th / (dt(np.pi / 2) - th)
+    mm = 1.5 - 0.5 * z + 0.3 * z * z + 0.1 * z * np.sqrt(z) * g * g
+    return (mm * dt(1e-3)).astype(dt, copy=False)
+
+
+def incidence_angle(depth_m: NDArray[np.floating], K: NDArray[np.float64]) -> NDArray[np.float32]:
+    """Incidence angle [rad] per pixel, from the normals of a depth image (H, W).
+
+    With ``P(u, v) = z r``, ``r = (xb, yb, 1)``, ``xb = (u - cx)/fx``, ``yb = (v - cy)/fy``, the
+    tangents are ``dP/du = z_u r + (z/fx) e_x`` and ``dP/dv = z_v r + (z/fy) e_y``; their cross
+    product, scaled by ``fx fy / z``, is ``n = (-g_u, -g_v, g_u xb + g_v yb + z)`` with
+    ``g_u = fx z_u``, ``g_v = fy z_v``, and ``n . r = z``, so
+
+        cos theta = z / (|n| |r|).
+
+    Each derivative is the one-sided difference of smaller magnitude, so a depth edge does not
+    tilt the surfaces beside it. Invalid pixels (z <= 0) get ``pi/2``.
+    """
+    K = check_K(K)
+    z = np.asarray(depth_m, dtype=np.float32)
+    if z.ndim != 2:
+        raise ValueError(f"depth must have shape (H, W), got {z.shape}")
+    H, W = z.shape
+    valid = z > 0
+    gu = _grad(z, valid, 1) * np.float32(K[0, 0])
+    gv = _grad(z, valid, 0) * np.float32(K[1, 1])
+    xb = ((np.arange(W) - K[0, 2]) / K[0, 0]).astype(np.float32)[None, :]
+    yb = ((np.arange(H) - K[1, 2]) / K[1, 1]).astype(np.float32)[:, None]
+    nz = gu * xb + gv * yb + z
+    norm = np.sqrt((gu * gu + gv * gv + nz * nz) * (xb * xb + yb * yb + 1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.where(valid & (norm > 0), z / norm, 0)
+    return np.arccos(np.clip(cos, 0, 1)).astype(np.float32)
+
+
+def _grad(z: NDArray[np.float32], valid: NDArray[np.bool_], axis: int) -> NDArray[np.float32]:
+    """Per-pixel dz along ``axis`` [m/px]: the one-sided difference of smaller magnitude
+    among those between valid pixels (0 when neither is)."""
+    zt, vt = (z, valid) if axis == 0 else (z.T, valid.T)
+    d = zt[1:] - zt[:-1]
+    d[~(vt[1:] & vt[:-1])] = np.inf
+    fwd = np.empty_like(zt)
+    bwd = np.empty_like(zt)
+    fwd[:-1], fwd[-1] = d, np.inf
+    bwd[1:], bwd[0] = d, np.inf
+    g = np.where(np.abs(fwd) <= np.abs(bwd), fwd, bwd)
+    g[np.isinf(g)] = 0
+    return g if axis == 0 else g.T
+
+
+def apply_kinect_noise(
+    depth_m: NDArray[np.floating],
+    K: NDArray[np.float64],
+    cfg: NoiseConfig,
+    rng: np.random.Generator,
+    incidence: NDArray[np.float64] | None = None,
+) -> F32:
+    """Kinect v2 noise on a clean depth image (module docstring for the model).
+
+    Args:
+        depth_m: (H, W) clean depth [m], 0 = nothing hit.
+        K: (3, 3) intrinsics (for the normals).
+        cfg: the noise parts and their parameters.
+        rng: the frame's generator; the same generator state gives the same noise.
+        incidence: optional (H, W) incidence angles [rad]; computed from ``depth_m`` if None.
+
+    Returns:
+        (H, W) float32 noisy depth [m], 0 = invalid. Returns a copy even with noise off.
+    """
+    z = np.array(depth_m, dtype=np.float32)
+    if z.ndim != 2:
+        raise ValueError(f"depth must have shape (H, W), got {z.shape}")
+    if not cfg.enabled:
+        return z
+    theta = incidence_angle(z, K) if incidence is None else np.asarray(incidence, np.float32)
+    if theta.shape != z.shape:
+        raise ValueError(f"incidence shape {theta.shape} differs from depth shape {z.shape}")
+    H, W = z.shape
+    if cfg.lateral.enabled and cfg.lateral.sigma_px > 0:
+        s = np.float32(cfg.lateral.sigma_px)
+        du = np.rint(rng.standard_normal((H, W), dtype=np.float32) * s).astype(np.int32)
+        dv = np.rint(rng.standard_normal((H, W), dtype=np.float32) * s).astype(np.int32)
+        uu = np.minimum(np.maximum(np.arange(W, dtype=np.int32)[None, :] + du, 0), W - 1)
+        vv = np.minimum(np.maximum(np.arange(H, dtype=np.int32)[:, None] + dv, 0), H - 1)
+        flat = vv * np.int32(W) + uu  # (H, W) source pixel of each pixel
+        z, theta = z.ravel().take(flat), theta.ravel().take(flat)
+    if cfg.flying_pixels.enabled and cfg.flying_pixels.prob > 0:
+        z = _flying_pixels(z, cfg.flying_pixels.edge_threshold_m, cfg.flying_pixels.prob, rng)
+    valid = z > 0
+    if cfg.axial.enabled and cfg.axial.scale > 0:
+        sigma = axial_sigma(z, theta) * np.float32(cfg.axial.scale)
+        z = np.where(valid, z + rng.standard_normal((H, W), dtype=np.float32) * sigma, 0)
+    if cfg.dropout.enabled:
+        d = cfg.dropout
+        drop = (z < d.min_range_m) | (z > d.max_range_m)
+        drop |= theta > np.deg2rad(d.max_incidence_deg)
+        if d.random_prob > 0:
+            drop |= rng.random((H, W), dtype=np.float32) < d.random_prob
+        z = np.where(drop, 0, z)
+    if cfg.quantization.enabled:
+        step = cfg.quantization.step_m
+        z = (np.rint(z.astype(np.float64) / step) * step).astype(np.float32)
+    z[~(z > 0)] = 0
+    return z.astype(np.float32, copy=False)
+
+
+def _flying_pixels(
+    z: NDArray[np.float32], threshold: float, prob: float, rng: np.random.Generator
+) -> NDArray[np.float32]:
+    """Mix edge pixels with the depth of their most different valid 4-neighbour.
+
+    The gaps to the 4 neighbours come from the horizontal and vertical differences; the
+    neighbour's depth is looked up only at the (few) edge pixels.
+    """
+    H, W = z.shape
+    valid = z > 0
+    dh = np.abs(z[:, 1:] - z[:, :-1])  # (H, W-1) gap between (v, u) and (v, u+1)
+    dh[~(valid[:, 1:] & valid[:, :-1])] = 0
+    dv = np.abs(z[1:] - z[:-1])  # (H-1, W)
+    dv[~(valid[1:] & valid[:-1])] = 0
+    gap = np.zeros((4, H, W), np.float32)  # to the right, left, below, above
+    gap[0, :, :-1], gap[1, :, 1:], gap[2, :-1], gap[3, 1:] = dh, dh, dv, dv
+    edge = (gap.max(axis=0) > threshold) & (rng.random((H, W), dtype=np.float32) < prob)
+    t = rng.random((H, W), dtype=np.float32)
+    v, u = np.nonzero(edge)
+    which = gap[:, v, u].argmax(axis=0)
+    nv = v + np.array([0, 0, 1, -1])[which]
+    nu = u + np.array([1, -1, 0, 0])[which]
+    out = z.copy()
+    out[v, u] = z[v, u] + t[v, u] * (z[nv, nu] - z[v, u])
+    return out

@@ -1,0 +1,205 @@
+"""The synthetic Kinect v2: a pinhole camera rendered through pybullet.
+
+:class:`KinectCamera` renders colour, metric depth and the segmentation mask of a pybullet
+world from a camera pose ``T_world_cam`` (OpenCV optical frame, DESIGN.md). The OpenGL
+projection is built from ``K`` (not from a field of view), so ``K`` is the camera's model:
+
+    u = fx x/z + cx,  v = fy y/z + cy        (pixel indices, centre at integer coords)
+
+An OpenGL pixel ``u`` spans NDC ``[2u/W - 1, 2(u+1)/W - 1]``, its centre at edge coordinate
+``u + 1/2``. With the OpenGL eye frame ``(x, -y, -z)`` of the optical frame, this gives
+
+    P[0,0] = 2 fx / W,   P[0,2] = 1 - (2 cx + 1) / W
+    P[1,1] = 2 fy / H,   P[1,2] = (2 cy + 1) / H - 1      (row 0 = top of the image)
+    P[2,2] = -(f + n)/(f - n),  P[2,3] = -2 f n/(f - n),  P[3,2] = -1
+
+and the depth buffer ``d`` in [0, 1] linearises to ``z = f n / (f - d (f - n))``.
+
+The two renderers do not sample pixels alike: measured with a sphere fit (tests/
+test_data_render.py), the EGL plugin samples pixel centres as above, while TinyRenderer's
+image is shifted by (+1/2, -1/2) pixel. :data:`PIXEL_OFFSET` compensates per renderer, so
+``K`` holds for whichever renderer is in use.
+
+EGL (Mesa llvmpipe, ``EGL_PLATFORM=surfaceless``) is about 3x faster than TinyRenderer;
+:func:`connect` tries it first and falls back to TinyRenderer cleanly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pkgutil
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vlink.data._bullet import p, quiet_stdout
+from vlink.errors import DataError
+from vlink.geometry import check_K, intrinsics
+
+#: Per-renderer shift (du, dv) [px] of the image it renders versus pixel-centre sampling.
+PIXEL_OFFSET: dict[str, tuple[float, float]] = {"egl": (0.0, 0.0), "tiny": (0.5, -0.5)}
+
+#: OpenCV optical frame -> OpenGL eye frame (flip y and z).
+_CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+@dataclass(frozen=True)
+class BulletClient:
+    """A pybullet DIRECT connection and the renderer it draws with (``"egl"`` or ``"tiny"``)."""
+
+    id: int
+    renderer: str
+
+    def disconnect(self) -> None:
+        with contextlib.suppress(p.error):
+            p.disconnect(physicsClientId=self.id)
+
+
+def connect(renderer: str = "auto") -> BulletClient:
+    """Open a pybullet DIRECT client with the EGL renderer plugin, or TinyRenderer.
+
+    Args:
+        renderer: ``"auto"`` (EGL, else TinyRenderer), ``"egl"`` (fail if unavailable) or
+            ``"tiny"``.
+    """
+    if renderer not in ("auto", "egl", "tiny"):
+        raise ValueError(f"renderer must be auto, egl or tiny, got {renderer!r}")
+    cid = p.connect(p.DIRECT)
+    if renderer == "tiny":
+        return BulletClient(cid, "tiny")
+    os.environ.setdefault("EGL_PLATFORM", "surfaceless")
+    loader = pkgutil.get_loader("eglRenderer")
+    plugin = -1
+    if loader is not None:
+        with contextlib.suppress(p.error), quiet_stdout():
+            plugin = p.loadPlugin(
+                loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid
+            )
+    if plugin >= 0 and _egl_works(cid):
+        return BulletClient(cid, "egl")
+    if renderer == "egl":
+        p.disconnect(physicsClientId=cid)
+        raise DataError("the EGL renderer plugin could not be loaded (try camera.renderer=tiny)")
+    p.disconnect(physicsClientId=cid)
+    return BulletClient(p.connect(p.DIRECT), "tiny")
+
+
+def _egl_works(cid: int) -> bool:
+    try:
+        w, h, *_ = p.getCameraImage(
+            8, 8, renderer=p.ER_BULLET_HARDWARE_OPENGL, physicsClientId=cid
+        )
+    except p.error:
+        return False
+    return (w, h) == (8, 8)
+
+
+@dataclass(frozen=True)
+class Light:
+    """pybullet's light: direction (world, towards the light), colour and shading coefficients."""
+
+    direction: tuple[float, float, float] = (0.4, 0.2, 1.0)
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    distance: float = 4.0
+    ambient: float = 0.6
+    diffuse: float = 0.5
+    specular: float = 0.1
+    shadow: bool = True
+
+
+class KinectCamera:
+    """Pinhole RGB-D camera: ``K`` (3, 3) in pixel-index coordinates, ``width`` x ``height``.
+
+    >>> cam = KinectCamera.kinect_v2()
+    >>> cam.width, cam.height, round(float(cam.K[0, 0]))
+    (512, 424, 365)
+    """
+
+    def __init__(
+        self, K: NDArray[np.float64], width: int, height: int, near: float = 0.1, far: float = 8.0
+    ) -> None:
+        self.K = check_K(K)
+        if width <= 0 or height <= 0:
+            raise ValueError(f"image size must be positive, got {width}x{height}")
+        if not 0 < near < far:
+            raise ValueError(f"need 0 < near < far, got near={near}, far={far}")
+        self.width, self.height, self.near, self.far = int(width), int(height), near, far
+
+    @classmethod
+    def kinect_v2(cls) -> KinectCamera:
+        """The default Kinect v2 depth camera: 512x424, fx = fy = 365 (70.1 x 60.3 deg FOV)."""
+        return cls(intrinsics(365.0, 365.0, 255.5, 211.5), 512, 424)
+
+    @classmethod
+    def from_config(cls, cfg: object) -> KinectCamera:
+        """From a :class:`~vlink.data.config.CameraConfig`."""
+        c = cfg
+        K = intrinsics(c.fx, c.fy, c.cx, c.cy)  # type: ignore[attr-defined]
+        return cls(K, c.width, c.height, c.near, c.far)  # type: ignore[attr-defined]
+
+    def projection_matrix(self, renderer: str = "egl") -> NDArray[np.float64]:
+        """(4, 4) OpenGL projection from ``K`` (module docstring), for ``renderer``."""
+        du, dv = PIXEL_OFFSET[renderer]
+        fx, fy = self.K[0, 0], self.K[1, 1]
+        cx, cy = self.K[0, 2] - du, self.K[1, 2] - dv
+        W, H, n, f = self.width, self.height, self.near, self.far
+        P = np.zeros((4, 4))
+        P[0, 0], P[0, 1], P[0, 2] = 2 * fx / W, -2 * self.K[0, 1] / W, 1 - (2 * cx + 1) / W
+        P[1, 1], P[1, 2] = 2 * fy / H, (2 * cy + 1) / H - 1
+        P[2, 2], P[2, 3], P[3, 2] = -(f + n) / (f - n), -2 * f * n / (f - n), -1.0
+        return P
+
+    @staticmethod
+    def view_matrix(T_world_cam: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(4, 4) OpenGL view matrix (world -> GL eye) of an OpenCV camera pose."""
+        T = np.asarray(T_world_cam, dtype=np.float64)
+        if T.shape != (4, 4):
+            raise ValueError(f"T_world_cam must have shape (4, 4), got {T.shape}")
+        return np.linalg.inv(T @ _CV_TO_GL)
+
+    def linearize(self, depth_buffer: NDArray[np.float32]) -> NDArray[np.float32]:
+        """OpenGL depth buffer (H, W) in [0, 1] -> z [m]; background (d >= 1) -> 0."""
+        d = np.asarray(depth_buffer, dtype=np.float64)
+        n, f = self.near, self.far
+        z = f * n / (f - d * (f - n))
+        z[d >= 1.0] = 0.0
+        return z.astype(np.float32)
+
+    def render(
+        self, client: BulletClient, T_world_cam: NDArray[np.float64], light: Light | None = None
+    ) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.int32]]:
+        """Render one frame.
+
+        Returns:
+            ``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W) float32 z along the optical axis [m]
+            (0 where nothing is hit), ``seg`` (H, W) int32 pybullet body unique id (-1 none).
+        """
+        light = light or Light()
+        view = self.view_matrix(T_world_cam)
+        proj = self.projection_matrix(client.renderer)
+        flag = p.ER_BULLET_HARDWARE_OPENGL if client.renderer == "egl" else p.ER_TINY_RENDERER
+        _, _, rgba, dbuf, seg = p.getCameraImage(
+            self.width,
+            self.height,
+            viewMatrix=view.T.ravel().tolist(),  # column-major, as OpenGL
+            projectionMatrix=proj.T.ravel().tolist(),
+            lightDirection=list(light.direction),
+            lightColor=list(light.color),
+            lightDistance=light.distance,
+            shadow=int(light.shadow),
+            lightAmbientCoeff=light.ambient,
+            lightDiffuseCoeff=light.diffuse,
+            lightSpecularCoeff=light.specular,
+            renderer=flag,
+            physicsClientId=client.id,
+        )
+        H, W = self.height, self.width
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(H, W, 4)[..., :3].copy()
+        depth = self.linearize(np.asarray(dbuf, dtype=np.float32).reshape(H, W))
+        seg = np.asarray(seg, dtype=np.int32).reshape(H, W)
+        if rgb.shape != (H, W, 3):
+            raise DataError(f"renderer returned an image of shape {rgb.shape}")
+        depth[seg < 0] = 0.0
+        return rgb, depth, seg

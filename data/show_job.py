@@ -1,0 +1,88 @@
+"""``vlink show``: a contact sheet of a dataset split, to check the data by eye.
+
+    vlink show data/balls --out sheet.png                # 16 frames of val
+    vlink show data/balls --out sheet.png --n 8 --split train
+
+Each tile pairs the colour image (boxes and class names drawn; crowd / barely visible balls
+dashed grey) with the depth, colour-mapped from 0.5 m (blue) to 4.5 m (red), invalid black.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from vlink.data.dataset import DatasetSplit
+from vlink.errors import ConfigError, DataError
+from vlink.io import write_bytes
+from vlink.jobs import print_summary
+
+#: Box colours per class index (RGB), cycling.
+_PALETTE = [(40, 120, 255), (255, 60, 60), (255, 220, 0), (240, 240, 240), (0, 220, 120)]
+
+
+def depth_colormap(depth_m: np.ndarray, z_min: float = 0.5, z_max: float = 4.5) -> np.ndarray:
+    """(H, W) depth [m] -> (H, W, 3) uint8 RGB (turbo colour map), invalid pixels black."""
+    t = np.clip((np.asarray(depth_m, np.float64) - z_min) / (z_max - z_min), 0, 1)
+    bgr = cv2.applyColorMap(np.rint(t * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
+    rgb = bgr[..., ::-1].copy()
+    rgb[~(np.asarray(depth_m) > 0)] = 0
+    return rgb
+
+
+def draw_tile(split: DatasetSplit, i: int) -> np.ndarray:
+    """Colour with labels | colour-mapped depth, side by side (H, 2W, 3) uint8 RGB."""
+    f = split[i]
+    rgb = np.ascontiguousarray(f.rgb.copy())
+    for lab in f.labels:
+        x1, y1, x2, y2 = (int(round(v)) for v in lab.box_xyxy)
+        col = (150, 150, 150) if lab.iscrowd else _PALETTE[lab.class_id % len(_PALETTE)]
+        cv2.rectangle(rgb, (x1, y1), (x2 - 1, y2 - 1), col, 1, cv2.LINE_AA)
+        text = f"{lab.class_name} {lab.visible_fraction:.2f}"
+        y_text = y1 - 3 if y1 > 12 else y2 + 11
+        cv2.putText(rgb, text, (x1, y_text), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 2)
+        cv2.putText(rgb, text, (x1, y_text), cv2.FONT_HERSHEY_SIMPLEX, 0.35, col, 1)
+    cv2.putText(rgb, f"#{f.image_id}", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1)
+    return np.concatenate([rgb, depth_colormap(f.depth_m)], axis=1)
+
+
+def run(dataset: str | Path, out: str | Path, n: int = 16, split: str = "val") -> Path:
+    """Write the contact sheet of the first ``n`` frames of ``dataset/split`` to ``out`` (PNG)."""
+    if n < 1:
+        raise ConfigError(f"--n must be at least 1, got {n}")
+    root = Path(dataset)
+    sp = DatasetSplit(root / split if (root / split).is_dir() else root)
+    if len(sp) == 0:
+        raise DataError(f"{str(sp.root)!r} has no images")
+    tiles = [draw_tile(sp, i) for i in range(min(n, len(sp)))]
+    cols = 2 if len(tiles) > 1 else 1
+    rows = -(-len(tiles) // cols)
+    h, w, _ = tiles[0].shape
+    sheet = np.zeros((rows * h, cols * w, 3), np.uint8)
+    for k, t in enumerate(tiles):
+        r, c = divmod(k, cols)
+        sheet[r * h : r * h + t.shape[0], c * w : c * w + t.shape[1]] = t
+    ok, buf = cv2.imencode(".png", sheet[..., ::-1])
+    if not ok:
+        raise DataError("PNG encoding of the contact sheet failed")
+    write_bytes(out, buf.tobytes())
+    return Path(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="vlink show", description=__doc__.strip().split("\n\n")[0],
+        epilog=__doc__.strip().partition("\n\n")[2], formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # fmt: skip
+    p.add_argument("dataset", help="dataset folder (made by vlink synth) or one split folder")
+    p.add_argument("--out", required=True, help="contact sheet PNG to write")
+    p.add_argument("--n", type=int, default=16, help="frames to show (default 16)")
+    p.add_argument("--split", default="val", help="split to show (default val)")
+    args = p.parse_args(argv)
+    path = run(args.dataset, args.out, args.n, args.split)
+    print_summary("vlink show", {"contact sheet": path}, {"frames": args.n, "split": args.split})
+    return 0

@@ -1,0 +1,182 @@
+"""Dataset files on disk: per-frame files, resume, and assembly of each split's COCO file.
+
+Layout (DESIGN.md, "Dataset on disk"), plus the per-frame label files that make runs
+resumable and shardable::
+
+    OUT/config.yaml              the resolved SynthConfig (a run into OUT must match it)
+    OUT/dataset.yaml             provenance, written once every split is assembled
+    OUT/<split>/rgb/NNNNNN.png, depth/NNNNNN.png
+    OUT/<split>/labels/NNNNNN.json   the frame's COCO image entry + annotations, written LAST
+    OUT/<split>/annotations.json     assembled from labels/ when all its frames exist
+
+A frame is finished when its label file exists: the PNGs are written before it and every
+write is atomic (:mod:`vlink.io`), so a killed run leaves at worst ``.tmp-*`` files, which
+the next run removes, and frames without a label file, which it redoes.
+
+Frame index -> split is a pure function of the config: the splits are contiguous blocks of
+``split_counts(frames, splits)`` frames (train, then val, then test), so any worker or shard
+agrees on where frame ``i`` goes and what its file is called.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+import vlink
+from vlink.data.config import SPLITS, SynthConfig
+from vlink.data.dataset import write_depth_png, write_rgb_png
+from vlink.errors import DataError
+from vlink.io import ensure_writable_dir, remove_stale_tmp, write_json, write_text
+
+DEPTH_SCALE = 0.001
+
+
+def split_counts(cfg: SynthConfig) -> dict[str, int]:
+    """Frames per split: ``frames`` shared by the proportions, largest remainder first."""
+    props = [getattr(cfg.splits, s) for s in SPLITS]
+    total = sum(props)
+    exact = [cfg.frames * w / total for w in props]
+    counts = [int(x) for x in exact]
+    order = sorted(range(len(SPLITS)), key=lambda i: (-(exact[i] - counts[i]), i))
+    for i in order[: cfg.frames - sum(counts)]:
+        counts[i] += 1
+    return dict(zip(SPLITS, counts, strict=True))
+
+
+def split_of(index: int, cfg: SynthConfig) -> tuple[str, int]:
+    """``(split, local index)`` of global frame ``index`` (0 <= index < frames)."""
+    if not 0 <= index < cfg.frames:
+        raise ValueError(f"frame index {index} outside 0..{cfg.frames - 1}")
+    start = 0
+    for split, n in split_counts(cfg).items():
+        if index < start + n:
+            return split, index - start
+        start += n
+    raise AssertionError("unreachable")
+
+
+def frame_name(local: int) -> str:
+    return f"{local:06d}"
+
+
+def label_path(out: Path, split: str, local: int) -> Path:
+    return out / split / "labels" / f"{frame_name(local)}.json"
+
+
+def is_finished(out: Path, split: str, local: int) -> bool:
+    return label_path(out, split, local).is_file()
+
+
+def prepare_output(out: Path, cfg: SynthConfig) -> None:
+    """Create OUT, remove ``.tmp-*`` leftovers, and pin OUT to this config.
+
+    Raises :class:`DataError` when OUT is unwritable or holds frames of another config.
+    """
+    ensure_writable_dir(out)
+    cfg_path = out / "config.yaml"
+    text = cfg.to_yaml()
+    if cfg_path.is_file():
+        if cfg_path.read_text(encoding="utf-8") != text:
+            raise DataError(
+                f"{str(out)!r} holds a dataset made with another config (see its config.yaml); "
+                "use a new --out folder or the same config and seed"
+            )
+    else:
+        write_text(cfg_path, text)
+    for folder in [out, *(out / s / sub for s in SPLITS for sub in ("rgb", "depth", "labels"))]:
+        ensure_writable_dir(folder)
+        remove_stale_tmp(folder)
+
+
+def write_frame(
+    out: Path,
+    split: str,
+    local: int,
+    rgb,
+    depth_m,
+    image: dict[str, Any],
+    annotations: list[dict[str, Any]],
+) -> None:
+    """Write one frame: colour, depth, then (last) its label file."""
+    name = frame_name(local)
+    write_rgb_png(out / split / "rgb" / f"{name}.png", rgb)
+    write_depth_png(out / split / "depth" / f"{name}.png", depth_m, DEPTH_SCALE)
+    write_json(label_path(out, split, local), {"image": image, "annotations": annotations})
+
+
+def missing_frames(out: Path, cfg: SynthConfig, split: str) -> list[int]:
+    n = split_counts(cfg)[split]
+    return [i for i in range(n) if not is_finished(out, split, i)]
+
+
+def assemble_split(out: Path, cfg: SynthConfig, split: str) -> dict[str, int]:
+    """Write ``<split>/annotations.json`` from the label files; return image/annotation counts.
+
+    Annotation ids run from 1 in (image, label) order, so the file's bytes depend only on the
+    frames, not on which worker or shard made them.
+    """
+    missing = missing_frames(out, cfg, split)
+    if missing:
+        raise DataError(
+            f"{split}: {len(missing)} frame(s) missing (first: {frame_name(missing[0])}); "
+            "run the remaining shards (or the same command again) before merging"
+        )
+    images, anns = [], []
+    renderers: set[str] = set()
+    for local in range(split_counts(cfg)[split]):
+        path = label_path(out, split, local)
+        try:
+            rec = json.loads(path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise DataError(f"corrupt label file {str(path)!r}: {e}") from None
+        images.append(rec["image"])
+        renderers.add(rec["image"].get("renderer", "unknown"))
+        for a in rec["annotations"]:
+            anns.append({"id": len(anns) + 1, "image_id": rec["image"]["id"], **a})
+    categories = [
+        {"id": i + 1, "name": c.name, "supercategory": "ball"} for i, c in enumerate(cfg.classes)
+    ]
+    coco = {
+        "info": {"description": f"vlink synthetic Kinect v2 balls, {split}", "version": "1"},
+        "licenses": [],
+        "categories": categories,
+        "images": images,
+        "annotations": anns,
+    }
+    write_json(out / split / "annotations.json", coco, indent=None)
+    return {"images": len(images), "annotations": len(anns), "renderers": sorted(renderers)}
+
+
+def write_dataset_yaml(out: Path, cfg: SynthConfig, stats: dict[str, dict[str, Any]]) -> Path:
+    """Provenance: vlink version, seed, counts per split, renderer(s), the full config."""
+    renderers = sorted({r for s in stats.values() for r in s["renderers"]})
+    doc = {
+        "vlink_version": vlink.__version__,
+        "seed": cfg.seed,
+        "frames": cfg.frames,
+        "renderer": renderers[0] if len(renderers) == 1 else renderers,
+        "depth_scale": DEPTH_SCALE,
+        "classes": cfg.class_names,
+        "counts": {
+            s: {"images": v["images"], "annotations": v["annotations"]} for s, v in stats.items()
+        },
+        "config": cfg.model_dump(mode="json"),
+    }
+    path = out / "dataset.yaml"
+    write_text(path, yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def read_dataset_config(out: str | os.PathLike[str]) -> SynthConfig:
+    """The SynthConfig a dataset folder was made with (from its config.yaml)."""
+    from vlink.config import load_config
+
+    path = Path(out) / "config.yaml"
+    if not path.is_file():
+        raise DataError(f"{str(out)!r} is not a vlink synth output folder: no config.yaml")
+    return load_config(SynthConfig, path)

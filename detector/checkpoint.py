@@ -1,0 +1,64 @@
+"""The checkpoint format (written by training, read by export and the torch detector).
+
+A checkpoint is a dict of tensors, plain containers, strings and numbers only, so it loads
+with ``torch.load(path, weights_only=True)``:
+
+    format        "vlink-yolov2-checkpoint/1"
+    model_config  dict (ModelConfig)         post_config   dict (PostConfig)
+    class_names   list[str]                  anchors       tensor (A, 2), input pixels
+    model         state_dict (the weights to deploy: the EMA weights when EMA is on)
+    raw_model     state_dict (the optimised weights, for resuming)
+    optimizer, scheduler, ema (state dicts or None), rng (dict of tensors)
+    epoch         int (last finished)        best_map      float
+    train_config  dict                       metrics       dict
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from vlink.detector.model import ModelConfig, PostConfig, YoloV2, build_model
+from vlink.errors import ModelError
+from vlink.io import atomic_write
+
+FORMAT = "vlink-yolov2-checkpoint/1"
+
+
+def save_checkpoint(path: str | os.PathLike[str], ckpt: dict[str, Any]) -> None:
+    """Atomically write ``ckpt`` (its ``format`` key is set here)."""
+    ckpt = {"format": FORMAT, **ckpt}
+    with atomic_write(path) as f:
+        torch.save(ckpt, f)
+
+
+def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read a checkpoint with ``weights_only=True``; ModelError when missing or not one."""
+    p = Path(path)
+    if not p.is_file():
+        raise ModelError(f"checkpoint {str(p)!r} not found")
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises many types for a corrupt file
+        raise ModelError(f"checkpoint {str(p)!r} cannot be read: {type(e).__name__}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise ModelError(f"{str(p)!r} is not a vlink checkpoint (expected format {FORMAT})")
+    return ckpt
+
+
+def model_from_checkpoint(
+    ckpt: dict[str, Any], key: str = "model"
+) -> tuple[YoloV2, ModelConfig, PostConfig, list[str]]:
+    """Rebuild the network of a loaded checkpoint (eval mode) and its configs."""
+    try:
+        mcfg = ModelConfig.model_validate(ckpt["model_config"])
+        pcfg = PostConfig.model_validate(ckpt.get("post_config", {}))
+        names = [str(n) for n in ckpt["class_names"]]
+        model = build_model(mcfg, len(names), ckpt["anchors"])
+        model.load_state_dict(ckpt[key])
+    except (KeyError, ValueError, RuntimeError) as e:
+        raise ModelError(f"checkpoint is inconsistent: {e}") from None
+    return model.eval(), mcfg, pcfg, names

@@ -1,0 +1,69 @@
+"""``vlink export``: a checkpoint -> an ONNX model (opset 17, decoded boxes and scores,
+metadata), checked against torch on random inputs and real frames.
+
+Examples:
+    vlink export --checkpoint runs/tiny/best.pt --out models/yolov2_balls.onnx
+    vlink export --checkpoint runs/tiny/best.pt --out m.onnx --frames-from out/val check_frames=8
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from pydantic import Field
+
+from vlink.config import Config
+from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
+from vlink.detector.export import export_model
+from vlink.jobs import job_parser, print_summary, resolve_config
+
+
+class ExportConfig(Config):
+    """Config of ``vlink export``."""
+
+    checkpoint: Path | None = None  #: the checkpoint (best.pt / last.pt) to export
+    out: Path = Path("model.onnx")  #: the .onnx file to write
+    frames_from: Path | None = None  #: a dataset split whose frames check the export
+    check_frames: int = Field(4, ge=0)  #: how many of its frames to check
+    seed: int = 0  #: seed of the random check inputs
+
+
+def run(cfg: ExportConfig) -> dict[str, object]:
+    """Export ``cfg.checkpoint`` to ``cfg.out``; return the check's figures."""
+    from vlink.errors import ConfigError
+
+    if cfg.checkpoint is None:
+        raise ConfigError("no checkpoint given: use --checkpoint PATH")
+    t0 = time.perf_counter()
+    model, mcfg, pcfg, names = model_from_checkpoint(load_checkpoint(cfg.checkpoint))
+    frames = []
+    if cfg.frames_from is not None and cfg.check_frames:
+        from vlink.data.dataset import DatasetSplit
+
+        split = DatasetSplit(cfg.frames_from)
+        frames = [split.read_rgb(i) for i in range(min(cfg.check_frames, len(split)))]
+    check = export_model(model, names, mcfg.input_size, pcfg, cfg.out, frames, cfg.seed)
+    size_mb = cfg.out.stat().st_size / 1e6
+    return {
+        "max |raw diff|": check.max_abs_raw,
+        "max |score diff|": check.max_abs_scores,
+        "max rel box diff": check.max_rel_boxes,
+        "checked inputs": check.n_inputs,
+        "size MB": size_mb,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = job_parser("export", __doc__, None)
+    p.add_argument("--checkpoint", type=Path)
+    p.add_argument("--out", type=Path)
+    p.add_argument("--frames-from", type=Path, help="dataset split whose frames check the export")
+    args = p.parse_args(argv)
+    extra = [f"{k}={v}" for k, v in (("checkpoint", args.checkpoint), ("out", args.out),
+                                     ("frames_from", args.frames_from)) if v is not None]
+    cfg = resolve_config(ExportConfig, args, extra)
+    headline = run(cfg)
+    print_summary("vlink export", {"model": cfg.out}, headline)
+    return 0

@@ -1,0 +1,93 @@
+"""YOLOv2 assembled from its parts: backbone, head, box coder (post-processing is separate).
+
+``YoloV2.forward`` returns the raw grid (N, A*(5+C), H/32, W/32) in every mode; the loss
+(vlink.training.loss) and the decode (:class:`~vlink.detector.box_coder.BoxCoder`,
+:meth:`YoloV2.decode`) work from it.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from pydantic import Field, field_validator
+from torch import nn
+
+from vlink.config import Config
+from vlink.detector.backbone import build_backbone
+from vlink.detector.box_coder import STRIDE, BoxCoder
+from vlink.detector.head import YoloHead
+
+
+class ModelConfig(Config):
+    """The network's shape."""
+
+    arch: Literal["tiny", "darknet19"] = "tiny"
+    #: channel multiplier of every layer (rounded to multiples of 8)
+    width: float = Field(0.25, gt=0, le=2)
+    #: network input (W, H) in pixels, multiples of 32; images are letterboxed onto it
+    input_size: tuple[int, int] = (416, 352)
+    num_anchors: int = Field(5, ge=1, le=16)
+
+    @field_validator("input_size")
+    @classmethod
+    def _multiple_of_stride(cls, v: tuple[int, int]) -> tuple[int, int]:
+        if any(s <= 0 or s % STRIDE for s in v):
+            raise ValueError(f"must be positive multiples of {STRIDE}, got {list(v)}")
+        return v
+
+
+class PostConfig(Config):
+    """Operating point of the deployed detector (recorded in the ONNX metadata)."""
+
+    conf_threshold: float = Field(0.25, ge=0, le=1)
+    nms_iou: float = Field(0.45, gt=0, le=1)
+    max_det: int = Field(100, ge=1)
+
+
+class YoloV2(nn.Module):
+    """Backbone -> head; ``forward(x)`` (N, 3, H, W) in [0, 1] -> raw grid."""
+
+    def __init__(self, backbone: nn.Module, head: YoloHead, coder: BoxCoder) -> None:
+        super().__init__()
+        self.backbone = backbone
+        self.head = head
+        self.coder = coder
+        self.register_buffer("anchors", coder.anchors.clone())
+
+    @property
+    def num_classes(self) -> int:
+        return self.head.num_classes
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.ndim != 4 or x.shape[1] != 3 or x.shape[2] % STRIDE or x.shape[3] % STRIDE:
+            raise ValueError(f"input must be (N, 3, H, W) with H, W multiples of 32, got {x.shape}")
+        return self.head(self.backbone(x))
+
+    def decode(self, raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Raw grid -> (boxes (N, P, 4) xyxy input pixels, scores (N, P, C))."""
+        self.coder.anchors = self.anchors
+        return self.coder.decode(raw)
+
+
+class DecodedYolo(nn.Module):
+    """Wrapper for export: x -> (raw grid, boxes, scores)."""
+
+    def __init__(self, model: YoloV2) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        raw = self.model(x)
+        boxes, scores = self.model.decode(raw)
+        return raw, boxes, scores
+
+
+def build_model(cfg: ModelConfig, num_classes: int, anchors: torch.Tensor | list) -> YoloV2:
+    """A fresh :class:`YoloV2` of ``cfg`` for ``num_classes`` with ``anchors`` (A, 2) pixels."""
+    coder = BoxCoder(anchors, num_classes)
+    if coder.num_anchors != cfg.num_anchors:
+        raise ValueError(f"{coder.num_anchors} anchors given, config says {cfg.num_anchors}")
+    backbone = build_backbone(cfg.arch, cfg.width)
+    head = YoloHead(backbone.out_channels, cfg.num_anchors, num_classes)
+    return YoloV2(backbone, head, coder)

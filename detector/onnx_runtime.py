@@ -1,0 +1,84 @@
+"""onnxruntime-backed detector of an exported model (DESIGN.md, "Python API").
+
+>>> det = OnnxDetector("models/yolov2_balls.onnx")     # doctest: +SKIP
+>>> [(d.class_name, round(d.score, 2)) for d in det(rgb)]  # doctest: +SKIP
+[('blue_ball', 0.97)]
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from vlink.detector.detection import Detection
+from vlink.detector.metadata import ModelMeta
+from vlink.detector.postprocess import postprocess
+from vlink.detector.preprocess import preprocess
+from vlink.errors import ModelError
+
+
+class OnnxDetector:
+    """``OnnxDetector(path, providers=None, threads=None)``; ``det(rgb) -> list[Detection]``.
+
+    Args:
+        path: the .onnx file written by ``vlink export``.
+        providers: onnxruntime execution providers (default: CPU).
+        threads: intra-op threads (default: onnxruntime's choice).
+        conf_threshold: override of the metadata's operating threshold (e.g. 0.001 for mAP).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        providers: list[str] | None = None,
+        threads: int | None = None,
+        conf_threshold: float | None = None,
+    ) -> None:
+        import onnxruntime as ort
+
+        p = Path(path)
+        if not p.is_file():
+            raise ModelError(f"model file {str(p)!r} not found")
+        opts = ort.SessionOptions()
+        if threads is not None:
+            if threads < 1:
+                raise ValueError(f"threads must be >= 1, got {threads}")
+            opts.intra_op_num_threads = int(threads)
+            opts.inter_op_num_threads = 1
+        opts.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(
+                str(p), opts, providers=providers or ["CPUExecutionProvider"]
+            )
+        except Exception as e:  # onnxruntime raises its own exception types
+            msg = str(e).splitlines()[0][:200]
+            raise ModelError(f"model file {str(p)!r} cannot be loaded: {msg}") from None
+        props = dict(self.session.get_modelmeta().custom_metadata_map)
+        self.meta = ModelMeta.from_props(props, str(p))
+        self.path = p
+        self.class_names = list(self.meta.class_names)
+        self.input_size = self.meta.input_size
+        self.conf_threshold = (
+            self.meta.conf_threshold if conf_threshold is None else float(conf_threshold)
+        )
+        self.nms_iou = self.meta.nms_iou
+        self.max_det = self.meta.max_det
+        self._input = self.session.get_inputs()[0].name
+        names = [o.name for o in self.session.get_outputs()]
+        if names[:3] != ["raw", "boxes", "scores"]:
+            raise ModelError(f"{str(p)!r}: outputs {names}, expected raw, boxes, scores")
+
+    def raw(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Network outputs (raw, boxes, scores) for a preprocessed batch (N, 3, H_in, W_in)."""
+        raw, boxes, scores = self.session.run(None, {self._input: x})
+        return raw, boxes, scores
+
+    def __call__(self, rgb: np.ndarray) -> list[Detection]:
+        x, info = preprocess(rgb, self.input_size)
+        _, boxes, scores = self.session.run(["raw", "boxes", "scores"], {self._input: x})
+        return postprocess(
+            boxes[0], scores[0], info, self.class_names,
+            self.conf_threshold, self.nms_iou, self.max_det,
+        )

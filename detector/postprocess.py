@@ -1,0 +1,73 @@
+"""Post-processing shared by every detector: threshold, per-class NMS, map back to the image.
+
+Pure numpy (no torch, no torchvision), so the onnxruntime path needs nothing else and the
+torch path is scored by exactly the same code. Greedy NMS per class: the highest-scoring
+box is kept, boxes of the same class overlapping it by IoU > ``iou_threshold`` are dropped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vlink.detector.detection import Detection
+from vlink.detector.preprocess import LetterboxInfo
+
+CLASS_OFFSET = 1e7
+
+
+def box_iou_np(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """IoU of (M, 4) and (K, 4) xyxy boxes -> (M, K)."""
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.prod(np.clip(rb - lt, 0, None), axis=-1)
+    area_a = np.prod(np.clip(a[:, 2:] - a[:, :2], 0, None), axis=-1)
+    area_b = np.prod(np.clip(b[:, 2:] - b[:, :2], 0, None), axis=-1)
+    return inter / np.maximum(area_a[:, None] + area_b[None, :] - inter, 1e-12)
+
+
+def nms_np(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
+    """Indices kept by greedy NMS of (M, 4) boxes, highest score first."""
+    order = np.argsort(-scores, kind="stable")
+    keep = []
+    while order.size:
+        i = order[0]
+        keep.append(i)
+        if order.size == 1:
+            break
+        iou = box_iou_np(boxes[i : i + 1], boxes[order[1:]])[0]
+        order = order[1:][iou <= iou_threshold]
+    return np.asarray(keep, dtype=np.int64)
+
+
+def postprocess(
+    boxes: np.ndarray,
+    scores: np.ndarray,
+    info: LetterboxInfo,
+    class_names: list[str],
+    conf_threshold: float,
+    iou_threshold: float,
+    max_det: int,
+) -> list[Detection]:
+    """Decoded predictions of one image -> its detections, best first.
+
+    Args:
+        boxes: (P, 4) xyxy network-input pixels; scores: (P, C) per-class scores.
+        info: the letterbox of the image, to map boxes back to its pixels.
+    """
+    cls = np.argmax(scores, axis=1)
+    best = scores[np.arange(len(cls)), cls]
+    sel = np.nonzero(best >= conf_threshold)[0]
+    if sel.size == 0:
+        return []
+    b, s, c = boxes[sel].astype(np.float64), best[sel].astype(np.float64), cls[sel]
+    # per-class NMS in one pass: shift each class's boxes far apart (decoded boxes are
+    # bounded by exp(MAX_LOG_SCALE) x the anchors, well under the shift)
+    offset = c[:, None].astype(np.float64) * CLASS_OFFSET
+    keep = nms_np(b + offset, s, iou_threshold)[:max_det]
+    img_boxes = info.to_image(b[keep])
+    out = []
+    for k, box in zip(keep, img_boxes, strict=True):
+        if box[2] - box[0] <= 0 or box[3] - box[1] <= 0:
+            continue  # entirely on the padding
+        out.append(Detection(box, float(s[k]), int(c[k]), class_names[int(c[k])]))
+    return out

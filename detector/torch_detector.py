@@ -1,0 +1,56 @@
+"""Torch-backed detector: a checkpoint behind the :class:`~vlink.detector.detection.Detector`
+interface (same preprocessing and post-processing as :class:`OnnxDetector`)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import torch
+
+from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
+from vlink.detector.detection import Detection
+from vlink.detector.model import PostConfig, YoloV2
+from vlink.detector.postprocess import postprocess
+from vlink.detector.preprocess import preprocess
+
+
+class TorchDetector:
+    """``TorchDetector(model, class_names, input_size, post)`` or ``.from_checkpoint(path)``."""
+
+    def __init__(
+        self,
+        model: YoloV2,
+        class_names: list[str],
+        input_size: tuple[int, int],
+        post: PostConfig | None = None,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        self.model = model.eval().to(device)
+        self.device = torch.device(device)
+        self.class_names = list(class_names)
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+        post = post or PostConfig()
+        self.conf_threshold = post.conf_threshold
+        self.nms_iou = post.nms_iou
+        self.max_det = post.max_det
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike[str], device: str = "cpu") -> TorchDetector:
+        model, mcfg, pcfg, names = model_from_checkpoint(load_checkpoint(path))
+        return cls(model, names, mcfg.input_size, pcfg, device)
+
+    @torch.no_grad()
+    def raw(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Network outputs (raw, boxes, scores) as numpy for a preprocessed batch x."""
+        raw = self.model(torch.from_numpy(x).to(self.device))
+        boxes, scores = self.model.decode(raw)
+        return raw.cpu().numpy(), boxes.cpu().numpy(), scores.cpu().numpy()
+
+    def __call__(self, rgb: np.ndarray) -> list[Detection]:
+        x, info = preprocess(rgb, self.input_size)
+        _, boxes, scores = self.raw(x)
+        return postprocess(
+            boxes[0], scores[0], info, self.class_names,
+            self.conf_threshold, self.nms_iou, self.max_det,
+        )

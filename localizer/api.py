@@ -1,0 +1,186 @@
+"""``localize(depth_m, box_xyxy, K, method=...)``: one box + depth -> the ball's 3-D centre.
+
+Methods (camera frame, metres; DESIGN.md, "Python API"):
+
+- ``"sphere"`` (default, the one to deploy): robust sphere fit (:mod:`.sphere_fit`) to the
+  box's near points; unbiased, with a covariance.
+- ``"kmeans"``: the paper's K-means centroid (:mod:`.kmeans`), about 2r/3 in front of the centre.
+- ``"bbox_center"``: the deprojected depth at the box centre (:mod:`.bbox_center`), about r
+  in front.
+- ``"kmeans+bc"``, ``"bbox_center+bc"``: the same with ``bias_correction=True``.
+
+:func:`localize` returns None when there is no estimate; :func:`localize_ex` returns a
+:class:`~.types.LocalizeResult` that also says why. Malformed arguments (shapes, dtypes, an
+unknown method or option) raise ValueError; bad data (no valid depth, a box outside the
+image, a flat patch, an implausible fit) give None with a reason.
+
+>>> from vlink.geometry import intrinsics
+>>> K = intrinsics(365.0, 365.0, 255.5, 211.5)
+>>> localize_ex(np.zeros((424, 512), np.float32), [250, 200, 270, 220], K).reason
+'0 points, a sphere fit needs at least 12'
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import ArrayLike
+from vlink.localizer.bbox_center import bbox_center
+from vlink.localizer.bias import box_half_width, radius_from_box
+from vlink.localizer.crop import check_inputs, crop_box
+from vlink.localizer.kmeans import kmeans_centroid
+from vlink.localizer.sphere_fit import SphereFitRefused, fit_sphere
+from vlink.localizer.types import Estimate, LocalizeResult, failure
+
+#: Every accepted ``method`` name.
+METHODS: tuple[str, ...] = ("sphere", "kmeans", "kmeans+bc", "bbox_center", "bbox_center+bc")
+
+
+def near_surface_depth(z: np.ndarray, share: float = 0.05, band: float = 0.01) -> float:
+    """Depth [m] of the nearest surface: least z with ``share`` of the points in ``[z, z+band]``.
+
+    The first centimetre of a ball's cap holds a third or more of its pixels
+    (``(2rt - t²)/r²`` for depth t behind its front), while isolated outliers in front are
+    sparse, so they do not set the depth. Falls back to the median when no band is dense.
+    """
+    zs = np.sort(z)
+    k = max(int(share * len(zs)), 1)
+    if len(zs) <= k:
+        return float(np.median(zs))
+    dense = np.flatnonzero(zs[k:] - zs[:-k] <= band)
+    return float(zs[dense[0]]) if len(dense) else float(np.median(zs))
+
+
+def sphere(
+    depth: np.ndarray,
+    box: np.ndarray,
+    K: np.ndarray,
+    *,
+    seed: int = 0,
+    radius: float | None = None,
+    radius_range: tuple[float, float] = (0.02, 0.15),
+    box_ratio_range: tuple[float, float] = (0.5, 3.0),
+    depth_window: float = 2.0,
+    inlier_tol: float = 0.005,
+    n_hypotheses: int = 64,
+    max_points: int = 400,
+    min_inliers: int = 12,
+    min_inlier_fraction: float = 0.2,
+    max_residual: float = 0.006,
+    max_center_sigma: float = 0.01,
+    max_incidence_deg: float = 65.0,
+    loss: str = "soft_l1",
+) -> LocalizeResult:
+    """Robust sphere fit to the near points of the box (checked inputs).
+
+    Point selection: the valid pixels of the box whose depth is within
+    ``depth_window * r_max`` behind the nearest dense surface (:func:`near_surface_depth`;
+    stray pixels in front do not count) (``r_max`` = 1.5 x the radius the
+    box's longer side implies, clipped to ``radius_range``): far background is dropped,
+    the ball and what touches it stay; RANSAC sorts out the rest.
+
+    Args:
+        seed: seeds the generator of RANSAC samples (results are reproducible per call).
+        radius: a known radius [m]; None fits it.
+        box_ratio_range: accepted ratio of the fitted radius to the one the box implies.
+        depth_window: depth band of the point selection, in units of ``r_max``.
+        Others: :func:`.sphere_fit.fit_sphere`.
+    """
+    crop = crop_box(depth, box, K)
+    if isinstance(crop, str):
+        return failure(crop)
+    z = crop.z
+    pts = crop.points
+    if len(pts) >= 4:
+        z_near = near_surface_depth(z)
+        h = box_half_width(crop.box_xyxy, "max")
+        r_box = h * z_near / (0.5 * (K[0, 0] + K[1, 1]))
+        r_max = float(np.clip(1.5 * r_box, *radius_range))
+        pts = pts[z <= z_near + depth_window * r_max]
+    try:
+        fit = fit_sphere(
+            pts,
+            np.random.default_rng(seed),
+            radius=radius,
+            radius_range=radius_range,
+            inlier_tol=inlier_tol,
+            n_hypotheses=n_hypotheses,
+            max_points=max_points,
+            min_inliers=min_inliers,
+            min_inlier_fraction=min_inlier_fraction,
+            max_residual=max_residual,
+            max_center_sigma=max_center_sigma,
+            max_incidence_deg=max_incidence_deg,
+            loss=loss,
+        )
+    except SphereFitRefused as e:
+        return failure(str(e))
+    r_box = radius_from_box(crop.box_xyxy, fit.center, K, 0.0, use="max")
+    ratio = fit.radius / r_box
+    if radius is None and not box_ratio_range[0] <= ratio <= box_ratio_range[1]:
+        return failure(
+            f"fitted radius {fit.radius * 100:.1f} cm disagrees with the box "
+            f"({r_box * 100:.1f} cm at z {fit.center[2]:.2f} m)"
+        )
+    est = Estimate(
+        fit.center, "sphere", fit.n_inliers, fit.residual_rms, radius=fit.radius, cov=fit.cov
+    )
+    return LocalizeResult(est)
+
+
+_IMPL: dict[str, tuple[Callable[..., LocalizeResult], dict[str, object]]] = {
+    "sphere": (sphere, {}),
+    "kmeans": (kmeans_centroid, {}),
+    "kmeans+bc": (kmeans_centroid, {"bias_correction": True}),
+    "bbox_center": (bbox_center, {}),
+    "bbox_center+bc": (bbox_center, {"bias_correction": True}),
+}
+
+
+def method_options(method: str) -> list[str]:
+    """The option names that ``method`` accepts."""
+    fn, _ = _resolve(method)
+    return [p for p in inspect.signature(fn).parameters if p not in ("depth", "box", "K")]
+
+
+def _resolve(method: str) -> tuple[Callable[..., LocalizeResult], dict[str, object]]:
+    if method not in _IMPL:
+        raise ValueError(f"unknown localisation method {method!r}; methods: {', '.join(METHODS)}")
+    return _IMPL[method]
+
+
+def localize_ex(
+    depth_m: ArrayLike, box_xyxy: ArrayLike, K: ArrayLike, method: str = "sphere", **options
+) -> LocalizeResult:
+    """Localise the ball in one box; the result says why when there is no estimate.
+
+    Args:
+        depth_m: (H, W) float depth [m], 0 or NaN invalid.
+        box_xyxy: (4,) edge-coordinate box [px] (``0 <= x1 <= x2 <= W`` expected; a box
+            reaching past the image is clipped).
+        K: (3, 3) intrinsics in pixel-index coordinates.
+        method: one of :data:`METHODS`.
+        **options: the method's keyword options (:func:`method_options`).
+
+    Raises:
+        ValueError: malformed arguments, unknown method or option.
+    """
+    fn, preset = _resolve(method)
+    accepted = method_options(method)
+    unknown = sorted(set(options) - set(accepted))
+    if unknown:
+        raise ValueError(
+            f"unknown option(s) {', '.join(unknown)} for method {method!r}; "
+            f"accepted: {', '.join(accepted)}"
+        )
+    depth, box, K = check_inputs(depth_m, box_xyxy, K)
+    return fn(depth, box, K, **{**options, **preset})
+
+
+def localize(
+    depth_m: ArrayLike, box_xyxy: ArrayLike, K: ArrayLike, method: str = "sphere", **options
+) -> Estimate | None:
+    """The ball's centre in one box (camera frame, metres), or None (see :func:`localize_ex`)."""
+    return localize_ex(depth_m, box_xyxy, K, method, **options).estimate

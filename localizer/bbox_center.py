@@ -1,0 +1,75 @@
+"""The naive baseline: the depth at the box centre, deprojected.
+
+The box centre ``(u_c, v_c)`` in pixel-index coordinates (``vlink.geometry.box_center_index``)
+is deprojected at ``z`` = the median of the valid depths in a ``window x window`` patch
+around it: ``p = z ((u_c - cx)/fx, (v_c - cy)/fy, 1)``. The ray through the centre meets
+the ball's near surface, so ``p`` sits about r in front of the centre (paper, section 3.2,
+argues against this method; it is kept as the baseline). ``bias_correction`` moves it
+``r_box`` further along its ray, with ``r_box`` from the box size (:mod:`.bias`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from vlink.localizer.bias import BOX_CENTER_OFFSET, push_along_ray, radius_from_box
+from vlink.localizer.crop import crop_box, flat_reason
+from vlink.localizer.types import Estimate, LocalizeResult, failure
+
+from vlink.geometry import box_center_index, deproject
+
+
+def bbox_center(
+    depth: np.ndarray,
+    box: np.ndarray,
+    K: np.ndarray,
+    *,
+    window: int = 5,
+    bias_correction: bool = False,
+    radius_range: tuple[float, float] = (0.02, 0.15),
+    flat_ratio: float = 0.1,
+) -> LocalizeResult:
+    """Deprojected median depth at the box centre (checked inputs: :func:`.crop.check_inputs`).
+
+    Args:
+        depth: (H, W) float depth [m]; box: (4,) edge xyxy [px]; K: (3, 3).
+        window: odd side of the median patch [px].
+        bias_correction: push the estimate ``r_box`` along the ray (method ``bbox_center+bc``).
+        radius_range: radii [m] the box may imply; outside it the box is refused.
+        flat_ratio: refuse when the near depth in the box is flat (:func:`.crop.flat_reason`).
+    """
+    if window < 1 or window % 2 == 0:
+        raise ValueError(f"window must be a positive odd number of pixels, got {window}")
+    crop = crop_box(depth, box, K)
+    if isinstance(crop, str):
+        return failure(crop)
+    H, W = depth.shape
+    uc, vc = box_center_index(crop.box_xyxy)
+    iu, iv, h = round(uc), round(vc), window // 2
+    patch = np.asarray(
+        depth[max(iv - h, 0) : min(iv + h + 1, H), max(iu - h, 0) : min(iu + h + 1, W)],
+        dtype=np.float64,
+    )
+    with np.errstate(invalid="ignore"):
+        z = patch[np.isfinite(patch) & (patch > 0)]
+    if len(z) == 0:
+        return failure(f"no valid depth in the {window}x{window} window at the box centre")
+    zc = float(np.median(z))
+    p = deproject(uc, vc, zc, K)
+    r_box = radius_from_box(crop.box_xyxy, p, K, BOX_CENTER_OFFSET)
+    if not radius_range[0] <= r_box <= radius_range[1]:
+        return failure(
+            f"box size implies a {r_box * 100:.1f} cm radius at {zc:.2f} m, "
+            f"outside {list(radius_range)} m"
+        )
+    near = crop.points[crop.z <= zc + r_box]
+    reason = flat_reason(near, r_box, flat_ratio)
+    if reason:
+        return failure(reason)
+    method = "bbox_center"
+    if bias_correction:
+        p = push_along_ray(p, BOX_CENTER_OFFSET * r_box)
+        method += "+bc"
+    resid = float(np.sqrt(np.mean((z - zc) ** 2)))
+    return LocalizeResult(
+        Estimate(p, method, len(z), resid, radius=r_box if bias_correction else None)
+    )

@@ -1,0 +1,98 @@
+"""The paper's method (section 3.2): K-means (k = 2) on the box's 3-D points.
+
+The box's valid depth pixels are deprojected into an open3d point cloud, optionally cleaned
+of isolated points (``remove_statistical_outlier``), and split by scikit-learn's KMeans into
+two clusters. Rule: the obstacle cluster is the one with the smaller mean depth z (the ball
+stands in front of what it hides); the estimate is its centre of gravity. On a ball this
+centroid lies about 2r/3 in front of the centre (:mod:`.bias`); ``bias_correction`` moves it
+back along its ray by that much (method ``kmeans+bc``), r estimated from the box size.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import open3d as o3d
+from sklearn.cluster import KMeans
+from sklearn.exceptions import ConvergenceWarning
+from vlink.localizer.bias import CENTROID_OFFSET, push_along_ray, radius_from_box
+from vlink.localizer.crop import crop_box, flat_reason
+from vlink.localizer.types import Estimate, LocalizeResult, failure
+
+
+def obstacle_cluster(points: np.ndarray, *, random_state: int = 0, n_init: int = 1) -> np.ndarray:
+    """(N,) bool: the points of the nearer (smaller mean z) of two KMeans clusters."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        labels = KMeans(n_clusters=2, n_init=n_init, random_state=random_state).fit_predict(points)
+    z = points[:, 2]
+    means = [z[labels == j].mean() if np.any(labels == j) else np.inf for j in (0, 1)]
+    return labels == int(np.argmin(means))
+
+
+def remove_outliers(points: np.ndarray, nb_neighbors: int, std_ratio: float) -> np.ndarray:
+    """(M, 3) points kept by open3d's statistical outlier removal."""
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    _, keep = pcd.remove_statistical_outlier(nb_neighbors=nb_neighbors, std_ratio=std_ratio)
+    return points[np.asarray(keep, dtype=np.intp)]
+
+
+def kmeans_centroid(
+    depth: np.ndarray,
+    box: np.ndarray,
+    K: np.ndarray,
+    *,
+    bias_correction: bool = False,
+    random_state: int = 0,
+    n_init: int = 1,
+    max_points: int = 2000,
+    outlier_removal: bool = True,
+    nb_neighbors: int = 16,
+    std_ratio: float = 2.0,
+    min_points: int = 10,
+    radius_range: tuple[float, float] = (0.02, 0.15),
+    flat_ratio: float = 0.1,
+) -> LocalizeResult:
+    """Centre of gravity of the nearer K-means cluster (checked inputs: :func:`.crop.check_inputs`).
+
+    Args:
+        depth: (H, W) float depth [m]; box: (4,) edge xyxy [px]; K: (3, 3).
+        bias_correction: push the centroid ``(2/3) r_box`` along its ray (``kmeans+bc``).
+        random_state, n_init: KMeans seed and restarts.
+        max_points: points kept (seeded uniform subsample) before clustering.
+        outlier_removal, nb_neighbors, std_ratio: open3d statistical outlier removal.
+        min_points: fewest valid depth pixels accepted.
+        radius_range: radii [m] the box may imply; outside it the box is refused.
+        flat_ratio: refuse a flat obstacle cluster (:func:`.crop.flat_reason`).
+    """
+    crop = crop_box(depth, box, K)
+    if isinstance(crop, str):
+        return failure(crop)
+    pts = crop.points
+    if len(pts) > max_points:
+        rng = np.random.default_rng(random_state)
+        pts = pts[rng.choice(len(pts), size=max_points, replace=False)]
+    if outlier_removal and len(pts) > nb_neighbors + 1:
+        pts = remove_outliers(pts, nb_neighbors, std_ratio)
+    if len(pts) < max(min_points, 2):
+        return failure(f"{len(pts)} valid depth pixels in the box, needs {max(min_points, 2)}")
+    obs = pts[obstacle_cluster(pts, random_state=random_state, n_init=n_init)]
+    c = obs.mean(axis=0)
+    r_box = radius_from_box(crop.box_xyxy, c, K, CENTROID_OFFSET)
+    if not radius_range[0] <= r_box <= radius_range[1]:
+        return failure(
+            f"box size implies a {r_box * 100:.1f} cm radius at {c[2]:.2f} m, "
+            f"outside {list(radius_range)} m"
+        )
+    reason = flat_reason(obs, r_box, flat_ratio)
+    if reason:
+        return failure(reason)
+    method = "kmeans"
+    if bias_correction:
+        c = push_along_ray(c, CENTROID_OFFSET * r_box)
+        method += "+bc"
+    resid = float(np.sqrt(np.mean(np.sum((obs - obs.mean(axis=0)) ** 2, axis=1))))
+    return LocalizeResult(
+        Estimate(c, method, len(obs), resid, radius=r_box if bias_correction else None)
+    )

@@ -1,0 +1,254 @@
+"""Robust sphere fit: RANSAC on 4-point algebraic fits, then robust geometric least squares.
+
+Pure numpy/scipy; reusable on any point set (camera frame expected for the visibility test).
+
+Model. A sphere of centre ``c`` and radius ``r``; a point's geometric residual is
+``e_i = ||p_i - c|| - r`` [m].
+
+1. Hypotheses (algebraic). ``||p||² + D·p + G = 0`` is linear in ``(D, G)``: four points give
+   the 4x4 system ``[p_i, 1] (D, G) = -||p_i||²``, solved for many random quadruples at once
+   (batched ``np.linalg.solve``); ``c = -D/2``, ``r² = ||c||² - G``. Points are centred and
+   scaled first so the systems are well conditioned.
+2. Scoring (MSAC). Over a random subsample of at most ``max_points`` points, each hypothesis
+   scores ``Σ min(e_i², τ²)``, where a point also counts as an outlier (τ²) unless it lies
+   on the half of the sphere that faces the camera, ``(p_i - c)·p_i < 0``: the camera sees
+   only the near hemisphere, so a concave fit (a sphere in front of the points, or one
+   through a table and the ball's rim) cannot win. Hypotheses with a radius outside
+   ``radius_range`` (or far from a known radius) are dropped before scoring, which is what
+   keeps a plane (an infinite-radius sphere) from capturing the fit.
+3. Refinement. ``scipy.optimize.least_squares`` minimises ``Σ ρ(e_i)`` (``loss="soft_l1"``,
+   scale ``τ/2.5``) over the inliers, with the analytic Jacobian
+   ``∂e_i/∂c = -(p_i - c)/||p_i - c||``, ``∂e_i/∂r = -1``; with a known radius only ``c``
+   is free.
+4. Uncertainty. ``Σ = s² (JᵀJ)⁻¹`` with ``s² = Σ e_i² / (n - k)`` at the solution (k = 4
+   free, 3 with a known radius). On a small cap the radius and the centre's depth trade off
+   and ``Σ`` grows; fits whose centre sigma exceeds ``max_center_sigma`` are refused.
+
+>>> rng = np.random.default_rng(0)
+>>> d = rng.normal(size=(300, 3)); d /= np.linalg.norm(d, axis=1, keepdims=True)
+>>> d[:, 2] = -np.abs(d[:, 2])                       # near hemisphere only
+>>> fit = fit_sphere(np.array([0.0, 0.0, 1.5]) + 0.05 * d, rng)
+>>> bool(np.allclose(fit.center, [0, 0, 1.5], atol=1e-6)), round(fit.radius, 6)
+(True, 0.05)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from vlink.errors import VlinkError
+
+
+class SphereFitRefused(VlinkError):
+    """No acceptable sphere in the points; the message says why (one line)."""
+
+
+@dataclass(frozen=True)
+class SphereFit:
+    """An accepted sphere fit.
+
+    Attributes:
+        center: (3,) [m], in the frame of the input points.
+        radius: [m] (the known radius when one was given).
+        cov: (3, 3) covariance of ``center`` [m²].
+        radius_sigma: standard deviation of ``radius`` [m] (0 for a known radius).
+        inliers: (N,) bool over the input points.
+        residual_rms: RMS geometric residual of the inliers [m].
+    """
+
+    center: np.ndarray
+    radius: float
+    cov: np.ndarray
+    radius_sigma: float
+    inliers: np.ndarray
+    residual_rms: float
+
+    @property
+    def n_inliers(self) -> int:
+        return int(self.inliers.sum())
+
+
+def _hypotheses(Q: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Algebraic spheres through quadruples ``Q[idx]`` (M, 4): centres (M', 3), radii (M',)."""
+    P4 = Q[idx]  # (M, 4, 3)
+    A = np.concatenate([P4, np.ones((*P4.shape[:2], 1))], axis=2)  # (M, 4, 4)
+    b = -np.einsum("mij,mij->mi", P4, P4)  # (M, 4)
+    ok = np.abs(np.linalg.det(A)) > 1e-6
+    if not np.any(ok):
+        return np.zeros((0, 3)), np.zeros(0)
+    x = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]  # (M', 4)
+    c = -0.5 * x[:, :3]
+    r2 = np.einsum("mi,mi->m", c, c) - x[:, 3]
+    good = r2 > 0
+    return c[good], np.sqrt(r2[good])
+
+
+def _residuals(
+    P: np.ndarray, c: np.ndarray, r: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals (M, N) of points P (N, 3) about spheres (c (M, 3), r (M,)), and facing mask.
+
+    ``||p - c||² = ||p||² - 2 c·p + ||c||²`` and ``(p - c)·p = ||p||² - c·p`` from one
+    (M, N) product, so no (M, N, 3) array is formed.
+    """
+    pp = np.einsum("nk,nk->n", P, P)  # (N,)
+    cp = c @ P.T  # (M, N)
+    d2 = pp[None, :] - 2.0 * cp + np.einsum("mk,mk->m", c, c)[:, None]
+    e = np.sqrt(np.maximum(d2, 0.0)) - np.asarray(r, dtype=np.float64).reshape(-1, 1)
+    facing = (pp[None, :] - cp) < 0
+    return e, facing
+
+
+def _incidence_cos(P: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(N,) cosine of the incidence angle at each point: ``-(p - c)·p / (||p - c|| ||p||)``."""
+    q = P - c
+    num = -np.einsum("nk,nk->n", q, P)
+    return num / np.maximum(np.linalg.norm(q, axis=1) * np.linalg.norm(P, axis=1), 1e-12)
+
+
+def fit_sphere(
+    points: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    radius: float | None = None,
+    radius_range: tuple[float, float] = (0.02, 0.15),
+    inlier_tol: float = 0.005,
+    n_hypotheses: int = 64,
+    max_points: int = 400,
+    min_inliers: int = 12,
+    min_inlier_fraction: float = 0.2,
+    max_residual: float = 0.006,
+    max_center_sigma: float = 0.01,
+    max_incidence_deg: float = 65.0,
+    loss: str = "soft_l1",
+) -> SphereFit:
+    """Fit a sphere robustly to ``points`` (N, 3) [m] seen from the origin (camera frame).
+
+    Args:
+        points: (N, 3) finite points, camera frame (the camera at the origin).
+        rng: seeded generator for the RANSAC samples and subsamples.
+        radius: known radius [m]; None fits it.
+        radius_range: accepted radii [m] (hypotheses and final fit).
+        inlier_tol: τ, the residual [m] that separates inliers from outliers.
+        n_hypotheses: RANSAC quadruples drawn.
+        max_points: points scored per hypothesis and used in the refinement (subsampled).
+        min_inliers, min_inlier_fraction: support the fit needs (count; share of N).
+        max_residual: largest accepted RMS residual of the inliers [m].
+        max_center_sigma: largest accepted standard deviation of a centre coordinate [m].
+        loss: robust loss of ``scipy.optimize.least_squares`` (``"soft_l1"``, ``"huber"``,
+            ``"cauchy"``, ``"linear"``).
+
+    Returns:
+        The accepted :class:`SphereFit`.
+
+    Raises:
+        ValueError: malformed arguments (shape, non-finite points, bad ranges).
+        SphereFitRefused: no acceptable sphere; the message names the failed check.
+    """
+    P = np.asarray(points, dtype=np.float64)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise ValueError("points contain non-finite values")
+    r_lo, r_hi = radius_range
+    if not 0 < r_lo < r_hi:
+        raise ValueError(f"radius_range must be 0 < lo < hi, got {radius_range}")
+    if radius is not None and not radius > 0:
+        raise ValueError(f"radius must be positive, got {radius}")
+    if inlier_tol <= 0 or n_hypotheses < 1 or max_points < 4:
+        raise ValueError("inlier_tol must be > 0, n_hypotheses >= 1, max_points >= 4")
+    if not 0 < max_incidence_deg <= 90:
+        raise ValueError(f"max_incidence_deg must be in (0, 90], got {max_incidence_deg}")
+    cos_max = float(np.cos(np.deg2rad(max_incidence_deg)))
+    n = len(P)
+    need = max(min_inliers, 4 if radius is None else 3)
+    if n < need:
+        raise SphereFitRefused(f"{n} points, a sphere fit needs at least {need}")
+
+    # 1. hypotheses on centred, scaled points (well-conditioned 4x4 systems)
+    sub = rng.choice(n, size=min(n, max_points), replace=False)
+    S = P[sub]
+    mu = S.mean(axis=0)
+    scale = max(float(np.sqrt(((S - mu) ** 2).sum(axis=1).mean())), 1e-6)
+    quads = rng.integers(0, len(S), size=(n_hypotheses, 4))  # repeats -> singular, dropped
+    c, r = _hypotheses((S - mu) / scale, quads)
+    c, r = c * scale + mu, r * scale
+    keep = (r >= r_lo) & (r <= r_hi)
+    if radius is not None:
+        keep &= np.abs(r - radius) <= 0.3 * radius
+    c, r = c[keep], r[keep]
+    if len(c) == 0:
+        raise SphereFitRefused(f"no sphere hypothesis with a radius in {list(radius_range)} m")
+
+    # 2. MSAC scoring over the subsample, visible-hemisphere test included
+    e, facing = _residuals(S, c, r if radius is None else radius)
+    cost = np.where(facing, np.minimum(e * e, inlier_tol**2), inlier_tol**2).sum(axis=1)
+    best = int(np.argmin(cost))
+    c0, r0 = c[best], float(r[best] if radius is None else radius)
+
+    # 3. robust refinement on the inliers of the best hypothesis
+    e_all, _ = _residuals(P, c0[None], r0)
+    inl = (np.abs(e_all[0]) < inlier_tol) & (_incidence_cos(P, c0) > cos_max)
+    if inl.sum() < need:
+        raise SphereFitRefused(f"best sphere has {int(inl.sum())} inliers, needs {need}")
+    idx = np.flatnonzero(inl)
+    if len(idx) > max_points:
+        idx = rng.choice(idx, size=max_points, replace=False)
+    R = P[idx]
+    x, J, res = _refine(R, c0, r0, radius, loss, inlier_tol / 2.5)
+    center = x[:3]
+    r_fit = float(x[3]) if radius is None else float(radius)
+
+    # 4. final inliers, residual and covariance s² (JᵀJ)⁻¹
+    e_all, _ = _residuals(P, center[None], r_fit)
+    inl = (np.abs(e_all[0]) < inlier_tol) & (_incidence_cos(P, center) > cos_max)
+    k = J.shape[1]
+    dof = max(len(res) - k, 1)
+    s2 = float(res @ res) / dof
+    try:
+        cov_full = s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        raise SphereFitRefused("sphere fit is degenerate (singular normal equations)") from None
+    cov = cov_full[:3, :3]
+    r_sigma = float(np.sqrt(max(cov_full[3, 3], 0.0))) if radius is None else 0.0
+    rms = float(np.sqrt(np.mean(e_all[0][inl] ** 2))) if inl.any() else float("inf")
+
+    if not r_lo <= r_fit <= r_hi:
+        raise SphereFitRefused(f"fitted radius {r_fit * 100:.1f} cm outside {list(radius_range)} m")
+    if inl.sum() < max(need, min_inlier_fraction * n):
+        raise SphereFitRefused(
+            f"sphere supported by {int(inl.sum())} of {n} points "
+            f"(needs {max(need, int(np.ceil(min_inlier_fraction * n)))})"
+        )
+    if rms > max_residual:
+        raise SphereFitRefused(f"sphere residual {rms * 1e3:.1f} mm > {max_residual * 1e3:.1f} mm")
+    sig = float(np.sqrt(max(np.max(np.diag(cov)), 0.0)))
+    if not np.isfinite(sig) or sig > max_center_sigma:
+        raise SphereFitRefused(
+            f"centre too uncertain: sigma {sig * 1e3:.1f} mm > {max_center_sigma * 1e3:.1f} mm"
+        )
+    return SphereFit(center, r_fit, cov, r_sigma, inl, rms)
+
+
+def _refine(
+    R: np.ndarray, c0: np.ndarray, r0: float, radius: float | None, loss: str, f_scale: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Robust geometric least squares; returns ``((c, r), J (n, k), residuals (n,))``."""
+    free_r = radius is None
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        rr = x[3] if free_r else radius
+        return np.linalg.norm(R - x[:3], axis=1) - rr
+
+    def jac(x: np.ndarray) -> np.ndarray:
+        q = R - x[:3]
+        dc = -q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-12)
+        return np.hstack([dc, -np.ones((len(R), 1))]) if free_r else dc
+
+    x0 = np.r_[c0, r0] if free_r else c0.copy()
+    sol = least_squares(fun, x0, jac=jac, loss=loss, f_scale=f_scale, method="trf", max_nfev=30)
+    x = sol.x if free_r else np.r_[sol.x, radius]
+    return x, jac(sol.x), fun(sol.x)

@@ -1,0 +1,82 @@
+"""Typed configs of the perception runtime (every key documented in configs/runtime/*.yaml).
+
+``PerceptionConfig``: the deployed pipeline (model, obstacle classes, localisation method,
+camera rate and latency, staleness, gating and tracking, injected faults).
+``TransportConfig``: the TCP link between ``vlink perceive`` and the controller's process.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, field_validator
+
+from vlink.config import Config
+from vlink.runtime.tracking import TrackingConfig
+from vlink.runtime.transport import LOOPBACK_HOSTS
+
+
+class FaultConfig(Config):
+    """Faults injected into the perception output (tests and robustness runs).
+
+    ``drop_frac``: fraction of frames lost (never published); ``extra_latency_s``: added to
+    the pipeline's latency; ``false_per_frame``: mean number (Poisson) of false detections
+    added to each frame, boxes of the obstacle class at random spots of the image;
+    ``misclass_frac``: fraction of non-obstacle detections relabelled as the first obstacle
+    class; ``garbage_frac`` (``vlink perceive`` only): fraction of estimates replaced on the
+    socket by garbage (random bytes, a truncated frame, malformed JSON, a huge length).
+    Their randomness comes from the generator the perception is given.
+    """
+
+    drop_frac: float = Field(0.0, ge=0.0, lt=1.0)
+    extra_latency_s: float = Field(0.0, ge=0.0, le=5.0)
+    false_per_frame: float = Field(0.0, ge=0.0, le=20.0)
+    misclass_frac: float = Field(0.0, ge=0.0, le=1.0)
+    garbage_frac: float = Field(0.0, ge=0.0, le=1.0)
+
+
+class PerceptionConfig(Config):
+    """The deployed perception: Kinect v2 frame -> detector -> localiser -> world estimate.
+
+    ``stale_after_s``: an estimate whose frame is older than this is stale; the controller
+    then applies its staleness policy (docs/runtime.md, "When perception goes quiet").
+    """
+
+    model: str = "models/yolov2_balls.onnx"
+    threads: int = Field(1, ge=1, le=16)
+    conf_threshold: float | None = Field(None, gt=0.0, lt=1.0)
+    obstacle_classes: tuple[str, ...] = ("blue_ball",)
+    method: Literal["sphere", "kmeans", "kmeans+bc", "bbox_center", "bbox_center+bc"] = "sphere"
+    rate_hz: float = Field(30.0, gt=0.0, le=120.0)
+    latency_s: float = Field(0.05, ge=0.0, le=5.0)
+    stale_after_s: float = Field(0.5, gt=0.0)
+    renderer: Literal["auto", "egl", "tiny"] = "auto"
+    depth_noise: bool = True
+    sigma_floor_m: float = Field(0.003, ge=0.0, le=0.5)
+    tracking: TrackingConfig = TrackingConfig()
+    faults: FaultConfig = FaultConfig()
+
+    @field_validator("obstacle_classes")
+    @classmethod
+    def _nonempty(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        if not v or not all(v):
+            raise ValueError("obstacle_classes must name at least one class")
+        return v
+
+
+class TransportConfig(Config):
+    """``host`` (loopback only) and ``port`` of ``vlink perceive``; ``frame_timeout_s``: how
+    long the controller waits for the estimate of a frame before counting it as dropped;
+    ``reconnect_s``: retry period when the perception process is down."""
+
+    host: str = "127.0.0.1"
+    port: int = Field(5555, ge=1, le=65535)
+    frame_timeout_s: float = Field(0.5, gt=0.0, le=30.0)
+    reconnect_s: float = Field(0.1, gt=0.0, le=10.0)
+
+    @field_validator("host")
+    @classmethod
+    def _loopback(cls, v: str) -> str:
+        if v not in LOOPBACK_HOSTS:
+            raise ValueError(f"must be a loopback address ({', '.join(LOOPBACK_HOSTS)})")
+        return v

@@ -1,0 +1,145 @@
+"""``vlink perceive``: the detection PC of the paper (sec. 4.1), streaming estimates over TCP.
+
+It listens on 127.0.0.1, receives the simulated world of each Kinect frame from the
+controller's process (``perception_kind=detector perception.detector.mode=tcp``), renders
+the frame, detects, localises, tracks, and sends back the obstacle estimate. Faults
+(``perception.faults.*``) are injected here: lost frames, false detections, garbage on
+the socket.
+
+Examples::
+
+    vlink perceive                                   # configs/runtime/perceive.yaml, port 5555
+    vlink perceive transport.port=6000 perception.faults.drop_frac=0.3
+    vlink perceive perception.model=models/yolov2_balls.onnx max_frames=300
+    # in another shell, the controller with the detector over TCP:
+    vlink run perception_kind=detector perception.detector={mode: tcp}
+
+It serves until Ctrl-C, ``max_frames`` frames, or ``idle_exit_s`` seconds without a frame.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+from pydantic import Field
+from tqdm import tqdm
+
+from vlink.config import Config
+from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.runtime.config import TransportConfig
+from vlink.runtime.perception import DetectorPerception, RuntimePerceptionConfig
+from vlink.runtime.protocol import HEADER, EstimateMsg, encode
+from vlink.runtime.transport import EstimateServer
+
+DEFAULT_CONFIG = "configs/runtime/perceive.yaml"
+
+
+class PerceiveConfig(Config):
+    """``vlink perceive``: the perception pipeline, where to serve, when to stop."""
+
+    perception: RuntimePerceptionConfig = RuntimePerceptionConfig()
+    transport: TransportConfig = TransportConfig()
+    max_frames: int | None = Field(None, ge=1)
+    idle_exit_s: float | None = Field(None, gt=0)
+    seed: int = Field(0, ge=0)
+    progress: bool = True
+
+
+def garbage(rng: np.random.Generator) -> bytes:
+    """One of four kinds of bad bytes a broken peer might send."""
+    kind = int(rng.integers(4))
+    if kind == 0:
+        return rng.bytes(int(rng.integers(1, 64)))
+    if kind == 1:
+        return HEADER.pack(200) + b'{"v": 1, "type": "estimate"'  # truncated frame
+    if kind == 2:
+        body = b'{"v": 1, "type": "estimate", "seq": "x", "obstacles": [NaN]}'
+        return HEADER.pack(len(body)) + body
+    return HEADER.pack(0xFFFFFFF0)  # a huge length
+
+
+def serve(
+    cfg: PerceiveConfig,
+    server: EstimateServer,
+    perception: DetectorPerception,
+    rng: np.random.Generator,
+    stop: threading.Event | None = None,
+    on_frame: Callable[[EstimateMsg], None] | None = None,
+) -> dict[str, float]:
+    """The serving loop: scene in, estimate (or a fault) out. Returns its counters."""
+    stop = stop or threading.Event()
+    f = cfg.perception.faults
+    counts = {"frames": 0, "dropped": 0, "garbage": 0, "episodes": 0}
+    episode, last_stamp, seq = None, -np.inf, 0
+    idle_since = time.monotonic()
+    while not stop.is_set():
+        if cfg.max_frames is not None and counts["frames"] >= cfg.max_frames:
+            break
+        scene = server.next_scene(0.05)
+        if scene is None:
+            if cfg.idle_exit_s is not None and time.monotonic() - idle_since > cfg.idle_exit_s:
+                break
+            continue
+        idle_since = time.monotonic()
+        if scene.episode != episode or scene.stamp_s < last_stamp:
+            perception.reset()
+            episode = scene.episode
+            counts["episodes"] += 1
+        last_stamp = scene.stamp_s
+        counts["frames"] += 1
+        if rng.random() < f.drop_frac:
+            counts["dropped"] += 1
+            continue
+        t0 = time.perf_counter()
+        obstacles = perception.process_frame(scene.stamp_s, scene.q, list(scene.balls))
+        spent = time.perf_counter() - t0
+        msg = EstimateMsg(seq, scene.stamp_s + spent, scene.stamp_s, tuple(obstacles), episode)
+        seq += 1
+        if rng.random() < f.garbage_frac:
+            server.send_raw(garbage(rng))
+            counts["garbage"] += 1
+        else:
+            server.publish(msg)
+        if on_frame is not None:
+            on_frame(msg)
+    return counts
+
+
+def run(
+    cfg: PerceiveConfig,
+    stop: threading.Event | None = None,
+    ready: Callable[[int], None] | None = None,
+) -> dict[str, object]:
+    """Serve estimates (module docstring); ``ready(port)`` is called once listening."""
+    rng = np.random.default_rng(cfg.seed)
+    perception = DetectorPerception(cfg.perception, rng)
+    tc = cfg.transport
+    server = EstimateServer(tc.host, tc.port)
+    print(f"vlink perceive: serving on {tc.host}:{server.port}", flush=True)
+    if ready is not None:
+        ready(server.port)
+    bar = tqdm(total=cfg.max_frames, unit="frame", disable=not cfg.progress, desc="perceive")
+    try:
+        counts = serve(cfg, server, perception, rng, stop, lambda m: bar.update(1))
+    except KeyboardInterrupt:
+        counts = {"frames": perception.stats.frames}
+    finally:
+        bar.close()
+        server.close()
+        perception.close()
+    timings = {
+        f"{k}_ms_median": 1e3 * float(np.median(v)) for k, v in perception.stats.timings.items()
+    }
+    return {**counts, **timings, "port": server.port}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = job_parser("perceive", __doc__, DEFAULT_CONFIG)
+    args = parser.parse_args(argv)
+    cfg = resolve_config(PerceiveConfig, args)
+    out = run(cfg)
+    print_summary("vlink perceive", {}, out)
+    return 0

@@ -1,0 +1,281 @@
+"""Detector-backed obstacle perception for the controller (``perception_kind: detector``).
+
+Two implementations of :class:`vlink.controller.perception.ObstaclePerception`:
+
+- :class:`DetectorPerception` (in process): at each Kinect tick ``t_k = k / rate_hz`` it
+  renders the simulated world (:class:`~vlink.runtime.scene_view.SceneView`: colour +
+  depth with the Kinect v2 noise model), runs the detector, localises, tracks
+  (:class:`~vlink.runtime.pipeline.PerceptionPipeline`) and releases the result at
+  ``t_k + latency_s`` (+ ``faults.extra_latency_s``); a frame is lost with probability
+  ``faults.drop_frac``.
+- :class:`RemotePerception` (``mode: tcp``): the same, with the render-detect-localise part in
+  ``vlink perceive``; at each tick it sends the world as a
+  :class:`~vlink.runtime.protocol.SceneMsg` and waits up to ``transport.frame_timeout_s``
+  (wall clock) for the estimate of that frame; no answer in time, a dead or garbling peer is
+  a lost frame. The latency is applied here, on the simulation clock.
+
+Either way each :class:`~vlink.controller.perception.ObstacleEstimate` carries the stamp of
+the frame that last *saw* the obstacle, so lost frames, a dead perception process or an
+occluded ball make the estimate age; once older than the controller's ``stale_after_s`` it
+is stale and the controller's ``stale_policy`` applies (``hold``: keep the last position;
+``stop``: hold the arm still until a fresh estimate). See docs/runtime.md.
+
+:func:`make_detector_perception` is what ``make_perception("detector", cfg, rng)`` calls:
+``cfg`` is the controller's perception section; its ``detector`` mapping is validated into
+:class:`RuntimePerceptionConfig` (errors name ``perception.detector`` and the key), and the
+section's ``rate_hz`` / ``delay_s``, where the user set them, stand for ``rate_hz`` /
+``latency_s`` unless the mapping sets those.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from vlink.config import validate_config
+from vlink.controller.perception import ObstacleEstimate, WorldState
+from vlink.detector import Detector
+from vlink.jobs import default_path
+from vlink.runtime.config import PerceptionConfig, TransportConfig
+from vlink.runtime.pipeline import PerceptionPipeline
+from vlink.runtime.protocol import BallMsg, EstimateMsg, ObstacleMsg, SceneMsg
+from vlink.runtime.scene_view import SceneView
+from vlink.runtime.tracking import sees_through
+
+
+class RuntimePerceptionConfig(PerceptionConfig):
+    """:class:`PerceptionConfig` plus where the pipeline runs (``inprocess`` or ``tcp``)."""
+
+    mode: Literal["inprocess", "tcp"] = "inprocess"
+    detector_kind: Literal["onnx", "color"] = "onnx"
+    transport: TransportConfig = TransportConfig()
+
+
+@dataclass
+class PerceptionStats:
+    """Frame counters and per-stage wall times [s] (medians are the benchmark's business)."""
+
+    frames: int = 0
+    dropped: int = 0
+    timeouts: int = 0
+    timings: dict[str, list[float]] = field(default_factory=dict)
+
+    def add(self, timings: dict[str, float]) -> None:
+        for k, v in timings.items():
+            self.timings.setdefault(k, []).append(v)
+
+
+def world_balls(world: WorldState) -> list[BallMsg]:
+    """Every ball of the simulated world (obstacles and others) as scene messages."""
+    return [
+        BallMsg(b.class_name, tuple(float(x) for x in b.center_world), float(b.radius))  # type: ignore[arg-type]
+        for b in (*world.obstacles, *world.others)
+    ]
+
+
+def to_estimates(obstacles: list[ObstacleMsg] | tuple[ObstacleMsg, ...]) -> list[ObstacleEstimate]:
+    """Wire obstacles -> the controller's estimates (stamp = the frame that last saw each)."""
+    return [
+        ObstacleEstimate(
+            center_world=o.center,
+            radius=o.radius,
+            stamp_s=o.last_seen_s,
+            sigma_m=o.sigma,
+            track_id=o.track_id,
+        )
+        for o in obstacles
+    ]
+
+
+def load_detector(cfg: PerceptionConfig, kind: str = "onnx") -> Detector:
+    """The configured detector: the ONNX model at ``cfg.model`` (repo-relative allowed)."""
+    if kind == "color":
+        from vlink.runtime.color_detector import ColorDetector
+
+        return ColorDetector()
+    from vlink.detector import OnnxDetector
+
+    path = resolve_model(cfg.model)
+    return OnnxDetector(path, threads=cfg.threads, conf_threshold=cfg.conf_threshold)
+
+
+def resolve_model(model: str) -> str:
+    """``model`` as given if it exists, else relative to the repository (shipped models)."""
+    from pathlib import Path
+
+    p = Path(model)
+    if p.is_file() or p.is_absolute():
+        return str(p)
+    shipped = default_path(model)
+    return str(shipped if shipped.is_file() else p)
+
+
+class _Ticks:
+    """The Kinect's clock on the simulation time line, and the release queue of estimates."""
+
+    def __init__(self, rate_hz: float, latency_s: float) -> None:
+        self.rate_hz, self.latency_s = rate_hz, latency_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.k = 0
+        self.pending: list[tuple[float, list[ObstacleEstimate]]] = []
+        self.current: list[ObstacleEstimate] = []
+
+    def due(self, t: float) -> list[float]:
+        """Stamps of the frames taken up to ``t`` (only the newest if the caller skipped)."""
+        out = []
+        while self.k / self.rate_hz <= t + 1e-12:
+            stamp = self.k / self.rate_hz
+            self.k += 1
+            if stamp >= t - 1.0 / self.rate_hz:
+                out.append(stamp)
+        return out
+
+    def release(self, stamp: float, est: list[ObstacleEstimate]) -> None:
+        self.pending.append((stamp + self.latency_s, est))
+
+    def current_at(self, t: float) -> list[ObstacleEstimate]:
+        while self.pending and self.pending[0][0] <= t + 1e-12:
+            self.current = self.pending.pop(0)[1]
+        return self.current
+
+
+class DetectorPerception:
+    """In-process render -> detect -> localise -> track (module docstring).
+
+    Args:
+        cfg: the runtime perception config.
+        detector: the detector (default: :func:`load_detector`).
+        rng: seeds the depth noise, the faults and the frame drops.
+        view: the scene renderer (default: a new :class:`SceneView`).
+    """
+
+    def __init__(
+        self,
+        cfg: PerceptionConfig,
+        rng: np.random.Generator,
+        detector: Detector | None = None,
+        view: SceneView | None = None,
+    ) -> None:
+        self.cfg = cfg
+        kind = getattr(cfg, "detector_kind", "onnx")
+        self.detector = detector if detector is not None else load_detector(cfg, kind)
+        seeds = rng.integers(0, 2**63, 3)
+        self._drop_rng = np.random.default_rng(seeds[0])
+        self.view = view or SceneView(
+            cfg.renderer, depth_noise=cfg.depth_noise, rng=np.random.default_rng(seeds[1])
+        )
+        self.pipeline = PerceptionPipeline(self.detector, cfg, np.random.default_rng(seeds[2]))
+        self._T_cam_world = np.linalg.inv(self.view.T_world_cam)
+        self.ticks = _Ticks(cfg.rate_hz, cfg.latency_s + cfg.faults.extra_latency_s)
+        self.stats = PerceptionStats()
+        self.last_frame: tuple[np.ndarray, np.ndarray] | None = None
+        #: full-frame depth noise (for recording); else noise in the boxes only
+        self.record_full_noise = False
+
+    def reset(self) -> None:
+        self.pipeline.reset()
+        self.ticks.reset()
+
+    def process_frame(self, stamp: float, q: Any, balls: list[BallMsg]) -> list[ObstacleMsg]:
+        """Render the world at ``stamp`` and run the pipeline on it; the current obstacles."""
+        t0 = time.perf_counter()
+        self.view.set_state(q, balls)
+        full = self.record_full_noise
+        rgb, depth = self.view.render(noise=full)
+        t1 = time.perf_counter()
+        K = self.view.K
+
+        def free(c: np.ndarray, r: float) -> bool:
+            return sees_through(depth, K, self._T_cam_world, c)
+
+        def noisy(dets: list) -> np.ndarray:
+            return self.view.add_noise_in_boxes(depth, [d.box_xyxy for d in dets])
+
+        res = self.pipeline.process(
+            stamp, rgb, depth, K, self.view.T_world_cam, free, None if full else noisy
+        )
+        self.stats.frames += 1
+        self.stats.add({"render": t1 - t0, **res.timings})
+        self.last_frame = (rgb, depth)
+        return self.pipeline.obstacles(stamp)
+
+    def estimates(self, t: float, world: WorldState) -> list[ObstacleEstimate]:
+        for stamp in self.ticks.due(t):
+            if self._drop_rng.random() < self.cfg.faults.drop_frac:
+                self.stats.dropped += 1
+                continue
+            obs = self.process_frame(stamp, world.q, world_balls(world))
+            self.ticks.release(stamp, to_estimates(obs))
+        return self.ticks.current_at(t)
+
+    def close(self) -> None:
+        self.view.close()
+
+
+class RemotePerception:
+    """The controller's end of ``vlink perceive`` (module docstring).
+
+    Args:
+        cfg: the runtime perception config (``transport`` says where the server is).
+        client: an :class:`~vlink.runtime.transport.EstimateClient` (default: a new one).
+    """
+
+    def __init__(self, cfg: RuntimePerceptionConfig, client: Any = None) -> None:
+        from vlink.runtime.transport import EstimateClient
+
+        self.cfg = cfg
+        tc = cfg.transport
+        self.client = client or EstimateClient(tc.host, tc.port, reconnect_s=tc.reconnect_s)
+        self.ticks = _Ticks(cfg.rate_hz, cfg.latency_s + cfg.faults.extra_latency_s)
+        self.stats = PerceptionStats()
+        self.episode = -1
+        self._seq = 0
+
+    def reset(self) -> None:
+        self.episode += 1
+        self.client.start_episode(self.episode)
+        self.ticks.reset()
+
+    def estimates(self, t: float, world: WorldState) -> list[ObstacleEstimate]:
+        if self.episode < 0:
+            self.reset()
+        for stamp in self.ticks.due(t):
+            q = tuple(float(x) for x in world.q)
+            msg = SceneMsg(self._seq, stamp, q, tuple(world_balls(world)), self.episode)
+            self._seq += 1
+            got: EstimateMsg | None = None
+            if self.client.send_scene(msg):
+                got = self.client.wait_for(stamp, self.cfg.transport.frame_timeout_s)
+            if got is None or abs(got.frame_stamp_s - stamp) > 1e-9:
+                self.stats.timeouts += 1
+                continue
+            self.stats.frames += 1
+            self.ticks.release(stamp, to_estimates(got.obstacles))
+        return self.ticks.current_at(t)
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def runtime_config(cfg: Any) -> RuntimePerceptionConfig:
+    """The runtime config from the controller's perception section (module docstring)."""
+    data = dict(getattr(cfg, "detector", None) or {})
+    explicit = getattr(cfg, "model_fields_set", set())
+    if "rate_hz" not in data and "rate_hz" in explicit:
+        data["rate_hz"] = cfg.rate_hz
+    if "latency_s" not in data and "delay_s" in explicit:
+        data["latency_s"] = cfg.delay_s
+    return validate_config(RuntimePerceptionConfig, data, source="perception.detector")
+
+
+def make_detector_perception(cfg: Any, rng: np.random.Generator) -> DetectorPerception | RemotePerception:
+    """The controller's factory hook for ``perception_kind: detector`` (module docstring)."""
+    rc = cfg if isinstance(cfg, RuntimePerceptionConfig) else runtime_config(cfg)
+    if rc.mode == "tcp":
+        return RemotePerception(rc)
+    return DetectorPerception(rc, rng)

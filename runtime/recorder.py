@@ -1,0 +1,207 @@
+"""Record teleoperation episodes as a LeRobotDataset (format v3, lerobot 0.4.x).
+
+One dataset frame per Kinect frame (``fps`` = the camera rate). Features (shapes per frame):
+
+=============================  ===========  =========================================
+key                            dtype/shape  content
+=============================  ===========  =========================================
+``observation.images.kinect``  image H W 3  colour registered to depth, uint8 RGB
+``observation.depth``          float32 H W  depth [m], 0 = invalid (image features
+                                            must have 3 channels, so depth is an array)
+``observation.state``          float32 m    joint angles q [rad]
+``observation.obstacles``      float32 N 6  per obstacle ``x y z`` (world) [m], radius
+                                            [m], sigma [m], valid (1/0); N fixed
+``action.master``              float32 6    master twist ẋ_M (v [m/s], ω [rad/s])
+``action.joint``               float32 m    joint velocity command q̇ [rad/s]
+``feedback.force``             float32 3    force fed back to the master F_m [N]
+``shared.active``              bool 1       virtual chain active (eq. 5 vs eq. 1)
+=============================  ===========  =========================================
+
+plus the task text of each frame (lerobot's ``task``). Read back offline with
+:func:`load_dataset` (``LeRobotDataset(repo_id, root=DIR)`` with ``HF_HUB_OFFLINE=1``).
+Images are stored as PNG (``use_videos=False``): decoding needs no FFmpeg.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vlink.errors import DataError
+
+REPO_ID = "vlink/teleop"
+
+
+def _offline() -> None:
+    # huggingface_hub reads these once at import: set them before lerobot is imported.
+    os.environ["HF_HUB_OFFLINE"] = "1"
+    os.environ.setdefault("HF_DATASETS_OFFLINE", "1")
+
+
+def features(
+    image_hw: tuple[int, int] = (424, 512), n_joints: int = 7, max_obstacles: int = 4
+) -> dict[str, dict[str, Any]]:
+    """The LeRobot feature spec of a vlink episode (see the module's table)."""
+    H, W = image_hw
+    f32 = "float32"
+    return {
+        "observation.images.kinect": {
+            "dtype": "image",
+            "shape": (H, W, 3),
+            "names": ["height", "width", "channels"],
+        },
+        "observation.depth": {"dtype": f32, "shape": (H, W), "names": ["height", "width"]},
+        "observation.state": {
+            "dtype": f32,
+            "shape": (n_joints,),
+            "names": [f"q{i + 1}" for i in range(n_joints)],
+        },
+        "observation.obstacles": {
+            "dtype": f32,
+            "shape": (max_obstacles, 6),
+            "names": ["obstacle", "x_y_z_radius_sigma_valid"],
+        },
+        "action.master": {
+            "dtype": f32,
+            "shape": (6,),
+            "names": ["vx", "vy", "vz", "wx", "wy", "wz"],
+        },
+        "action.joint": {
+            "dtype": f32,
+            "shape": (n_joints,),
+            "names": [f"qd{i + 1}" for i in range(n_joints)],
+        },
+        "feedback.force": {"dtype": f32, "shape": (3,), "names": ["fx", "fy", "fz"]},
+        "shared.active": {"dtype": "bool", "shape": (1,), "names": None},
+    }
+
+
+def obstacle_rows(obstacles: list[tuple[np.ndarray, float, float]], max_obstacles: int) -> np.ndarray:
+    """(max_obstacles, 6) rows ``x y z radius sigma valid`` from ``(center, radius, sigma)``.
+
+    Obstacles beyond ``max_obstacles`` are dropped (nearest first is the caller's order).
+    """
+    rows = np.zeros((max_obstacles, 6), dtype=np.float32)
+    for i, (c, r, s) in enumerate(obstacles[:max_obstacles]):
+        rows[i, :3], rows[i, 3], rows[i, 4], rows[i, 5] = c, r, s, 1.0
+    return rows
+
+
+class EpisodeRecorder:
+    """Append frames, close episodes, finalise: a LeRobotDataset under ``root``.
+
+    Args:
+        root: dataset folder; must not exist yet (or be empty).
+        fps: frames per second of the recording (the camera rate).
+        image_hw, n_joints, max_obstacles: fixed shapes of the features.
+        repo_id: the dataset's name in its metadata (nothing is uploaded).
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike[str],
+        fps: int = 30,
+        *,
+        image_hw: tuple[int, int] = (424, 512),
+        n_joints: int = 7,
+        max_obstacles: int = 4,
+        repo_id: str = REPO_ID,
+    ) -> None:
+        root = Path(root)
+        if root.exists() and (not root.is_dir() or any(root.iterdir())):
+            raise DataError(f"record folder {str(root)!r} exists and is not empty")
+        if root.exists():
+            root.rmdir()  # lerobot creates it itself and refuses an existing one
+        root.parent.mkdir(parents=True, exist_ok=True)
+        _offline()
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        self.root, self.fps, self.max_obstacles = root, fps, max_obstacles
+        self.image_hw, self.n_joints = tuple(image_hw), n_joints
+        self._ds = LeRobotDataset.create(
+            repo_id,
+            fps,
+            features=features(image_hw, n_joints, max_obstacles),
+            root=root,
+            robot_type="kuka_iiwa_r820",
+            use_videos=False,
+        )
+        self.n_episodes = 0
+        self.n_frames = 0
+        self._in_episode = 0
+        self._closed = False
+
+    def add(
+        self,
+        *,
+        rgb: np.ndarray,
+        depth_m: np.ndarray,
+        q: np.ndarray,
+        master_twist: np.ndarray,
+        qdot_cmd: np.ndarray,
+        obstacles: np.ndarray,
+        force: np.ndarray,
+        active: bool,
+        task: str,
+    ) -> None:
+        """Append one frame; ``obstacles`` as from :func:`obstacle_rows`."""
+        H, W = self.image_hw
+        if rgb.shape != (H, W, 3) or depth_m.shape != (H, W):
+            raise ValueError(f"rgb {rgb.shape} / depth {depth_m.shape} do not match {(H, W)}")
+        f32 = np.float32
+        self._ds.add_frame(
+            {
+                "observation.images.kinect": np.ascontiguousarray(rgb, dtype=np.uint8),
+                "observation.depth": np.nan_to_num(depth_m.astype(f32), nan=0.0),
+                "observation.state": np.asarray(q, dtype=f32).reshape(self.n_joints),
+                "observation.obstacles": np.asarray(obstacles, dtype=f32).reshape(
+                    self.max_obstacles, 6
+                ),
+                "action.master": np.asarray(master_twist, dtype=f32).reshape(6),
+                "action.joint": np.asarray(qdot_cmd, dtype=f32).reshape(self.n_joints),
+                "feedback.force": np.asarray(force, dtype=f32).reshape(3),
+                "shared.active": np.array([bool(active)]),
+                "task": task,
+            }
+        )
+        self._in_episode += 1
+
+    def end_episode(self) -> None:
+        """Write the frames added since the last call as one episode (none: nothing)."""
+        if self._in_episode == 0:
+            return
+        with warnings.catch_warnings():  # lerobot's stats cast the bool feature to uint8
+            warnings.filterwarnings("ignore", "Converting input from bool", RuntimeWarning)
+            self._ds.save_episode()
+        self.n_episodes += 1
+        self.n_frames += self._in_episode
+        self._in_episode = 0
+
+    def close(self) -> None:
+        """Save a pending episode and finalise the parquet files (idempotent)."""
+        if self._closed:
+            return
+        self.end_episode()
+        self._ds.finalize()
+        self._closed = True
+
+    def __enter__(self) -> EpisodeRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def load_dataset(root: str | os.PathLike[str], repo_id: str = REPO_ID) -> Any:
+    """Open a recorded dataset offline: a ``LeRobotDataset`` (nothing reaches the network)."""
+    root = Path(root)
+    if not (root / "meta" / "info.json").is_file():
+        raise DataError(f"{str(root)!r} is not a recorded LeRobot dataset (no meta/info.json)")
+    _offline()
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset(repo_id, root=root, video_backend="pyav")

@@ -1,0 +1,392 @@
+"""TCP transport of obstacle estimates on the loopback interface, with dropout semantics.
+
+:class:`EstimateServer` is the perception side (``vlink perceive``): it accepts controller
+processes, hands the latest :class:`~vlink.runtime.protocol.SceneMsg` each one sent to the
+perception loop, and publishes :class:`~vlink.runtime.protocol.EstimateMsg` to all of them.
+:class:`EstimateClient` is the controller side: a background thread connects (and
+reconnects), reads frames and keeps the newest valid estimate.
+
+Dropout semantics (the client never raises on what the peer sends):
+
+- a malformed payload (bad JSON, wrong types, NaN, unknown version) is counted and dropped;
+  ``max_bad_in_row`` of them in a row, a length prefix over the limit, or a partial frame
+  that stalls for ``stall_s`` mean the stream is out of sync: the client drops the
+  connection and reconnects;
+- an estimate older than the one held (``frame_stamp_s`` going back), or of another
+  episode than :meth:`EstimateClient.start_episode` set, is *late*: dropped;
+- a dead peer (connection refused or reset, EOF) is retried every ``reconnect_s``;
+- a missing estimate is simply absent: :meth:`EstimateClient.wait_for` returns ``None`` at
+  its timeout and the consumer treats that frame as dropped (staleness is the consumer's
+  business, :mod:`vlink.runtime.tracking`).
+
+Only loopback hosts are accepted: estimates are unauthenticated.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+import time
+from dataclasses import dataclass
+
+from vlink.errors import VlinkError
+from vlink.runtime.protocol import (
+    EstimateMsg,
+    FrameReader,
+    ProtocolError,
+    SceneMsg,
+    decode,
+    encode,
+)
+
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+class TransportError(VlinkError, OSError):
+    """The estimate server cannot listen (port in use, no permission); names the address."""
+
+
+def check_loopback(host: str) -> str:
+    """Return ``host`` if it is a loopback address, else raise ValueError."""
+    if host not in LOOPBACK_HOSTS:
+        raise ValueError(f"host {host!r} is not loopback; estimates are served on 127.0.0.1 only")
+    return host
+
+
+@dataclass
+class LinkStats:
+    """Counters of one end of the link (read them in tests and summaries)."""
+
+    received: int = 0
+    malformed: int = 0
+    late: int = 0
+    connects: int = 0
+    disconnects: int = 0
+    sent: int = 0
+    send_failures: int = 0
+
+
+class _Peer:
+    """One accepted connection on the server: its socket, reader thread and latest scene."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.alive = True
+        self.lock = threading.Lock()
+
+
+class EstimateServer:
+    """Serve estimates on ``host:port`` (port 0 picks a free one; see :attr:`port`).
+
+    Args:
+        host: loopback address to bind.
+        port: TCP port, 0 for any free port.
+        send_timeout_s: a client that cannot take a frame within this time is dropped.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, send_timeout_s: float = 0.2):
+        check_loopback(host)
+        fam = socket.AF_INET6 if ":" in host else socket.AF_INET
+        self._sock = socket.socket(fam, socket.SOCK_STREAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self._sock.bind((host, port))
+        except OSError as e:
+            self._sock.close()
+            raise TransportError(f"cannot listen on {host}:{port}: {e.strerror}") from None
+        self._sock.listen(4)
+        self._sock.settimeout(0.05)
+        self.host, self.port = host, self._sock.getsockname()[1]
+        self.send_timeout_s = send_timeout_s
+        self.stats = LinkStats()
+        self._peers: list[_Peer] = []
+        self._lock = threading.Lock()
+        self._scene_cv = threading.Condition()
+        self._scene: SceneMsg | None = None
+        self._stop = threading.Event()
+        self._accept_thread = threading.Thread(target=self._accept_loop, daemon=True)
+        self._accept_thread.start()
+
+    @property
+    def n_clients(self) -> int:
+        with self._lock:
+            return sum(p.alive for p in self._peers)
+
+    def _accept_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._sock.accept()
+            except (TimeoutError, socket.timeout):
+                continue
+            except OSError:
+                return
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            conn.settimeout(0.05)
+            peer = _Peer(conn)
+            with self._lock:
+                self._peers.append(peer)
+                self.stats.connects += 1
+            threading.Thread(target=self._read_loop, args=(peer,), daemon=True).start()
+
+    def _read_loop(self, peer: _Peer) -> None:
+        reader = FrameReader()
+        while not self._stop.is_set() and peer.alive:
+            try:
+                data = peer.sock.recv(65536)
+            except (TimeoutError, socket.timeout):
+                continue
+            except OSError:
+                break
+            if not data:
+                break
+            try:
+                payloads = reader.feed(data)
+            except ProtocolError:
+                self.stats.malformed += 1
+                break
+            for p in payloads:
+                try:
+                    msg = decode(p)
+                except ProtocolError:
+                    self.stats.malformed += 1
+                    continue
+                if isinstance(msg, SceneMsg):
+                    self.stats.received += 1
+                    with self._scene_cv:
+                        self._scene = msg
+                        self._scene_cv.notify_all()
+        self._drop(peer)
+
+    def _drop(self, peer: _Peer) -> None:
+        if peer.alive:
+            peer.alive = False
+            self.stats.disconnects += 1
+        with contextlib.suppress(OSError):
+            peer.sock.close()
+        with self._lock:
+            self._peers = [p for p in self._peers if p.alive]
+
+    def next_scene(self, timeout_s: float) -> SceneMsg | None:
+        """The newest scene received since the last call, waiting up to ``timeout_s``."""
+        with self._scene_cv:
+            if self._scene is None:
+                self._scene_cv.wait(timeout_s)
+            msg, self._scene = self._scene, None
+            return msg
+
+    def publish(self, msg: EstimateMsg) -> int:
+        """Send ``msg`` to every connected client; return how many took it."""
+        frame = encode(msg)
+        return self.send_raw(frame)
+
+    def send_raw(self, data: bytes) -> int:
+        """Send bytes as they are to every client (fault injection uses it for garbage)."""
+        with self._lock:
+            peers = list(self._peers)
+        n = 0
+        for peer in peers:
+            try:
+                with peer.lock:
+                    peer.sock.settimeout(self.send_timeout_s)
+                    peer.sock.sendall(data)
+                    peer.sock.settimeout(0.05)
+                n += 1
+                self.stats.sent += 1
+            except OSError:
+                self.stats.send_failures += 1
+                self._drop(peer)
+        return n
+
+    def close(self) -> None:
+        """Stop accepting, close every connection (idempotent)."""
+        self._stop.set()
+        with contextlib.suppress(OSError):
+            self._sock.close()
+        with self._lock:
+            peers = list(self._peers)
+        for p in peers:
+            self._drop(p)
+        self._accept_thread.join(timeout=1.0)
+
+    def __enter__(self) -> EstimateServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class EstimateClient:
+    """Controller-side reader of an :class:`EstimateServer` (see the module's dropout rules).
+
+    Args:
+        host, port: the server (loopback only).
+        reconnect_s: wait between connection attempts to a dead peer [s].
+        stall_s: a partial frame older than this drops the connection [s].
+        max_bad_in_row: this many malformed payloads in a row drop the connection.
+    """
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 5555,
+        *,
+        reconnect_s: float = 0.1,
+        stall_s: float = 1.0,
+        max_bad_in_row: int = 3,
+    ) -> None:
+        check_loopback(host)
+        if not 0 < port < 65536:
+            raise ValueError(f"port must be in 1..65535, got {port}")
+        self.host, self.port = host, port
+        self.reconnect_s, self.stall_s, self.max_bad_in_row = reconnect_s, stall_s, max_bad_in_row
+        self.stats = LinkStats()
+        self._cv = threading.Condition()
+        self._latest: EstimateMsg | None = None
+        self._episode = 0
+        self._sock: socket.socket | None = None
+        self._send_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    @property
+    def connected(self) -> bool:
+        return self._sock is not None
+
+    def start_episode(self, episode: int) -> None:
+        """Forget the held estimate; from now on accept only estimates of ``episode``."""
+        with self._cv:
+            self._episode = int(episode)
+            self._latest = None
+
+    def latest(self) -> EstimateMsg | None:
+        """The newest valid estimate received so far (None before the first)."""
+        with self._cv:
+            return self._latest
+
+    def wait_for(self, frame_stamp_s: float, timeout_s: float) -> EstimateMsg | None:
+        """Wait up to ``timeout_s`` for an estimate of a frame taken at or after ``frame_stamp_s``.
+
+        Returns it, or None when none came in time (a dropped frame).
+        """
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while True:
+                m = self._latest
+                if m is not None and m.frame_stamp_s >= frame_stamp_s - 1e-9:
+                    return m
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cv.wait(left)
+
+    def wait_connected(self, timeout_s: float) -> bool:
+        """Block until connected or ``timeout_s`` passed; return whether connected."""
+        deadline = time.monotonic() + timeout_s
+        while not self.connected and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return self.connected
+
+    def send_scene(self, msg: SceneMsg) -> bool:
+        """Send a scene to the server; False (and nothing raised) when not connected."""
+        sock = self._sock
+        if sock is None:
+            return False
+        try:
+            with self._send_lock:
+                sock.sendall(encode(msg))
+            self.stats.sent += 1
+            return True
+        except OSError:
+            self.stats.send_failures += 1
+            return False
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                sock = socket.create_connection((self.host, self.port), timeout=0.5)
+            except OSError:
+                self._stop.wait(self.reconnect_s)
+                continue
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.settimeout(0.05)
+            self._sock = sock
+            self.stats.connects += 1
+            try:
+                self._read(sock)
+            finally:
+                self._sock = None
+                self.stats.disconnects += 1
+                with contextlib.suppress(OSError):
+                    sock.close()
+            self._stop.wait(self.reconnect_s)
+
+    def _read(self, sock: socket.socket) -> None:
+        reader = FrameReader()
+        bad_in_row = 0
+        partial_since: float | None = None
+        while not self._stop.is_set():
+            try:
+                data = sock.recv(65536)
+            except (TimeoutError, socket.timeout):
+                data = None
+            except OSError:
+                return
+            if data == b"":
+                return
+            if data:
+                try:
+                    payloads = reader.feed(data)
+                except ProtocolError:
+                    self.stats.malformed += 1
+                    return
+                for p in payloads:
+                    if self._accept(p):
+                        bad_in_row = 0
+                    else:
+                        bad_in_row += 1
+                        if bad_in_row >= self.max_bad_in_row:
+                            return
+            now = time.monotonic()
+            if reader.pending:
+                partial_since = partial_since or now
+                if now - partial_since > self.stall_s:
+                    self.stats.malformed += 1
+                    return
+            else:
+                partial_since = None
+
+    def _accept(self, payload: bytes) -> bool:
+        try:
+            msg = decode(payload)
+        except ProtocolError:
+            self.stats.malformed += 1
+            return False
+        if not isinstance(msg, EstimateMsg):
+            self.stats.malformed += 1
+            return False
+        with self._cv:
+            old = self._latest is not None and msg.frame_stamp_s < self._latest.frame_stamp_s
+            if old or msg.episode != self._episode:
+                self.stats.late += 1
+                return True
+            self._latest = msg
+            self.stats.received += 1
+            self._cv.notify_all()
+        return True
+
+    def close(self) -> None:
+        """Stop the reader thread and close the connection (idempotent)."""
+        self._stop.set()
+        sock = self._sock
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.shutdown(socket.SHUT_RDWR)
+        self._thread.join(timeout=1.0)
+
+    def __enter__(self) -> EstimateClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

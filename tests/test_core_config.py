@@ -1,0 +1,79 @@
+"""Typed configs: overrides, validation errors naming the key path, frozen models."""
+
+from __future__ import annotations
+
+import pytest
+from pydantic import Field, ValidationError
+
+from vlink.config import Config, apply_overrides, load_config, parse_override
+from vlink.errors import ConfigError
+
+
+class Noise(Config):
+    enabled: bool = True
+    sigma: float = Field(0.1, ge=0)
+
+
+class Job(Config):
+    noise: Noise = Noise()
+    frames: int = Field(10, gt=0)
+    classes: list[str] = ["blue_ball"]
+
+
+def test_overrides_are_typed_yaml_scalars():
+    assert parse_override("a.b=3") == (["a", "b"], 3)
+    assert parse_override("a=false") == (["a"], False)
+    assert parse_override("a=[1, 2]") == (["a"], [1, 2])
+    assert parse_override("a=hello") == (["a"], "hello")
+    assert parse_override("a=") == (["a"], "")
+
+
+def test_load_yaml_then_overrides(tmp_path):
+    p = tmp_path / "job.yaml"
+    p.write_text("frames: 4\nnoise:\n  sigma: 0.5\n")
+    cfg = load_config(Job, p, ["noise.enabled=false"])
+    assert cfg.frames == 4 and cfg.noise.sigma == 0.5 and cfg.noise.enabled is False
+
+
+@pytest.mark.parametrize(
+    ("overrides", "needle"),
+    [
+        (["noise.bogus=1"], "noise.bogus: unknown key; accepted: enabled, sigma"),
+        (["noise.sigma=-1"], "noise.sigma: Input should be greater than or equal to 0"),
+        (["frames=abc"], "frames:"),
+        (["frames=1", "noise=3"], "noise:"),
+        (["frames=1", "frames.x=1"], "frames is a value, not a section"),
+        (["justaword"], "not of the form key.sub=value"),
+    ],
+)
+def test_bad_keys_and_values_name_the_path(overrides, needle):
+    with pytest.raises(ConfigError) as e:
+        load_config(Job, None, overrides)
+    assert needle in str(e.value)
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        load_config(Job, tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("frames: [1,\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(Job, bad)
+    lst = tmp_path / "list.yaml"
+    lst.write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="must hold a mapping"):
+        load_config(Job, lst)
+
+
+def test_configs_are_frozen_and_round_trip(tmp_path):
+    cfg = load_config(Job, None, ["frames=7"])
+    with pytest.raises(ValidationError):
+        cfg.frames = 3  # type: ignore[misc]
+    cfg.save(tmp_path / "resolved.yaml")
+    assert load_config(Job, tmp_path / "resolved.yaml") == cfg
+
+
+def test_apply_overrides_does_not_mutate_input():
+    data = {"noise": {"sigma": 1.0}}
+    out = apply_overrides(data, ["noise.sigma=2"])
+    assert data == {"noise": {"sigma": 1.0}} and out == {"noise": {"sigma": 2}}

@@ -1,0 +1,73 @@
+"""Atomic writes never leave a half-written target; the CLI turns user errors into one line."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+import vlink
+from vlink import cli
+from vlink.errors import DataError
+from vlink.io import atomic_write, ensure_writable_dir, remove_stale_tmp, write_json
+
+
+def test_atomic_write_keeps_old_content_on_failure(tmp_path):
+    target = tmp_path / "f.bin"
+    target.write_bytes(b"old")
+    with pytest.raises(RuntimeError), atomic_write(target) as f:
+        f.write(b"new, half")
+        raise RuntimeError("killed")
+    assert target.read_bytes() == b"old"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp-")]
+
+
+def test_killed_writer_leaves_only_a_tmp_file(tmp_path):
+    code = (
+        "import os, sys\n"
+        "from vlink.io import atomic_write\n"
+        f"with atomic_write({str(tmp_path / 'out.bin')!r}) as f:\n"
+        "    f.write(b'x' * 100); f.flush(); os._exit(9)\n"
+    )
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 9
+    assert not (tmp_path / "out.bin").exists()
+    assert remove_stale_tmp(tmp_path) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
+def test_unwritable_folder_is_refused_as_non_root(tmp_path):
+    d = tmp_path / "ro"
+    d.mkdir(mode=0o500)
+    with pytest.raises(DataError, match="not writable"):
+        ensure_writable_dir(d)
+
+
+def test_output_path_that_is_a_file_is_refused(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(DataError, match="cannot create output folder|not a folder"):
+        write_json(f / "sub" / "x.json", {})
+
+
+def test_cli_help_and_unknown_job(capsys):
+    assert cli.main(["--help"]) == 0
+    assert "synth" in capsys.readouterr().out
+    assert cli.main(["nosuchjob"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("vlink: error: unknown job 'nosuchjob'") and "\n" not in err
+
+
+def test_cli_entry_point_runs():
+    out = subprocess.run(
+        [sys.executable, "-m", "vlink.cli", "--version"], capture_output=True, text=True
+    )
+    assert out.returncode == 0 and out.stdout.strip() == vlink.__version__
+
+
+def test_public_names_import():
+    for name in vlink.__all__:
+        assert hasattr(vlink, name)
+    assert issubclass(vlink.ConfigError, vlink.VlinkError)

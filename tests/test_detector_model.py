@@ -1,0 +1,150 @@
+"""YOLOv2 parts: shapes, reorg, box coder round trips, letterbox round trips, NMS, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from torchvision.ops import batched_nms
+
+from vlink.detector import ModelConfig, build_model, preprocess
+from vlink.detector.backbone import Reorg
+from vlink.detector.box_coder import STRIDE, BoxCoder
+from vlink.detector.postprocess import CLASS_OFFSET, nms_np, postprocess
+from vlink.detector.preprocess import check_image, letterbox_info
+
+torch.set_num_threads(1)
+ANCHORS = [[12.0, 12.0], [20.0, 20.0], [28.0, 30.0], [36.0, 36.0], [48.0, 46.0]]
+
+
+def test_public_api_imports():
+    import vlink.detector as d
+    import vlink.training as t
+
+    for mod in (d, t):
+        for name in mod.__all__:
+            assert getattr(mod, name) is not None
+
+
+@pytest.mark.parametrize("arch", ["tiny", "darknet19"])
+def test_forward_returns_raw_grid_in_every_mode(arch):
+    cfg = ModelConfig(arch=arch, width=0.125, input_size=(128, 96))
+    m = build_model(cfg, 4, ANCHORS)
+    x = torch.rand(2, 3, 96, 128)
+    for mode in (True, False):
+        m.train(mode)
+        raw = m(x)
+        assert raw.shape == (2, 5 * (5 + 4), 96 // 32, 128 // 32)
+    boxes, scores = m.decode(raw)
+    assert boxes.shape == (2, 3 * 4 * 5, 4) and scores.shape == (2, 60, 4)
+    assert torch.all((scores >= 0) & (scores <= 1))
+
+
+def test_model_rejects_bad_input_shape():
+    m = build_model(ModelConfig(width=0.125, input_size=(64, 64)), 2, ANCHORS)
+    with pytest.raises(ValueError, match="multiples of 32"):
+        m(torch.rand(1, 3, 50, 64))
+
+
+def test_reorg_is_darknet_space_to_depth():
+    x = torch.arange(2 * 4 * 4, dtype=torch.float32).view(1, 2, 4, 4)
+    y = Reorg(2)(x)
+    assert y.shape == (1, 8, 2, 2)
+    # every input value appears once, and each output cell holds one 2x2 input block
+    assert torch.equal(y.flatten().sort().values, x.flatten())
+    assert set(y[0, :4, 0, 0].tolist()) == {0.0, 1.0, 4.0, 5.0}
+
+
+def test_input_size_must_be_multiple_of_32():
+    from vlink.errors import ConfigError
+    from vlink.config import validate_config
+
+    with pytest.raises(ConfigError, match="input_size"):
+        validate_config(ModelConfig, {"input_size": [400, 352]})
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.floats(1, 6.99), st.floats(1, 4.99), st.floats(5, 120), st.floats(5, 120),
+    st.integers(0, 4),
+)
+def test_box_coder_encode_decode_round_trip(cx_cells, cy_cells, w, h, a):
+    coder = BoxCoder(ANCHORS, 3)
+    box = torch.tensor([[cx_cells * STRIDE, cy_cells * STRIDE, w, h]], dtype=torch.float64)
+    ij = torch.tensor([[int(cy_cells), int(cx_cells)]])
+    t = coder.encode(box, ij, torch.tensor([a]))
+    # build a raw grid whose prediction at (i, j, a) has sigmoid(tx) = t_x*, tw = t_w*
+    raw = torch.zeros(1, 5 * 8, 5, 7, dtype=torch.float64)
+    p = coder.split(raw)  # view into raw
+    p[0, ij[0, 0], ij[0, 1], a, 0:2] = torch.logit(t[0, 0:2].clamp(1e-9, 1 - 1e-9))
+    p[0, ij[0, 0], ij[0, 1], a, 2:4] = t[0, 2:4]
+    coder.anchors = coder.anchors.double()
+    dec = coder.decode_cxcywh(p)[0, ij[0, 0], ij[0, 1], a]
+    assert torch.allclose(dec, box[0], atol=1e-6)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(1, 900), st.integers(1, 900), st.floats(0, 1), st.floats(0, 1))
+def test_letterbox_box_mapping_round_trip(h, w, fx, fy):
+    info = letterbox_info(h, w, (416, 352))
+    box = np.array([[fx * w * 0.5, fy * h * 0.5, w * (0.5 + fx / 2), h * (0.5 + fy / 2)]])
+    back = info.to_image(info.to_input(box))
+    assert np.allclose(back, box, atol=1e-6)
+    full = info.to_input(np.array([[0, 0, w, h]]))[0]
+    assert full[0] >= 0 and full[1] >= 0 and full[2] <= 416 + 1e-9 and full[3] <= 352 + 1e-9
+
+
+def test_preprocess_layout_and_letterbox_of_kinect_frame():
+    rgb = np.zeros((424, 512, 3), np.uint8)
+    rgb[..., 0] = 255  # red channel
+    x, info = preprocess(rgb, (416, 352))
+    assert x.shape == (1, 3, 352, 416) and x.dtype == np.float32
+    assert info.sx == pytest.approx(416 / 512) and info.pad_x == 0
+    # 424 * 0.8125 = 344.5 -> 344 rows (or 345), centred with a few rows of grey
+    rows = round(424 * 416 / 512)
+    assert info.pad_y == (352 - rows) // 2
+    assert x[0, 0, info.pad_y + 10, 10] == pytest.approx(1.0)  # RGB order kept
+    assert x[0, 0, 0, 0] == pytest.approx(114 / 255)  # padding
+
+
+def test_grey_image_is_replicated_and_bad_images_refused():
+    grey = np.full((20, 30), 77, np.uint8)
+    assert check_image(grey).shape == (20, 30, 3)
+    assert np.all(check_image(grey[..., None]) == 77)
+    for bad, msg in [
+        (np.zeros((20, 30, 3), np.float32), "uint8"),
+        (np.zeros((20, 30, 4), np.uint8), "shape"),
+        (np.zeros((0, 30, 3), np.uint8), "size 0"),
+        (np.zeros((20, 0), np.uint8), "size 0"),
+        ([[1, 2]], "numpy"),
+    ]:
+        with pytest.raises(ValueError, match=msg):
+            check_image(bad)
+
+
+def test_numpy_nms_matches_torchvision_batched_nms():
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(0, 200, (300, 2))
+    wh = rng.uniform(5, 60, (300, 2))
+    boxes = np.concatenate([xy, xy + wh], 1)
+    scores = rng.uniform(0, 1, 300)
+    cls = rng.integers(0, 3, 300)
+    ours = nms_np(boxes + cls[:, None] * CLASS_OFFSET, scores, 0.45)
+    ref = batched_nms(
+        torch.from_numpy(boxes), torch.from_numpy(scores), torch.from_numpy(cls), 0.45
+    ).numpy()
+    assert np.array_equal(np.sort(ours), np.sort(ref))
+
+
+def test_postprocess_maps_boxes_back_and_thresholds():
+    info = letterbox_info(424, 512, (416, 352))
+    img_box = np.array([[100.0, 50.0, 140.0, 90.0]])
+    boxes = np.concatenate([info.to_input(img_box), info.to_input(img_box) + 1.0])
+    scores = np.array([[0.1, 0.9], [0.05, 0.6]])
+    dets = postprocess(boxes, scores, info, ["a", "b"], 0.25, 0.45, 100)
+    assert len(dets) == 1  # the second overlaps the first (same class) and goes
+    assert dets[0].class_name == "b" and dets[0].score == pytest.approx(0.9)
+    assert np.allclose(dets[0].box_xyxy, img_box[0], atol=1e-9)
+    assert postprocess(boxes, scores, info, ["a", "b"], 0.95, 0.45, 100) == []

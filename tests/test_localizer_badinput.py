@@ -1,0 +1,152 @@
+"""Bad input: None with a reason for bad data, ValueError for malformed arguments, never a crash."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from vlink.localizer import METHODS, localize, localize_ex
+from vlink.localizer.analytic import add_noise, render_depth, sphere_box
+
+from vlink.geometry import intrinsics
+
+K = intrinsics(365.0, 365.0, 255.5, 211.5)
+SHAPE = (424, 512)
+C = np.array([0.0, 0.05, 1.3])
+R = 0.05
+
+
+@pytest.fixture(scope="module")
+def ball():
+    depth = render_depth(K, SHAPE, [(C, R)], (np.array([0.0, 0.0, 1.0]), 2.0))
+    return add_noise(depth, np.random.default_rng(0), 0.0015), sphere_box(K, SHAPE, C, R)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_all_zero_depth(method):
+    res = localize_ex(np.zeros(SHAPE, np.float32), [240, 200, 270, 230], K, method)
+    assert res.estimate is None
+    assert "valid depth" in res.reason or "points" in res.reason
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_all_nan_depth(method):
+    res = localize_ex(np.full(SHAPE, np.nan, np.float32), [240, 200, 270, 230], K, method)
+    assert res.estimate is None and res.reason
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_nan_holes_are_ignored(method, ball):
+    depth, box = ball
+    holes = depth.copy()
+    holes[::3, ::2] = np.nan
+    est = localize(holes, box, K, method)
+    assert est is not None and np.all(np.isfinite(est.center))
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize(
+    "box, word",
+    [
+        ([600, 100, 640, 140], "outside"),
+        ([-50, -50, -10, -10], "outside"),
+        ([100, 100, 100, 140], "no pixel"),
+        ([255.2, 210.1, 255.4, 210.3], "no pixel"),
+    ],
+)
+def test_boxes_outside_or_empty(method, box, word, ball):
+    res = localize_ex(ball[0], box, K, method)
+    assert res.estimate is None and word in res.reason
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_box_partly_outside_is_clipped(method):
+    """A ball cut by the top image edge; its box reaches above the image."""
+    c = np.array([0.1, -0.75, 1.3])
+    depth = render_depth(K, SHAPE, [(c, R)], (np.array([0.0, 0.0, 1.0]), 2.0))
+    box = sphere_box(K, SHAPE, c, R)
+    assert box[1] == 0
+    box[1] = -8.0
+    est = localize(depth, box, K, method)
+    assert est is not None
+    if method == "sphere":
+        assert np.linalg.norm(est.center - c) < 0.001
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"K": np.eye(4)}, "K must have shape"),
+        ({"K": np.zeros((3, 3))}, "positive fx"),
+        ({"depth_m": np.zeros((4, 4, 3), np.float32)}, "depth must have shape"),
+        ({"depth_m": np.zeros(SHAPE, np.uint16)}, "floating-point metres"),
+        ({"box_xyxy": [1, 2, 3]}, "shape"),
+        ({"box_xyxy": [1, 2, np.nan, 4]}, "non-finite"),
+        ({"box_xyxy": [10, 10, 5, 20]}, "x1 <= x2"),
+        ({"box_xyxy": "abcd"}, "box"),
+        ({"method": "centroid"}, "unknown localisation method"),
+        ({"window": 3}, "unknown option"),
+    ],
+)
+def test_malformed_arguments_raise_value_error(kwargs, match, ball):
+    args = {"depth_m": ball[0], "box_xyxy": ball[1], "K": K, "method": "sphere"}
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        localize_ex(**args)
+
+
+def test_even_window_is_malformed(ball):
+    with pytest.raises(ValueError, match="odd"):
+        localize_ex(ball[0], ball[1], K, "bbox_center", window=4)
+
+
+# -- property-based: random scenes and boxes on a small camera ---------------------------------
+KS = intrinsics(120.0, 120.0, 63.5, 47.5)
+SS = (96, 128)
+
+
+@st.composite
+def scenes(draw):
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    has_ball = draw(st.booleans())
+    r = draw(st.floats(0.025, 0.08))
+    c = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(0.6, 2.5)])
+    tilt = rng.uniform(-0.7, 0.7)
+    n = np.array([0.0, np.sin(tilt), -np.cos(tilt)])
+    plane = (n, float(n @ np.array([0.0, 0.0, c[2] + rng.uniform(0.05, 1.0)])))
+    depth = render_depth(KS, SS, [(c, r)] if has_ball else [], plane)
+    depth = add_noise(depth, rng, draw(st.floats(0.0, 0.004)), draw(st.floats(0.0, 0.2)))
+    if draw(st.booleans()):
+        depth[rng.random(SS) < 0.2] = np.nan
+    x1, y1 = draw(st.floats(-40, 160)), draw(st.floats(-40, 120))
+    box = [x1, y1, x1 + draw(st.floats(0, 80)), y1 + draw(st.floats(0, 80))]
+    return depth, box, (c, r) if has_ball else None
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenes(), st.sampled_from(METHODS))
+def test_random_scenes_never_crash(scene, method):
+    depth, box, _ = scene
+    res = localize_ex(depth, box, KS, method)
+    if res.estimate is None:
+        assert res.reason
+    else:
+        e = res.estimate
+        assert e.center.shape == (3,) and np.all(np.isfinite(e.center)) and e.center[2] > 0
+        assert e.n_points > 0 and np.isfinite(e.residual_m)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenes())
+def test_sphere_is_never_confidently_wrong(scene):
+    """With no ball in the scene there is no estimate; with one, an estimate is on it."""
+    depth, box, truth = scene
+    est = localize(depth, box, KS, "sphere")
+    if est is None:
+        return
+    assert truth is not None, "a sphere was fitted to a plane"
+    c, r = truth
+    err = np.linalg.norm(est.center - c)
+    assert err < max(0.25 * r, 4 * float(np.max(est.sigma))), (err, est)

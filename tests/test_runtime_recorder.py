@@ -1,0 +1,81 @@
+"""Recording to LeRobot: two short episodes written, loaded back offline, values checked."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from vlink.errors import DataError
+from vlink.runtime.recorder import EpisodeRecorder, load_dataset, obstacle_rows
+
+H, W = 24, 32  # tiny frames keep the test fast; the shapes are parameters of the recorder
+
+
+def _frame(ep: int, i: int) -> dict:
+    rng = np.random.default_rng(100 * ep + i)
+    return {
+        "rgb": rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
+        "depth_m": rng.uniform(0.5, 4.5, (H, W)).astype(np.float32),
+        "q": np.linspace(-1, 1, 7) + i,
+        "master_twist": np.array([0.1, 0, 0, 0, 0, 0]) * i,
+        "qdot_cmd": np.full(7, 0.01 * i),
+        "obstacles": obstacle_rows([(np.array([0.6, 0.1, 0.05 + i]), 0.05, 0.004)], 2),
+        "force": np.array([-1.0 * i, 0, 0]),
+        "active": i % 2 == 1,
+        "task": f"reach goal {ep}",
+    }
+
+
+def test_record_two_episodes_and_load_offline(tmp_path):
+    root = tmp_path / "rec"
+    lengths = (3, 4)
+    with EpisodeRecorder(root, fps=30, image_hw=(H, W), max_obstacles=2) as rec:
+        for ep, n in enumerate(lengths):
+            for i in range(n):
+                rec.add(**_frame(ep, i))
+            rec.end_episode()
+    assert rec.n_episodes == 2 and rec.n_frames == 7
+    assert os.environ["HF_HUB_OFFLINE"] == "1"
+
+    ds = load_dataset(root)
+    assert ds.num_episodes == 2 and len(ds) == sum(lengths)
+    k = 0
+    for ep, n in enumerate(lengths):
+        for i in range(n):
+            item, want = ds[k], _frame(ep, i)
+            k += 1
+            assert int(item["episode_index"]) == ep and int(item["frame_index"]) == i
+            assert item["task"] == want["task"]
+            img = item["observation.images.kinect"].numpy()  # (3, H, W) float in [0, 1]
+            assert img.shape == (3, H, W)
+            np.testing.assert_allclose(img.transpose(1, 2, 0) * 255, want["rgb"], atol=0.5)
+            np.testing.assert_array_equal(item["observation.depth"].numpy(), want["depth_m"])
+            np.testing.assert_allclose(item["observation.state"].numpy(), want["q"], atol=1e-6)
+            np.testing.assert_allclose(item["action.master"].numpy(), want["master_twist"])
+            np.testing.assert_allclose(item["action.joint"].numpy(), want["qdot_cmd"], atol=1e-7)
+            np.testing.assert_allclose(item["feedback.force"].numpy(), want["force"])
+            obs = item["observation.obstacles"].numpy()
+            assert obs.shape == (2, 6)
+            np.testing.assert_allclose(obs, want["obstacles"])
+            assert bool(item["shared.active"]) == want["active"]
+            assert abs(float(item["timestamp"]) - i / 30) < 1e-6
+
+
+def test_record_folder_must_be_new(tmp_path):
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("x")
+    with pytest.raises(DataError, match="not empty"):
+        EpisodeRecorder(tmp_path / "full")
+    with pytest.raises(DataError, match="not a recorded"):
+        load_dataset(tmp_path / "nothing")
+
+
+def test_shape_mismatch_is_a_value_error(tmp_path):
+    rec = EpisodeRecorder(tmp_path / "r", image_hw=(H, W), max_obstacles=2)
+    f = _frame(0, 0)
+    f["rgb"] = f["rgb"][:-1]
+    with pytest.raises(ValueError, match="do not match"):
+        rec.add(**f)
+    rec.close()

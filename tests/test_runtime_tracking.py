@@ -1,0 +1,113 @@
+"""Gating and track association: false detections rejected, several obstacles kept apart."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vlink.errors import ConfigError
+from vlink.config import validate_config
+from vlink.runtime.tracking import (
+    BallTracker,
+    Candidate,
+    TrackingConfig,
+    depth_gap,
+    gate,
+    sees_through,
+)
+
+CFG = TrackingConfig()
+BLUE = np.array([0.6, 0.1, 0.05])
+BLUE2 = np.array([0.7, -0.2, 0.05])
+RED = np.array([0.8, 0.3, 0.04])
+
+
+def _c(p, cls="blue_ball", score=0.9, r=0.05, sigma=0.005, gap=0.0):
+    return Candidate(np.asarray(p, dtype=float), r, sigma, cls, score, gap)
+
+
+def test_gate_reasons():
+    assert gate(_c(BLUE), CFG) == ""
+    assert gate(_c(BLUE, score=0.1), CFG) == "score"
+    assert gate(_c(BLUE, r=0.5), CFG) == "radius"
+    assert gate(_c(BLUE, r=None), CFG) == "radius"
+    assert gate(_c([5.0, 0, 0]), CFG) == "workspace"
+    assert gate(_c([np.nan, 0, 0]), CFG) == "workspace"
+    assert gate(_c(BLUE, gap=0.2), CFG) == "depth"
+
+
+def test_depth_gap_of_an_analytic_sphere():
+    # front surface of a ball of radius r at depth z_c: z_c - r at the box centre
+    depth = np.full((40, 40), 2.0, np.float32)
+    depth[15:25, 15:25] = 1.45
+    assert depth_gap(depth, np.array([15.0, 15, 25, 25]), np.array([0, 0, 1.5]), 0.05) == (
+        pytest.approx(0.0, abs=1e-6)
+    )
+    # a "ball" fitted on the background: centre 0.3 m off the surface
+    assert depth_gap(depth, np.array([0.0, 0, 8, 8]), np.array([0, 0, 1.75]), 0.05) > 0.2
+    assert depth_gap(np.zeros((10, 10)), np.array([0.0, 0, 5, 5]), np.zeros(3), 0.05) is None
+
+
+def test_confirmation_and_single_frame_false_detections():
+    rng = np.random.default_rng(0)
+    tr = BallTracker(CFG, ("blue_ball",))
+    tr.update(0.0, [_c(BLUE)])
+    assert tr.obstacles(0.0) == []  # tentative after one hit
+    for k in range(1, 30):
+        false = _c(rng.uniform([0.3, -0.5, 0.0], [1.0, 0.5, 0.3]))  # a new spot every frame
+        tr.update(k / 30, [_c(BLUE + rng.normal(0, 0.003, 3)), false])
+    obs = tr.obstacles(1.0)
+    assert len(obs) == 1
+    t, sigma = obs[0]
+    assert np.linalg.norm(t.center - BLUE) < 0.003
+    assert 0 < sigma < 0.005
+
+
+def test_misclassified_red_ball_is_voted_red():
+    tr = BallTracker(CFG, ("blue_ball",))
+    for k in range(20):
+        cls = "blue_ball" if k % 4 == 0 else "red_ball"  # misread in a quarter of the frames
+        tr.update(k / 30, [_c(RED, cls=cls, r=0.04)])
+    assert tr.obstacles(1.0) == []
+    assert [t.class_name for t in tr.tracks] == ["red_ball"]
+
+
+def test_two_obstacles_two_tracks_and_forgetting():
+    tr = BallTracker(CFG, ("blue_ball",))
+    for k in range(5):
+        tr.update(k / 30, [_c(BLUE), _c(BLUE2)])
+    ids = {t.track_id for t, _ in tr.obstacles(0.2)}
+    assert len(ids) == 2
+    # misses while the arm hides both: confirmed tracks survive, their sigma grows with age
+    occluded = lambda c, r: False  # noqa: E731
+    for k in range(5, 35):
+        tr.update(k / 30, [], free_space=occluded)
+    obs = tr.obstacles(35 / 30)
+    assert {t.track_id for t, _ in obs} == ids
+    assert all(s > 0.015 for _, s in obs)
+    # forgotten only after forget_misses frames that see through where the balls were
+    for k in range(35, 35 + 2 * CFG.forget_misses):
+        tr.update(k / 30, [], free_space=occluded)
+    assert len(tr.obstacles(3.0)) == 2
+    for k in range(CFG.forget_misses):
+        tr.update(3 + k / 30, [], free_space=lambda c, r: True)
+    assert tr.obstacles(4.0) == []
+
+
+def test_bad_config_is_named():
+    with pytest.raises(ConfigError, match="radius_range"):
+        validate_config(TrackingConfig, {"radius_range": [0.1, 0.05]})
+
+
+def test_sees_through_an_analytic_scene():
+    K = np.array([[100.0, 0, 20], [0, 100.0, 20], [0, 0, 1]])
+    T_cam_world = np.eye(4)
+    ball = np.array([0.0, 0.0, 1.0])  # projects to pixel (20, 20)
+    depth = np.full((40, 40), 0.95, np.float32)  # the ball's front surface: still there
+    assert not sees_through(depth, K, T_cam_world, ball)
+    depth[:] = 0.5  # an occluder in front
+    assert not sees_through(depth, K, T_cam_world, ball)
+    depth[:] = 2.0  # the table behind: the ball is gone
+    assert sees_through(depth, K, T_cam_world, ball)
+    assert not sees_through(depth, K, T_cam_world, np.array([5.0, 0, 1]))  # outside the image
+    assert not sees_through(depth, K, T_cam_world, np.array([0.0, 0, -1]))  # behind the camera

@@ -1,0 +1,210 @@
+"""Estimate protocol and TCP transport: round trips, and every kind of bad peer is a dropout."""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import time
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vlink.runtime.protocol import (
+    MAX_PAYLOAD_BYTES,
+    BallMsg,
+    EstimateMsg,
+    FrameReader,
+    ObstacleMsg,
+    ProtocolError,
+    SceneMsg,
+    decode,
+    encode,
+)
+from vlink.runtime.transport import EstimateClient, EstimateServer, check_loopback
+
+finite = st.floats(-10, 10, allow_nan=False)
+
+
+def _est(seq: int, stamp: float, n: int = 1) -> EstimateMsg:
+    obs = tuple(
+        ObstacleMsg((0.6 + i, 0.1, 0.05), 0.05, 0.004, "blue_ball", 0.9, i, stamp) for i in range(n)
+    )
+    return EstimateMsg(seq, stamp + 0.03, stamp, obs)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seq=st.integers(0, 2**40),
+    stamp=finite,
+    centers=st.lists(st.tuples(finite, finite, finite), max_size=5),
+    radius=st.floats(1e-3, 1.0),
+    score=st.floats(0, 1),
+)
+def test_estimate_round_trip(seq, stamp, centers, radius, score):
+    obs = tuple(
+        ObstacleMsg(c, radius, 0.01, "blue_ball", score, i, stamp) for i, c in enumerate(centers)
+    )
+    msg = EstimateMsg(seq, stamp, stamp, obs, episode=seq % 7)
+    frame = encode(msg)
+    (n,) = struct.unpack(">I", frame[:4])
+    assert n == len(frame) - 4
+    assert decode(frame[4:]) == msg
+
+
+def test_scene_round_trip_and_split_frames():
+    scene = SceneMsg(3, 0.1, tuple(float(i) for i in range(7)), (BallMsg("red_ball", (1, 2, 3), 0.04),))
+    stream = encode(scene) + encode(_est(4, 0.2))
+    reader = FrameReader()
+    got = []
+    for i in range(len(stream)):  # one byte at a time: partial frames wait
+        got += reader.feed(stream[i : i + 1])
+    assert [decode(p) for p in got] == [scene, _est(4, 0.2)]
+    assert reader.pending == 0
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"\xff\xfe",  # not UTF-8
+        b"{not json",
+        b"[1, 2]",
+        b'{"v": 2, "type": "estimate"}',
+        b'{"v": 1, "type": "nope", "seq": 0, "stamp_s": 0}',
+        b'{"v": 1, "type": "estimate", "seq": -1, "stamp_s": 0, "frame_stamp_s": 0, "obstacles": []}',
+        b'{"v": 1, "type": "estimate", "seq": 0, "episode": 0, "stamp_s": NaN, "frame_stamp_s": 0, "obstacles": []}',
+        b'{"v": 1, "type": "estimate", "seq": 0, "episode": 0, "stamp_s": 0, "frame_stamp_s": 0, "obstacles": 5}',
+        b'{"v": 1, "type": "estimate", "seq": 0, "episode": 0, "stamp_s": 0, "frame_stamp_s": 0, '
+        b'"obstacles": [{"center_world": [1, 2], "radius": 0.05, "sigma": 0, "class": "b", '
+        b'"score": 1, "last_seen_s": 0}]}',
+        b'{"v": 1, "type": "estimate", "seq": 0, "episode": 0, "stamp_s": 0, "frame_stamp_s": 0, '
+        b'"obstacles": [{"center_world": [1, 2, 3], "radius": -1, "sigma": 0, "class": "b", '
+        b'"score": 1, "last_seen_s": 0}]}',
+        b'{"v": 1, "type": "estimate", "seq": 0, "stamp_s": 0, "frame_stamp_s": 0, "obstacles": []}',
+        b'{"v": 1, "type": "scene", "seq": true, "stamp_s": 0, "q": [], "balls": []}',
+        b"[" * 100000,
+    ],
+)
+def test_decode_rejects_malformed(payload):
+    with pytest.raises(ProtocolError):
+        decode(payload)
+
+
+def test_huge_length_prefix_is_an_error():
+    with pytest.raises(ProtocolError, match="exceeds"):
+        FrameReader().feed(struct.pack(">I", MAX_PAYLOAD_BYTES + 1) + b"x")
+
+
+def test_non_loopback_host_refused():
+    with pytest.raises(ValueError, match="loopback"):
+        check_loopback("0.0.0.0")
+    with pytest.raises(ValueError, match="loopback"):
+        EstimateClient("10.0.0.1", 5555)
+
+
+@pytest.fixture
+def link():
+    server = EstimateServer(port=0)
+    client = EstimateClient(port=server.port, reconnect_s=0.02, stall_s=0.3)
+    assert client.wait_connected(2.0)
+    deadline = time.monotonic() + 2.0
+    while server.n_clients == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    yield server, client
+    client.close()
+    server.close()
+
+
+def test_estimates_and_scenes_flow_both_ways(link):
+    server, client = link
+    assert client.send_scene(SceneMsg(1, 0.5, (0.0,) * 7))
+    scene = server.next_scene(2.0)
+    assert scene is not None and scene.seq == 1
+    server.publish(_est(1, 0.5, n=2))
+    got = client.wait_for(0.5, 2.0)
+    assert got == _est(1, 0.5, n=2)
+    assert client.wait_for(0.6, 0.05) is None  # nothing newer: a dropped frame
+
+
+def test_late_message_is_dropped(link):
+    server, client = link
+    server.publish(_est(2, 1.0))
+    assert client.wait_for(1.0, 2.0) is not None
+    server.publish(_est(3, 0.5))  # older frame arriving after a newer one
+    server.publish(_est(4, 1.2))
+    assert client.wait_for(1.2, 2.0).seq == 4
+    assert client.stats.late == 1
+    client.start_episode(1)
+    assert client.latest() is None
+    server.publish(_est(5, 9.0))  # an in-flight estimate of episode 0: ignored
+    server.publish(EstimateMsg(6, 0.1, 0.0, (), episode=1))
+    got = client.wait_for(0.0, 2.0)
+    assert got is not None and got.episode == 1 and got.seq == 6
+
+
+def _wait(pred, timeout=3.0):
+    deadline = time.monotonic() + timeout
+    while not pred() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return pred()
+
+
+@pytest.mark.parametrize(
+    "garbage",
+    [
+        b"\x00\x00\x00\x05hello",  # framed, not JSON
+        struct.pack(">I", 2**31) + b"junk",  # huge length
+        b"\x00\x00\x00\x40" + b"abc",  # truncated frame that stalls
+        json.dumps({"v": 1, "type": "estimate", "seq": "x"}).encode(),  # unframed JSON
+    ],
+)
+def test_garbage_on_socket_then_recovery(link, garbage):
+    server, client = link
+    server.send_raw(garbage)
+    time.sleep(0.05)
+    # whatever the client made of it, it never raises, and a good estimate gets through,
+    # on the same connection or after a reconnect
+    assert _wait(lambda: server.n_clients > 0 and client.connected)
+    for k in range(50):
+        server.publish(_est(10 + k, 2.0 + k))
+        if client.wait_for(2.0, 0.05) is not None:
+            break
+    assert client.latest() is not None and client.latest().frame_stamp_s >= 2.0
+    assert client.stats.malformed >= 1 or client.stats.disconnects >= 1
+
+
+def test_dead_peer_then_reconnect():
+    server = EstimateServer(port=0)
+    port = server.port
+    client = EstimateClient(port=port, reconnect_s=0.02)
+    try:
+        assert client.wait_connected(2.0)
+        server.close()
+        assert _wait(lambda: not client.connected)
+        assert client.send_scene(SceneMsg(0, 0.0, ())) is False
+        assert client.wait_for(0.0, 0.05) is None
+        server = EstimateServer(port=port)
+        assert client.wait_connected(3.0)
+        assert _wait(lambda: server.n_clients > 0)
+        server.publish(_est(0, 3.0))
+        assert client.wait_for(3.0, 2.0) is not None
+        assert client.stats.connects == 2
+    finally:
+        client.close()
+        server.close()
+
+
+def test_client_tolerates_a_raw_socket_server_sending_noise():
+    rng_bytes = bytes(range(256)) * 8
+    with socket.create_server(("127.0.0.1", 0)) as srv:
+        port = srv.getsockname()[1]
+        client = EstimateClient(port=port, reconnect_s=0.02, stall_s=0.2)
+        try:
+            conn, _ = srv.accept()
+            conn.sendall(rng_bytes)
+            conn.close()
+            assert _wait(lambda: client.stats.disconnects >= 1)
+            assert client.latest() is None
+        finally:
+            client.close()

@@ -1,0 +1,138 @@
+"""Region loss identities, anchor k-means and the COCO evaluator on oracle detections."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from vlink.detector.box_coder import STRIDE, BoxCoder
+from vlink.detector.detection import Detection
+from vlink.training.anchors import kmeans_anchors, mean_best_iou
+from vlink.training.loss import LossConfig, RegionLoss
+
+torch.set_num_threads(1)
+ANCHORS = [[12.0, 12.0], [20.0, 20.0], [28.0, 28.0], [36.0, 36.0], [48.0, 48.0]]
+C = 3
+
+
+def _perfect_raw(coder, target, h=4, w=5, big=12.0):
+    """A raw grid whose responsible prediction decodes exactly to ``target`` (class, xyxy)."""
+    raw = torch.full((1, 5 * (5 + C), h, w), 0.0, dtype=torch.float64)
+    p = coder.split(raw)
+    p[..., 4] = -big  # every objectness ~ 0
+    cls, x1, y1, x2, y2 = target[:5]
+    cx, cy, bw, bh = (x1 + x2) / 2, (y1 + y2) / 2, x2 - x1, y2 - y1
+    i, j = int(cy // STRIDE), int(cx // STRIDE)
+    wh = torch.tensor([[bw, bh]])
+    from vlink.training.loss import wh_iou_t
+
+    a = int(wh_iou_t(wh, coder.anchors.double()).argmax())
+    t = coder.encode(torch.tensor([[cx, cy, bw, bh]], dtype=torch.float64),
+                     torch.tensor([[i, j]]), torch.tensor([a]))[0]
+    p[0, i, j, a, 0:2] = torch.logit(t[0:2])
+    p[0, i, j, a, 2:4] = t[2:4]
+    p[0, i, j, a, 4] = big
+    p[0, i, j, a, 5 + int(cls)] = big
+    return raw
+
+
+def test_perfect_prediction_has_near_zero_loss_and_errors_cost():
+    coder = BoxCoder(ANCHORS, C)
+    loss = RegionLoss(LossConfig(prior_images=0), coder)
+    target = torch.tensor([[1.0, 40.0, 30.0, 66.0, 58.0, 0.0]])
+    raw = _perfect_raw(coder, target[0])
+    total, parts = loss(raw, [target])
+    assert total.item() < 1e-4, parts
+    # moving the box costs coordinate loss, a wrong class costs class loss
+    bad = raw.clone()
+    coder.split(bad)[..., 0:2] += 0.5
+    assert loss(bad, [target])[1]["coord"] > 1e-3
+    t2 = target.clone()
+    t2[0, 0] = 2
+    assert loss(raw, [t2])[1]["cls"] > 5
+
+
+def test_empty_image_costs_only_no_object_and_crowd_is_ignored():
+    coder = BoxCoder(ANCHORS, C)
+    loss = RegionLoss(LossConfig(prior_images=0), coder)
+    raw = torch.zeros(2, 5 * (5 + C), 4, 5)
+    total, parts = loss(raw, [torch.zeros(0, 6), torch.zeros(0, 6)])
+    # every prediction has objectness 0.5: 0.5^2 x (4*5*5) per image
+    assert total.item() == pytest.approx(0.25 * 100, rel=1e-6)
+    assert parts["coord"] == parts["cls"] == parts["obj"] == 0.0
+    crowd = torch.tensor([[0.0, 40.0, 30.0, 66.0, 58.0, 1.0]])
+    _, pc = loss(raw[:1], [crowd])
+    assert pc["coord"] == pc["obj"] == pc["cls"] == 0.0  # a crowd box has no positive
+
+
+def test_loss_gradient_matches_finite_differences():
+    coder = BoxCoder(ANCHORS, C)
+    # object_scale=0: the rescore target IoU(pred, truth) is detached (as in Darknet), so
+    # finite differences of that term would see the target move; every other term is exact
+    loss = RegionLoss(LossConfig(prior_images=10, object_scale=0.0), coder)
+    g = torch.Generator().manual_seed(0)
+    raw = (torch.randn(1, 5 * (5 + C), 3, 4, generator=g, dtype=torch.float64) * 0.5)
+    raw.requires_grad_(True)
+    target = [torch.tensor([[0.0, 20.0, 20.0, 50.0, 46.0, 0.0], [2.0, 70.0, 10.0, 90.0, 34.0, 0]])]
+    total, _ = loss(raw, target)
+    (grad,) = torch.autograd.grad(total, raw)
+    # directional derivative along a random direction (the ignore mask is piecewise
+    # constant and does not change over a step of 1e-6)
+    d = torch.randn(raw.shape, generator=g, dtype=torch.float64)
+    eps = 1e-6
+    with torch.no_grad():
+        lp = loss(raw + eps * d, target)[0]
+        lm = loss(raw - eps * d, target)[0]
+    fd = (lp - lm) / (2 * eps)
+    analytic = (grad * d).sum()
+    assert math.isfinite(fd.item()) and abs(analytic.item()) > 1e-3
+    assert fd.item() == pytest.approx(analytic.item(), rel=1e-6, abs=1e-8)
+
+
+def test_kmeans_anchors_recover_clusters():
+    rng = np.random.default_rng(0)
+    centres = np.array([[12, 12], [20, 21], [30, 30], [42, 40], [56, 58]], float)
+    wh = np.concatenate([c + rng.normal(0, 0.6, (200, 2)) for c in centres])
+    a = kmeans_anchors(wh, 5, np.random.default_rng(1))
+    assert np.allclose(a, centres, atol=1.5)
+    assert mean_best_iou(wh, a) > 0.93
+    few = kmeans_anchors(np.array([[10.0, 10.0], [20.0, 20.0]]), 5, rng)
+    assert few.shape == (5, 2) and np.all(np.diff(few.prod(1)) > 0)
+    with pytest.raises(ValueError):
+        kmeans_anchors(np.zeros((0, 2)), 5, rng)
+
+
+class _Oracle:
+    """A detector that returns the split's true boxes, optionally shifted."""
+
+    def __init__(self, split, shift=0.0):
+        self.split = split
+        self.shift = shift
+        self.class_names = split.class_names
+        self._i = 0
+
+    def __call__(self, rgb):
+        labels = self.split.labels(self._i)
+        self._i += 1
+        return [Detection(lb.box_xyxy + self.shift, 0.9, lb.class_id, lb.class_name)
+                for lb in labels]
+
+
+def test_evaluator_scores_oracle_one_and_counts_crowd_as_neither(tmp_path):
+    from vlink.data.dataset import DatasetSplit
+    from vlink.training.evaluate import evaluate
+    from vlink.training.toy_data import write_toy_split
+
+    root = write_toy_split(tmp_path / "val", 15, np.random.default_rng(0), crowd_every=4)
+    split = DatasetSplit(root)
+    assert any(lb.iscrowd for i in range(len(split)) for lb in split.labels(i))
+    assert any(not split.labels(i) for i in range(len(split)))  # an empty image
+    r = evaluate(_Oracle(split), split, 0.25)
+    assert r.map50 == pytest.approx(1.0) and r.map50_95 == pytest.approx(1.0)
+    assert r.precision == 1.0 and r.recall == 1.0
+    shifted = evaluate(_Oracle(split, shift=4.0), split, 0.25)
+    assert shifted.map50_95 < 0.9 and shifted.map50 > 0.5
+    assert "blue_ball" in r.table()

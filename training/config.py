@@ -1,0 +1,58 @@
+"""Typed config of ``vlink train`` (every key documented in configs/train/yolov2_tiny.yaml)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from vlink.config import Config
+from vlink.detector.model import ModelConfig, PostConfig
+from vlink.training.augment import AugmentConfig
+from vlink.training.loss import LossConfig
+
+
+class OptimConfig(Config):
+    """Optimiser and learning-rate schedule (linear warm-up, then cosine decay)."""
+
+    name: Literal["sgd", "adamw"] = "adamw"
+    lr: float = Field(2e-3, gt=0)
+    momentum: float = Field(0.9, ge=0, lt=1)  #: SGD momentum / AdamW beta1
+    weight_decay: float = Field(5e-4, ge=0)  #: on conv weights only (not BN, not biases)
+    warmup_epochs: float = Field(1.0, ge=0)
+    final_lr_fraction: float = Field(0.05, gt=0, le=1)  #: cosine ends at lr * this
+    grad_clip: float = Field(10.0, gt=0)  #: max grad norm
+
+
+class TrainConfig(Config):
+    """Everything that decides a training run."""
+
+    data: Path | None = None  #: dataset root (holds train/ and val/)
+    out: Path = Path("runs/train")  #: output folder (checkpoints, log, curves)
+    seed: int = Field(0, ge=0)
+    epochs: int = Field(30, ge=1)
+    batch_size: int = Field(16, ge=1)  #: global batch (split over torchrun processes)
+    multiscale: int = Field(0, ge=0, le=4)  #: +-steps of 32 px around input_size per batch
+    ema_decay: float = Field(0.999, ge=0, lt=1)  #: 0 switches the EMA off
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    amp: bool = True  #: mixed precision (CUDA only)
+    threads: int | None = Field(None, ge=1)  #: torch CPU threads (None: torch's default)
+    workers: int = Field(0, ge=0)  #: DataLoader worker processes
+    cache_images: bool = True  #: keep decoded training images in memory
+    limit_train: int | None = Field(None, ge=1)  #: use only the first N training images
+    limit_val: int | None = Field(None, ge=1)  #: validate on the first N images only
+    val_every: int = Field(1, ge=1)  #: validate every N epochs (and after the last)
+    eval_conf: float = Field(0.001, gt=0, lt=1)  #: threshold of the mAP detections
+    anchor_seed: int = 0  #: seed of the anchor k-means
+    model: ModelConfig = ModelConfig()
+    post: PostConfig = PostConfig()
+    augment: AugmentConfig = AugmentConfig()
+    optim: OptimConfig = OptimConfig()
+    loss: LossConfig = LossConfig()
+
+    @model_validator(mode="after")
+    def _multiscale_fits(self) -> TrainConfig:
+        if min(self.model.input_size) - 32 * self.multiscale < 64:
+            raise ValueError(f"multiscale={self.multiscale} shrinks the input below 64 px")
+        return self

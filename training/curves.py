@@ -1,0 +1,62 @@
+"""The CSV log of a training run and a PNG of its curves."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from pathlib import Path
+
+from vlink.io import write_bytes, write_text
+
+
+def append_row(path: str | os.PathLike[str], row: dict[str, float]) -> None:
+    """Rewrite the CSV at ``path`` with ``row`` appended (atomic; header from the first row)."""
+    p = Path(path)
+    rows = read_rows(p)
+    rows.append({k: str(v) for k, v in row.items()})
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    write_text(p, buf.getvalue())
+
+
+def read_rows(path: str | os.PathLike[str]) -> list[dict[str, str]]:
+    p = Path(path)
+    if not p.is_file():
+        return []
+    with p.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def plot_curves(csv_path: str | os.PathLike[str], png_path: str | os.PathLike[str]) -> None:
+    """Loss terms and validation mAP against the epoch."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = read_rows(csv_path)
+    if not rows:
+        return
+    ep = [int(r["epoch"]) for r in rows]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    for k in ("loss", "coord", "obj", "noobj", "cls"):
+        if k in rows[0]:
+            a.plot(ep, [float(r[k]) for r in rows], label=k)
+    a.set_yscale("log")
+    a.set_xlabel("epoch")
+    a.set_title("training loss (per image)")
+    a.legend()
+    for k in ("map50", "map50_95"):
+        b.plot(ep, [float(r[k]) for r in rows], label=k)
+    b.set_ylim(0, 1)
+    b.set_xlabel("epoch")
+    b.set_title("validation mAP")
+    b.legend()
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    write_bytes(png_path, buf.getvalue())

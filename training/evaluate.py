@@ -1,0 +1,174 @@
+"""COCO mAP of any :class:`~vlink.detector.detection.Detector` on a dataset split.
+
+mAP50 and mAP50-95 come from pycocotools' COCOeval on the split's annotations.json
+(iscrowd balls are ignored by COCO's matching). Detections are collected with a low
+threshold (``eval_conf``, 0.001 by default, as for any mAP). Precision and recall at the
+detector's *operating* threshold are computed beside them: per image and class, detections
+at or above the threshold, best first, are matched greedily to the unmatched non-crowd true
+box of highest IoU >= 0.5; a detection matching nothing but a crowd box is neither a true
+nor a false positive.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from tqdm import tqdm
+
+from vlink.data.dataset import DatasetSplit
+from vlink.detector.detection import Detection, Detector
+from vlink.detector.postprocess import box_iou_np
+from vlink.errors import DataError
+
+
+@dataclass
+class ClassMetrics:
+    name: str
+    n_true: int
+    ap50: float
+    ap50_95: float
+    precision: float
+    recall: float
+
+
+@dataclass
+class EvalResult:
+    map50: float
+    map50_95: float
+    precision: float
+    recall: float
+    conf_threshold: float
+    n_images: int
+    per_class: list[ClassMetrics] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def for_class(self, name: str) -> ClassMetrics:
+        for c in self.per_class:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+    def table(self) -> str:
+        rows = [f"{'class':<14}{'boxes':>7}{'AP50':>8}{'AP50-95':>9}{'P':>7}{'R':>7}"]
+        for c in self.per_class:
+            rows.append(
+                f"{c.name:<14}{c.n_true:>7}{_f(c.ap50):>8}{_f(c.ap50_95):>9}"
+                f"{_f(c.precision):>7}{_f(c.recall):>7}"
+            )
+        rows.append(
+            f"{'all':<14}{sum(c.n_true for c in self.per_class):>7}{_f(self.map50):>8}"
+            f"{_f(self.map50_95):>9}{_f(self.precision):>7}{_f(self.recall):>7}"
+        )
+        return "\n".join(rows)
+
+
+def _f(x: float) -> str:
+    return "  n/a" if x is None or math.isnan(x) else f"{x:.3f}"
+
+
+def detect_split(
+    detector: Detector, split: DatasetSplit, limit: int | None = None, progress: bool = False
+) -> list[list[Detection]]:
+    n = len(split) if limit is None else min(limit, len(split))
+    it = tqdm(range(n), desc="val", leave=False, disable=not progress)
+    return [detector(split.read_rgb(i)) for i in it]
+
+
+def evaluate(
+    detector: Detector,
+    split: DatasetSplit,
+    operating_conf: float,
+    limit: int | None = None,
+    progress: bool = False,
+) -> EvalResult:
+    """Score ``detector`` (set to a low threshold by the caller) on ``split``."""
+    if list(detector.class_names) != list(split.class_names):
+        raise DataError(
+            f"model classes {detector.class_names} differ from the split's {split.class_names}"
+        )
+    dets = detect_split(detector, split, limit, progress)
+    return score(dets, split, operating_conf)
+
+
+def score(dets: list[list[Detection]], split: DatasetSplit, operating_conf: float) -> EvalResult:
+    """COCOeval + operating-point precision/recall of per-image detections (split order)."""
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    n = len(dets)
+    img_ids = [split.images[i]["id"] for i in range(n)]
+    results = []
+    for i, ds in enumerate(dets):
+        for d in ds:
+            x1, y1, x2, y2 = (float(v) for v in d.box_xyxy)
+            results.append(
+                {
+                    "image_id": img_ids[i],
+                    "category_id": split.category_ids[d.class_id],
+                    "bbox": [x1, y1, x2 - x1, y2 - y1],
+                    "score": float(d.score),
+                }
+            )
+    C = len(split.class_names)
+    ap50 = np.full(C, np.nan)
+    ap = np.full(C, np.nan)
+    map50 = map5095 = 0.0
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt = COCO(str(split.annotation_file))
+        if results:
+            ev = COCOeval(gt, gt.loadRes(results), "bbox")
+            ev.params.imgIds = img_ids
+            ev.evaluate()
+            ev.accumulate()
+            ev.summarize()
+            map5095, map50 = float(ev.stats[0]), float(ev.stats[1])
+            prec = ev.eval["precision"]  # (T, R, K, area, maxDets)
+            for k in range(C):
+                pk = prec[:, :, k, 0, -1]
+                if (pk > -1).any():
+                    ap[k] = float(pk[pk > -1].mean())
+                    p50 = pk[0]
+                    ap50[k] = float(p50[p50 > -1].mean()) if (p50 > -1).any() else np.nan
+    tp = np.zeros(C)
+    fp = np.zeros(C)
+    n_true = np.zeros(C, dtype=int)
+    for i, ds in enumerate(dets):
+        labels = split.labels(i)
+        for k in range(C):
+            gts = np.array([lb.box_xyxy for lb in labels if lb.class_id == k and not lb.iscrowd])
+            crowd = np.array([lb.box_xyxy for lb in labels if lb.class_id == k and lb.iscrowd])
+            n_true[k] += len(gts)
+            mine = sorted(
+                (d for d in ds if d.class_id == k and d.score >= operating_conf),
+                key=lambda d: -d.score,
+            )
+            used = np.zeros(len(gts), dtype=bool)
+            for d in mine:
+                if len(gts):
+                    iou = box_iou_np(d.box_xyxy[None], gts.reshape(-1, 4))[0]
+                    iou[used] = -1
+                    j = int(np.argmax(iou))
+                    if iou[j] >= 0.5:
+                        used[j] = True
+                        tp[k] += 1
+                        continue
+                if len(crowd) and box_iou_np(d.box_xyxy[None], crowd.reshape(-1, 4)).max() >= 0.5:
+                    continue
+                fp[k] += 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        prec_k = np.where(tp + fp > 0, tp / (tp + fp), np.nan)
+        rec_k = np.where(n_true > 0, tp / np.maximum(n_true, 1), np.nan)
+    per = [
+        ClassMetrics(split.class_names[k], int(n_true[k]), float(ap50[k]), float(ap[k]),
+                     float(prec_k[k]), float(rec_k[k]))
+        for k in range(C)
+    ]
+    P = float(tp.sum() / (tp.sum() + fp.sum())) if tp.sum() + fp.sum() else float("nan")
+    R = float(tp.sum() / n_true.sum()) if n_true.sum() else float("nan")
+    return EvalResult(max(map50, 0.0), max(map5095, 0.0), P, R, operating_conf, n, per)

@@ -1,0 +1,257 @@
+"""The training loop: region loss, optimiser with warm-up + cosine, EMA, validation mAP
+each epoch, atomic ``best.pt`` / ``last.pt``, a CSV log and a PNG of the curves, ``resume``,
+and DistributedDataParallel when started by torchrun.
+
+Determinism: model init under ``torch.manual_seed(seed)`` (forked RNG), the sample order
+from DistributedSampler's seed (also with one process, so N processes see the same global
+batches as one), augmentation seeded per (seed, epoch, sample), the multi-scale size per
+(seed, epoch, step).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, DistributedSampler
+from tqdm import tqdm
+
+from vlink.data.dataset import DatasetSplit
+from vlink.detector.checkpoint import load_checkpoint, save_checkpoint
+from vlink.detector.model import PostConfig, YoloV2, build_model
+from vlink.detector.torch_detector import TorchDetector
+from vlink.errors import ConfigError, DataError
+from vlink.io import ensure_writable_dir
+from vlink.training.anchors import kmeans_anchors, mean_best_iou
+from vlink.training.config import TrainConfig
+from vlink.training.curves import append_row, plot_curves
+from vlink.training.data import BallDataset, collate, to_network
+from vlink.training.distributed import DistInfo, all_reduce_mean, barrier, init_distributed
+from vlink.training.ema import ModelEMA
+from vlink.training.evaluate import EvalResult, evaluate
+from vlink.training.loss import RegionLoss
+
+
+@dataclass
+class TrainResult:
+    out: Path
+    best: Path
+    last: Path
+    epochs_run: int
+    best_map50_95: float
+    last_eval: EvalResult | None
+    anchors: list[list[float]]
+    anchor_fit: float
+    wall_s: float
+    first_loss: float
+    last_loss: float
+
+
+def select_device(cfg: TrainConfig, dinfo: DistInfo) -> torch.device:
+    if cfg.device == "cuda" or (cfg.device == "auto" and torch.cuda.is_available()):
+        if not torch.cuda.is_available():
+            raise ConfigError("device=cuda but no CUDA device is available")
+        return torch.device("cuda", dinfo.local_rank)
+    return torch.device("cpu")
+
+
+def lr_factor(it: int, warmup_iters: int, total_iters: int, final: float) -> float:
+    """Linear warm-up over ``warmup_iters``, then cosine from 1 to ``final``."""
+    if it < warmup_iters:
+        return (it + 1) / warmup_iters
+    t = (it - warmup_iters) / max(1, total_iters - warmup_iters)
+    return final + (1 - final) * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
+
+
+def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
+    decay, no_decay = [], []
+    for p in model.parameters():
+        (decay if p.ndim > 1 else no_decay).append(p)
+    groups = [
+        {"params": decay, "weight_decay": cfg.optim.weight_decay},
+        {"params": no_decay, "weight_decay": 0.0},
+    ]
+    o = cfg.optim
+    if o.name == "sgd":
+        return torch.optim.SGD(groups, lr=o.lr, momentum=o.momentum, nesterov=True)
+    return torch.optim.AdamW(groups, lr=o.lr, betas=(o.momentum, 0.999))
+
+
+def validate(
+    model: YoloV2, names: list[str], cfg: TrainConfig, split: DatasetSplit, device
+) -> EvalResult:
+    was_training = model.training
+    post = PostConfig(
+        conf_threshold=cfg.eval_conf, nms_iou=cfg.post.nms_iou, max_det=cfg.post.max_det
+    )
+    det = TorchDetector(model, names, cfg.model.input_size, post, device)
+    try:
+        return evaluate(det, split, cfg.post.conf_threshold, limit=cfg.limit_val)
+    finally:
+        model.train(was_training)
+
+
+def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> TrainResult:
+    """Train YOLOv2 on ``cfg.data``; write checkpoints and logs to ``cfg.out``."""
+    t_start = time.perf_counter()
+    if cfg.data is None:
+        raise ConfigError("no dataset given: use --data DIR (holding train/ and val/)")
+    device_type = "cuda" if (cfg.device != "cpu" and torch.cuda.is_available()) else "cpu"
+    dinfo = init_distributed(device_type)
+    device = select_device(cfg, dinfo)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    if cfg.batch_size % dinfo.world_size:
+        raise ConfigError(
+            f"batch_size={cfg.batch_size} must divide over {dinfo.world_size} processes"
+        )
+    local_bs = cfg.batch_size // dinfo.world_size
+    train_split = DatasetSplit(Path(cfg.data) / "train")
+    val_split = DatasetSplit(Path(cfg.data) / "val")
+    names = list(train_split.class_names)
+    if names != list(val_split.class_names):
+        raise DataError(f"train classes {names} differ from val's {val_split.class_names}")
+    ds = BallDataset(train_split, cfg.augment, cfg.seed, cfg.cache_images, cfg.limit_train)
+    if len(ds) == 0:
+        raise DataError(f"training split {str(train_split.root)!r} has no images")
+    out = Path(cfg.out)
+    last_path, best_path = out / "last.pt", out / "best.pt"
+    csv_path, png_path = out / "results.csv", out / "curves.png"
+    if dinfo.is_main:
+        ensure_writable_dir(out)
+
+    ckpt = None
+    if resume:
+        if not last_path.is_file():
+            raise DataError(f"nothing to resume: {str(last_path)!r} does not exist")
+        ckpt = load_checkpoint(last_path)
+        anchors = np.asarray(ckpt["anchors"].tolist())
+    else:
+        wh = ds.box_sizes(cfg.model.input_size)
+        if len(wh) == 0:
+            raise DataError("the training split has no (non-crowd) boxes to learn from")
+        anchors = kmeans_anchors(wh, cfg.model.num_anchors, np.random.default_rng(cfg.anchor_seed))
+    anchor_fit = mean_best_iou(ds.box_sizes(cfg.model.input_size), anchors) if not resume else 0.0
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed)
+        model = build_model(cfg.model, len(names), torch.tensor(anchors, dtype=torch.float32))
+    model.to(device).train()
+    optimizer = make_optimizer(model, cfg)
+    steps_per_epoch = math.ceil(len(ds) / cfg.batch_size)
+    total_iters = steps_per_epoch * cfg.epochs
+    warmup_iters = max(1, round(cfg.optim.warmup_epochs * steps_per_epoch))
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda it: lr_factor(it, warmup_iters, total_iters, cfg.optim.final_lr_fraction)
+    )
+    ema = ModelEMA(model, cfg.ema_decay) if cfg.ema_decay > 0 else None
+    use_amp = cfg.amp and device.type == "cuda"
+    scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
+    start_epoch, best = 0, -1.0
+    if ckpt is not None:
+        model.load_state_dict(ckpt["raw_model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        scheduler.load_state_dict(ckpt["scheduler"])
+        if ema is not None and ckpt.get("ema") is not None:
+            ema.load_state_dict(ckpt["ema"])
+        start_epoch, best = int(ckpt["epoch"]) + 1, float(ckpt["best_map"])
+    net = DistributedDataParallel(model) if dinfo.enabled else model
+    loss_fn = RegionLoss(cfg.loss, model.coder)
+    sampler = DistributedSampler(
+        ds, num_replicas=dinfo.world_size, rank=dinfo.rank, shuffle=True, seed=cfg.seed
+    )
+    loader = DataLoader(
+        ds, batch_size=local_bs, sampler=sampler, collate_fn=collate, num_workers=cfg.workers
+    )
+    ev: EvalResult | None = None
+    first_loss = last_loss = float("nan")
+    for epoch in range(start_epoch, cfg.epochs):
+        sampler.set_epoch(epoch)
+        ds.set_epoch(epoch)
+        bar = tqdm(
+            loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not (progress and dinfo.is_main),
+            leave=False,
+        )
+        sums: dict[str, float] = {}
+        n_steps = 0
+        for step, (images, targets) in enumerate(bar):
+            size = cfg.model.input_size
+            if cfg.multiscale:
+                r = np.random.default_rng([cfg.seed, epoch, step])
+                k = int(r.integers(-cfg.multiscale, cfg.multiscale + 1))
+                size = (size[0] + 32 * k, size[1] + 32 * k)
+            x, ts = to_network(images, targets, size)
+            x = x.to(device, non_blocking=True)
+            seen = (epoch * steps_per_epoch + step) * cfg.batch_size
+            with torch.autocast(device.type, dtype=torch.float16, enabled=use_amp):
+                raw = net(x)
+            loss, parts = loss_fn(raw.float(), ts, seen)
+            optimizer.zero_grad(set_to_none=True)
+            scaler.scale(loss).backward()
+            scaler.unscale_(optimizer)
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
+            scaler.step(optimizer)
+            scaler.update()
+            scheduler.step()
+            if ema is not None:
+                ema.update(model)
+            lv = all_reduce_mean(float(loss.detach()), dinfo)
+            if math.isnan(first_loss):
+                first_loss = lv
+            for k2, v in {"loss": lv, **parts}.items():
+                sums[k2] = sums.get(k2, 0.0) + v
+            n_steps += 1
+            bar.set_postfix(loss=f"{lv:.3f}", lr=f"{scheduler.get_last_lr()[0]:.2e}")
+        last_loss = sums.get("loss", float("nan")) / max(n_steps, 1)
+        row = {"epoch": epoch + 1, **{k2: v / max(n_steps, 1) for k2, v in sums.items()}}
+        row["loss"] = last_loss
+        deploy = ema.ema if ema is not None else model
+        is_last = epoch + 1 == cfg.epochs
+        if dinfo.is_main:
+            if (epoch + 1) % cfg.val_every == 0 or is_last:
+                ev = validate(deploy, names, cfg, val_split, device)
+                row.update(map50=ev.map50, map50_95=ev.map50_95, P=ev.precision, R=ev.recall)
+            else:
+                row.update(map50=float("nan"), map50_95=float("nan"), P=float("nan"),
+                           R=float("nan"))
+            row["lr"] = scheduler.get_last_lr()[0]
+            row["seconds"] = time.perf_counter() - t_start
+            fitness = row["map50_95"]
+            state = {
+                "model_config": cfg.model.model_dump(mode="json"),
+                "post_config": cfg.post.model_dump(mode="json"),
+                "train_config": cfg.model_dump(mode="json"),
+                "class_names": names,
+                "anchors": torch.tensor(anchors, dtype=torch.float32),
+                "model": deploy.state_dict(),
+                "raw_model": model.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "ema": ema.state_dict() if ema is not None else None,
+                "rng": {"torch": torch.get_rng_state()},
+                "epoch": epoch,
+                "best_map": max(best, fitness if not math.isnan(fitness) else -1.0),
+                "metrics": {k2: float(v) for k2, v in row.items()},
+            }
+            save_checkpoint(last_path, state)
+            if not math.isnan(fitness) and fitness > best or not best_path.exists():
+                best = max(best, fitness if not math.isnan(fitness) else -1.0)
+                save_checkpoint(best_path, state)
+            append_row(csv_path, row)
+            plot_curves(csv_path, png_path)
+            if progress:
+                tqdm.write(
+                    f"epoch {epoch + 1}/{cfg.epochs}: loss {last_loss:.3f}  "
+                    f"val mAP50 {row['map50']:.3f}  mAP50-95 {row['map50_95']:.3f}"
+                )
+        barrier(dinfo)
+    return TrainResult(
+        out, best_path, last_path, cfg.epochs - start_epoch, best, ev,
+        [[float(a), float(b)] for a, b in np.asarray(anchors)], anchor_fit,
+        time.perf_counter() - t_start, first_loss, last_loss,
+    )

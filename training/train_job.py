@@ -1,0 +1,71 @@
+"""``vlink train``: train YOLOv2 on a dataset made by ``vlink synth``.
+
+Examples:
+    vlink train --data out/balls --out runs/tiny                  # configs/train/yolov2_tiny.yaml
+    vlink train configs/train/yolov2.yaml --data out/balls --out runs/full epochs=60
+    vlink train --data out/balls --out runs/tiny --resume         # continue from last.pt
+    torchrun --nproc_per_node=2 -m vlink.cli train --data out/balls --out runs/ddp
+
+Writes OUT/best.pt, OUT/last.pt (checkpoints loadable with torch.load(weights_only=True)),
+OUT/results.csv, OUT/curves.png and OUT/config.yaml.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.training.config import TrainConfig
+
+DEFAULT_CONFIG = "configs/train/yolov2_tiny.yaml"
+
+
+def run(cfg: TrainConfig, resume: bool = False, progress: bool = True):
+    """Train (see :func:`vlink.training.loop.train`); returns its TrainResult."""
+    from vlink.training.distributed import shutdown
+    from vlink.training.loop import train
+
+    try:
+        result = train(cfg, resume=resume, progress=progress)
+    except BaseException:
+        raise
+    else:
+        import os
+
+        if int(os.environ.get("RANK", "0")) == 0:
+            cfg.save(Path(cfg.out) / "config.yaml")
+        from vlink.training.distributed import DistInfo
+
+        shutdown(DistInfo(world_size=int(os.environ.get("WORLD_SIZE", "1"))))
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    import os
+
+    p = job_parser("train", __doc__, DEFAULT_CONFIG)
+    p.add_argument("--data", type=Path, help="dataset root with train/ and val/")
+    p.add_argument("--out", type=Path, help="output folder")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    args = p.parse_args(argv)
+    extra = [f"{k}={v}" for k, v in (("data", args.data), ("out", args.out)) if v is not None]
+    cfg = resolve_config(TrainConfig, args, extra)
+    r = run(cfg, resume=args.resume)
+    if int(os.environ.get("RANK", "0")) == 0:
+        ev = r.last_eval
+        headline: dict[str, object] = {
+            "epochs run": r.epochs_run,
+            "wall time [s]": round(r.wall_s, 1),
+            "final train loss": r.last_loss,
+            "best val mAP50-95": r.best_map50_95,
+        }
+        if ev is not None:
+            headline["last val mAP50"] = ev.map50
+            headline["last val mAP50-95"] = ev.map50_95
+        print_summary(
+            "vlink train",
+            {"best": r.best, "last": r.last, "log": r.out / "results.csv",
+             "curves": r.out / "curves.png", "config": r.out / "config.yaml"},
+            headline,
+        )
+    return 0

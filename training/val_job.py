@@ -1,0 +1,92 @@
+"""``vlink val``: COCO mAP of a checkpoint (.pt) or an ONNX model on a dataset split.
+
+Both kinds are scored through the same Detector interface and the same evaluator, so a
+checkpoint and its export can be compared number for number.
+
+Examples:
+    vlink val --model models/yolov2_balls.onnx --data out/balls/test
+    vlink val --model runs/tiny/best.pt --data out/balls/val --out runs/tiny/val.json
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+
+from vlink.config import Config
+from vlink.jobs import job_parser, print_summary, resolve_config
+
+
+class ValConfig(Config):
+    """Config of ``vlink val``."""
+
+    model: Path | None = None  #: checkpoint (.pt) or exported model (.onnx)
+    data: Path | None = None  #: a dataset split folder (holding annotations.json)
+    out: Path | None = None  #: JSON report (default: runs/val/<model>-<split>.json)
+    eval_conf: float = Field(0.001, gt=0, lt=1)  #: threshold of the mAP detections
+    conf_threshold: float | None = Field(None, ge=0, le=1)  #: operating point (default: model's)
+    limit: int | None = Field(None, ge=1)  #: score the first N images only
+    threads: int | None = Field(None, ge=1)  #: CPU threads of the runtime
+
+
+def load_detector(path: Path, eval_conf: float, threads: int | None = None):
+    """(detector at ``eval_conf``, the model's operating threshold) of a .pt or .onnx file."""
+    if path.suffix == ".onnx":
+        from vlink.detector.onnx_runtime import OnnxDetector
+
+        det = OnnxDetector(path, threads=threads, conf_threshold=eval_conf)
+        return det, det.meta.conf_threshold
+    from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
+    from vlink.detector.model import PostConfig
+    from vlink.detector.torch_detector import TorchDetector
+
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+    model, mcfg, pcfg, names = model_from_checkpoint(load_checkpoint(path))
+    low = PostConfig(conf_threshold=eval_conf, nms_iou=pcfg.nms_iou, max_det=pcfg.max_det)
+    return TorchDetector(model, names, mcfg.input_size, low), pcfg.conf_threshold
+
+
+def run(cfg: ValConfig, progress: bool = True):
+    """Score ``cfg.model`` on ``cfg.data``; write the JSON report; return EvalResult."""
+    from vlink.data.dataset import DatasetSplit
+    from vlink.errors import ConfigError
+    from vlink.io import write_json
+    from vlink.training.evaluate import evaluate
+
+    if cfg.model is None or cfg.data is None:
+        raise ConfigError("vlink val needs --model PATH and --data DIR/split")
+    split = DatasetSplit(cfg.data)
+    det, op_conf = load_detector(cfg.model, cfg.eval_conf, cfg.threads)
+    if cfg.conf_threshold is not None:
+        op_conf = cfg.conf_threshold
+    result = evaluate(det, split, op_conf, limit=cfg.limit, progress=progress)
+    out = cfg.out or Path("runs/val") / f"{cfg.model.stem}-{cfg.data.name}.json"
+    write_json(out, {"model": str(cfg.model), "data": str(cfg.data), **result.to_dict()})
+    return result, out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = job_parser("val", __doc__, None)
+    p.add_argument("--model", type=Path, help="checkpoint (.pt) or .onnx")
+    p.add_argument("--data", type=Path, help="dataset split folder, e.g. out/balls/test")
+    p.add_argument("--out", type=Path, help="JSON report path")
+    args = p.parse_args(argv)
+    extra = [
+        f"{k}={v}" for k, v in (("model", args.model), ("data", args.data), ("out", args.out))
+        if v is not None
+    ]
+    cfg = resolve_config(ValConfig, args, extra)
+    result, out = run(cfg)
+    print(result.table())
+    print_summary(
+        "vlink val",
+        {"report": out},
+        {"mAP50": result.map50, "mAP50-95": result.map50_95,
+         f"P@{result.conf_threshold:g}": result.precision,
+         f"R@{result.conf_threshold:g}": result.recall, "images": result.n_images},
+    )
+    return 0
