@@ -42,7 +42,7 @@ class ControllerConfig(Config):
     activate_cos: float = Field(0.0, ge=-1, le=1)
     release_cos: float = Field(0.1, ge=0, le=1)
     release_margin_m: float = Field(0.03, gt=0, le=0.5)
-    bias_ratio: float = Field(0.5, ge=0, le=10)
+    bias_ratio: float = Field(1.0, ge=0, le=10)
     bias_direction: Vec3 = (0.0, 0.0, 1.0)
     min_elevation_deg: float = Field(-15.0, ge=-90, le=0)
     command_max_speed: float = Field(0.5, gt=0, le=5)
@@ -102,18 +102,18 @@ class PerceptionConfig(Config):
 class SceneConfig(Config):
     """The Fig. 7 workspace: start, goals and the randomised obstacle."""
 
-    start: Vec3 = (0.40, -0.35, 0.25)
+    start: Vec3 = (0.41, -0.41, 0.45)
     goals: dict[str, Vec3] = Field(
         default_factory=lambda: {
-            "red_ball": (0.55, 0.35, 0.25),
-            "yellow_ball": (0.70, 0.20, 0.25),
-            "white_ball": (0.75, -0.05, 0.25),
+            "red_ball": (0.526, 0.245, 0.45),
+            "yellow_ball": (0.56, 0.15, 0.45),
+            "white_ball": (0.578, 0.05, 0.45),
         }
     )
     goal_radius_m: float = Field(0.03, gt=0, le=0.2)
     obstacle_radius_m: tuple[float, float] = (0.04, 0.08)
     obstacle_along: tuple[float, float] = (0.4, 0.6)
-    obstacle_lateral: tuple[float, float] = (-0.8, 0.8)
+    obstacle_lateral: tuple[float, float] = (-0.6, 0.6)
     obstacle_vertical: tuple[float, float] = (-0.3, 0.3)
     obstacle_speed: float = Field(0.0, ge=0, le=1)
 

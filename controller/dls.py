@@ -20,8 +20,22 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
 
 F64 = NDArray[np.float64]
+
+
+def spd_solve(A: F64, B: F64) -> F64:
+    """Solve A X = B for a symmetric positive definite A (Cholesky, LAPACK ``dposv``).
+
+    At these sizes (6x6, 7x7) ``dposv`` costs a quarter of ``np.linalg.solve``; when A is
+    not positive definite (a rank-deficient constraint) it falls back to the LU solve,
+    which raises ``LinAlgError`` if A is singular.
+    """
+    _, x, info = lapack.dposv(A, B)
+    if info != 0:
+        return np.linalg.solve(A, B)
+    return x
 
 
 def dls_inverse(J: ArrayLike, lam: float) -> F64:
@@ -39,14 +53,16 @@ def dls_inverse(J: ArrayLike, lam: float) -> F64:
         raise ValueError(f"J must be 2-D, got shape {J.shape}")
     if not lam >= 0:
         raise ValueError(f"damping must be >= 0, got {lam}")
-    A = J @ J.T + (lam * lam) * np.eye(J.shape[0])
-    return np.linalg.solve(A, J).T  # A symmetric: (A⁻¹ J)ᵀ = Jᵀ A⁻¹
+    A = J @ J.T
+    A[np.diag_indices(J.shape[0])] += lam * lam
+    return spd_solve(A, J).T  # A symmetric: (A⁻¹ J)ᵀ = Jᵀ A⁻¹
 
 
 def manipulability(J: ArrayLike) -> float:
     """Yoshikawa's manipulability ``w = sqrt(det(J Jᵀ))`` (0 at a singularity)."""
     J = np.asarray(J, dtype=np.float64)
-    return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+    L, info = lapack.dpotrf(J @ J.T)  # det(JJᵀ) = prod(diag(L))²
+    return 0.0 if info != 0 else float(np.prod(np.diag(L)))
 
 
 def adaptive_damping(w: float, w0: float, lam_max: float, lam_min: float = 0.0) -> float:

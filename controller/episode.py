@@ -4,6 +4,10 @@ Rates: the controller and the kinematic integration q ← q + q̇ dt run at
 ``arm.control_rate_hz`` (500 Hz); the operator decides at ``operator.rate_hz`` from what it
 saw ``reaction_delay_s`` ago; the perception measures at its own rate. The episode ends
 when the tool is within ``goal_tolerance_m`` of the goal (success) or at the time limit.
+A goal inside an obstacle's threshold sphere cannot be reached with the avoidance on: the
+tool rests on the sphere next to it until the time limit (``outcome: timeout``, with a
+note); a start inside it is pushed out to d as soon as the command has a component
+towards the obstacle (at ``drift_max_speed`` at most).
 
 Collision checking is exact and cheap: pybullet's closest points between every link's
 collision geometry (tool included) and the ball are queried only when the arm may have
@@ -19,7 +23,6 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-
 from vlink.controller.config import TeleopConfig
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.master import SimulatedOperator
@@ -61,6 +64,10 @@ class EpisodeResult:
     active_distance_dev_mm: float
     commands_rejected: int
     outcome: str
+    notes: list[str] = field(default_factory=list)
+    start_xyz: list[float] = field(default_factory=list)
+    goal_xyz: list[float] = field(default_factory=list)
+    obstacle_center_m: list[float] = field(default_factory=list)
     trajectory: list[list[float]] = field(default_factory=list, repr=False)
 
     def to_dict(self, with_trajectory: bool = False) -> dict:
@@ -68,6 +75,17 @@ class EpisodeResult:
         if not with_trajectory:
             d.pop("trajectory")
         return d
+
+
+def scene_notes(scene: Scene, d: float) -> list[str]:
+    """What makes a scene unusual for the avoidance (a documented, not an error, case)."""
+    notes = []
+    for i, b in enumerate(scene.obstacles):
+        if np.linalg.norm(scene.goal - b.center_world) < d:
+            notes.append(f"goal inside obstacle {i}'s threshold sphere: unreachable with avoidance")
+        if np.linalg.norm(scene.start - b.center_world) < d:
+            notes.append(f"start inside obstacle {i}'s threshold sphere")
+    return notes
 
 
 def run_episode(
@@ -82,21 +100,26 @@ def run_episode(
     arm: ArmModel,
     seed: int = 0,
     record_every: int = 0,
+    master: SimulatedOperator | None = None,
 ) -> EpisodeResult:
-    """Run one episode; ``record_every`` > 0 keeps every n-th tool position (for plots)."""
+    """Run one episode; ``record_every`` > 0 keeps every n-th tool position (for plots).
+
+    ``master`` replaces the simulated operator named by ``operator`` (anything with
+    ``observe(t, p_tool)`` and the :class:`MasterDevice` methods).
+    """
     dt = 1.0 / cfg.arm.control_rate_hz
     q = arm.solve_ik(scene.start, R_TOOL_DOWN)
     ctl = SharedController(arm, cfg.controller, cfg.feedback, avoidance)
     ctl.reset(q, R_TOOL_DOWN)
-    op = SimulatedOperator(operator, scene.goal, cfg.operator, rng, scene.obstacles,
-                           cfg.arm.tool_radius_m)  # fmt: skip
+    op = master or SimulatedOperator(operator, scene.goal, cfg.operator, rng, scene.obstacles,
+                                     cfg.arm.tool_radius_m)  # fmt: skip
     perception.reset()
     world.set_obstacles(scene.obstacles)
     world.set_q(q)
     moving = any(np.any(b.velocity != 0) for b in scene.obstacles)
     v_obs_max = max((float(np.linalg.norm(b.velocity)) for b in scene.obstacles), default=0.0)
     d = cfg.controller.threshold_m
-    n_steps = int(round(cfg.episode.time_limit_s / dt))
+    n_steps = round(cfg.episode.time_limit_s / dt)
 
     p, _ = arm.tool_pose(q)
     balls = scene.obstacles_at(0.0)
@@ -148,6 +171,7 @@ def run_episode(
             success, t_done = True, t1
             break
     collided = min_link <= 0.0
+    notes = scene_notes(scene, d) if avoidance else []
     outcome = "collision" if collided else ("success" if success else "timeout")
     return EpisodeResult(
         operator=operator, avoidance=avoidance, perception=perception_name, seed=seed,
@@ -158,5 +182,8 @@ def run_episode(
         path_length_m=path, active_time_s=active, peak_force_n=op.peak_force,
         max_orientation_err_deg=float(np.degrees(peak_ori)), max_speed_ratio=peak_speed,
         active_distance_dev_mm=1000.0 * dev, commands_rejected=rejected, outcome=outcome,
+        notes=notes,
+        start_xyz=scene.start.tolist(), goal_xyz=scene.goal.tolist(),
+        obstacle_center_m=scene.obstacles[0].center_world.tolist() if scene.obstacles else [],
         trajectory=traj,
     )  # fmt: skip

@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 import pybullet as pb
 from numpy.typing import ArrayLike, NDArray
-
 from vlink.controller.kinematics import FLANGE_Z, iiwa_urdf_path
 from vlink.controller.perception import BallState
 from vlink.controller.virtual_chain import rotation_between
@@ -51,7 +50,8 @@ def robot_with_tool_urdf(tool_offset: ArrayLike, tool_radius: float) -> str:
     xyz = " ".join(f"{x:.9f}" for x in mid)
     tool = f"""
   <link name="vlink_tool">
-    <inertial><mass value="0.01"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
+    <inertial><mass value="0.01"/>
+      <inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
     <collision><origin xyz="{xyz}" rpy="{rpy}"/>
       <geometry><capsule radius="{tool_radius}" length="{seg}"/></geometry></collision>
   </link>
@@ -78,7 +78,7 @@ class SimWorld:
             with os.fdopen(fd, "w", encoding="utf-8") as f:
                 f.write(robot_with_tool_urdf(tool_offset, tool_radius))
             self.robot = pb.loadURDF(
-                path, useFixedBase=True, flags=pb.URDF_USE_SELF_COLLISION * 0,
+                path, useFixedBase=True,
                 physicsClientId=self.client,
             )  # fmt: skip
         finally:
@@ -139,9 +139,7 @@ class SimWorld:
         """
         best, link = float(query_m), -2
         for body in self.balls:
-            pts = pb.getClosestPoints(
-                self.robot, body, float(query_m), physicsClientId=self.client
-            )
+            pts = pb.getClosestPoints(self.robot, body, float(query_m), physicsClientId=self.client)
             for pt in pts:
                 if pt[8] < best:
                     best, link = float(pt[8]), int(pt[3])

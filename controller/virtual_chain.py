@@ -39,6 +39,13 @@ LINK_DIR = np.full(3, 1.0 / np.sqrt(3.0))
 _EZ, _EY, _EX = np.array([0.0, 0, 1]), np.array([0.0, 1, 0]), np.array([1.0, 0, 0])
 
 
+def cross(a: F64, b: F64) -> F64:
+    """a × b for two (3,) vectors (numpy's ``cross`` is ~10x slower at this size)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def rot_x(a: float) -> F64:
     c, s = np.cos(a), np.sin(a)
     return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
@@ -58,9 +65,9 @@ def rotation_between(a: ArrayLike, b: ArrayLike) -> F64:
     """The smallest rotation (3, 3) that turns direction ``a`` into direction ``b``."""
     a = np.asarray(a, dtype=np.float64) / np.linalg.norm(a)
     b = np.asarray(b, dtype=np.float64) / np.linalg.norm(b)
-    v, c = np.cross(a, b), float(a @ b)
+    v, c = cross(a, b), float(a @ b)
     if c < -1.0 + 1e-12:  # opposite: half a turn about any axis normal to a
-        axis = np.cross(a, _EX if abs(a[0]) < 0.9 else _EY)
+        axis = cross(a, _EX if abs(a[0]) < 0.9 else _EY)
         axis /= np.linalg.norm(axis)
         return 2.0 * np.outer(axis, axis) - np.eye(3)
     vx = np.array([[0.0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
@@ -106,12 +113,19 @@ class VirtualChain:
 
     def jacobian_theta(self, theta: ArrayLike | None = None) -> F64:
         """J_θ = ∂p_tip/∂θ = [a₁ × r, a₂ × r, a₃ × r], (3, 3) [m/rad]."""
+        return self.link_and_jacobian(theta)[1]
+
+    def link_and_jacobian(self, theta: ArrayLike | None = None) -> tuple[F64, F64]:
+        """``(r (3,), J_θ (3, 3))`` in one pass (the control step's hot path)."""
         t = self.theta if theta is None else np.asarray(theta, dtype=np.float64)
         Rz = self.R_anchor @ rot_z(t[0])
         Rzy = Rz @ rot_y(t[1])
-        r = self.d * (Rzy @ rot_x(t[2]) @ LINK_DIR)
-        axes = (self.R_anchor @ _EZ, Rz @ _EY, Rzy @ _EX)
-        return np.stack([np.cross(a, r) for a in axes], axis=1)
+        r = self.d * (Rzy @ (rot_x(t[2]) @ LINK_DIR))
+        J = np.empty((3, 3))
+        J[:, 0] = cross(self.R_anchor[:, 2], r)  # a₁ = R_a ẑ
+        J[:, 1] = cross(Rz[:, 1], r)  # a₂ = R_a Rz ŷ
+        J[:, 2] = cross(Rzy[:, 0], r)  # a₃ = R_a Rz Ry x̂
+        return r, J
 
     def integrate(self, theta_dot: ArrayLike, dt: float) -> None:
         """θ ← θ + θ̇ dt, then re-anchor if |θ| grew past ``reanchor_rad``."""
@@ -129,5 +143,5 @@ def augmented_jacobian(J_v: ArrayLike, chains: list[VirtualChain]) -> F64:
     J_o = np.zeros((3 * k, m + 3 * k))
     for i, ch in enumerate(chains):
         J_o[3 * i : 3 * i + 3, :m] = J_v
-        J_o[3 * i : 3 * i + 3, m + 3 * i : m + 3 * i + 3] = ch.jacobian_theta()
+        J_o[3 * i : 3 * i + 3, m + 3 * i : m + 3 * i + 3] = ch.link_and_jacobian()[1]
     return J_o

@@ -11,9 +11,9 @@ from __future__ import annotations
 from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
+from vlink.data.workspace import BALL_COLORS
 
 from vlink.config import Config
-from vlink.data.workspace import BALL_COLORS
 
 SPLITS = ("train", "val", "test")
 
@@ -43,7 +43,7 @@ class CameraConfig(Config):
     fy: float = Field(365.0, gt=0)
     cx: float = 255.5
     cy: float = 211.5
-    near: float = Field(0.1, gt=0)
+    near: float = Field(0.4, gt=0)
     far: float = Field(8.0, gt=0)
     renderer: Literal["auto", "egl", "tiny"] = "auto"
 
@@ -70,7 +70,7 @@ class BallsConfig(Config):
     reach_m: float = Field(0.80, gt=0)
     color_jitter: float = Field(0.06, ge=0, le=0.5)
     min_visible_pixels: int = Field(40, ge=1)
-    mesh_subdivisions: int = Field(4, ge=2, le=6)
+    mesh_subdivisions: int = Field(3, ge=2, le=6)
 
     @model_validator(mode="after")
     def _ranges(self) -> BallsConfig:

@@ -15,9 +15,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-
 from vlink.data.config import SynthConfig
-from vlink.data.kinect import apply_kinect_noise
+from vlink.data.kinect import apply_kinect_noise, rounded_gaussian_lut
 from vlink.data.labels import ball_annotations
 from vlink.data.render import KinectCamera, connect
 from vlink.data.scene import Scene, build_workspace, randomize_scene
@@ -71,11 +70,13 @@ class FrameMaker:
         K = self.camera.K
         depth = apply_kinect_noise(depth_clean, K, cfg.noise, rng)
         if cfg.noise.enabled and cfg.appearance.rgb_noise_std > 0:
-            noise = rng.standard_normal(rgb.shape, dtype=np.float32)
-            noisy = rgb + noise * np.float32(cfg.appearance.rgb_noise_std)
-            rgb = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+            lut = rounded_gaussian_lut(cfg.appearance.rgb_noise_std, np.int16)
+            noisy = rgb.astype(np.int16) + lut.take(rng.integers(0, 256, rgb.shape, dtype=np.uint8))
+            rgb = np.clip(noisy, 0, 255).astype(np.uint8)
         balls = [(b.body, b.class_id + 1, b.center_world, b.radius) for b in scene.balls]
-        anns = ball_annotations(seg, balls, K, scene.T_world_cam, cfg.balls.min_visible_pixels)
+        anns = ball_annotations(
+            seg, balls, K, scene.T_world_cam, cfg.balls.min_visible_pixels, depth_clean
+        )
         name = frame_name(local)
         image = {
             "id": local,

@@ -22,10 +22,12 @@ runtime can call :func:`apply_kinect_noise` on any simulated frame.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.typing import NDArray
-
 from vlink.data.config import NoiseConfig
+
 from vlink.geometry import check_K
 
 F32 = NDArray[np.float32]
@@ -54,6 +56,19 @@ def axial_sigma(
     return (mm * dt(1e-3)).astype(dt, copy=False)
 
 
+def rounded_gaussian_lut(sigma: float, dtype=np.int32) -> NDArray[np.signedinteger]:
+    """(256,) table: byte ``b`` -> ``round(sigma * Phi^-1((b + 0.5) / 256))``.
+
+    Indexing it with uniform random bytes draws rounded N(0, sigma^2) samples at a fraction of
+    the cost of ``standard_normal`` (the distribution is resolved in steps of 1/256; the
+    variance is within 1 % of sigma^2 + 1/12 for sigma >= 0.5).
+    """
+    from scipy.special import ndtri
+
+    q = ndtri((np.arange(256) + 0.5) / 256.0)
+    return np.rint(sigma * q).astype(dtype)
+
+
 def incidence_angle(depth_m: NDArray[np.floating], K: NDArray[np.float64]) -> NDArray[np.float32]:
     """Incidence angle [rad] per pixel, from the normals of a depth image (H, W).
 
@@ -64,8 +79,9 @@ def incidence_angle(depth_m: NDArray[np.floating], K: NDArray[np.float64]) -> ND
 
         cos theta = z / (|n| |r|).
 
-    Each derivative is the one-sided difference of smaller magnitude, so a depth edge does not
-    tilt the surfaces beside it. Invalid pixels (z <= 0) get ``pi/2``.
+    Derivatives are central differences where the two one-sided ones agree (within half the
+    smaller plus 1 mm/px), else the one-sided difference of smaller magnitude, so a depth edge
+    does not tilt the surfaces beside it. Invalid pixels (z <= 0) get ``pi/2``.
     """
     K = check_K(K)
     z = np.asarray(depth_m, dtype=np.float32)
@@ -73,8 +89,8 @@ def incidence_angle(depth_m: NDArray[np.floating], K: NDArray[np.float64]) -> ND
         raise ValueError(f"depth must have shape (H, W), got {z.shape}")
     H, W = z.shape
     valid = z > 0
-    gu = _grad(z, valid, 1) * np.float32(K[0, 0])
-    gv = _grad(z, valid, 0) * np.float32(K[1, 1])
+    gu = _grad(z, 1) * np.float32(K[0, 0])
+    gv = _grad(z, 0) * np.float32(K[1, 1])
     xb = ((np.arange(W) - K[0, 2]) / K[0, 0]).astype(np.float32)[None, :]
     yb = ((np.arange(H) - K[1, 2]) / K[1, 1]).astype(np.float32)[:, None]
     nz = gu * xb + gv * yb + z
@@ -84,19 +100,29 @@ def incidence_angle(depth_m: NDArray[np.floating], K: NDArray[np.float64]) -> ND
     return np.arccos(np.clip(cos, 0, 1)).astype(np.float32)
 
 
-def _grad(z: NDArray[np.float32], valid: NDArray[np.bool_], axis: int) -> NDArray[np.float32]:
-    """Per-pixel dz along ``axis`` [m/px]: the one-sided difference of smaller magnitude
-    among those between valid pixels (0 when neither is)."""
-    zt, vt = (z, valid) if axis == 0 else (z.T, valid.T)
-    d = zt[1:] - zt[:-1]
-    d[~(vt[1:] & vt[:-1])] = np.inf
-    fwd = np.empty_like(zt)
-    bwd = np.empty_like(zt)
-    fwd[:-1], fwd[-1] = d, np.inf
-    bwd[1:], bwd[0] = d, np.inf
-    g = np.where(np.abs(fwd) <= np.abs(bwd), fwd, bwd)
-    g[np.isinf(g)] = 0
-    return g if axis == 0 else g.T
+def _grad(z: NDArray[np.float32], axis: int) -> NDArray[np.float32]:
+    """Per-pixel dz along ``axis`` [m/px] (see :func:`incidence_angle`).
+
+    An invalid neighbour (z = 0, while valid depths are >= near) differs by metres, so it is
+    never the smaller one-sided difference; only isolated pixels get a meaningless slope.
+    """
+    fwd = np.empty_like(z)
+    bwd = np.empty_like(z)
+    if axis == 1:
+        np.subtract(z[:, 1:], z[:, :-1], out=fwd[:, :-1])
+        fwd[:, -1] = fwd[:, -2]
+        bwd[:, 1:] = fwd[:, :-1]
+        bwd[:, 0] = fwd[:, 0]
+    else:
+        np.subtract(z[1:], z[:-1], out=fwd[:-1])
+        fwd[-1] = fwd[-2]
+        bwd[1:] = fwd[:-1]
+        bwd[0] = fwd[0]
+    af, ab = np.abs(fwd), np.abs(bwd)
+    g = np.where(af <= ab, fwd, bwd)
+    smooth = np.abs(fwd - bwd) <= np.float32(0.5) * np.minimum(af, ab) + np.float32(1e-3)
+    np.copyto(g, np.float32(0.5) * (fwd + bwd), where=smooth)  # central away from edges
+    return g
 
 
 def apply_kinect_noise(
@@ -128,13 +154,7 @@ def apply_kinect_noise(
         raise ValueError(f"incidence shape {theta.shape} differs from depth shape {z.shape}")
     H, W = z.shape
     if cfg.lateral.enabled and cfg.lateral.sigma_px > 0:
-        s = np.float32(cfg.lateral.sigma_px)
-        du = np.rint(rng.standard_normal((H, W), dtype=np.float32) * s).astype(np.int32)
-        dv = np.rint(rng.standard_normal((H, W), dtype=np.float32) * s).astype(np.int32)
-        uu = np.minimum(np.maximum(np.arange(W, dtype=np.int32)[None, :] + du, 0), W - 1)
-        vv = np.minimum(np.maximum(np.arange(H, dtype=np.int32)[:, None] + dv, 0), H - 1)
-        flat = vv * np.int32(W) + uu  # (H, W) source pixel of each pixel
-        z, theta = z.ravel().take(flat), theta.ravel().take(flat)
+        z, theta = _lateral(z, theta, cfg.lateral.sigma_px, rng)
     if cfg.flying_pixels.enabled and cfg.flying_pixels.prob > 0:
         z = _flying_pixels(z, cfg.flying_pixels.edge_threshold_m, cfg.flying_pixels.prob, rng)
     valid = z > 0
@@ -155,26 +175,65 @@ def apply_kinect_noise(
     return z.astype(np.float32, copy=False)
 
 
+def _lateral(
+    z: NDArray[np.float32], theta: NDArray[np.float32], sigma: float, rng: np.random.Generator
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Each pixel reads (z, theta) of the pixel displaced by rounded N(0, sigma^2) in u and v
+    (edges replicated beyond the border). One random uint16 per pixel: its high byte draws
+    du, its low byte dv, through :func:`rounded_gaussian_lut`."""
+    H, W = z.shape
+    offsets, base, pad = _lateral_tables(float(sigma), H, W)
+    src = base + offsets.take(rng.integers(0, 65536, (H, W), dtype=np.uint16))  # (H, W)
+    zp = np.pad(z, pad, mode="edge").ravel()
+    tp = np.pad(theta, pad, mode="edge").ravel()
+    return zp.take(src), tp.take(src)
+
+
+@functools.lru_cache(maxsize=8)
+def _lateral_tables(sigma: float, H: int, W: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """(65536,) flat offsets ``dv * Wp + du`` per uint16, (H, W) flat index of each pixel in
+    the padded image, and the pad width."""
+    lut = rounded_gaussian_lut(sigma)
+    pad = int(np.abs(lut).max())
+    Wp = W + 2 * pad
+    b = np.arange(65536)
+    offsets = (lut[b & 255] * Wp + lut[b >> 8]).astype(np.intp)
+    v, u = np.mgrid[0:H, 0:W]
+    base = ((v + pad) * Wp + (u + pad)).astype(np.intp)
+    offsets.flags.writeable = False
+    base.flags.writeable = False
+    return offsets, base, pad
+
+
 def _flying_pixels(
     z: NDArray[np.float32], threshold: float, prob: float, rng: np.random.Generator
 ) -> NDArray[np.float32]:
     """Mix edge pixels with the depth of their most different valid 4-neighbour.
 
-    The gaps to the 4 neighbours come from the horizontal and vertical differences; the
-    neighbour's depth is looked up only at the (few) edge pixels.
+    The largest gap to a valid 4-neighbour comes from the horizontal and vertical differences;
+    the neighbour itself is looked up only at the (few) edge pixels.
     """
     H, W = z.shape
-    valid = z > 0
-    dh = np.abs(z[:, 1:] - z[:, :-1])  # (H, W-1) gap between (v, u) and (v, u+1)
-    dh[~(valid[:, 1:] & valid[:, :-1])] = 0
+    dh = np.abs(z[:, 1:] - z[:, :-1])  # (H, W-1): gap between (v, u) and (v, u+1)
+    dh *= np.minimum(z[:, 1:], z[:, :-1]) > 0  # 0 unless both valid
     dv = np.abs(z[1:] - z[:-1])  # (H-1, W)
-    dv[~(valid[1:] & valid[:-1])] = 0
-    gap = np.zeros((4, H, W), np.float32)  # to the right, left, below, above
-    gap[0, :, :-1], gap[1, :, 1:], gap[2, :-1], gap[3, 1:] = dh, dh, dv, dv
-    edge = (gap.max(axis=0) > threshold) & (rng.random((H, W), dtype=np.float32) < prob)
+    dv *= np.minimum(z[1:], z[:-1]) > 0
+    gap = np.zeros_like(z)
+    gap[:, :-1] = dh
+    np.maximum(gap[:, 1:], dh, out=gap[:, 1:])
+    np.maximum(gap[:-1], dv, out=gap[:-1])
+    np.maximum(gap[1:], dv, out=gap[1:])
+    edge = (gap > threshold) & (rng.random((H, W), dtype=np.float32) < prob)
     t = rng.random((H, W), dtype=np.float32)
     v, u = np.nonzero(edge)
-    which = gap[:, v, u].argmax(axis=0)
+    # gaps to the right, left, below and above neighbours at the edge pixels, (4, n)
+    g4 = np.zeros((4, len(v)), np.float32)
+    r, l, b, a = u < W - 1, u > 0, v < H - 1, v > 0
+    g4[0, r] = dh[v[r], u[r]]
+    g4[1, l] = dh[v[l], u[l] - 1]
+    g4[2, b] = dv[v[b], u[b]]
+    g4[3, a] = dv[v[a] - 1, u[a]]
+    which = g4.argmax(axis=0)
     nv = v + np.array([0, 0, 1, -1])[which]
     nu = u + np.array([1, -1, 0, 0])[which]
     out = z.copy()

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pycocotools import mask as mask_utils
 
-from vlink.geometry import check_K, invert_transform, transform_points
+from vlink.geometry import check_K, deproject, invert_transform, transform_points
 
 #: Silhouettes larger than this (per side, px) are counted inside the image only.
 _MAX_GRID = 4096
@@ -49,8 +49,13 @@ def silhouette_pixels(
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(axis, e1)
         phi = np.linspace(0, 2 * np.pi, 72, endpoint=False)
-        rim = dist * np.cos(a) * (
-            np.cos(a) * axis + np.sin(a) * (np.outer(np.cos(phi), e1) + np.outer(np.sin(phi), e2))
+        rim = (
+            dist
+            * np.cos(a)
+            * (
+                np.cos(a) * axis
+                + np.sin(a) * (np.outer(np.cos(phi), e1) + np.outer(np.sin(phi), e2))
+            )
         )
         uv = rim[:, :2] / rim[:, 2:] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
         lo, hi = np.floor(uv.min(0)) - 2, np.ceil(uv.max(0)) + 2
@@ -59,7 +64,7 @@ def silhouette_pixels(
     u = np.arange(u0, u1 + 1, dtype=np.float64)
     v = np.arange(v0, v1 + 1, dtype=np.float64)
     yb = ((v - K[1, 2]) / K[1, 1])[:, None]
-    xb = ((u[None, :] - K[0, 2] - K[0, 1] * yb) / K[0, 0])
+    xb = (u[None, :] - K[0, 2] - K[0, 1] * yb) / K[0, 0]
     cd = c[0] * xb + c[1] * yb + c[2]
     dd = xb**2 + yb**2 + 1.0
     hit = (c @ c - cd**2 / dd <= radius**2) & (cd > 0)
@@ -81,12 +86,35 @@ def encode_rle(mask: NDArray[np.bool_]) -> dict[str, Any]:
     return {"size": [int(rle["size"][0]), int(rle["size"][1])], "counts": rle["counts"].decode()}
 
 
+def on_sphere(
+    mask: NDArray[np.bool_],
+    depth_m: NDArray[np.floating],
+    K: NDArray[np.float64],
+    center_cam: NDArray[np.float64],
+    radius: float,
+) -> NDArray[np.bool_]:
+    """The pixels of ``mask`` whose depth deprojects onto the sphere, within 1 mm + 1 % of r.
+
+    pybullet's EGL plugin draws the segmentation in a second pass, and at a ball's rim the two
+    passes now and then disagree by a pixel (seen: one pixel in eight frames, reading the floor
+    2.7 m behind the ball); such a pixel would wreck any fit of the label to the depth.
+    """
+    v, u = np.nonzero(mask)
+    z = np.asarray(depth_m, dtype=np.float64)[v, u]
+    pts = deproject(u, v, z, K)
+    ok = np.abs(np.linalg.norm(pts - center_cam, axis=1) - radius) <= 1e-3 + 0.01 * radius
+    out = np.zeros_like(mask)
+    out[v[ok], u[ok]] = True
+    return out
+
+
 def ball_annotations(
     seg: NDArray[np.int32],
     balls: list[tuple[int, int, NDArray[np.float64], float]],
     K: NDArray[np.float64],
     T_world_cam: NDArray[np.float64],
     min_visible_pixels: int,
+    depth_m: NDArray[np.floating] | None = None,
 ) -> list[dict[str, Any]]:
     """COCO annotations (without ``id``/``image_id``) of the visible balls of one frame.
 
@@ -96,6 +124,8 @@ def ball_annotations(
             from 1.
         K, T_world_cam: the frame's camera.
         min_visible_pixels: balls with fewer visible pixels get ``iscrowd = 1``.
+        depth_m: the clean (noise-free) depth of the same render; when given, the mask keeps
+            only pixels whose depth lies on the ball (:func:`on_sphere`).
 
     Balls with no visible pixel get no annotation. Order follows ``balls``.
     """
@@ -103,11 +133,13 @@ def ball_annotations(
     out = []
     for body, cat, center_world, radius in balls:
         mask = seg == body
+        center_cam = transform_points(T_cam_world, center_world)
+        if depth_m is not None and mask.any():
+            mask = on_sphere(mask, depth_m, K, center_cam, radius)
         n = int(mask.sum())
         if n == 0:
             continue
         x1, y1, x2, y2 = tight_box(mask)
-        center_cam = transform_points(T_cam_world, center_world)
         full = silhouette_pixels(center_cam, radius, K, seg.shape)
         out.append(
             {

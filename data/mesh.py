@@ -1,15 +1,17 @@
 """Fine sphere meshes for ball visuals.
 
 pybullet's built-in sphere visual is a coarse polygon: rendered and fitted from depth at
-1.5 m, an 8 cm ball comes out about 3.5 mm too small. vlink draws balls with an icosphere
+1.5 m, an 8 cm ball comes out 3.4 mm too small. vlink draws balls with an icosphere
 instead: the 20 faces of an icosahedron, each split into 4 ``subdivisions`` times
 (``20 * 4**s`` faces), vertices pushed onto the unit sphere.
 
 A flat face lies inside the sphere by up to its sagitta ``1 - cos(a)`` (``a`` the angle from
 the face's centre to its corners), so the mesh is scaled by ``1 / mean|p|`` over its surface:
 its area-weighted mean radius is then exactly 1 and a least-squares sphere fit to its surface
-returns the nominal radius. At ``s = 5`` (20480 faces) the remaining ripple is below
-+-0.02 % of the radius (+-0.02 mm on a 10 cm ball).
+returns the nominal radius. Vertices then sit 0.29 % (s = 3), 0.07 % (s = 4) or 0.02 % (s = 5)
+of the radius outside the sphere and face centres about as far inside; measured from rendered,
+noise-free depth, an 8 cm ball at 1.5 m fits to 0.004 mm (s = 3, 1280 faces), 0.002 mm (s = 4)
+and 0.001 mm (s = 5), against 3.4 mm for pybullet's sphere (benchmarks/bench_synth.py).
 
 >>> v, f = icosphere(2)
 >>> v.shape, f.shape
@@ -111,7 +113,9 @@ def obj_text(v: NDArray[np.float64], f: NDArray[np.int64]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def sphere_mesh_file(subdivisions: int = 5, cache_dir: str | os.PathLike[str] | None = None) -> Path:
+def sphere_mesh_file(
+    subdivisions: int = 5, cache_dir: str | os.PathLike[str] | None = None
+) -> Path:
     """Path of the unit icosphere OBJ, written once (atomically) into ``cache_dir``.
 
     The default cache is ``$VLINK_CACHE/meshes`` or ``<tmp>/vlink-cache-<uid>/meshes``. The file

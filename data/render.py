@@ -15,6 +15,12 @@ An OpenGL pixel ``u`` spans NDC ``[2u/W - 1, 2(u+1)/W - 1]``, its centre at edge
 
 and the depth buffer ``d`` in [0, 1] linearises to ``z = f n / (f - d (f - n))``.
 
+Depth precision: the EGL plugin's depth buffer resolves only about 2^-16, i.e. a step of
+``~1.5e-5 z^2 / n`` metres: with the default ``near = 0.4`` m a flat wall reads 0.02 mm off
+at 1 m, 0.05 mm at 2 m, 0.1 mm at 3 m and 0.2 mm at 4.5 m (measured); with ``near = 0.1``
+it was 0.55 mm at 3 m. TinyRenderer's float buffer is exact to 1 um. Nothing nearer than
+``near`` is drawn, which the Kinect's 0.5 m minimum range makes harmless.
+
 The two renderers do not sample pixels alike: measured with a sphere fit (tests/
 test_data_render.py), the EGL plugin samples pixel centres as above, while TinyRenderer's
 image is shifted by (+1/2, -1/2) pixel. :data:`PIXEL_OFFSET` compensates per renderer, so
@@ -29,12 +35,12 @@ from __future__ import annotations
 import contextlib
 import os
 import pkgutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from vlink.data._bullet import p, quiet_c_output
 
-from vlink.data._bullet import p, quiet_stdout
 from vlink.errors import DataError
 from vlink.geometry import check_K, intrinsics
 
@@ -51,9 +57,11 @@ class BulletClient:
 
     id: int
     renderer: str
+    #: image sizes already rendered once (see :meth:`KinectCamera.render`)
+    warmed: set[tuple[int, int]] = field(default_factory=set, compare=False, repr=False)
 
     def disconnect(self) -> None:
-        with contextlib.suppress(p.error):
+        with contextlib.suppress(p.error), quiet_c_output():
             p.disconnect(physicsClientId=self.id)
 
 
@@ -73,24 +81,24 @@ def connect(renderer: str = "auto") -> BulletClient:
     loader = pkgutil.get_loader("eglRenderer")
     plugin = -1
     if loader is not None:
-        with contextlib.suppress(p.error), quiet_stdout():
-            plugin = p.loadPlugin(
-                loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid
-            )
-    if plugin >= 0 and _egl_works(cid):
+        with contextlib.suppress(p.error), quiet_c_output():
+            plugin = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid)
+    with quiet_c_output():
+        works = plugin >= 0 and _egl_works(cid)
+    if works:
         return BulletClient(cid, "egl")
     if renderer == "egl":
-        p.disconnect(physicsClientId=cid)
+        with quiet_c_output():
+            p.disconnect(physicsClientId=cid)
         raise DataError("the EGL renderer plugin could not be loaded (try camera.renderer=tiny)")
-    p.disconnect(physicsClientId=cid)
+    with quiet_c_output():
+        p.disconnect(physicsClientId=cid)
     return BulletClient(p.connect(p.DIRECT), "tiny")
 
 
 def _egl_works(cid: int) -> bool:
     try:
-        w, h, *_ = p.getCameraImage(
-            8, 8, renderer=p.ER_BULLET_HARDWARE_OPENGL, physicsClientId=cid
-        )
+        w, h, *_ = p.getCameraImage(8, 8, renderer=p.ER_BULLET_HARDWARE_OPENGL, physicsClientId=cid)
     except p.error:
         return False
     return (w, h) == (8, 8)
@@ -118,7 +126,7 @@ class KinectCamera:
     """
 
     def __init__(
-        self, K: NDArray[np.float64], width: int, height: int, near: float = 0.1, far: float = 8.0
+        self, K: NDArray[np.float64], width: int, height: int, near: float = 0.4, far: float = 8.0
     ) -> None:
         self.K = check_K(K)
         if width <= 0 or height <= 0:
@@ -177,24 +185,30 @@ class KinectCamera:
             (0 where nothing is hit), ``seg`` (H, W) int32 pybullet body unique id (-1 none).
         """
         light = light or Light()
+        if (self.width, self.height) not in client.warmed:
+            # The first image of a client (per size) is shaded without the shadow map of the
+            # current frame; render it twice so every frame's pixels depend on that frame only.
+            client.warmed.add((self.width, self.height))
+            self.render(client, T_world_cam, light)
         view = self.view_matrix(T_world_cam)
         proj = self.projection_matrix(client.renderer)
         flag = p.ER_BULLET_HARDWARE_OPENGL if client.renderer == "egl" else p.ER_TINY_RENDERER
-        _, _, rgba, dbuf, seg = p.getCameraImage(
-            self.width,
-            self.height,
-            viewMatrix=view.T.ravel().tolist(),  # column-major, as OpenGL
-            projectionMatrix=proj.T.ravel().tolist(),
-            lightDirection=list(light.direction),
-            lightColor=list(light.color),
-            lightDistance=light.distance,
-            shadow=int(light.shadow),
-            lightAmbientCoeff=light.ambient,
-            lightDiffuseCoeff=light.diffuse,
-            lightSpecularCoeff=light.specular,
-            renderer=flag,
-            physicsClientId=client.id,
-        )
+        with quiet_c_output():  # the EGL plugin prints on a new framebuffer size
+            _, _, rgba, dbuf, seg = p.getCameraImage(
+                self.width,
+                self.height,
+                viewMatrix=view.T.ravel().tolist(),  # column-major, as OpenGL
+                projectionMatrix=proj.T.ravel().tolist(),
+                lightDirection=list(light.direction),
+                lightColor=list(light.color),
+                lightDistance=light.distance,
+                shadow=int(light.shadow),
+                lightAmbientCoeff=light.ambient,
+                lightDiffuseCoeff=light.diffuse,
+                lightSpecularCoeff=light.specular,
+                renderer=flag,
+                physicsClientId=client.id,
+            )
         H, W = self.height, self.width
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(H, W, 4)[..., :3].copy()
         depth = self.linearize(np.asarray(dbuf, dtype=np.float32).reshape(H, W))

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet_data
-
 from vlink.data import workspace as ws
 from vlink.data._bullet import p
 from vlink.data.config import SynthConfig
@@ -24,6 +23,7 @@ from vlink.data.textures import texture_files
 FLOOR_RGBA = (0.55, 0.55, 0.55, 1.0)
 TABLE_RGBA = (0.62, 0.45, 0.30, 1.0)
 PEDESTAL_RGBA = (0.25, 0.25, 0.27, 1.0)
+_PARKED = (0.0, 0.0, -50.0)  # where the placement probe waits, far out of every view
 
 
 @dataclass
@@ -39,7 +39,7 @@ class Workspace:
     arm_joints: list[int]
     joint_limits: np.ndarray  # (7, 2) [rad]
     textures: list[int] = field(default_factory=list)
-    probe: int = -1  # collision-only point body for placement tests
+    probe: int = -1  # collision-only point body for placement tests (parked far below)
 
     @property
     def static_ids(self) -> list[int]:
@@ -49,7 +49,9 @@ class Workspace:
 def _box(client: int, half: tuple[float, ...], pos: tuple[float, ...], rgba, quat=(0, 0, 0, 1)):
     vs = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=client)
     cs = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client)
-    return p.createMultiBody(0, cs, vs, basePosition=pos, baseOrientation=quat, physicsClientId=client)
+    return p.createMultiBody(
+        0, cs, vs, basePosition=pos, baseOrientation=quat, physicsClientId=client
+    )
 
 
 def build_workspace(
@@ -86,6 +88,8 @@ def build_workspace(
     limits = np.array([p.getJointInfo(robot, j, physicsClientId=c)[8:10] for j in joints])
     out = Workspace(client, floor, pedestal, table, legs, robot, joints, limits)
     out.textures = [p.loadTexture(str(f), physicsClientId=c) for f in texture_files()]
+    probe_shape = p.createCollisionShape(p.GEOM_SPHERE, radius=1e-4, physicsClientId=c)
+    out.probe = p.createMultiBody(0, probe_shape, -1, basePosition=_PARKED, physicsClientId=c)
     if rng is not None:
         randomize_appearance(out, rng, cfg or SynthConfig())
     return out
@@ -101,7 +105,7 @@ def randomize_appearance(wsp: Workspace, rng: np.random.Generator, cfg: SynthCon
     """Random colours and textures of floor, table and pedestal; random arm configuration."""
     c = wsp.client.id
     a = cfg.appearance
-    for body, base in ((wsp.floor, FLOOR_RGBA), (wsp.table, TABLE_RGBA)):
+    for body in (wsp.floor, wsp.table):
         rgba = [*np.clip(rng.uniform(0.15, 1.0, 3), 0, 1), 1.0]
         tex = 0
         if rng.random() < a.texture_prob and len(wsp.textures) > 1:
@@ -114,6 +118,14 @@ def randomize_appearance(wsp: Workspace, rng: np.random.Generator, cfg: SynthCon
                 p.changeVisualShape(leg, -1, rgbaColor=rgba, physicsClientId=c)
     grey = float(rng.uniform(0.1, 0.5))
     p.changeVisualShape(wsp.pedestal, -1, rgbaColor=[grey, grey, grey, 1.0], physicsClientId=c)
+    # the arm: light grey to white links (an iiwa), sometimes the URDF's blue; orange accents
+    shell = rng.uniform(0.55, 0.95) * rng.uniform(0.92, 1.0, 3)
+    if rng.random() < 0.25:
+        shell = np.array([0.5, 0.7, 1.0]) * rng.uniform(0.8, 1.0)
+    accent = np.array([1.0, 0.42, 0.04]) * rng.uniform(0.8, 1.0)
+    for link in range(-1, len(wsp.arm_joints)):
+        rgb = accent if link in (1, 3, 5) and rng.random() < 0.5 else shell
+        p.changeVisualShape(wsp.robot, link, rgbaColor=[*rgb, 1.0], physicsClientId=c)
     q = np.zeros(len(wsp.arm_joints))
     if cfg.arm.randomize:
         for _ in range(20):
@@ -143,12 +155,15 @@ def add_ball(
     center_world: np.ndarray,
     radius: float,
     rgba: tuple[float, float, float, float] | list[float],
-    subdivisions: int = 5,
+    subdivisions: int = 4,
 ) -> int:
     """A static ball: fine icosphere visual (:mod:`vlink.data.mesh`), exact sphere collision.
 
     Args:
         center_world: (3,) centre [m]; radius: [m]; rgba: colour, components in [0, 1].
+        subdivisions: icosphere level (``20 * 4**s`` faces). The EGL renderer keeps one mesh
+            per distinct (radius, level) for the life of the client, so draw radii from a
+            small set (synthesis rounds them to ``balls.radius_step``).
 
     Returns:
         the ball's body unique id.
@@ -273,15 +288,14 @@ def _probe_touches(wsp: Workspace, center: np.ndarray, radius: float, others: li
     """Whether a ball at ``center`` would come within 2 mm of a body (tested with a point probe,
     so no ball body is made for rejected positions)."""
     c = wsp.client.id
-    if wsp.probe < 0:
-        cs = p.createCollisionShape(p.GEOM_SPHERE, radius=1e-4, physicsClientId=c)
-        wsp.probe = p.createMultiBody(0, cs, -1, basePosition=[0, 0, -50], physicsClientId=c)
     p.resetBasePositionAndOrientation(wsp.probe, [float(x) for x in center], [0, 0, 0, 1],
                                       physicsClientId=c)  # fmt: skip
     try:
-        return any(p.getClosestPoints(wsp.probe, o, radius + 0.002, physicsClientId=c) for o in others)
+        return any(
+            p.getClosestPoints(wsp.probe, o, radius + 0.002, physicsClientId=c) for o in others
+        )
     finally:
-        p.resetBasePositionAndOrientation(wsp.probe, [0, 0, -50], [0, 0, 0, 1], physicsClientId=c)
+        p.resetBasePositionAndOrientation(wsp.probe, _PARKED, [0, 0, 0, 1], physicsClientId=c)
 
 
 def _touches(wsp: Workspace, body: int, others: list[int]) -> bool:

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 from vlink.data.dataset import DatasetSplit
+
 from vlink.errors import ConfigError, DataError
 from vlink.io import write_bytes
 from vlink.jobs import print_summary
@@ -37,7 +37,7 @@ def draw_tile(split: DatasetSplit, i: int) -> np.ndarray:
     f = split[i]
     rgb = np.ascontiguousarray(f.rgb.copy())
     for lab in f.labels:
-        x1, y1, x2, y2 = (int(round(v)) for v in lab.box_xyxy)
+        x1, y1, x2, y2 = (round(float(v)) for v in lab.box_xyxy)
         col = (150, 150, 150) if lab.iscrowd else _PALETTE[lab.class_id % len(_PALETTE)]
         cv2.rectangle(rgb, (x1, y1), (x2 - 1, y2 - 1), col, 1, cv2.LINE_AA)
         text = f"{lab.class_name} {lab.visible_fraction:.2f}"
@@ -74,10 +74,13 @@ def run(dataset: str | Path, out: str | Path, n: int = 16, split: str = "val") -
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
+    doc = (__doc__ or "").strip()
     p = argparse.ArgumentParser(
-        prog="vlink show", description=__doc__.strip().split("\n\n")[0],
-        epilog=__doc__.strip().partition("\n\n")[2], formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+        prog="vlink show",
+        description=doc.split("\n\n")[0],
+        epilog=doc.partition("\n\n")[2],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("dataset", help="dataset folder (made by vlink synth) or one split folder")
     p.add_argument("--out", required=True, help="contact sheet PNG to write")
     p.add_argument("--n", type=int, default=16, help="frames to show (default 16)")

@@ -21,12 +21,12 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
-
-from vlink.config import load_config
 from vlink.data.config import SPLITS, SynthConfig
 from vlink.data.generate import FrameMaker, _init_worker, _work
 from vlink.data.writer import (
@@ -38,7 +38,8 @@ from vlink.data.writer import (
     split_of,
     write_dataset_yaml,
 )
-from vlink.errors import ConfigError
+
+from vlink.errors import ConfigError, DataError
 from vlink.jobs import job_parser, print_summary, resolve_config
 
 DEFAULT_CONFIG = "configs/data/kinect2_balls.yaml"
@@ -108,8 +109,8 @@ def run(
     seconds = time.perf_counter() - t0
     stats = {}
     for split in SPLITS:
-        if not missing_frames(out, cfg, split):
-            stats[split] = assemble_split(out, cfg, split)
+        if merge_only or not missing_frames(out, cfg, split):
+            stats[split] = assemble_split(out, cfg, split)  # --merge: missing frames are an error
     complete = len(stats) == len(SPLITS)
     if complete:
         write_dataset_yaml(out, cfg, stats)
@@ -136,14 +137,20 @@ def _make_frames(
                 maker.close()
             renderers.add(maker.renderer)
         else:
-            ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
+            methods = mp.get_all_start_methods()
+            ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
             lp = max(1, (os.cpu_count() or 1) // n_workers)
-            with ctx.Pool(
-                n_workers, _init_worker, (cfg.model_dump_json(), str(out), lp)
-            ) as pool:
-                for _, r, _ in pool.imap_unordered(_work, todo, chunksize=1):
-                    renderers.add(r)
-                    bar.update()
+            init = (cfg.model_dump_json(), str(out), lp)
+            try:
+                with ProcessPoolExecutor(n_workers, ctx, _init_worker, init) as pool:
+                    for _, r, _ in pool.map(_work, todo, chunksize=1):
+                        renderers.add(r)
+                        bar.update()
+            except BrokenProcessPool:
+                raise DataError(
+                    "synthesis worker processes died; from a script, put the call under "
+                    "`if __name__ == '__main__':` or use workers=1 (finished frames are kept)"
+                ) from None
     finally:
         bar.close()
     return "/".join(sorted(renderers))

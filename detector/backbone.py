@@ -17,11 +17,14 @@ from torch import nn
 
 def scaled(channels: int, width: float) -> int:
     """``channels * width`` rounded to a multiple of 8 (at least 8)."""
-    return max(8, int(round(channels * width / 8.0)) * 8)
+    return max(8, round(channels * width / 8.0) * 8)
 
 
 class ConvBNLeaky(nn.Sequential):
-    """Darknet's ``[convolutional] batch_normalize=1 activation=leaky``: conv, BN, LeakyReLU(0.1)."""
+    """Darknet's ``[convolutional] batch_normalize=1 activation=leaky``.
+
+    Conv (no bias), batch norm, LeakyReLU(0.1).
+    """
 
     def __init__(self, c_in: int, c_out: int, k: int) -> None:
         super().__init__(

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 import onnx
 import torch
-
 from vlink.detector.metadata import ModelMeta
 from vlink.detector.model import DecodedYolo, PostConfig, YoloV2
 from vlink.detector.preprocess import preprocess
+
 from vlink.errors import ModelError
 from vlink.io import write_bytes
 
@@ -111,6 +111,8 @@ def export_model(
     out: str | os.PathLike[str],
     frames: list[np.ndarray] | None = None,
     seed: int = 0,
+    arch: str = "",
+    width: float = 0.0,
 ) -> ExportCheck:
     """Export, check (raises ModelError beyond 1e-4) and atomically write ``out``."""
     meta = ModelMeta(
@@ -120,6 +122,8 @@ def export_model(
         conf_threshold=post.conf_threshold,
         nms_iou=post.nms_iou,
         max_det=post.max_det,
+        arch=arch,
+        width=width,
     )
     data = to_onnx_bytes(model, meta.input_size, meta)
     check = check_export(model, data, meta.input_size, frames or [], np.random.default_rng(seed))

@@ -12,10 +12,10 @@ import time
 from pathlib import Path
 
 from pydantic import Field
-
-from vlink.config import Config
 from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
 from vlink.detector.export import export_model
+
+from vlink.config import Config
 from vlink.jobs import job_parser, print_summary, resolve_config
 
 
@@ -43,7 +43,9 @@ def run(cfg: ExportConfig) -> dict[str, object]:
 
         split = DatasetSplit(cfg.frames_from)
         frames = [split.read_rgb(i) for i in range(min(cfg.check_frames, len(split)))]
-    check = export_model(model, names, mcfg.input_size, pcfg, cfg.out, frames, cfg.seed)
+    check = export_model(
+        model, names, mcfg.input_size, pcfg, cfg.out, frames, cfg.seed, mcfg.arch, mcfg.width
+    )
     size_mb = cfg.out.stat().st_size / 1e6
     return {
         "max |raw diff|": check.max_abs_raw,
@@ -61,8 +63,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path)
     p.add_argument("--frames-from", type=Path, help="dataset split whose frames check the export")
     args = p.parse_args(argv)
-    extra = [f"{k}={v}" for k, v in (("checkpoint", args.checkpoint), ("out", args.out),
-                                     ("frames_from", args.frames_from)) if v is not None]
+    extra = [
+        f"{k}={v}"
+        for k, v in (
+            ("checkpoint", args.checkpoint),
+            ("out", args.out),
+            ("frames_from", args.frames_from),
+        )
+        if v is not None
+    ]
     cfg = resolve_config(ExportConfig, args, extra)
     headline = run(cfg)
     print_summary("vlink export", {"model": cfg.out}, headline)

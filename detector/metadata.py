@@ -4,7 +4,7 @@ Keys: ``vlink_format`` (:data:`FORMAT`), ``class_names`` (JSON list), ``input_si
 (JSON [W, H]), ``anchors`` (JSON [[w, h], ...] in input pixels), ``stride``,
 ``preprocess`` (JSON of :data:`~vlink.detector.preprocess.PREPROCESS_SPEC`),
 ``conf_threshold``, ``nms_iou``, ``max_det``, ``outputs`` (their layout), ``nms``
-(where NMS runs).
+(where NMS runs), ``arch`` and ``width`` (the network's shape).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from vlink.detector.box_coder import STRIDE
 from vlink.detector.preprocess import PREPROCESS_SPEC
+
 from vlink.errors import ModelError
 
 FORMAT = "vlink-yolov2-onnx/1"
@@ -28,6 +29,8 @@ class ModelMeta:
     conf_threshold: float = 0.25
     nms_iou: float = 0.45
     max_det: int = 100
+    arch: str = ""
+    width: float = 0.0
 
     def to_props(self) -> dict[str, str]:
         return {
@@ -43,6 +46,8 @@ class ModelMeta:
             "outputs": "raw (N, A*(5+C), H/32, W/32); boxes (N, P, 4) xyxy input pixels; "
             "scores (N, P, C) = sigmoid(obj) * softmax(cls)",
             "nms": "runtime (numpy, per class, vlink.detector.postprocess)",
+            "arch": self.arch,
+            "width": repr(self.width),
         }
 
     @classmethod
@@ -63,6 +68,8 @@ class ModelMeta:
                 conf_threshold=float(props.get("conf_threshold", 0.25)),
                 nms_iou=float(props.get("nms_iou", 0.45)),
                 max_det=int(props.get("max_det", 100)),
+                arch=props.get("arch", ""),
+                width=float(props.get("width", 0.0)),
             )
         except (ValueError, TypeError, IndexError) as e:
             raise ModelError(f"{source}: malformed metadata: {e}") from None

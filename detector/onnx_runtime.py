@@ -11,11 +11,11 @@ import os
 from pathlib import Path
 
 import numpy as np
-
 from vlink.detector.detection import Detection
 from vlink.detector.metadata import ModelMeta
 from vlink.detector.postprocess import postprocess
 from vlink.detector.preprocess import preprocess
+
 from vlink.errors import ModelError
 
 
@@ -79,6 +79,11 @@ class OnnxDetector:
         x, info = preprocess(rgb, self.input_size)
         _, boxes, scores = self.session.run(["raw", "boxes", "scores"], {self._input: x})
         return postprocess(
-            boxes[0], scores[0], info, self.class_names,
-            self.conf_threshold, self.nms_iou, self.max_det,
+            boxes[0],
+            scores[0],
+            info,
+            self.class_names,
+            self.conf_threshold,
+            self.nms_iou,
+            self.max_det,
         )

@@ -7,7 +7,6 @@ import os
 
 import numpy as np
 import torch
-
 from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
 from vlink.detector.detection import Detection
 from vlink.detector.model import PostConfig, YoloV2
@@ -51,6 +50,11 @@ class TorchDetector:
         x, info = preprocess(rgb, self.input_size)
         _, boxes, scores = self.raw(x)
         return postprocess(
-            boxes[0], scores[0], info, self.class_names,
-            self.conf_threshold, self.nms_iou, self.max_det,
+            boxes[0],
+            scores[0],
+            info,
+            self.class_names,
+            self.conf_threshold,
+            self.nms_iou,
+            self.max_det,
         )

@@ -29,10 +29,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 from vlink.localizer.bbox_center import bbox_center
 from vlink.localizer.bias import box_half_width, radius_from_box
-from vlink.localizer.crop import check_inputs, crop_box
+from vlink.localizer.crop import check_inputs, crop_box, iou_matrix, plane_rms
 from vlink.localizer.kmeans import kmeans_centroid
-from vlink.localizer.sphere_fit import SphereFitRefused, fit_sphere
+from vlink.localizer.silhouette import SilhouettePrior, silhouette_edges
+from vlink.localizer.sphere_fit import SphereFitRefused, fit_sphere, ransac_sphere
 from vlink.localizer.types import Estimate, LocalizeResult, failure
+
+from vlink.geometry import box_center_index, deproject, project
 
 #: Every accepted ``method`` name.
 METHODS: tuple[str, ...] = ("sphere", "kmeans", "kmeans+bc", "bbox_center", "bbox_center+bc")
@@ -63,15 +66,21 @@ def sphere(
     radius_range: tuple[float, float] = (0.02, 0.15),
     box_ratio_range: tuple[float, float] = (0.5, 3.0),
     depth_window: float = 2.0,
-    inlier_tol: float = 0.005,
+    inlier_tol: float = 0.008,
     n_hypotheses: int = 64,
-    max_points: int = 400,
+    max_points: int = 250,
     min_inliers: int = 12,
     min_inlier_fraction: float = 0.2,
     max_residual: float = 0.006,
     max_center_sigma: float = 0.01,
-    max_incidence_deg: float = 65.0,
+    max_incidence_deg: float = 80.0,
+    lateral_sigma_px: float = 1.6,
+    lateral_iterations: int = 1,
     loss: str = "soft_l1",
+    box_radius_fallback: bool = True,
+    min_box_fill: float = 0.6,
+    flat_ratio: float = 0.05,
+    box_sigma_px: float = 1.0,
 ) -> LocalizeResult:
     """Robust sphere fit to the near points of the box (checked inputs).
 
@@ -86,6 +95,19 @@ def sphere(
         radius: a known radius [m]; None fits it.
         box_ratio_range: accepted ratio of the fitted radius to the one the box implies.
         depth_window: depth band of the point selection, in units of ``r_max``.
+        lateral_sigma_px: the sensor's per-pixel lateral displacement σ [px] (Kinect v2 model
+            of ``vlink.data.kinect``: 1.6), modelled by :mod:`.lateral`; 0 switches it off
+            (for depth without that noise, e.g. analytic or noise-free renders).
+        box_radius_fallback: when the free-radius fit is refused (a small or cut cap whose
+            radius and depth trade off), fit the centre with the radius the box implies;
+            its pixel-quantisation error is added to the covariance along the ray. Such a fit
+            is kept only when the projected ball and the box overlap by IoU >= ``min_box_fill``
+            and its points are not flat (:func:`.crop.flat_reason`).
+        flat_ratio: refuse fits whose inliers' plane RMS exceeds their sphere RMS by less
+            than ``flat_ratio * r`` (in quadrature): a flat patch or a too-shallow sliver.
+        box_sigma_px: σ [px] of the box's edges as measurements of the ball's silhouette
+            (:mod:`.silhouette`; 0.29 px for a tight ground-truth box, more for a detector's);
+            the edges that are silhouette edges join the final refinement. 0 switches it off.
         Others: :func:`.sphere_fit.fit_sphere`.
     """
     crop = crop_box(depth, box, K)
@@ -99,33 +121,82 @@ def sphere(
         r_box = h * z_near / (0.5 * (K[0, 0] + K[1, 1]))
         r_max = float(np.clip(1.5 * r_box, *radius_range))
         pts = pts[z <= z_near + depth_window * r_max]
+    fit_opts = dict(
+        radius_range=radius_range,
+        inlier_tol=inlier_tol,
+        n_hypotheses=n_hypotheses,
+        max_points=max_points,
+        min_inliers=min_inliers,
+        min_inlier_fraction=min_inlier_fraction,
+        max_residual=max_residual,
+        max_center_sigma=max_center_sigma,
+        max_incidence_deg=max_incidence_deg,
+        lateral=(lateral_sigma_px, K[0, 0], K[1, 1]) if lateral_sigma_px > 0 else None,
+        lateral_iterations=lateral_iterations,
+        loss=loss,
+    )
+    box_r_sigma = 0.0
+    rng = np.random.default_rng(seed)
+    fit = None
     try:
-        fit = fit_sphere(
-            pts,
-            np.random.default_rng(seed),
-            radius=radius,
-            radius_range=radius_range,
-            inlier_tol=inlier_tol,
-            n_hypotheses=n_hypotheses,
-            max_points=max_points,
-            min_inliers=min_inliers,
-            min_inlier_fraction=min_inlier_fraction,
-            max_residual=max_residual,
-            max_center_sigma=max_center_sigma,
-            max_incidence_deg=max_incidence_deg,
-            loss=loss,
+        # RANSAC, then which box edges are the ball's silhouette, then one refinement with
+        # the Kinect model and those edges
+        c0, r0 = ransac_sphere(pts, rng, radius, radius_range, inlier_tol, n_hypotheses, max_points)
+        prior = None
+        if box_sigma_px > 0:
+            use = silhouette_edges(depth, crop.box_xyxy, c0, r0)
+            if use.sum() >= 2:
+                prior = SilhouettePrior(crop.box_xyxy, use, K, box_sigma_px)
+        fit = fit_sphere(pts, rng, radius=radius, init=(c0, r0), silhouette=prior, **fit_opts)
+    except SphereFitRefused as e_:
+        e = e_
+    if fit is None:
+        if radius is not None or not box_radius_fallback or len(pts) < 4:
+            return failure(str(e))
+        # small or cut caps: the free radius trades off against the centre's depth; fix the
+        # radius to the box's (longer side, the one occlusion cuts least) and fit the centre
+        p_near = deproject(*box_center_index(crop.box_xyxy), near_surface_depth(pts[:, 2]), K)
+        r_b = radius_from_box(crop.box_xyxy, p_near, K, 1.0, use="max")
+        if not radius_range[0] <= r_b <= radius_range[1]:
+            return failure(f"{e}; box radius {r_b * 100:.1f} cm outside {list(radius_range)} m")
+        try:
+            fit = fit_sphere(pts, np.random.default_rng(seed), radius=r_b, **fit_opts)
+        except SphereFitRefused as e2:
+            return failure(f"{e}; with the box radius {r_b * 100:.1f} cm: {e2}")
+        # accept only a ball that fills its box and is not a flat patch
+        f = 0.5 * (K[0, 0] + K[1, 1])
+        uc, vc = project(fit.center, K)
+        hh = f * r_b / fit.center[2]
+        disc = np.array([uc - hh + 0.5, vc - hh + 0.5, uc + hh + 0.5, vc + hh + 0.5])
+        fill = float(iou_matrix(disc, crop.box_xyxy)[0, 0])
+        if fill < min_box_fill:
+            return failure(f"{e}; a ball of the box radius fills {fill:.2f} of the box")
+        if fit.n_inliers < 30:
+            return failure(f"{e}; with the box radius: {fit.n_inliers} inliers, too sparse")
+        # box edges are quantised to pixels: σ_w = sqrt(2/12) px on a width of 2h
+        box_r_sigma = r_b * np.sqrt(2 / 12) / (2 * box_half_width(crop.box_xyxy, "max"))
+    # flat: the inliers' spread about their plane is no more than their noise about the
+    # sphere (a ball's visible cap adds about (0.24 r)² to it, crop.flat_reason)
+    inl = pts[fit.inliers]
+    excess = plane_rms(inl) ** 2 - fit.residual_rms**2 if len(inl) >= 3 else 0.0
+    if excess < (flat_ratio * fit.radius) ** 2:
+        return failure(
+            f"depth in the box is flat: no ball (plane RMS {plane_rms(inl) * 1e3:.1f} mm, "
+            f"sphere RMS {fit.residual_rms * 1e3:.1f} mm)"
         )
-    except SphereFitRefused as e:
-        return failure(str(e))
     r_box = radius_from_box(crop.box_xyxy, fit.center, K, 0.0, use="max")
     ratio = fit.radius / r_box
-    if radius is None and not box_ratio_range[0] <= ratio <= box_ratio_range[1]:
+    if radius is None and not box_r_sigma and not box_ratio_range[0] <= ratio <= box_ratio_range[1]:
         return failure(
             f"fitted radius {fit.radius * 100:.1f} cm disagrees with the box "
             f"({r_box * 100:.1f} cm at z {fit.center[2]:.2f} m)"
         )
+    cov = fit.cov
+    if box_r_sigma:  # the radius's error moves the centre along the ray
+        ray = fit.center / np.linalg.norm(fit.center)
+        cov = cov + box_r_sigma**2 * np.outer(ray, ray)
     est = Estimate(
-        fit.center, "sphere", fit.n_inliers, fit.residual_rms, radius=fit.radius, cov=fit.cov
+        fit.center, "sphere", fit.n_inliers, fit.residual_rms, radius=fit.radius, cov=cov
     )
     return LocalizeResult(est)
 

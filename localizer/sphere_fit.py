@@ -38,6 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
+from vlink.localizer.lateral import depth_bias, kinect_sigma
+from vlink.localizer.silhouette import SilhouettePrior
 
 from vlink.errors import VlinkError
 
@@ -109,20 +111,66 @@ def _incidence_cos(P: np.ndarray, c: np.ndarray) -> np.ndarray:
     return num / np.maximum(np.linalg.norm(q, axis=1) * np.linalg.norm(P, axis=1), 1e-12)
 
 
+def ransac_sphere(
+    P: np.ndarray,
+    rng: np.random.Generator,
+    radius: float | None,
+    radius_range: tuple[float, float],
+    inlier_tol: float,
+    n_hypotheses: int,
+    max_points: int,
+) -> tuple[np.ndarray, float]:
+    """Steps 1-2 only: the best MSAC hypothesis ``(center (3,), radius)`` [m], unrefined.
+
+    Raises :class:`SphereFitRefused` when no hypothesis has a radius in ``radius_range``.
+    """
+    P = np.asarray(P, dtype=np.float64)
+    if len(P) < 4:
+        raise SphereFitRefused(f"{len(P)} points, a sphere needs at least 4")
+    n = len(P)
+    r_lo, r_hi = radius_range
+    # 1. hypotheses on centred, scaled points (well-conditioned 4x4 systems)
+    sub = rng.choice(n, size=min(n, max_points), replace=False)
+    S = P[sub]
+    mu = S.mean(axis=0)
+    scale = max(float(np.sqrt(((S - mu) ** 2).sum(axis=1).mean())), 1e-6)
+    quads = rng.integers(0, len(S), size=(n_hypotheses, 4))  # repeats -> singular, dropped
+    c, r = _hypotheses((S - mu) / scale, quads)
+    c, r = c * scale + mu, r * scale
+    keep = (r >= r_lo) & (r <= r_hi)
+    if radius is not None:
+        keep &= np.abs(r - radius) <= 0.3 * radius
+    c, r = c[keep], r[keep]
+    if len(c) == 0:
+        raise SphereFitRefused(f"no sphere hypothesis with a radius in {list(radius_range)} m")
+
+    # 2. MSAC scoring over the subsample, visible-hemisphere test included
+    e, facing = _residuals(S, c, r if radius is None else radius)
+    cost = np.where(facing, np.minimum(e * e, inlier_tol**2), inlier_tol**2).sum(axis=1)
+    best = int(np.argmin(cost))
+    c0, r0 = c[best], float(r[best] if radius is None else radius)
+
+    return c0, r0
+
+
 def fit_sphere(
     points: np.ndarray,
     rng: np.random.Generator,
     *,
     radius: float | None = None,
     radius_range: tuple[float, float] = (0.02, 0.15),
-    inlier_tol: float = 0.005,
+    inlier_tol: float = 0.008,
     n_hypotheses: int = 64,
-    max_points: int = 400,
+    max_points: int = 250,
     min_inliers: int = 12,
     min_inlier_fraction: float = 0.2,
     max_residual: float = 0.006,
     max_center_sigma: float = 0.01,
-    max_incidence_deg: float = 65.0,
+    max_incidence_deg: float = 80.0,
+    lateral: tuple[float, float, float] | None = None,
+    lateral_iterations: int = 1,
+    silhouette: SilhouettePrior | None = None,
+    init: tuple[np.ndarray, float] | None = None,
     loss: str = "soft_l1",
 ) -> SphereFit:
     """Fit a sphere robustly to ``points`` (N, 3) [m] seen from the origin (camera frame).
@@ -138,6 +186,12 @@ def fit_sphere(
         min_inliers, min_inlier_fraction: support the fit needs (count; share of N).
         max_residual: largest accepted RMS residual of the inliers [m].
         max_center_sigma: largest accepted standard deviation of a centre coordinate [m].
+        lateral: ``(sigma_px, fx, fy)``: model the sensor's lateral pixel displacement
+            (:mod:`.lateral`: expected depth bias removed, points weighted by their σ).
+        lateral_iterations: bias-removal and refinement rounds.
+        silhouette: box edges as measurements of the sphere's image (:mod:`.silhouette`),
+            added to the final refinement.
+        init: ``(center, radius)`` to start from; skips RANSAC (steps 1-2).
         loss: robust loss of ``scipy.optimize.least_squares`` (``"soft_l1"``, ``"huber"``,
             ``"cauchy"``, ``"linear"``).
 
@@ -168,26 +222,10 @@ def fit_sphere(
     if n < need:
         raise SphereFitRefused(f"{n} points, a sphere fit needs at least {need}")
 
-    # 1. hypotheses on centred, scaled points (well-conditioned 4x4 systems)
-    sub = rng.choice(n, size=min(n, max_points), replace=False)
-    S = P[sub]
-    mu = S.mean(axis=0)
-    scale = max(float(np.sqrt(((S - mu) ** 2).sum(axis=1).mean())), 1e-6)
-    quads = rng.integers(0, len(S), size=(n_hypotheses, 4))  # repeats -> singular, dropped
-    c, r = _hypotheses((S - mu) / scale, quads)
-    c, r = c * scale + mu, r * scale
-    keep = (r >= r_lo) & (r <= r_hi)
-    if radius is not None:
-        keep &= np.abs(r - radius) <= 0.3 * radius
-    c, r = c[keep], r[keep]
-    if len(c) == 0:
-        raise SphereFitRefused(f"no sphere hypothesis with a radius in {list(radius_range)} m")
-
-    # 2. MSAC scoring over the subsample, visible-hemisphere test included
-    e, facing = _residuals(S, c, r if radius is None else radius)
-    cost = np.where(facing, np.minimum(e * e, inlier_tol**2), inlier_tol**2).sum(axis=1)
-    best = int(np.argmin(cost))
-    c0, r0 = c[best], float(r[best] if radius is None else radius)
+    if init is not None:
+        c0, r0 = np.asarray(init[0], dtype=np.float64), float(init[1])
+    else:
+        c0, r0 = ransac_sphere(P, rng, radius, radius_range, inlier_tol, n_hypotheses, max_points)
 
     # 3. robust refinement on the inliers of the best hypothesis
     e_all, _ = _residuals(P, c0[None], r0)
@@ -198,7 +236,32 @@ def fit_sphere(
     if len(idx) > max_points:
         idx = rng.choice(idx, size=max_points, replace=False)
     R = P[idx]
-    x, J, res = _refine(R, c0, r0, radius, loss, inlier_tol / 2.5)
+    use_sil = silhouette is not None and bool(silhouette.use.any())
+    x, res = np.r_[c0, r0], None
+    if init is None or lateral is None:
+        x, J, res = _refine(R, c0, r0, radius, loss, inlier_tol / 2.5)
+    Rw, sig = R, None
+    if lateral is not None:
+        # 3b. Kinect model (lateral.py): weight by each point's σ and remove the expected
+        # depth bias of lateral noise, then refine again from the current sphere
+        sigma_px, fx, fy = lateral
+        for it in range(lateral_iterations):
+            bias, usable = depth_bias(R, x[:3], float(x[3]), sigma_px, fx, fy)
+            if usable.sum() < need:
+                break
+            Rw = R[usable] * (1.0 - bias[usable] / R[usable, 2])[:, None]  # z -> z - b
+            sig = kinect_sigma(Rw, x[:3], float(x[3]), sigma_px, 0.5 * (fx + fy))
+            if use_sil and it == lateral_iterations - 1:
+                break  # the last round is the silhouette refinement below
+            x, J, res = _refine(Rw, x[:3], float(x[3]), radius, loss, 2.0, sig)
+    if use_sil:
+        # 3c. the box's silhouette edges join the (normalised) point residuals
+        if sig is None:
+            e0 = np.linalg.norm(Rw - x[:3], axis=1) - x[3]
+            sig = np.full(len(Rw), max(1.4826 * float(np.median(np.abs(e0))), 2e-4))
+        x, J, res = _refine(Rw, x[:3], float(x[3]), radius, loss, 2.0, sig, silhouette)
+    if res is None:  # started from init and no lateral round ran
+        x, J, res = _refine(R, x[:3], float(x[3]), radius, loss, inlier_tol / 2.5)
     center = x[:3]
     r_fit = float(x[3]) if radius is None else float(radius)
 
@@ -234,21 +297,43 @@ def fit_sphere(
 
 
 def _refine(
-    R: np.ndarray, c0: np.ndarray, r0: float, radius: float | None, loss: str, f_scale: float
+    R: np.ndarray,
+    c0: np.ndarray,
+    r0: float,
+    radius: float | None,
+    loss: str,
+    f_scale: float,
+    sigma: np.ndarray | None = None,
+    silhouette: SilhouettePrior | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Robust geometric least squares; returns ``((c, r), J (n, k), residuals (n,))``."""
+    """Robust (weighted) geometric least squares; returns ``((c, r), J (n, k), residuals (n,))``.
+
+    With ``sigma`` (n,) [m] the residuals are ``e_i / σ_i`` (``f_scale`` then in units of σ);
+    the returned Jacobian and residuals are the weighted ones. ``silhouette`` appends the
+    box-edge residuals (already normalised).
+    """
     free_r = radius is None
+    w = np.ones(len(R)) if sigma is None else 1.0 / sigma
+
+    def unpack(x: np.ndarray) -> tuple[np.ndarray, float]:
+        return x[:3], float(x[3]) if free_r else float(radius)
 
     def fun(x: np.ndarray) -> np.ndarray:
-        rr = x[3] if free_r else radius
-        return np.linalg.norm(R - x[:3], axis=1) - rr
+        c, rr = unpack(x)
+        e = (np.linalg.norm(R - c, axis=1) - rr) * w
+        return e if silhouette is None else np.r_[e, silhouette.residuals(c, rr)]
 
     def jac(x: np.ndarray) -> np.ndarray:
-        q = R - x[:3]
+        c, rr = unpack(x)
+        q = R - c
         dc = -q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-12)
-        return np.hstack([dc, -np.ones((len(R), 1))]) if free_r else dc
+        J = np.hstack([dc, -np.ones((len(R), 1))]) if free_r else dc
+        J = J * w[:, None]
+        return J if silhouette is None else np.vstack([J, silhouette.jacobian(c, rr, free_r)])
 
     x0 = np.r_[c0, r0] if free_r else c0.copy()
-    sol = least_squares(fun, x0, jac=jac, loss=loss, f_scale=f_scale, method="trf", max_nfev=30)
+    sol = least_squares(
+        fun, x0, jac=jac, loss=loss, f_scale=f_scale, method="trf", max_nfev=15, xtol=1e-6, ftol=1e-6
+    )
     x = sol.x if free_r else np.r_[sol.x, radius]
     return x, jac(sol.x), fun(sol.x)

@@ -1,1 +1,50 @@
-"""vlink.runtime."""
+"""vlink.runtime: the deployed perception in the controller's loop (paper, sec. 4.1).
+
+Render the simulated Kinect v2 frame, detect (ONNX), localise (sphere fit), gate and track,
+and hand the controller timestamped obstacle estimates, in process or from ``vlink
+perceive`` over TCP; record episodes as a LeRobotDataset; ``vlink demo``.
+
+Importing this package does not import pybullet, onnxruntime or lerobot: the names below
+are loaded on first use.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "PROTOCOL_VERSION": "vlink.runtime.protocol",
+    "EstimateMsg": "vlink.runtime.protocol",
+    "ObstacleMsg": "vlink.runtime.protocol",
+    "SceneMsg": "vlink.runtime.protocol",
+    "ProtocolError": "vlink.runtime.protocol",
+    "encode": "vlink.runtime.protocol",
+    "decode": "vlink.runtime.protocol",
+    "EstimateServer": "vlink.runtime.transport",
+    "EstimateClient": "vlink.runtime.transport",
+    "TransportError": "vlink.runtime.transport",
+    "PerceptionConfig": "vlink.runtime.config",
+    "TrackingConfig": "vlink.runtime.tracking",
+    "BallTracker": "vlink.runtime.tracking",
+    "PerceptionPipeline": "vlink.runtime.pipeline",
+    "DetectorPerception": "vlink.runtime.perception",
+    "RemotePerception": "vlink.runtime.perception",
+    "RuntimePerceptionConfig": "vlink.runtime.perception",
+    "make_detector_perception": "vlink.runtime.perception",
+    "EpisodeRecorder": "vlink.runtime.recorder",
+    "StepRecorder": "vlink.runtime.recorder",
+    "load_dataset": "vlink.runtime.recorder",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'vlink.runtime' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return __all__

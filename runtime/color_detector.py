@@ -7,16 +7,16 @@ of :data:`vlink.data.workspace.BALL_COLORS` and nothing else: it is not what vli
 
 A pixel belongs to class c when its chromaticity ``rgb / (r + g + b)`` is within
 ``chroma_tol`` of c's and its brightness within ``[0.25, 1.6]`` x c's; a connected blob of
-at least ``min_pixels`` whose box covers at most ``max_area_frac`` of the image
-(grey table and floor share the white ball's chromaticity) is a detection, its tight box in edge coordinates
-(``x1 = u0, x2 = u1 + 1``), score = fraction of the box the blob fills / (pi/4), clipped to 1.
+at least ``min_pixels`` whose box covers at most ``max_area_frac`` of the image (grey
+table and floor share the white ball's chromaticity) is a detection: its tight box in edge
+coordinates (``x1 = u0, x2 = u1 + 1``), score = the fraction of the box the blob fills /
+(pi/4), clipped to 1.
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
-
 from vlink.data.workspace import BALL_COLORS
 from vlink.detector import Detection
 
@@ -39,15 +39,17 @@ class ColorDetector:
     def __call__(self, rgb: np.ndarray) -> list[Detection]:
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ValueError(f"rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
-        x = rgb.astype(np.float32) / 255.0
-        s = x.sum(axis=2) + 1e-6
-        chroma = x / s[..., None]  # (H, W, 3)
+        x = rgb.astype(np.float32)
+        s = cv2.add(cv2.add(x[..., 0], x[..., 1]), x[..., 2]) + 1e-3  # (H, W), 0..765
+        rg = np.dstack([x[..., 0] / s, x[..., 1] / s])  # chromaticity (r, g); b = 1 - r - g
         out = []
         for cid, (name, col) in enumerate(self.colors.items()):
             c = np.asarray(col, dtype=np.float32)
-            cs = c.sum()
-            mask = np.linalg.norm(chroma - c / cs, axis=2) < self.chroma_tol
-            mask &= (s > 0.25 * cs) & (s < 1.6 * cs)
+            cs = float(c.sum())
+            # |chroma - c/|c|_1| over (r, g, b) < tol, b's error being -(dr + dg)
+            d = rg - c[:2] / cs
+            d2 = d[..., 0] ** 2 + d[..., 1] ** 2 + (d[..., 0] + d[..., 1]) ** 2
+            mask = (d2 < self.chroma_tol**2) & (s > 0.25 * cs * 255) & (s < 1.6 * cs * 255)
             n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), 8)
             for k in range(1, n):
                 x0, y0, w, h, area = stats[k]

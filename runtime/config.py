@@ -10,10 +10,12 @@ from __future__ import annotations
 from typing import Literal
 
 from pydantic import Field, field_validator
-
-from vlink.config import Config
 from vlink.runtime.tracking import TrackingConfig
 from vlink.runtime.transport import LOOPBACK_HOSTS
+
+from vlink.config import Config
+
+Method = Literal["sphere", "kmeans", "kmeans+bc", "bbox_center", "bbox_center+bc"]
 
 
 class FaultConfig(Config):
@@ -38,6 +40,10 @@ class FaultConfig(Config):
 class PerceptionConfig(Config):
     """The deployed perception: Kinect v2 frame -> detector -> localiser -> world estimate.
 
+    ``method`` localises detections of the obstacle classes; ``others_method`` the other
+    balls, which only feed the tracks' class vote (a cheaper method does: about 1 ms a box
+    against about 4 ms for the sphere fit).
+
     ``stale_after_s``: an estimate whose frame is older than this is stale; the controller
     then applies its staleness policy (docs/runtime.md, "When perception goes quiet").
     """
@@ -46,7 +52,8 @@ class PerceptionConfig(Config):
     threads: int = Field(1, ge=1, le=16)
     conf_threshold: float | None = Field(None, gt=0.0, lt=1.0)
     obstacle_classes: tuple[str, ...] = ("blue_ball",)
-    method: Literal["sphere", "kmeans", "kmeans+bc", "bbox_center", "bbox_center+bc"] = "sphere"
+    method: Method = "sphere"
+    others_method: Method = "bbox_center+bc"
     rate_hz: float = Field(30.0, gt=0.0, le=120.0)
     latency_s: float = Field(0.05, ge=0.0, le=5.0)
     stale_after_s: float = Field(0.5, gt=0.0)

@@ -31,19 +31,22 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-
-from vlink.config import validate_config
 from vlink.controller.perception import ObstacleEstimate, WorldState
 from vlink.detector import Detector
-from vlink.jobs import default_path
 from vlink.runtime.config import PerceptionConfig, TransportConfig
 from vlink.runtime.pipeline import PerceptionPipeline
 from vlink.runtime.protocol import BallMsg, EstimateMsg, ObstacleMsg, SceneMsg
-from vlink.runtime.scene_view import SceneView
 from vlink.runtime.tracking import sees_through
+from vlink.runtime.transport import EstimateClient
+
+from vlink.config import validate_config
+from vlink.jobs import default_path
+
+if TYPE_CHECKING:  # pybullet loads (and prints its banner) only when a view is built
+    from vlink.runtime.scene_view import SceneView
 
 
 class RuntimePerceptionConfig(PerceptionConfig):
@@ -113,6 +116,48 @@ def resolve_model(model: str) -> str:
     return str(shipped if shipped.is_file() else p)
 
 
+_VIEWS: dict[tuple[str, bool], SceneView] = {}
+_DETECTORS: dict[tuple[str, str, int, float | None], Detector] = {}
+
+
+def shared_view(renderer: str, depth_noise: bool) -> SceneView:
+    """This process's :class:`SceneView` for ``(renderer, depth_noise)``, built once.
+
+    A view holds a pybullet client (an EGL context) and the workspace's meshes; building
+    one takes about a second, so the perceptions of successive episodes share it (each
+    frame sets the whole scene state anyway).
+    """
+    from vlink.runtime.scene_view import SceneView
+
+    key = (renderer, depth_noise)
+    if key not in _VIEWS:
+        _VIEWS[key] = SceneView(renderer, depth_noise=depth_noise)
+    return _VIEWS[key]
+
+
+def shared_detector(cfg: PerceptionConfig, kind: str = "onnx") -> Detector:
+    """This process's detector for the config's model (an onnxruntime session, built once)."""
+    key = (kind, resolve_model(cfg.model), cfg.threads, cfg.conf_threshold)
+    if key not in _DETECTORS:
+        _DETECTORS[key] = load_detector(cfg, kind)
+    return _DETECTORS[key]
+
+
+_CLIENTS: dict[tuple[str, int], EstimateClient] = {}
+
+
+def shared_client(tc: TransportConfig) -> EstimateClient:
+    """This process's connection to ``vlink perceive`` at ``tc.host:tc.port``, made once.
+
+    The perceptions of successive episodes share it (and its episode numbering, so an
+    estimate still in flight from the last episode is never taken for this one's).
+    """
+    key = (tc.host, tc.port)
+    if key not in _CLIENTS:
+        _CLIENTS[key] = EstimateClient(tc.host, tc.port, reconnect_s=tc.reconnect_s)
+    return _CLIENTS[key]
+
+
 class _Ticks:
     """The Kinect's clock on the simulation time line, and the release queue of estimates."""
 
@@ -163,12 +208,11 @@ class DetectorPerception:
     ) -> None:
         self.cfg = cfg
         kind = getattr(cfg, "detector_kind", "onnx")
-        self.detector = detector if detector is not None else load_detector(cfg, kind)
+        self.detector = detector if detector is not None else shared_detector(cfg, kind)
         seeds = rng.integers(0, 2**63, 3)
         self._drop_rng = np.random.default_rng(seeds[0])
-        self.view = view or SceneView(
-            cfg.renderer, depth_noise=cfg.depth_noise, rng=np.random.default_rng(seeds[1])
-        )
+        self._noise_rng = np.random.default_rng(seeds[1])
+        self.view = view or shared_view(cfg.renderer, cfg.depth_noise)
         self.pipeline = PerceptionPipeline(self.detector, cfg, np.random.default_rng(seeds[2]))
         self._T_cam_world = np.linalg.inv(self.view.T_world_cam)
         self.ticks = _Ticks(cfg.rate_hz, cfg.latency_s + cfg.faults.extra_latency_s)
@@ -186,7 +230,7 @@ class DetectorPerception:
         t0 = time.perf_counter()
         self.view.set_state(q, balls)
         full = self.record_full_noise
-        rgb, depth = self.view.render(noise=full)
+        rgb, depth = self.view.render(self._noise_rng if full else None)
         t1 = time.perf_counter()
         K = self.view.K
 
@@ -194,7 +238,7 @@ class DetectorPerception:
             return sees_through(depth, K, self._T_cam_world, c)
 
         def noisy(dets: list) -> np.ndarray:
-            return self.view.add_noise_in_boxes(depth, [d.box_xyxy for d in dets])
+            return self.view.add_noise_in_boxes(depth, [d.box_xyxy for d in dets], self._noise_rng)
 
         res = self.pipeline.process(
             stamp, rgb, depth, K, self.view.T_world_cam, free, None if full else noisy
@@ -214,11 +258,18 @@ class DetectorPerception:
         return self.ticks.current_at(t)
 
     def close(self) -> None:
-        self.view.close()
+        """Nothing to release: the view and the detector are shared per process."""
 
 
 class RemotePerception:
     """The controller's end of ``vlink perceive`` (module docstring).
+
+    Pipelined: the scene of frame k is sent at its tick ``t_k``; its estimate is needed
+    only at ``t_k + latency``, so the controller's process keeps stepping while the
+    perception process works. At the first control step at or after ``t_k + latency``
+    it waits up to ``transport.frame_timeout_s`` (wall clock) for that estimate; none
+    by then (late, lost, garbled, peer dead) is a lost frame. A peer that is not
+    connected costs no wait.
 
     Args:
         cfg: the runtime perception config (``transport`` says where the server is).
@@ -226,20 +277,19 @@ class RemotePerception:
     """
 
     def __init__(self, cfg: RuntimePerceptionConfig, client: Any = None) -> None:
-        from vlink.runtime.transport import EstimateClient
-
         self.cfg = cfg
-        tc = cfg.transport
-        self.client = client or EstimateClient(tc.host, tc.port, reconnect_s=tc.reconnect_s)
-        self.ticks = _Ticks(cfg.rate_hz, cfg.latency_s + cfg.faults.extra_latency_s)
+        self.client = client or shared_client(cfg.transport)
+        self.latency_s = cfg.latency_s + cfg.faults.extra_latency_s
+        self.ticks = _Ticks(cfg.rate_hz, 0.0)
         self.stats = PerceptionStats()
         self.episode = -1
         self._seq = 0
+        self._in_flight: list[float] = []  # stamps sent, estimate not yet collected
 
     def reset(self) -> None:
-        self.episode += 1
-        self.client.start_episode(self.episode)
+        self.episode = self.client.start_episode()
         self.ticks.reset()
+        self._in_flight.clear()
 
     def estimates(self, t: float, world: WorldState) -> list[ObstacleEstimate]:
         if self.episode < 0:
@@ -248,18 +298,27 @@ class RemotePerception:
             q = tuple(float(x) for x in world.q)
             msg = SceneMsg(self._seq, stamp, q, tuple(world_balls(world)), self.episode)
             self._seq += 1
-            got: EstimateMsg | None = None
             if self.client.send_scene(msg):
-                got = self.client.wait_for(stamp, self.cfg.transport.frame_timeout_s)
+                self._in_flight.append(stamp)
+            else:
+                self.stats.timeouts += 1
+        while self._in_flight and self._in_flight[0] + self.latency_s <= t + 1e-12:
+            stamp = self._in_flight.pop(0)
+            timeout = self.cfg.transport.frame_timeout_s if self.client.connected else 0.0
+            got: EstimateMsg | None = self.client.wait_for(stamp, timeout)
             if got is None or abs(got.frame_stamp_s - stamp) > 1e-9:
                 self.stats.timeouts += 1
                 continue
             self.stats.frames += 1
-            self.ticks.release(stamp, to_estimates(got.obstacles))
-        return self.ticks.current_at(t)
+            self.ticks.current = to_estimates(got.obstacles)
+        return self.ticks.current
 
     def close(self) -> None:
+        """Close the connection (also the shared one: the next perception reconnects)."""
         self.client.close()
+        for k, c in list(_CLIENTS.items()):
+            if c is self.client:
+                del _CLIENTS[k]
 
 
 def runtime_config(cfg: Any) -> RuntimePerceptionConfig:
@@ -273,7 +332,9 @@ def runtime_config(cfg: Any) -> RuntimePerceptionConfig:
     return validate_config(RuntimePerceptionConfig, data, source="perception.detector")
 
 
-def make_detector_perception(cfg: Any, rng: np.random.Generator) -> DetectorPerception | RemotePerception:
+def make_detector_perception(
+    cfg: Any, rng: np.random.Generator
+) -> DetectorPerception | RemotePerception:
     """The controller's factory hook for ``perception_kind: detector`` (module docstring)."""
     rc = cfg if isinstance(cfg, RuntimePerceptionConfig) else runtime_config(cfg)
     if rc.mode == "tcp":

@@ -21,7 +21,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-
 from vlink.detector import Detection, Detector
 from vlink.localizer.api import localize
 from vlink.localizer.types import to_world
@@ -63,7 +62,9 @@ def inject_faults(
     for _ in range(int(rng.poisson(f.false_per_frame)) if f.false_per_frame > 0 else 0):
         s = float(rng.uniform(8, 60))
         x, y = float(rng.uniform(0, W - s)), float(rng.uniform(0, H - s))
-        out.append(Detection(np.array([x, y, x + s, y + s]), float(rng.uniform(0.5, 1)), -1, target))
+        out.append(
+            Detection(np.array([x, y, x + s, y + s]), float(rng.uniform(0.5, 1)), -1, target)
+        )
     return out
 
 
@@ -107,7 +108,9 @@ class PerceptionPipeline:
             depth_m = depth_for(dets)
         cands = []
         for d in dets:
-            est = localize(depth_m, d.box_xyxy, K, method=self.cfg.method)
+            obstacle = d.class_name in self.cfg.obstacle_classes
+            method = self.cfg.method if obstacle else self.cfg.others_method
+            est = localize(depth_m, d.box_xyxy, K, method=method)
             if est is None:
                 continue
             radius = est.radius

@@ -29,8 +29,9 @@ published; ``frame_stamp_s``: when the colour-depth frame it comes from was take
 ``stamp_s - frame_stamp_s`` is the perception latency; an obstacle's ``last_seen_s`` is the
 frame that last saw it (older than ``frame_stamp_s`` while a track is held through misses).
 ``episode`` numbers the controller's episodes: the perception restarts its tracks when it
-changes, and an estimate of another episode than the one running is ignored. Positions are world (robot base)
-frame metres; ``sigma`` is the isotropic standard deviation of ``center_world`` [m].
+changes, and an estimate of another episode than the one running is ignored. Positions
+are world (robot base) frame metres; ``sigma`` is the isotropic standard deviation of
+``center_world`` [m].
 
 :func:`decode` validates everything (types, finiteness, ranges, sizes) and raises
 :class:`ProtocolError` on the first problem; the transport turns that into a dropout.

@@ -80,7 +80,9 @@ def features(
     }
 
 
-def obstacle_rows(obstacles: list[tuple[np.ndarray, float, float]], max_obstacles: int) -> np.ndarray:
+def obstacle_rows(
+    obstacles: list[tuple[np.ndarray, float, float]], max_obstacles: int
+) -> np.ndarray:
     """(max_obstacles, 6) rows ``x y z radius sigma valid`` from ``(center, radius, sigma)``.
 
     Obstacles beyond ``max_obstacles`` are dropped (nearest first is the caller's order).
@@ -205,3 +207,121 @@ def load_dataset(root: str | os.PathLike[str], repo_id: str = REPO_ID) -> Any:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     return LeRobotDataset(repo_id, root=root, video_backend="pyav")
+
+
+class StepRecorder:
+    """Glue between a teleoperation episode and :class:`EpisodeRecorder`.
+
+    It wraps the episode's :class:`~vlink.runtime.perception.DetectorPerception` (so it sees
+    every Kinect frame: colour, depth, the estimates) and takes the controller's step
+    through :meth:`on_step` (``run_episode(..., on_step=rec.on_step)``). One dataset frame
+    is written per Kinect frame, with the controller's values of the first control step
+    at or after that frame (the master twist, q̇, the force, the active flag).
+
+    Args:
+        recorder: the dataset writer.
+        perception: the detector perception (its ``record_full_noise`` is switched on, so
+            the recorded depth carries full-frame Kinect noise).
+        task: the task text of the episode's frames (e.g. ``"reach the red ball"``).
+    """
+
+    def __init__(self, recorder: EpisodeRecorder, perception: Any, task: str) -> None:
+        self.rec, self.perception, self.task = recorder, perception, task
+        perception.record_full_noise = True
+        self._frames_seen = 0
+        self._estimates: list[Any] = []
+        self._pending: tuple[np.ndarray, np.ndarray] | None = None
+
+    # -- the ObstaclePerception protocol, passed through ----------------------------------
+    def reset(self) -> None:
+        self.perception.reset()
+        self._frames_seen = self.perception.stats.frames
+        self._pending = None
+
+    def estimates(self, t: float, world: Any) -> list[Any]:
+        est = self.perception.estimates(t, world)
+        if self.perception.stats.frames != self._frames_seen:  # a new Kinect frame
+            self._frames_seen = self.perception.stats.frames
+            self._pending = self.perception.last_frame
+        self._estimates = est
+        return est
+
+    # -- the controller's side ------------------------------------------------------------
+    def on_step(self, t: float, q: np.ndarray, xdot_master: np.ndarray, res: Any) -> None:
+        """Called by the episode loop after each control step."""
+        if self._pending is None:
+            return
+        rgb, depth = self._pending
+        self._pending = None
+        rows = obstacle_rows(
+            [(e.center_world, e.radius or 0.0, e.sigma_m) for e in self._estimates],
+            self.rec.max_obstacles,
+        )
+        self.rec.add(
+            rgb=rgb,
+            depth_m=depth,
+            q=q,
+            master_twist=np.asarray(xdot_master, dtype=np.float64).reshape(-1)[:6]
+            if np.size(xdot_master) >= 6
+            else np.concatenate([np.asarray(xdot_master, dtype=np.float64), np.zeros(3)]),
+            qdot_cmd=res.qdot,
+            obstacles=rows,
+            force=res.force,
+            active=res.mode == "shared",
+            task=self.task,
+        )
+
+    def end_episode(self) -> None:
+        self.rec.end_episode()
+
+
+def record_episodes(
+    cfg: Any,
+    root: str | os.PathLike[str],
+    episodes: int,
+    operator: str = "direct",
+    avoidance: bool = True,
+    seed: int = 0,
+) -> EpisodeRecorder:
+    """Run ``episodes`` teleoperation episodes with the detector perception and record them.
+
+    ``cfg`` is a :class:`~vlink.controller.config.TeleopConfig`; episode ``i`` uses the
+    scene and noise streams of :func:`vlink.controller.experiment.episode_rng`. Needs
+    ``run_episode(..., on_step=...)`` from the controller (a per-step callback with
+    ``(t, q, xdot_master, step_result)``); raises :class:`~vlink.errors.ConfigError` if the
+    installed controller has none.
+    """
+    import inspect
+
+    from vlink.controller.episode import run_episode
+    from vlink.controller.experiment import episode_rng
+    from vlink.controller.kinematics import ArmModel
+    from vlink.controller.scene import sample_scene
+    from vlink.controller.sim import SimWorld
+    from vlink.runtime.perception import DetectorPerception, runtime_config
+
+    from vlink.errors import ConfigError
+
+    if "on_step" not in inspect.signature(run_episode).parameters:
+        raise ConfigError(
+            "recording needs vlink.controller.episode.run_episode(..., on_step=callback), "
+            "which this installation lacks"
+        )
+    rc = runtime_config(cfg.perception)
+    rec = EpisodeRecorder(root, fps=round(rc.rate_hz))
+    arm = ArmModel(cfg.arm.tool_offset)
+    world = SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
+    try:
+        for i in range(episodes):
+            scene = sample_scene(cfg.scene, episode_rng(seed, i, 0), i)
+            perc = DetectorPerception(rc, episode_rng(seed, i, 2))
+            step = StepRecorder(rec, perc, f"reach the {scene.goal_name.replace('_', ' ')}")
+            run_episode(
+                cfg, scene, operator, avoidance, step, "detector", episode_rng(seed, i, 1),
+                world, arm, seed, on_step=step.on_step,
+            )  # fmt: skip
+            step.end_episode()
+    finally:
+        world.close()
+        rec.close()
+    return rec

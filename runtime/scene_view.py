@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 import pybullet as p
-from vlink.data.render import KinectCamera, connect
+from vlink.data.render import KinectCamera, Light, connect
 from vlink.data.scene import add_ball, build_workspace, set_arm
 from vlink.data.workspace import BALL_COLORS, KINECT_EYE, KINECT_TARGET, look_at
 from vlink.runtime.protocol import BallMsg
@@ -33,7 +33,6 @@ class SceneView:
         camera: the Kinect model (default: :meth:`KinectCamera.kinect_v2`).
         T_world_cam: (4, 4) camera pose (default: the nominal mount).
         depth_noise: apply the Kinect v2 noise model to depth.
-        rng: generator of the depth noise.
     """
 
     def __init__(
@@ -42,7 +41,6 @@ class SceneView:
         camera: KinectCamera | None = None,
         T_world_cam: np.ndarray | None = None,
         depth_noise: bool = True,
-        rng: np.random.Generator | None = None,
     ) -> None:
         self.client = connect(renderer)
         self.camera = camera or KinectCamera.kinect_v2()
@@ -52,9 +50,11 @@ class SceneView:
             else np.asarray(T_world_cam, dtype=np.float64)
         )
         self.depth_noise = depth_noise
-        self.rng = rng or np.random.default_rng(0)
         self._noise = _noise_model() if depth_noise else None
         self.workspace = build_workspace(self.client)
+        self.light = Light()
+        self._view = self.camera.view_matrix(self.T_world_cam)
+        self._proj = self.camera.projection_matrix(self.client.renderer)
         self._balls: list[tuple[str, float, int]] = []
 
     def set_state(self, q: Sequence[float], balls: Sequence[BallMsg]) -> None:
@@ -77,18 +77,52 @@ class SceneView:
         rgb = BALL_COLORS.get(b.class_name, (0.5, 0.5, 0.5))
         return add_ball(self.client, np.array(b.center_world), b.radius, (*rgb, 1.0), 4)
 
-    def render(self, noise: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    def render(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``rgb`` (H, W, 3) uint8 and ``depth_m`` (H, W) float32 [m] (0 = no return).
 
-        ``noise=False`` returns the clean depth (for :meth:`add_noise_in_boxes`).
+        With ``rng`` the depth gets the full-frame Kinect noise; without, it is clean (for
+        :meth:`add_noise_in_boxes`).
         """
-        rgb, depth, _ = self.camera.render(self.client, self.T_world_cam)
-        if noise and self._noise is not None:
-            depth = self._noise(depth, self.camera.K, self.rng)
+        rgb, depth = self._render_no_seg()
+        if rng is not None and self._noise is not None:
+            depth = self._noise(depth, self.camera.K, rng)
+        return rgb, depth
+
+    def _render_no_seg(self) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`KinectCamera.render` without its segmentation pass (the same rgb and depth).
+
+        The segmentation mask costs pybullet's EGL renderer an extra pass (about 8 % of a
+        frame); the runtime needs no mask: background depth is already 0 (d >= 1).
+        """
+        cam, light = self.camera, self.light
+        flag = p.ER_BULLET_HARDWARE_OPENGL if self.client.renderer == "egl" else p.ER_TINY_RENDERER
+        _, _, rgba, dbuf, _ = p.getCameraImage(
+            cam.width,
+            cam.height,
+            viewMatrix=self._view.T.ravel().tolist(),  # column-major, as OpenGL
+            projectionMatrix=self._proj.T.ravel().tolist(),
+            lightDirection=list(light.direction),
+            lightColor=list(light.color),
+            lightDistance=light.distance,
+            shadow=int(light.shadow),
+            lightAmbientCoeff=light.ambient,
+            lightDiffuseCoeff=light.diffuse,
+            lightSpecularCoeff=light.specular,
+            renderer=flag,
+            flags=p.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=self.client.id,
+        )
+        H, W = cam.height, cam.width
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(H, W, 4)[..., :3].copy()
+        depth = cam.linearize(np.asarray(dbuf, dtype=np.float32).reshape(H, W))
         return rgb, depth
 
     def add_noise_in_boxes(
-        self, depth_m: np.ndarray, boxes: Sequence[np.ndarray], margin_px: int = 8
+        self,
+        depth_m: np.ndarray,
+        boxes: Sequence[np.ndarray],
+        rng: np.random.Generator,
+        margin_px: int = 8,
     ) -> np.ndarray:
         """Kinect noise applied only in the windows a localiser reads: each box + margin.
 
@@ -110,7 +144,7 @@ class SceneView:
             K = self.camera.K.copy()
             K[0, 2] -= u0
             K[1, 2] -= v0
-            out[v0:v1, u0:u1] = self._noise(depth_m[v0:v1, u0:u1], K, self.rng)
+            out[v0:v1, u0:u1] = self._noise(depth_m[v0:v1, u0:u1], K, rng)
         return out
 
     @property

@@ -137,7 +137,7 @@ def sees_through(
     u = K[0, 0] * p_cam[0] / p_cam[2] + K[0, 2]
     v = K[1, 1] * p_cam[1] / p_cam[2] + K[1, 2]
     H, W = depth_m.shape
-    ui, vi = int(round(u)), int(round(v))
+    ui, vi = round(u), round(v)
     if not (0 <= ui < W and 0 <= vi < H):
         return False
     win = depth_m[max(vi - 2, 0) : vi + 3, max(ui - 2, 0) : ui + 3]
@@ -152,7 +152,9 @@ def gate(c: Candidate, cfg: TrackingConfig) -> str:
     if c.radius is None or not cfg.radius_range[0] <= c.radius <= cfg.radius_range[1]:
         return "radius"
     p = np.asarray(c.center_world)
-    if not (np.all(np.isfinite(p)) and np.all(p >= cfg.workspace_min) and np.all(p <= cfg.workspace_max)):
+    if not (
+        np.all(np.isfinite(p)) and np.all(p >= cfg.workspace_min) and np.all(p <= cfg.workspace_max)
+    ):
         return "workspace"
     if c.depth_gap_m is not None and abs(c.depth_gap_m) > cfg.depth_tol_m:
         return "depth"

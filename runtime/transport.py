@@ -30,7 +30,6 @@ import threading
 import time
 from dataclasses import dataclass
 
-from vlink.errors import VlinkError
 from vlink.runtime.protocol import (
     EstimateMsg,
     FrameReader,
@@ -39,6 +38,8 @@ from vlink.runtime.protocol import (
     decode,
     encode,
 )
+
+from vlink.errors import VlinkError
 
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
 
@@ -117,7 +118,7 @@ class EstimateServer:
         while not self._stop.is_set():
             try:
                 conn, _ = self._sock.accept()
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             except OSError:
                 return
@@ -134,7 +135,7 @@ class EstimateServer:
         while not self._stop.is_set() and peer.alive:
             try:
                 data = peer.sock.recv(65536)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             except OSError:
                 break
@@ -254,11 +255,15 @@ class EstimateClient:
     def connected(self) -> bool:
         return self._sock is not None
 
-    def start_episode(self, episode: int) -> None:
-        """Forget the held estimate; from now on accept only estimates of ``episode``."""
+    def start_episode(self, episode: int | None = None) -> int:
+        """Forget the held estimate; from now on accept only estimates of ``episode``.
+
+        None takes the next number after the current one. Returns the episode number.
+        """
         with self._cv:
-            self._episode = int(episode)
+            self._episode = self._episode + 1 if episode is None else int(episode)
             self._latest = None
+            return self._episode
 
     def latest(self) -> EstimateMsg | None:
         """The newest valid estimate received so far (None before the first)."""
@@ -329,7 +334,7 @@ class EstimateClient:
         while not self._stop.is_set():
             try:
                 data = sock.recv(65536)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 data = None
             except OSError:
                 return

@@ -8,7 +8,6 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from torchvision.ops import batched_nms
-
 from vlink.detector import ModelConfig, build_model, preprocess
 from vlink.detector.backbone import Reorg
 from vlink.detector.box_coder import STRIDE, BoxCoder
@@ -58,8 +57,8 @@ def test_reorg_is_darknet_space_to_depth():
 
 
 def test_input_size_must_be_multiple_of_32():
-    from vlink.errors import ConfigError
     from vlink.config import validate_config
+    from vlink.errors import ConfigError
 
     with pytest.raises(ConfigError, match="input_size"):
         validate_config(ModelConfig, {"input_size": [400, 352]})
@@ -67,7 +66,10 @@ def test_input_size_must_be_multiple_of_32():
 
 @settings(max_examples=50, deadline=None)
 @given(
-    st.floats(1, 6.99), st.floats(1, 4.99), st.floats(5, 120), st.floats(5, 120),
+    st.floats(1, 6.99),
+    st.floats(1, 4.99),
+    st.floats(5, 120),
+    st.floats(5, 120),
     st.integers(0, 4),
 )
 def test_box_coder_encode_decode_round_trip(cx_cells, cy_cells, w, h, a):

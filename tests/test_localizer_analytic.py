@@ -15,6 +15,8 @@ SHAPE = (424, 512)
 C = np.array([0.12, -0.06, 1.5])
 R = 0.05
 BACKWALL = (np.array([0.0, 0.0, 1.0]), 2.2)  # plane z = 2.2 m behind the ball
+# analytic scenes have no lateral (pixel-displacement) noise: switch its model off
+NOLAT = {"lateral_sigma_px": 0.0}
 
 
 def scene(center=C, radius=R, plane=BACKWALL, sigma=0.0, outliers=0.0, seed=0):
@@ -31,7 +33,7 @@ def ray_error(est_center, center=C):
 
 def test_sphere_exact_without_noise():
     depth, box = scene()
-    est = localize(depth, box, K, method="sphere")
+    est = localize(depth, box, K, method="sphere", **NOLAT)
     assert est is not None and est.method == "sphere"
     assert np.linalg.norm(est.center - C) < 1e-4
     assert est.radius == pytest.approx(R, abs=1e-4)
@@ -61,7 +63,7 @@ def test_sphere_with_kinect_noise_and_calibrated_sigma():
     z2 = []
     for seed in range(8):
         depth, box = scene(sigma=0.0015, seed=seed)
-        est = localize(depth, box, K, method="sphere", seed=seed)
+        est = localize(depth, box, K, method="sphere", seed=seed, **NOLAT)
         d = est.center - C
         assert np.linalg.norm(d) < 0.0015
         z2.append(float(d @ np.linalg.solve(est.cov, d)))
@@ -71,7 +73,7 @@ def test_sphere_with_kinect_noise_and_calibrated_sigma():
 
 def test_sphere_ignores_outliers():
     depth, box = scene(sigma=0.0015, outliers=0.1, seed=3)
-    est = localize(depth, box, K, method="sphere")
+    est = localize(depth, box, K, method="sphere", **NOLAT)
     assert est is not None
     assert np.linalg.norm(est.center - C) < 0.003
 
@@ -83,7 +85,7 @@ def test_sphere_on_a_table_is_not_captured_by_the_plane():
     o = float(n @ c) + R  # tangent plane below/behind the ball
     depth, box = scene(center=c, plane=(n, -o) if o < 0 else (n, o), sigma=0.0015)
     box = box + np.array([-6, -6, 6, 6])  # loose box: plenty of table
-    est = localize(depth, box, K, method="sphere")
+    est = localize(depth, box, K, method="sphere", **NOLAT)
     assert est is not None
     assert np.linalg.norm(est.center - c) < 0.003
     assert est.radius == pytest.approx(R, abs=0.003)
@@ -97,7 +99,7 @@ def test_partial_cap_occluded_by_a_plane_in_front():
     occ[:, : int(uc)] = 0.8  # occluding board in front covers the left half
     box_vis = box.copy()
     box_vis[0] = int(uc)
-    est = localize(occ, box_vis, K, method="sphere")
+    est = localize(occ, box_vis, K, method="sphere", **NOLAT)
     assert est is not None
     assert np.linalg.norm(est.center - C) < 0.004
 
@@ -109,14 +111,14 @@ def test_partial_cap_when_the_box_is_truncated_by_the_image_edge():
     assert -5 < u < 10  # its centre projects near the edge
     box = sphere_box(K, SHAPE, c, R)
     box[0] = -30.0  # reaches past the image; clipped
-    est = localize(depth, box, K, method="sphere")
+    est = localize(depth, box, K, method="sphere", **NOLAT)
     assert est is not None
     assert np.linalg.norm(est.center - c) < 0.005
 
 
 def test_known_radius_option():
     depth, box = scene(sigma=0.0015, seed=5)
-    est = localize(depth, box, K, method="sphere", radius=R)
+    est = localize(depth, box, K, method="sphere", radius=R, **NOLAT)
     assert est.radius == R
     assert np.linalg.norm(est.center - C) < 0.0015
 
@@ -125,7 +127,7 @@ def test_known_radius_option():
 def test_implausible_radius_is_refused(radius, word):
     c = np.array([0.0, 0.0, 2.0]) if radius > 0.1 else np.array([0.0, 0.0, 0.9])
     depth, box = scene(center=c, radius=radius, plane=(np.array([0, 0, 1.0]), 3.0))
-    res = localize_ex(depth, box, K, method="sphere")
+    res = localize_ex(depth, box, K, method="sphere", **NOLAT)
     assert res.estimate is None and res.reason
     assert word in res.reason
 

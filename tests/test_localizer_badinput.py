@@ -68,7 +68,8 @@ def test_box_partly_outside_is_clipped(method):
     box = sphere_box(K, SHAPE, c, R)
     assert box[1] == 0
     box[1] = -8.0
-    est = localize(depth, box, K, method)
+    opts = {"lateral_sigma_px": 0.0} if method == "sphere" else {}  # noise-free scene
+    est = localize(depth, box, K, method, **opts)
     assert est is not None
     if method == "sphere":
         assert np.linalg.norm(est.center - c) < 0.001

@@ -6,9 +6,9 @@ import os
 
 import numpy as np
 import pytest
+from vlink.runtime.recorder import EpisodeRecorder, load_dataset, obstacle_rows
 
 from vlink.errors import DataError
-from vlink.runtime.recorder import EpisodeRecorder, load_dataset, obstacle_rows
 
 H, W = 24, 32  # tiny frames keep the test fast; the shapes are parameters of the recorder
 
@@ -79,3 +79,32 @@ def test_shape_mismatch_is_a_value_error(tmp_path):
     with pytest.raises(ValueError, match="do not match"):
         rec.add(**f)
     rec.close()
+
+
+def test_record_real_episodes_with_the_detector_perception(tmp_path):
+    """Two short real episodes (colour detector) recorded through the controller's hook."""
+    import inspect
+
+    from vlink.controller.config import TeleopConfig
+    from vlink.controller.episode import run_episode
+    from vlink.errors import ConfigError
+    from vlink.runtime.recorder import record_episodes
+
+    cfg = TeleopConfig.model_validate(
+        {"episode": {"time_limit_s": 0.5}, "perception": {"detector": {"detector_kind": "color"}}}
+    )
+    if "on_step" not in inspect.signature(run_episode).parameters:
+        with pytest.raises(ConfigError, match="on_step"):
+            record_episodes(cfg, tmp_path / "rec", 2)
+        return
+    rec = record_episodes(cfg, tmp_path / "rec", 2)
+    ds = load_dataset(tmp_path / "rec")
+    assert ds.num_episodes == 2 and len(ds) == rec.n_frames
+    assert 2 * 14 <= len(ds) <= 2 * 16  # 0.5 s at 30 Hz per episode
+    item = ds[len(ds) - 1]
+    assert item["observation.images.kinect"].shape == (3, 424, 512)
+    assert item["observation.depth"].shape == (424, 512)
+    assert float(item["observation.depth"].max()) > 0.5  # real metric depth
+    obs = item["observation.obstacles"].numpy()
+    assert obs[0, 5] == 1.0 and 0.03 < obs[0, 3] < 0.1  # the blue ball, tracked
+    assert item["task"].startswith("reach the ")

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from vlink.errors import ConfigError
-from vlink.config import validate_config
 from vlink.runtime.tracking import (
     BallTracker,
     Candidate,
@@ -15,6 +12,9 @@ from vlink.runtime.tracking import (
     gate,
     sees_through,
 )
+
+from vlink.config import validate_config
+from vlink.errors import ConfigError
 
 CFG = TrackingConfig()
 BLUE = np.array([0.6, 0.1, 0.05])

@@ -10,7 +10,6 @@ import time
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from vlink.runtime.protocol import (
     MAX_PAYLOAD_BYTES,
     BallMsg,
@@ -54,7 +53,9 @@ def test_estimate_round_trip(seq, stamp, centers, radius, score):
 
 
 def test_scene_round_trip_and_split_frames():
-    scene = SceneMsg(3, 0.1, tuple(float(i) for i in range(7)), (BallMsg("red_ball", (1, 2, 3), 0.04),))
+    scene = SceneMsg(
+        3, 0.1, tuple(float(i) for i in range(7)), (BallMsg("red_ball", (1, 2, 3), 0.04),)
+    )
     stream = encode(scene) + encode(_est(4, 0.2))
     reader = FrameReader()
     got = []
@@ -64,25 +65,55 @@ def test_scene_round_trip_and_split_frames():
     assert reader.pending == 0
 
 
+_GOOD = {
+    "v": 1, "type": "estimate", "seq": 0, "episode": 0, "stamp_s": 0.0, "frame_stamp_s": 0.0,
+    "obstacles": [{"center_world": [1, 2, 3], "radius": 0.05, "sigma": 0.0, "class": "b",
+                   "score": 1.0, "track_id": 0, "last_seen_s": 0.0}],
+}  # fmt: skip
+
+
+def _bad(**change) -> bytes:
+    """The valid payload with fields changed (None removes one); obstacle fields as ``o_*``."""
+    obj = json.loads(json.dumps(_GOOD))
+    for k, v in change.items():
+        d, k = (obj["obstacles"][0], k[2:]) if k.startswith("o_") else (obj, k)
+        if v is None:
+            d.pop(k)
+        else:
+            d[k] = v
+    return json.dumps(obj).encode()
+
+
+def test_the_valid_payload_decodes():
+    assert isinstance(decode(_bad()), EstimateMsg)
+
+
 @pytest.mark.parametrize(
     "payload",
     [
         b"\xff\xfe",  # not UTF-8
         b"{not json",
         b"[1, 2]",
-        b'{"v": 2, "type": "estimate"}',
-        b'{"v": 1, "type": "nope", "seq": 0, "stamp_s": 0}',
-        b'{"v": 1, "type": "estimate", "seq": -1, "stamp_s": 0, "frame_stamp_s": 0, "obstacles": []}',
-        b'{"v": 1, "type": "estimate", "seq": 0, "episode": 0, "stamp_s": NaN, "frame_stamp_s": 0, "obstacles": []}',
-        b'{"v": 1, "type": "estimate", "seq": 0, "episode": 0, "stamp_s": 0, "frame_stamp_s": 0, "obstacles": 5}',
-        b'{"v": 1, "type": "estimate", "seq": 0, "episode": 0, "stamp_s": 0, "frame_stamp_s": 0, '
-        b'"obstacles": [{"center_world": [1, 2], "radius": 0.05, "sigma": 0, "class": "b", '
-        b'"score": 1, "last_seen_s": 0}]}',
-        b'{"v": 1, "type": "estimate", "seq": 0, "episode": 0, "stamp_s": 0, "frame_stamp_s": 0, '
-        b'"obstacles": [{"center_world": [1, 2, 3], "radius": -1, "sigma": 0, "class": "b", '
-        b'"score": 1, "last_seen_s": 0}]}',
-        b'{"v": 1, "type": "estimate", "seq": 0, "stamp_s": 0, "frame_stamp_s": 0, "obstacles": []}',
-        b'{"v": 1, "type": "scene", "seq": true, "stamp_s": 0, "q": [], "balls": []}',
+        _bad(v=2),
+        _bad(type="nope"),
+        _bad(seq=-1),
+        _bad(seq=True),
+        _bad(episode=None),
+        _bad(stamp_s="0"),
+        _bad(frame_stamp_s=None),
+        _bad().replace(b'"stamp_s": 0.0', b'"stamp_s": NaN'),
+        _bad(obstacles=5),
+        _bad(obstacles=[1]),
+        _bad(o_center_world=[1, 2]),
+        _bad(o_center_world=[1, 2, "3"]),
+        _bad(o_radius=-1),
+        _bad(o_score=1.5),
+        _bad(o_sigma=-0.1),
+        _bad(o_class=""),
+        _bad(o_track_id=1.5),
+        _bad(o_last_seen_s=None),
+        _bad(obstacles=[_GOOD["obstacles"][0]] * 65),  # too many
+        b'{"v": 1, "type": "scene", "seq": 0, "episode": 0, "stamp_s": 0, "q": ["a"], "balls": []}',
         b"[" * 100000,
     ],
 )

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 import torch
-
 from vlink.detector.box_coder import STRIDE, BoxCoder
 from vlink.detector.detection import Detection
 from vlink.training.anchors import kmeans_anchors, mean_best_iou
@@ -30,8 +29,11 @@ def _perfect_raw(coder, target, h=4, w=5, big=12.0):
     from vlink.training.loss import wh_iou_t
 
     a = int(wh_iou_t(wh, coder.anchors.double()).argmax())
-    t = coder.encode(torch.tensor([[cx, cy, bw, bh]], dtype=torch.float64),
-                     torch.tensor([[i, j]]), torch.tensor([a]))[0]
+    t = coder.encode(
+        torch.tensor([[cx, cy, bw, bh]], dtype=torch.float64),
+        torch.tensor([[i, j]]),
+        torch.tensor([a]),
+    )[0]
     p[0, i, j, a, 0:2] = torch.logit(t[0:2])
     p[0, i, j, a, 2:4] = t[2:4]
     p[0, i, j, a, 4] = big
@@ -74,7 +76,7 @@ def test_loss_gradient_matches_finite_differences():
     # finite differences of that term would see the target move; every other term is exact
     loss = RegionLoss(LossConfig(prior_images=10, object_scale=0.0), coder)
     g = torch.Generator().manual_seed(0)
-    raw = (torch.randn(1, 5 * (5 + C), 3, 4, generator=g, dtype=torch.float64) * 0.5)
+    raw = torch.randn(1, 5 * (5 + C), 3, 4, generator=g, dtype=torch.float64) * 0.5
     raw.requires_grad_(True)
     target = [torch.tensor([[0.0, 20.0, 20.0, 50.0, 46.0, 0.0], [2.0, 70.0, 10.0, 90.0, 34.0, 0]])]
     total, _ = loss(raw, target)
@@ -117,8 +119,9 @@ class _Oracle:
     def __call__(self, rgb):
         labels = self.split.labels(self._i)
         self._i += 1
-        return [Detection(lb.box_xyxy + self.shift, 0.9, lb.class_id, lb.class_name)
-                for lb in labels]
+        return [
+            Detection(lb.box_xyxy + self.shift, 0.9, lb.class_id, lb.class_name) for lb in labels
+        ]
 
 
 def test_evaluator_scores_oracle_one_and_counts_crowd_as_neither(tmp_path):

@@ -45,8 +45,10 @@ def kmeans_anchors(
     for _ in range(iters):
         assign = np.argmax(wh_iou(wh, centroids), axis=1)
         new = np.array(
-            [np.median(wh[assign == j], axis=0) if np.any(assign == j) else centroids[j]
-             for j in range(k)]
+            [
+                np.median(wh[assign == j], axis=0) if np.any(assign == j) else centroids[j]
+                for j in range(k)
+            ]
         )
         if np.allclose(new, centroids):
             break

@@ -1,33 +1,34 @@
-"""Training augmentation with torchvision.transforms.v2 (boxes move with the pixels).
+"""Training augmentation: HSV jitter, then torchvision.transforms.v2 for the geometry.
 
-Colour jitter (brightness, contrast, saturation, hue: the HSV jitter), a horizontal flip,
-a random affine of scale and translation (what leaves the frame is cropped; grey 114 fills
-what enters it), then boxes are clamped to the image and boxes under ``min_box`` pixels
-dropped (v2.SanitizeBoundingBoxes). Every sample's randomness comes from a seed derived from
-(run seed, epoch, sample index), so runs repeat and do not depend on how samples are
-spread over processes.
+HSV jitter (Darknet's hue / saturation / exposure, as look-up tables on uint8 through
+cv2's HSV conversion: about 20x cheaper than v2.ColorJitter's hue on a 2-core CPU); then,
+box-aware with tv_tensors.BoundingBoxes, a horizontal flip and a random affine of scale and
+translation (what leaves the frame is cropped; grey 114 fills what enters it); boxes are
+clamped to the image and boxes under ``min_box`` pixels dropped (v2.SanitizeBoundingBoxes).
+Every sample's randomness comes from a seed derived from (run seed, epoch, sample index),
+so runs repeat and do not depend on how samples are spread over processes.
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import torch
 from pydantic import Field
 from torchvision import tv_tensors
 from torchvision.transforms import v2
+from vlink.detector.preprocess import PAD_VALUE
 
 from vlink.config import Config
-from vlink.detector.preprocess import PAD_VALUE
 
 
 class AugmentConfig(Config):
     """Augmentation of training images (all off with ``enabled=false``)."""
 
     enabled: bool = True
-    brightness: float = Field(0.3, ge=0)  #: colour jitter factors (v2.ColorJitter)
-    contrast: float = Field(0.3, ge=0)
-    saturation: float = Field(0.4, ge=0)
-    hue: float = Field(0.015, ge=0, le=0.5)  #: small: the classes differ by colour
+    hue: float = Field(0.015, ge=0, le=0.5)  #: hue shift, fraction of the circle (+-)
+    saturation: float = Field(0.4, ge=0, lt=1)  #: saturation gain in 1 +- this
+    value: float = Field(0.3, ge=0, lt=1)  #: value (exposure) gain in 1 +- this
     flip_lr: float = Field(0.5, ge=0, le=1)  #: probability of a left-right flip
     scale: tuple[float, float] = (0.8, 1.25)  #: affine scale range
     translate: float = Field(0.1, ge=0, le=0.5)  #: affine shift, fraction of the size
@@ -37,10 +38,11 @@ class AugmentConfig(Config):
 def build_augment(cfg: AugmentConfig) -> v2.Transform:
     return v2.Compose(
         [
-            v2.ColorJitter(cfg.brightness, cfg.contrast, cfg.saturation, cfg.hue),
             v2.RandomHorizontalFlip(cfg.flip_lr),
             v2.RandomAffine(
-                degrees=0.0, translate=(cfg.translate, cfg.translate), scale=cfg.scale,
+                degrees=0.0,
+                translate=(cfg.translate, cfg.translate),
+                scale=cfg.scale,
                 fill=PAD_VALUE,
             ),
             v2.ClampBoundingBoxes(),
@@ -49,17 +51,31 @@ def build_augment(cfg: AugmentConfig) -> v2.Transform:
     )
 
 
+def hsv_jitter(rgb: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
+    """(H, W, 3) uint8 RGB with hue shifted by +-``hue`` and S, V scaled by 1 +- gains."""
+    gh, gs, gv = rng.uniform(-1, 1, 3) * (cfg.hue, cfg.saturation, cfg.value)
+    h, s, v = cv2.split(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV))
+    x = np.arange(256, dtype=np.float64)
+    lut_h = np.mod(x + gh * 180.0, 180).astype(np.uint8)  # OpenCV hue is 0..179
+    lut_s = np.clip(x * (1 + gs), 0, 255).astype(np.uint8)
+    lut_v = np.clip(x * (1 + gv), 0, 255).astype(np.uint8)
+    hsv = cv2.merge((cv2.LUT(h, lut_h), cv2.LUT(s, lut_s), cv2.LUT(v, lut_v)))
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+
+
 def augment(
     transform: v2.Transform,
     rgb: np.ndarray,
     boxes_xyxy: np.ndarray,
     extra: np.ndarray,
     seed: int,
+    cfg: AugmentConfig,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Augment one (H, W, 3) uint8 image with its (M, 4) boxes and (M, k) per-box values.
 
     Returns the new image, boxes and the per-box values of the boxes that survive.
     """
+    rgb = hsv_jitter(rgb, cfg, np.random.default_rng(seed))
     h, w = rgb.shape[:2]
     img = tv_tensors.Image(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1))
     boxes = tv_tensors.BoundingBoxes(

@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch.utils.data import Dataset
-
 from vlink.data.dataset import DatasetSplit
 from vlink.detector.preprocess import letterbox_info, preprocess
 from vlink.training.augment import AugmentConfig, augment, build_augment
@@ -60,7 +59,9 @@ class BallDataset(Dataset):
         rgb, t = self.image(i), self.targets(i)
         if self.transform is not None:
             seed = (self.seed * 1_000_003 + self.epoch * 100_003 + i) % (2**63)
-            rgb, boxes, extra = augment(self.transform, rgb, t[:, 1:5], t[:, [0, 5]], seed)
+            rgb, boxes, extra = augment(
+                self.transform, rgb, t[:, 1:5], t[:, [0, 5]], seed, self.aug_cfg
+            )
             t = np.concatenate([extra[:, :1], boxes, extra[:, 1:]], axis=1).reshape(-1, 6)
         return rgb, t
 

@@ -18,10 +18,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from tqdm import tqdm
-
 from vlink.data.dataset import DatasetSplit
 from vlink.detector.detection import Detection, Detector
 from vlink.detector.postprocess import box_iou_np
+
 from vlink.errors import DataError
 
 
@@ -165,8 +165,14 @@ def score(dets: list[list[Detection]], split: DatasetSplit, operating_conf: floa
         prec_k = np.where(tp + fp > 0, tp / (tp + fp), np.nan)
         rec_k = np.where(n_true > 0, tp / np.maximum(n_true, 1), np.nan)
     per = [
-        ClassMetrics(split.class_names[k], int(n_true[k]), float(ap50[k]), float(ap[k]),
-                     float(prec_k[k]), float(rec_k[k]))
+        ClassMetrics(
+            split.class_names[k],
+            int(n_true[k]),
+            float(ap50[k]),
+            float(ap[k]),
+            float(prec_k[k]),
+            float(rec_k[k]),
+        )
         for k in range(C)
     ]
     P = float(tp.sum() / (tp.sum() + fp.sum())) if tp.sum() + fp.sum() else float("nan")

@@ -20,13 +20,10 @@ import torch
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
-
 from vlink.data.dataset import DatasetSplit
 from vlink.detector.checkpoint import load_checkpoint, save_checkpoint
 from vlink.detector.model import PostConfig, YoloV2, build_model
 from vlink.detector.torch_detector import TorchDetector
-from vlink.errors import ConfigError, DataError
-from vlink.io import ensure_writable_dir
 from vlink.training.anchors import kmeans_anchors, mean_best_iou
 from vlink.training.config import TrainConfig
 from vlink.training.curves import append_row, plot_curves
@@ -35,6 +32,9 @@ from vlink.training.distributed import DistInfo, all_reduce_mean, barrier, init_
 from vlink.training.ema import ModelEMA
 from vlink.training.evaluate import EvalResult, evaluate
 from vlink.training.loss import RegionLoss
+
+from vlink.errors import ConfigError, DataError
+from vlink.io import ensure_writable_dir
 
 
 @dataclass
@@ -174,7 +174,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         sampler.set_epoch(epoch)
         ds.set_epoch(epoch)
         bar = tqdm(
-            loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not (progress and dinfo.is_main),
+            loader,
+            desc=f"epoch {epoch + 1}/{cfg.epochs}",
+            disable=not (progress and dinfo.is_main),
             leave=False,
         )
         sums: dict[str, float] = {}
@@ -217,8 +219,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                 ev = validate(deploy, names, cfg, val_split, device)
                 row.update(map50=ev.map50, map50_95=ev.map50_95, P=ev.precision, R=ev.recall)
             else:
-                row.update(map50=float("nan"), map50_95=float("nan"), P=float("nan"),
-                           R=float("nan"))
+                row.update(
+                    map50=float("nan"), map50_95=float("nan"), P=float("nan"), R=float("nan")
+                )
             row["lr"] = scheduler.get_last_lr()[0]
             row["seconds"] = time.perf_counter() - t_start
             fitness = row["map50_95"]
@@ -239,7 +242,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                 "metrics": {k2: float(v) for k2, v in row.items()},
             }
             save_checkpoint(last_path, state)
-            if not math.isnan(fitness) and fitness > best or not best_path.exists():
+            if (not math.isnan(fitness) and fitness > best) or not best_path.exists():
                 best = max(best, fitness if not math.isnan(fitness) else -1.0)
                 save_checkpoint(best_path, state)
             append_row(csv_path, row)
@@ -251,7 +254,15 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                 )
         barrier(dinfo)
     return TrainResult(
-        out, best_path, last_path, cfg.epochs - start_epoch, best, ev,
-        [[float(a), float(b)] for a, b in np.asarray(anchors)], anchor_fit,
-        time.perf_counter() - t_start, first_loss, last_loss,
+        out,
+        best_path,
+        last_path,
+        cfg.epochs - start_epoch,
+        best,
+        ev,
+        [[float(a), float(b)] for a, b in np.asarray(anchors)],
+        anchor_fit,
+        time.perf_counter() - t_start,
+        first_loss,
+        last_loss,
     )

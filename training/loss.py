@@ -23,9 +23,9 @@ from __future__ import annotations
 import torch
 from pydantic import Field
 from torchvision.ops import box_convert, box_iou
+from vlink.detector.box_coder import STRIDE, BoxCoder
 
 from vlink.config import Config
-from vlink.detector.box_coder import STRIDE, BoxCoder
 
 
 class LossConfig(Config):
@@ -120,9 +120,7 @@ class RegionLoss:
         prior = p.new_zeros(())
         if seen_images < cfg.prior_images and cfg.prior_scale > 0:
             m = ~resp
-            prior = cfg.prior_scale * (
-                (sxy[m] - 0.5).pow(2).sum() + p[..., 2:4][m].pow(2).sum()
-            )
+            prior = cfg.prior_scale * ((sxy[m] - 0.5).pow(2).sum() + p[..., 2:4][m].pow(2).sum())
         total = (coord + objl + noobjl + clsl + prior) / n
         parts = {
             "coord": float(coord.detach()) / n,

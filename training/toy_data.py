@@ -13,9 +13,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 from vlink.data.dataset import write_depth_png, write_rgb_png
 from vlink.data.workspace import BALL_COLORS
+
 from vlink.io import write_json
 
 
@@ -93,8 +93,9 @@ def write_toy_split(
             }
         )
     cats = [{"id": k + 1, "name": nm, "supercategory": "ball"} for k, nm in enumerate(names)]
-    write_json(root / "annotations.json", {"images": images, "annotations": anns,
-                                           "categories": cats})
+    write_json(
+        root / "annotations.json", {"images": images, "annotations": anns, "categories": cats}
+    )
     return root
 
 

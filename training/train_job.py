@@ -14,8 +14,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from vlink.jobs import job_parser, print_summary, resolve_config
 from vlink.training.config import TrainConfig
+
+from vlink.jobs import job_parser, print_summary, resolve_config
 
 DEFAULT_CONFIG = "configs/train/yolov2_tiny.yaml"
 
@@ -64,8 +65,13 @@ def main(argv: list[str] | None = None) -> int:
             headline["last val mAP50-95"] = ev.map50_95
         print_summary(
             "vlink train",
-            {"best": r.best, "last": r.last, "log": r.out / "results.csv",
-             "curves": r.out / "curves.png", "config": r.out / "config.yaml"},
+            {
+                "best": r.best,
+                "last": r.last,
+                "log": r.out / "results.csv",
+                "curves": r.out / "curves.png",
+                "config": r.out / "config.yaml",
+            },
             headline,
         )
     return 0

@@ -53,9 +53,10 @@ def load_detector(path: Path, eval_conf: float, threads: int | None = None):
 def run(cfg: ValConfig, progress: bool = True):
     """Score ``cfg.model`` on ``cfg.data``; write the JSON report; return EvalResult."""
     from vlink.data.dataset import DatasetSplit
+    from vlink.training.evaluate import evaluate
+
     from vlink.errors import ConfigError
     from vlink.io import write_json
-    from vlink.training.evaluate import evaluate
 
     if cfg.model is None or cfg.data is None:
         raise ConfigError("vlink val needs --model PATH and --data DIR/split")
@@ -76,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, help="JSON report path")
     args = p.parse_args(argv)
     extra = [
-        f"{k}={v}" for k, v in (("model", args.model), ("data", args.data), ("out", args.out))
+        f"{k}={v}"
+        for k, v in (("model", args.model), ("data", args.data), ("out", args.out))
         if v is not None
     ]
     cfg = resolve_config(ValConfig, args, extra)
@@ -85,8 +87,12 @@ def main(argv: list[str] | None = None) -> int:
     print_summary(
         "vlink val",
         {"report": out},
-        {"mAP50": result.map50, "mAP50-95": result.map50_95,
-         f"P@{result.conf_threshold:g}": result.precision,
-         f"R@{result.conf_threshold:g}": result.recall, "images": result.n_images},
+        {
+            "mAP50": result.map50,
+            "mAP50-95": result.map50_95,
+            f"P@{result.conf_threshold:g}": result.precision,
+            f"R@{result.conf_threshold:g}": result.recall,
+            "images": result.n_images,
+        },
     )
     return 0

@@ -23,7 +23,8 @@ camera:                 # Kinect v2 depth camera; colour is rendered registered 
   fy: 365.0
   cx: 255.5             # principal point in pixel-index coordinates (pixel centres at integers)
   cy: 211.5
-  near: 0.1             # OpenGL clip planes [m]; depth precision is best with near large
+  near: 0.4             # OpenGL clip planes [m]. EGL resolves depth to ~2^-16 of the buffer, a
+                        # bias up to 0.05 mm at 2 m and 0.2 mm at 4.5 m with near=0.4 (error ~ z^2/near)
   far: 8.0
   renderer: auto        # auto (EGL plugin, else TinyRenderer) | egl | tiny
 
@@ -32,7 +33,7 @@ camera_pose:            # jitter of the Kinect round its nominal mount (data/wor
   target_jitter_m: 0.10 # the point looked at: uniform in a ball of this radius [m]
   roll_jitter_deg: 3.0  # roll about the optical axis: uniform in +-this [deg]
 
-balls:
+balls:                  # the balls (COCO objects): how many, how big, where
   count_min: 1          # balls per frame: uniform in [count_min, count_max]
   count_max: 6
   radius_min: 0.03      # radius [m]: uniform in [radius_min, radius_max] ...
@@ -42,7 +43,7 @@ balls:
   reach_m: 0.80         # "in the air" = within this distance of the shoulder [m]
   color_jitter: 0.06    # std of a per-ball change of the class colour (RGB in 0..1)
   min_visible_pixels: 40  # balls with fewer visible pixels are marked iscrowd=1 (ignored by COCO eval)
-  mesh_subdivisions: 4  # icosphere level (20*4^s faces); 4 is within 0.04 mm of a true sphere
+  mesh_subdivisions: 3  # icosphere level (20*4^s faces); 3 fits a sphere from depth to 0.004 mm
 
 distractors:            # boxes and cylinders on the table that are not balls
   count_min: 0
@@ -51,11 +52,11 @@ distractors:            # boxes and cylinders on the table that are not balls
   size_max: 0.15
   ball_colored_fraction: 0.3  # probability a distractor wears a ball class colour
 
-arm:
+arm:                    # the iiwa (pybullet_data kuka_iiwa/model.urdf) on its pedestal
   randomize: true       # random joint configuration each frame (it occludes balls)
   range_fraction: 0.6   # joints uniform in this fraction of their limits (never through the table)
 
-appearance:
+appearance:             # domain randomisation of colours, textures and light
   texture_prob: 0.5     # probability the table / the floor gets a procedural texture
   shadow_prob: 0.7      # probability of cast shadows in a frame
   light_strength_min: 0.6   # light colour scale, uniform in [min, max]
@@ -82,6 +83,6 @@ noise:                  # Kinect v2 depth noise (data/kinect.py); enabled=false 
     max_range_m: 4.5
     max_incidence_deg: 80.0   # grazing surfaces beyond this incidence angle
     random_prob: 0.002        # random missing pixels
-  quantization:
+  quantization:         # depth rounded to steps, as a Kinect reports whole millimetres
     enabled: true
     step_m: 0.001       # depth resolution (the files store millimetres)

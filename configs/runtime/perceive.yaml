@@ -6,7 +6,8 @@ perception:
   threads: 1                  # onnxruntime intra-op threads
   conf_threshold: null        # null: the model's operating threshold (ONNX metadata)
   obstacle_classes: [blue_ball]
-  method: sphere              # sphere | kmeans | kmeans+bc | bbox_center | bbox_center+bc
+  method: sphere              # obstacle classes: sphere | kmeans | kmeans+bc | bbox_center | bbox_center+bc
+  others_method: bbox_center+bc   # other balls (they only vote on a track's class)
   rate_hz: 30.0               # Kinect v2 frame rate [Hz]
   latency_s: 0.05             # frame -> estimate latency on the simulation clock [s]
   stale_after_s: 0.5          # informative; the controller's own stale_after_s decides

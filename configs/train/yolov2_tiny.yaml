@@ -5,14 +5,15 @@
 data: null            # dataset root holding train/ and val/ (usually given by --data)
 out: runs/train       # output folder: best.pt, last.pt, results.csv, curves.png, config.yaml
 seed: 0               # fixes model init, sample order, augmentation, multi-scale sizes
-epochs: 24            # passes over the training split
-batch_size: 16        # global batch; under torchrun it is split evenly over the processes
+epochs: 22            # passes over the training split
+batch_size: 8         # global batch; under torchrun it is split evenly over the processes
 multiscale: 0         # +-k steps of 32 px around model.input_size, drawn per batch (0: off;
                       # the deployed camera and input size are fixed, so off by default)
-ema_decay: 0.999      # exponential moving average of the weights (0: off); EMA weights ship
+ema_decay: 0.998      # exponential moving average of the weights (0: off); EMA weights ship
 device: auto          # auto (CUDA when present, else CPU) | cpu | cuda
 amp: true             # mixed precision on CUDA (ignored on CPU)
-threads: null         # torch CPU threads (null: torch's default, all cores)
+threads: 1            # torch CPU threads (null: torch's default, all cores); 1 is 2x faster
+                      # than 2 on a 2-core machine that other jobs share
 workers: 0            # DataLoader worker processes (0: load in the training process)
 cache_images: true    # keep decoded training images in memory (~0.65 MB each)
 limit_train: null     # use only the first N training images (smoke tests)
@@ -24,7 +25,7 @@ anchor_seed: 0        # seed of the k-means (1 - IoU) anchor search over the tra
 model:
   arch: tiny          # tiny (yolov2-tiny.cfg) | darknet19 (yolov2.cfg, with passthrough)
   width: 0.25         # channel multiplier (multiples of 8): 0.25 -> 406k weights, 1.6 MB ONNX
-  input_size: [416, 352]  # network input (W, H), multiples of 32; 512x424 letterboxes at 0.8125
+  input_size: [352, 288]  # network input (W, H), multiples of 32; 512x424 letterboxes at 0.679
   num_anchors: 5      # anchors found by k-means, stored in the checkpoint and ONNX metadata
 
 post:                 # the deployed operating point (recorded in the ONNX metadata)
@@ -34,12 +35,12 @@ post:                 # the deployed operating point (recorded in the ONNX metad
 
 augment:
   enabled: true       # false switches every augmentation off
-  brightness: 0.3     # colour jitter (torchvision v2.ColorJitter factors)
-  contrast: 0.3
-  saturation: 0.4
-  hue: 0.015          # small: the ball classes differ by colour
+  hue: 0.015          # HSV jitter: hue shift, fraction of the circle (small: the classes
+                      # differ by colour)
+  saturation: 0.4     # saturation gain in 1 +- this
+  value: 0.3          # value (exposure) gain in 1 +- this
   flip_lr: 0.5        # probability of a left-right flip (boxes flip too)
-  scale: [0.8, 1.25]  # random affine scale range (zoom in crops the frame)
+  scale: [0.9, 1.1]   # random affine scale range (zoom in crops the frame)
   translate: 0.1      # random affine shift, fraction of width/height
   min_box: 3.0        # boxes smaller than this [px] after the crop are dropped
 
@@ -53,7 +54,8 @@ optim:
   grad_clip: 10.0     # max gradient norm
 
 loss:                 # Darknet region-layer scales (yolov2-tiny defaults)
-  coord_scale: 1.0    # box regression, times (2 - w h)
+  coord_scale: 4.0    # box regression, times (2 - w h); Darknet uses 1, 4 converges in the
+                      # short CPU budget (measured: IoU of boxes lagged the classes at 1)
   object_scale: 5.0   # objectness of responsible predictions, target = IoU (rescore)
   noobject_scale: 1.0 # objectness of the others
   class_scale: 1.0    # softmax cross-entropy of the classes

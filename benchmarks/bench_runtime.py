@@ -1,0 +1,142 @@
+"""Benchmark of the deployed perception runtime: per-frame cost and closed-loop real-time factor.
+
+    .venv/bin/python benchmarks/bench_runtime.py [--frames 60] [--episodes 2] [--no-tcp]
+
+1. Perception per frame (render, Kinect noise in the boxes, detect, localise, track),
+   on the Fig. 7 scene with the arm moving: median and p99 [ms] per stage.
+2. Closed loop with the detector in the loop, in process and over TCP (``vlink perceive``
+   in a second process, pipelined), versus the oracle perception: real-time factor
+   RTF = simulated time / wall time (1 = real time; higher is faster).
+
+The detector is the shipped models/yolov2_balls.onnx (1 onnxruntime thread); without it the
+learning-free colour detector stands in and the output says so. The machine is shared:
+other jobs load the CPU, so figures vary from run to run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+from vlink.controller.config import TeleopConfig
+from vlink.controller.episode import run_episode
+from vlink.controller.kinematics import ArmModel
+from vlink.controller.perception import BallState, OraclePerception, WorldState
+from vlink.controller.scene import sample_scene
+from vlink.controller.sim import SimWorld
+from vlink.runtime.perception import DetectorPerception, RemotePerception, RuntimePerceptionConfig
+
+from vlink.jobs import default_path
+
+MODEL = default_path("models/yolov2_balls.onnx")
+KIND = "onnx" if MODEL.is_file() else "color"
+
+
+def stats_ms(x: list[float]) -> str:
+    a = 1e3 * np.asarray(x)
+    return f"median {np.median(a):7.2f} ms   p99 {np.percentile(a, 99):7.2f} ms   (n={a.size})"
+
+
+def bench_frames(n: int) -> float:
+    cfg = TeleopConfig()
+    scene = sample_scene(cfg.scene, np.random.default_rng(0), 0)
+    perc = DetectorPerception(RuntimePerceptionConfig(detector_kind=KIND), np.random.default_rng(0))
+    arm = ArmModel()
+    q0 = arm.q_home if hasattr(arm, "q_home") else np.zeros(7)
+    walls = []
+    for k in range(n + 5):
+        q = np.asarray(q0) + 0.2 * np.sin(0.1 * k)
+        world = WorldState(k / 30, q, scene.obstacles, scene.others)
+        t0 = time.perf_counter()
+        perc.process_frame(k / 30, world.q, _balls(scene.obstacles + scene.others))
+        if k >= 5:  # warm-up frames excluded
+            walls.append(time.perf_counter() - t0)
+    print(f"\n[1] perception per frame, detector={KIND}, 512x424 Kinect v2 frame")
+    for key, v in perc.stats.timings.items():
+        print(f"    {key:<9} {stats_ms(v[5:])}")
+    print(f"    {'total':<9} {stats_ms(walls)}")
+    return float(np.median(walls))
+
+
+def _balls(balls: tuple[BallState, ...]):
+    from vlink.runtime.perception import world_balls
+
+    return world_balls(WorldState(0.0, np.zeros(7), balls))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def bench_loop(episodes: int, tcp: bool) -> None:
+    cfg = TeleopConfig()
+    arm, world = ArmModel(), SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
+    rc = RuntimePerceptionConfig(detector_kind=KIND)
+    runs: dict[str, object] = {
+        "oracle": lambda: OraclePerception(0.0, 0.05, 30.0, np.random.default_rng(0)),
+        "detector, in process": lambda: DetectorPerception(rc, np.random.default_rng(0)),
+    }
+    proc = None
+    if tcp:
+        port = _free_port()
+        cmd = [sys.executable, "-m", "vlink.cli", "perceive", f"transport.port={port}",
+               f"perception.detector_kind={KIND}", "progress=false"]  # fmt: skip
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        rt = RuntimePerceptionConfig.model_validate(
+            {"detector_kind": KIND, "mode": "tcp", "transport": {"port": port}}
+        )
+        remote = RemotePerception(rt)
+        remote.client.wait_connected(60)
+        runs["detector, TCP (2 processes)"] = lambda: remote
+    print(f"\n[2] closed loop, direct operator with avoidance, {episodes} episode(s), "
+          f"control 500 Hz, perception 30 Hz")  # fmt: skip
+    rtf = {}
+    try:
+        for name, make in runs.items():
+            sim_t = wall = 0.0
+            outcomes = []
+            for i in range(episodes):
+                scene = sample_scene(cfg.scene, np.random.default_rng(i), i)
+                perc = make()
+                t0 = time.perf_counter()
+                res = run_episode(cfg, scene, "direct", True, perc, name,
+                                  np.random.default_rng(100 + i), world, arm, seed=i)  # fmt: skip
+                wall += time.perf_counter() - t0
+                sim_t += res.completion_time_s or cfg.episode.time_limit_s
+                outcomes.append(res.outcome)
+            rtf[name] = sim_t / wall
+            print(f"    {name:<28} RTF {rtf[name]:6.2f}x   ({sim_t:.1f} s simulated in "
+                  f"{wall:.1f} s; {', '.join(outcomes)})")  # fmt: skip
+    finally:
+        if proc is not None:
+            proc.kill()
+            proc.wait()
+        world.close()
+    base = rtf["oracle"]
+    for name, v in rtf.items():
+        if name != "oracle":
+            print(f"    ratio oracle / {name}: {base / v:.1f}x slower with the detector")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--episodes", type=int, default=2)
+    ap.add_argument("--no-tcp", action="store_true")
+    args = ap.parse_args()
+    note = "" if KIND == "onnx" else " (no shipped model: colour detector stands in)"
+    print(f"vlink runtime benchmark: {os.cpu_count()} CPUs (shared), detector={KIND}{note}")
+    bench_frames(args.frames)
+    bench_loop(args.episodes, not args.no_tcp)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,235 @@
+"""The paper's experiment in simulation: conditions x randomised scenes, in parallel, and stats.
+
+A *condition* is (operator, avoidance on/off). Episode ``i`` of a run with seed ``S`` draws
+its scene from ``default_rng([S, i, 0])``, its operator noise from ``[S, i, 1]`` and its
+perception noise from ``[S, i, 2]``: every condition sees the same scenes (and the same
+operator noise stream), and a result depends only on (S, i, condition), never on the
+number of workers or the order they finish in.
+
+Episodes run in worker processes (``multiprocessing``, fork), each with its own pybullet
+client and Pinocchio model, built once per worker.
+
+Statistics per condition: success rate and collision rate with Wilson 95 % intervals;
+completion time (successful episodes) as the mean with a Student-t 95 % interval; and the
+relative change of completion time with vs without the avoidance, per operator, over the
+scenes where both succeeded: mean(T_with) / mean(T_without) − 1 with a paired bootstrap
+95 % interval (2000 resamples, seeded). The paper reports −8.64 % (46.27 s vs 50.64 s).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+from vlink.controller.config import TeleopConfig
+from vlink.controller.episode import EpisodeResult, run_episode
+from vlink.controller.kinematics import ArmModel
+from vlink.controller.perception import make_perception
+from vlink.controller.scene import sample_scene
+from vlink.controller.sim import SimWorld
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One experimental condition."""
+
+    operator: str
+    avoidance: bool
+
+    @property
+    def label(self) -> str:
+        return f"{self.operator}/{'with' if self.avoidance else 'without'} avoidance"
+
+
+def episode_rng(seed: int, index: int, stream: int) -> np.random.Generator:
+    """The generator of one episode's stream (0 scene, 1 operator, 2 perception)."""
+    return np.random.default_rng([seed, index, stream])
+
+
+class EpisodeRunner:
+    """Runs episodes of one config in this process (one pybullet client, one arm model)."""
+
+    def __init__(self, cfg: TeleopConfig, perception: str) -> None:
+        self.cfg, self.perception = cfg, perception
+        self.arm = ArmModel(cfg.arm.tool_offset)
+        self.world = SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
+
+    def __call__(
+        self, cond: Condition, seed: int, index: int, record_every: int = 0
+    ) -> EpisodeResult:
+        scene = sample_scene(self.cfg.scene, episode_rng(seed, index, 0), index)
+        perc = make_perception(self.perception, self.cfg.perception, episode_rng(seed, index, 2))
+        return run_episode(
+            self.cfg, scene, cond.operator, cond.avoidance, perc, self.perception,
+            episode_rng(seed, index, 1), self.world, self.arm, seed, record_every,
+        )  # fmt: skip
+
+    def close(self) -> None:
+        self.world.close()
+
+
+_RUNNER: EpisodeRunner | None = None
+
+
+def _init_worker(cfg_data: dict, perception: str) -> None:
+    global _RUNNER
+    _RUNNER = EpisodeRunner(TeleopConfig.model_validate(cfg_data), perception)
+
+
+def _run_task(task: tuple[Condition, int, int, int]) -> EpisodeResult:
+    cond, seed, index, record_every = task
+    assert _RUNNER is not None, "worker not initialised"
+    return _RUNNER(cond, seed, index, record_every)
+
+
+def run_conditions(
+    cfg: TeleopConfig,
+    conditions: Sequence[Condition],
+    episodes: int,
+    seed: int,
+    perception: str = "oracle",
+    workers: int = 1,
+    record_first: int = 3,
+    record_every: int = 10,
+    progress: Callable[[int], None] | None = None,
+) -> list[EpisodeResult]:
+    """Every condition on episodes ``0..episodes-1``; results ordered by (episode, condition).
+
+    Args:
+        workers: processes (1: in this process).
+        record_first: keep the trajectories of the first n episodes (for plots).
+        progress: called with the number of episodes just finished.
+    """
+    tasks = [
+        (c, seed, i, record_every if i < record_first else 0)
+        for i in range(episodes)
+        for c in conditions
+    ]
+    if workers <= 1:
+        runner = EpisodeRunner(cfg, perception)
+        out = []
+        try:
+            for task in tasks:
+                out.append(runner(*task))
+                if progress:
+                    progress(1)
+        finally:
+            runner.close()
+        return out
+    ctx = mp.get_context("fork")
+    init = (cfg.model_dump(mode="json"), perception)
+    with ctx.Pool(workers, initializer=_init_worker, initargs=init) as pool:
+        out = []
+        for res in pool.imap(_run_task, tasks, chunksize=2):
+            out.append(res)
+            if progress:
+                progress(1)
+    return out
+
+
+# -- statistics ---------------------------------------------------------------------------
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score 95 % interval of a proportion k/n."""
+    if n == 0:
+        return (0.0, 1.0)
+    ph = k / n
+    den = 1 + z * z / n
+    mid = (ph + z * z / (2 * n)) / den
+    half = z * np.sqrt(ph * (1 - ph) / n + z * z / (4 * n * n)) / den
+    return (float(max(0.0, mid - half)), float(min(1.0, mid + half)))
+
+
+def mean_ci(x: Sequence[float]) -> tuple[float | None, float | None, float | None]:
+    """Mean and Student-t 95 % interval (None when empty; the interval needs n ≥ 2)."""
+    a = np.asarray(x, dtype=float)
+    if a.size == 0:
+        return None, None, None
+    m = float(a.mean())
+    if a.size < 2:
+        return m, None, None
+    h = float(stats.t.ppf(0.975, a.size - 1) * a.std(ddof=1) / np.sqrt(a.size))
+    return m, m - h, m + h
+
+
+def summarize(results: Sequence[EpisodeResult], conditions: Sequence[Condition]) -> list[dict]:
+    """One row per condition: counts, rates with intervals, completion time, distances."""
+    rows = []
+    for c in conditions:
+        rs = [r for r in results if r.operator == c.operator and r.avoidance == c.avoidance]
+        n = len(rs)
+        ks, kc = sum(r.success for r in rs), sum(r.collided for r in rs)
+        t_mean, t_lo, t_hi = mean_ci([r.completion_time_s for r in rs if r.success])
+        rows.append(
+            {
+                "condition": c.label, "operator": c.operator, "avoidance": c.avoidance,
+                "episodes": n, "successes": ks, "success_rate": ks / n if n else 0.0,
+                "success_ci95": wilson(ks, n), "collisions": kc,
+                "collision_rate": kc / n if n else 0.0, "collision_ci95": wilson(kc, n),
+                "completion_time_mean_s": t_mean, "completion_time_ci95_s": (t_lo, t_hi),
+                "min_link_obstacle_m": min((r.min_link_obstacle_m for r in rs), default=None),
+                "min_tool_obstacle_m": min((r.min_tool_obstacle_m for r in rs), default=None),
+                "mean_active_time_s": float(np.mean([r.active_time_s for r in rs])) if rs else 0,
+                "peak_force_n": max((r.peak_force_n for r in rs), default=0.0),
+            }
+        )  # fmt: skip
+    return rows
+
+
+def relative_change(
+    results: Sequence[EpisodeResult], with_: Condition, without: Condition, seed: int = 0
+) -> dict:
+    """mean(T_with)/mean(T_without) − 1 over episodes where both succeeded, paired bootstrap CI."""
+
+    def times(c: Condition) -> dict[int, float]:
+        return {
+            r.index: r.completion_time_s
+            for r in results
+            if r.operator == c.operator and r.avoidance == c.avoidance and r.success
+        }
+
+    tw, to = times(with_), times(without)
+    idx = sorted(set(tw) & set(to))
+    out = {"with": with_.label, "without": without.label, "paired_episodes": len(idx)}
+    if not idx:
+        return out | {"relative_change": None, "ci95": (None, None)}
+    a, b = np.array([tw[i] for i in idx]), np.array([to[i] for i in idx])
+    rel = float(a.mean() / b.mean() - 1.0)
+    rng = np.random.default_rng([seed, 99])
+    boot = rng.integers(0, len(idx), size=(2000, len(idx)))
+    rels = a[boot].mean(axis=1) / b[boot].mean(axis=1) - 1.0
+    lo, hi = np.percentile(rels, [2.5, 97.5])
+    return out | {
+        "relative_change": rel, "ci95": (float(lo), float(hi)),
+        "mean_with_s": float(a.mean()), "mean_without_s": float(b.mean()),
+    }  # fmt: skip
+
+
+def report_markdown(rows: list[dict], changes: list[dict], title: str) -> str:
+    """The experiment's table (Markdown) as printed and written to report.md."""
+
+    def ci(v: tuple) -> str:
+        return "n/a" if v[0] is None else f"[{v[0]:.3g}, {v[1]:.3g}]"
+
+    head = ("| condition | episodes | success | collisions | "
+            "completion time [s] mean (95 % CI) | min link-ball [m] |")  # fmt: skip
+    lines = [f"# {title}", "", head, "|---|---|---|---|---|---|"]
+    for r in rows:
+        t = r["completion_time_mean_s"]
+        ts = "n/a" if t is None else f"{t:.2f} {ci(r['completion_time_ci95_s'])}"
+        lines.append(
+            f"| {r['condition']} | {r['episodes']} | {100 * r['success_rate']:.1f} % "
+            f"{ci(tuple(100 * x for x in r['success_ci95']))} | {r['collisions']} "
+            f"({100 * r['collision_rate']:.1f} %) | {ts} | {r['min_link_obstacle_m']:.4f} |"
+        )
+    lines += ["", "| with | vs without | paired episodes | completion time change (95 % CI) |",
+              "|---|---|---|---|"]  # fmt: skip
+    for c in changes:
+        rc = c["relative_change"]
+        txt = "n/a" if rc is None else f"{100 * rc:+.2f} % {ci(tuple(100 * x for x in c['ci95']))}"
+        lines.append(f"| {c['with']} | {c['without']} | {c['paired_episodes']} | {txt} |")
+    lines += ["", "Paper (8 operators, real robot): -8.64 % completion time with the "
+              "algorithm (46.27 s vs 50.64 s), no collisions with it."]  # fmt: skip
+    return "\n".join(lines) + "\n"

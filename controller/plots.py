@@ -1,0 +1,80 @@
+"""Figures of the experiment (matplotlib, Agg backend, written atomically).
+
+:func:`plot_top_view` is the paper's Fig. 9a: the obstacle (blue circle), the threshold
+sphere's section (dashed circle of radius d), start, goal and the tool's paths seen from
+above, with the avoidance (green) and without (magenta). :func:`plot_completion_times`
+shows completion times per condition.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from vlink.controller.episode import EpisodeResult
+
+from vlink.io import write_bytes
+
+_COLOURS = {("direct", True): "tab:green", ("direct", False): "magenta",
+            ("careful", True): "tab:olive", ("careful", False): "tab:purple"}  # fmt: skip
+
+
+def _save(fig: plt.Figure, path: str | os.PathLike[str]) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    write_bytes(path, buf.getvalue())
+
+
+def plot_top_view(
+    episodes: Sequence[EpisodeResult], threshold_m: float, path: str | os.PathLike[str]
+) -> None:
+    """Top view (x right, y up) of episodes on one scene; their trajectories must be recorded."""
+    if not episodes:
+        raise ValueError("no episodes to plot")
+    ref = episodes[0]
+    fig, ax = plt.subplots(figsize=(6, 6))
+    if ref.obstacle_center_m:
+        c = ref.obstacle_center_m
+        ax.add_patch(plt.Circle((c[0], c[1]), ref.obstacle_radius_m, color="tab:blue", alpha=0.6,
+                                label="obstacle"))  # fmt: skip
+        ax.add_patch(plt.Circle((c[0], c[1]), threshold_m, fill=False, ls="--", color="tab:blue",
+                                label=f"threshold d = {threshold_m:.3f} m"))  # fmt: skip
+    ax.plot(*ref.start_xyz[:2], "ks", label="start")
+    ax.plot(*ref.goal_xyz[:2], "o", color="tab:red", ms=10, label=f"goal ({ref.goal})")
+    for ep in episodes:
+        tr = np.asarray(ep.trajectory)
+        if tr.size == 0:
+            continue
+        col = _COLOURS.get((ep.operator, ep.avoidance), "k")
+        lab = f"{ep.operator}, {'with' if ep.avoidance else 'without'} avoidance"
+        lab += " (collided)" if ep.collided else ""
+        ax.plot(tr[:, 1], tr[:, 2], color=col, lw=2, label=lab)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m] (world = robot base)")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"episode {ref.index}: top view of the tool's path")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def plot_completion_times(episodes: Sequence[EpisodeResult], path: str | os.PathLike[str]) -> None:
+    """Box plot of completion times [s] of successful episodes per condition."""
+    conds = sorted({(e.operator, e.avoidance) for e in episodes}, key=lambda c: (c[0], not c[1]))
+    data = [[e.completion_time_s for e in episodes if (e.operator, e.avoidance) == c and e.success]
+            for c in conds]  # fmt: skip
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.boxplot([d if d else [np.nan] for d in data], showmeans=True)
+    ax.set_xticks(range(1, len(conds) + 1))
+    ax.set_xticklabels([f"{o}\n{'with' if a else 'without'}" for o, a in conds])
+    ax.set_ylabel("completion time [s]")
+    ax.set_title("completion time of successful episodes")
+    ax.grid(alpha=0.3, axis="y")
+    _save(fig, path)

@@ -1,0 +1,120 @@
+"""A study = conditions x episodes, run, summarised and written: what both jobs do.
+
+Outputs in ``out/``: ``summary.json`` (``episodes``: one object per episode with at least
+operator, avoidance, perception, seed, index, success, collided, completion_time_s,
+min_tool_obstacle_m, min_link_obstacle_m; ``conditions``: per-condition statistics;
+``relative_change``: completion time with vs without avoidance), ``report.md`` (the
+table), ``config.yaml`` (the resolved config), ``top_view.png`` (Fig. 9a-style paths on
+the first scene) and ``completion_times.png``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+from vlink.controller.config import TeleopConfig
+from vlink.controller.episode import EpisodeResult
+from vlink.controller.experiment import (
+    Condition,
+    EpisodeRunner,
+    relative_change,
+    report_markdown,
+    run_conditions,
+    summarize,
+)
+from vlink.controller.plots import plot_completion_times, plot_top_view
+
+import vlink
+from vlink.io import ensure_writable_dir, write_json, write_text
+
+
+@dataclass
+class StudyResult:
+    """What a study produced: episodes, per-condition rows, changes, and the files."""
+
+    episodes: list[EpisodeResult]
+    rows: list[dict]
+    changes: list[dict]
+    report: str
+    outputs: dict[str, Path]
+
+
+def default_workers() -> int:
+    """Worker processes when the config says 0: the machine's cores, at most 8."""
+    return max(1, min(8, os.cpu_count() or 1))
+
+
+def run_study(
+    cfg: TeleopConfig,
+    conditions: list[Condition],
+    out: str | os.PathLike[str],
+    title: str,
+    show_progress: bool = True,
+) -> StudyResult:
+    """Run every condition on ``cfg.episodes`` scenes and write the outputs (module docstring)."""
+    out = ensure_writable_dir(out)
+    cfg.save(out / "config.yaml")
+    workers = cfg.workers or default_workers()
+    workers = min(workers, len(conditions) * cfg.episodes)
+    total = len(conditions) * cfg.episodes
+    with tqdm(total=total, desc="episodes", unit="ep", disable=not show_progress) as bar:
+        episodes = run_conditions(
+            cfg, conditions, cfg.episodes, cfg.seed, cfg.perception_kind, workers,
+            progress=bar.update,
+        )  # fmt: skip
+    rows = summarize(episodes, conditions)
+    changes = []
+    for op in dict.fromkeys(c.operator for c in conditions):
+        w, wo = Condition(op, True), Condition(op, False)
+        if w in conditions and wo in conditions:
+            changes.append(relative_change(episodes, w, wo, cfg.seed))
+    if Condition("direct", True) in conditions and Condition("careful", False) in conditions:
+        changes.append(
+            relative_change(episodes, Condition("direct", True), Condition("careful", False))
+        )
+    report = report_markdown(rows, changes, title)
+    outputs = {"summary": out / "summary.json", "report": out / "report.md",
+               "config": out / "config.yaml"}  # fmt: skip
+    write_json(
+        outputs["summary"],
+        {
+            "vlink_version": vlink.__version__, "perception": cfg.perception_kind,
+            "seed": cfg.seed, "threshold_m": cfg.controller.threshold_m,
+            "episodes": [e.to_dict() for e in episodes], "conditions": rows,
+            "relative_change": changes,
+        },
+    )  # fmt: skip
+    write_text(outputs["report"], report)
+    if cfg.plot:
+        first = [e for e in episodes if e.index == 0]
+        if {e.avoidance for e in first} != {True, False}:  # add the other condition for Fig. 9a
+            runner = EpisodeRunner(cfg, cfg.perception_kind)
+            try:
+                c0 = conditions[0]
+                first.append(runner(Condition(c0.operator, not c0.avoidance), cfg.seed, 0, 10))
+            finally:
+                runner.close()
+        outputs["top_view"] = out / "top_view.png"
+        plot_top_view(first, cfg.controller.threshold_m, outputs["top_view"])
+        outputs["completion_times"] = out / "completion_times.png"
+        plot_completion_times(episodes, outputs["completion_times"])
+    return StudyResult(episodes, rows, changes, report, outputs)
+
+
+def headline(result: StudyResult) -> dict[str, object]:
+    """Headline numbers for :func:`vlink.jobs.print_summary`."""
+    h: dict[str, object] = {}
+    for r in result.rows:
+        t = r["completion_time_mean_s"]
+        h[r["condition"]] = (
+            f"success {100 * r['success_rate']:.1f} %, collisions {r['collisions']}/"
+            f"{r['episodes']}, time {'n/a' if t is None else f'{t:.2f} s'}"
+        )
+    for c in result.changes:
+        rc = c["relative_change"]
+        key = f"time change {c['with'].split(' ')[0]} vs {c['without'].split(' ')[0]}"
+        h[key] = "n/a" if rc is None else f"{100 * rc:+.2f} %"
+    return h

@@ -1,0 +1,50 @@
+"""vlink experiment: the paper's experiment, both operators with and without the avoidance.
+
+    vlink experiment --episodes 200 --out runs/experiment
+    vlink experiment --episodes 200 --out runs/noisy perception.noise_sigma_m=0.003 \\
+        perception.delay_s=0.033
+    vlink experiment --episodes 20 --perception detector --out runs/exp-detector
+
+The same N randomised scenes (and operator noise) in all four conditions: direct and
+careful operators, avoidance on and off. Prints the table of success, collisions and
+completion time (mean, 95 % interval) per condition and the relative change of completion
+time with vs without the avoidance (the paper: 8.64 % faster, no collisions); writes
+DIR/summary.json, report.md, config.yaml and plots (vlink.controller.study).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from vlink.controller.config import TeleopConfig
+from vlink.controller.experiment import Condition
+from vlink.controller.study import StudyResult, headline, run_study
+
+from vlink.jobs import job_parser, print_summary, resolve_config
+
+DEFAULT_CONFIG = "configs/sim/teleop.yaml"
+CONDITIONS = [Condition(o, a) for o in ("direct", "careful") for a in (True, False)]
+
+
+def run(cfg: TeleopConfig, out: str | Path, show_progress: bool = True) -> StudyResult:
+    """All four conditions on ``cfg.episodes`` scenes."""
+    return run_study(cfg, CONDITIONS, out, "vlink experiment", show_progress)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = job_parser("experiment", __doc__, DEFAULT_CONFIG)
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--episodes", type=int, help="number of randomised scenes per condition")
+    p.add_argument("--seed", type=int, help="seed of the scenes and the noise")
+    p.add_argument("--perception", choices=["oracle", "detector"], help="obstacle perception")
+    p.add_argument("--workers", type=int, help="processes (0: one per core)")
+    args = p.parse_intermixed_args(argv)
+    extra = [f"{k}={getattr(args, k)}" for k in ("episodes", "seed", "workers")
+             if getattr(args, k) is not None]  # fmt: skip
+    if args.perception:
+        extra.append(f"perception_kind={args.perception}")
+    cfg = resolve_config(TeleopConfig, args, extra)
+    result = run(cfg, args.out)
+    print(result.report)
+    print_summary("vlink experiment", result.outputs, headline(result))
+    return 0

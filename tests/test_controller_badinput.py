@@ -1,0 +1,138 @@
+"""Bad input, each with a defined behaviour and none crashing or colliding: NaN, infinite
+and out-of-range master commands; an obstacle inside the threshold at the start; an
+obstacle out of reach; a goal inside the obstacle's sphere; malformed API arguments and
+config values; the detector perception before the runtime stage provides it."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+from vlink.controller.config import TeleopConfig
+from vlink.controller.episode import run_episode
+from vlink.controller.kinematics import ArmModel
+from vlink.controller.master import SimulatedOperator
+from vlink.controller.perception import ObstacleEstimate, OraclePerception, make_perception
+from vlink.controller.scene import custom_scene
+from vlink.controller.shared import SharedController
+from vlink.controller.sim import SimWorld
+
+from vlink.config import load_config
+from vlink.errors import ConfigError
+
+CFG = TeleopConfig(episode={"time_limit_s": 8.0})
+START = np.array(CFG.scene.start)
+GOAL = np.array(CFG.scene.goals["yellow_ball"])
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = SimWorld(CFG.arm.tool_offset, CFG.arm.tool_radius_m)
+    yield w
+    w.close()
+
+
+@pytest.fixture(scope="module")
+def arm() -> ArmModel:
+    return ArmModel(CFG.arm.tool_offset)
+
+
+def episode(world, arm, scene, master=None, cfg=CFG):
+    rng = np.random.default_rng(0)
+    perc = OraclePerception(0.0, 0.0, 30.0, np.random.default_rng(1))
+    return run_episode(cfg, scene, "direct", True, perc, "oracle", rng, world, arm, master=master)
+
+
+class CorruptingMaster(SimulatedOperator):
+    """A direct operator whose device glitches: NaN, inf and absurd speeds now and then."""
+
+    def read_twist(self, t: float) -> np.ndarray:
+        x = super().read_twist(t)
+        k = round(t * 500)
+        if k % 7 == 0:
+            x[0] = np.nan
+        elif k % 11 == 0:
+            x[1] = np.inf
+        elif k % 101 == 0:
+            x[:3] = [50.0, -50.0, 20.0]  # 73 m/s: out of range
+        return x
+
+
+def test_nan_inf_and_out_of_range_commands(world, arm) -> None:
+    mid = 0.5 * (START + GOAL)
+    scene = custom_scene(START, GOAL, [(mid, 0.06)])
+    master = CorruptingMaster("direct", GOAL, CFG.operator, np.random.default_rng(0),
+                              scene.obstacles)  # fmt: skip
+    r = episode(world, arm, scene, master)
+    assert r.commands_rejected > 100  # NaN / inf replaced by a zero command
+    assert not r.collided and r.min_link_obstacle_m > 0.02
+    assert r.max_speed_ratio <= 1.0 + 1e-12  # 73 m/s clipped, then joint limits
+    assert r.success
+
+
+def test_bad_commands_at_the_api() -> None:
+    arm = ArmModel()
+    ctl = SharedController(arm)
+    q = arm.q_home
+    ctl.reset(q)
+    assert ctl.step(q, [np.nan] * 6, 0.0, [], 0.002).command_status == "rejected"
+    res = ctl.step(q, [np.inf, 0, 0, 0, 0, 0], 0.0, [], 0.002)
+    assert res.command_status == "rejected"
+    np.testing.assert_allclose(res.qdot, 0.0, atol=1e-9)
+    res = ctl.step(q, [9.0, 0, 0, 0, 0, 0], 0.0, [], 0.002)
+    assert res.command_status == "clipped"
+    assert np.linalg.norm(res.twist[:3]) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="shape"):
+        ctl.step(q, [1.0, 2.0], 0.0, [], 0.002)
+    with pytest.raises(ValueError, match="finite joint angles"):
+        ctl.step(q[:6], [0.0] * 6, 0.0, [], 0.002)
+    with pytest.raises(ValueError, match="finite joint angles"):
+        ctl.step(np.full(7, np.nan), [0.0] * 6, 0.0, [], 0.002)
+    bad = ObstacleEstimate(np.array([np.nan, 0.0, 0.0]), 0.05, 0.0)
+    assert ctl.step(q, [0.01, 0, 0], 0.0, [bad], 0.002).mode == "free"  # ignored
+
+
+def test_obstacle_inside_the_threshold_at_start(world, arm) -> None:
+    c = START + 0.12 * (GOAL - START) / np.linalg.norm(GOAL - START)  # 12 cm ahead, r 4 cm
+    scene = custom_scene(START, GOAL, [(c, 0.04)])
+    r = episode(world, arm, scene)
+    assert any("start inside" in n for n in r.notes)
+    assert not r.collided and r.min_link_obstacle_m > 0.0
+    assert r.success
+
+
+def test_obstacle_out_of_reach(world, arm) -> None:
+    scene = custom_scene(START, GOAL, [(np.array([2.5, 0.0, 0.45]), 0.08)])
+    r = episode(world, arm, scene)
+    assert r.success and not r.collided and r.active_time_s == 0.0
+
+
+def test_goal_inside_the_obstacle_sphere(world, arm) -> None:
+    c = GOAL + np.array([0.0, 0.0, -0.12])  # goal 12 cm above a 6 cm ball: inside d
+    cfg = TeleopConfig(episode={"time_limit_s": 6.0})
+    r = episode(world, arm, custom_scene(START, GOAL, [(c, 0.06)]), cfg=cfg)
+    assert any("unreachable" in n for n in r.notes)
+    assert r.outcome == "timeout" and not r.success and not r.collided
+    assert r.min_tool_obstacle_m > cfg.controller.threshold_m - 0.003
+
+
+def test_config_errors_name_the_key() -> None:
+    with pytest.raises(ConfigError, match=r"controller\.threshold_m"):
+        load_config(TeleopConfig, None, ["controller.threshold_m=-1"])
+    with pytest.raises(ConfigError, match=r"controller\.stale_policy"):
+        load_config(TeleopConfig, None, ["controller.stale_policy=maybe"])
+    with pytest.raises(ConfigError, match=r"scene\.obstacle_radius_m"):
+        load_config(TeleopConfig, None, ["scene.obstacle_radius_m=[0.08, 0.04]"])
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_config(TeleopConfig, None, ["controller.treshold_m=0.2"])
+    with pytest.raises(ValueError, match="oracle needs"):
+        OraclePerception(-1.0, 0.0, 30.0, np.random.default_rng(0))
+
+
+def test_detector_perception_missing_is_one_line(monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "vlink.runtime.perception", None)
+    with pytest.raises(ConfigError, match="not installed yet"):
+        make_perception("detector", CFG.perception, np.random.default_rng(0))
+    with pytest.raises(ConfigError, match="unknown perception"):
+        make_perception("lidar", CFG.perception, np.random.default_rng(0))

@@ -1,0 +1,236 @@
+"""Eq. (5) in closed loop without pybullet: the null-space step, the distance d, the held
+orientation, the speed limits, the weighting (plain vs weighted), the head-on deadlock,
+hysteresis, several and moving obstacles, stale estimates."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+from vlink.controller.config import ControllerConfig
+from vlink.controller.kinematics import ArmModel
+from vlink.controller.perception import ObstacleEstimate
+from vlink.controller.shared import SharedController
+
+ARM = ArmModel()
+R_DOWN = np.diag([-1.0, 1.0, -1.0])
+START = np.array([0.41, -0.41, 0.45])
+GOAL = np.array([0.56, 0.15, 0.45])
+DT = 1.0 / 500
+D = 0.175
+
+
+@dataclass
+class Log:
+    p: list = field(default_factory=list)
+    mode: list = field(default_factory=list)
+    dist: list = field(default_factory=list)  # (n_obstacles,) tool-centre distances
+    ori: list = field(default_factory=list)
+    speed_ratio: list = field(default_factory=list)
+    tip_rate: list = field(default_factory=list)
+    results: list = field(default_factory=list)
+
+    @property
+    def active(self) -> np.ndarray:
+        return np.array([m == "shared" for m in self.mode])
+
+
+def lateral() -> np.ndarray:
+    line = (GOAL - START) / np.linalg.norm(GOAL - START)
+    return np.cross([0.0, 0.0, 1.0], line)
+
+
+def drive(
+    cfg: ControllerConfig,
+    obstacles: list[tuple[np.ndarray, np.ndarray]],
+    T: float = 8.0,
+    speed: float = 0.15,
+    command=None,
+    stamp=None,
+    keep: bool = False,
+    inspect: bool = False,
+) -> Log:
+    """Tool from START towards GOAL (or ``command(t, p)``); obstacles (centre, velocity)."""
+    q = ARM.solve_ik(START, R_DOWN)
+    ctl = SharedController(ARM, cfg)
+    ctl.reset(q, R_DOWN)
+    log = Log()
+    for k in range(round(T / DT)):
+        t = k * DT
+        p, _ = ARM.tool_pose(q)
+        if command is None:
+            e = GOAL - p
+            n = np.linalg.norm(e)
+            v = e / n * min(speed, 1.5 * n) if n > 1e-6 else np.zeros(3)
+        else:
+            v = command(t, p)
+        centres = [c + vel * t for c, vel in obstacles]
+        ests = [
+            ObstacleEstimate(c, 0.06, t if stamp is None else stamp(t), velocity=vel, track_id=i)
+            for i, (c, (_, vel)) in enumerate(zip(centres, obstacles, strict=True))
+        ]
+        res = ctl.step(q, np.r_[v, 0, 0, 0], t, ests, DT, inspect=inspect)
+        if res.J_c is not None:
+            log.tip_rate.append(np.linalg.norm(res.J_c[: 3 * len(res.active)] @ res.qdot_o))
+        q = q + res.qdot * DT
+        log.p.append(res.p_tool)
+        log.mode.append(res.mode)
+        log.dist.append([np.linalg.norm(res.p_tool - c) for c in centres])
+        log.ori.append(np.degrees(res.ori_err_rad))
+        log.speed_ratio.append(np.max(np.abs(res.qdot) / ARM.qd_max))
+        if keep:
+            log.results.append(res)
+        assert ARM.within_limits(q, tol=1e-9)
+    p, _ = ARM.tool_pose(q)
+    log.p.append(p)
+    return log
+
+
+def test_null_space_step_leaves_the_virtual_tip_still() -> None:
+    cfg = ControllerConfig(drift_gain=0.0)
+    log = drive(cfg, [(0.5 * (START + GOAL) + 0.03 * lateral(), np.zeros(3))], T=5.0, keep=True,
+                inspect=True)  # fmt: skip
+    assert log.active.sum() > 500
+    assert max(log.tip_rate) < 1e-9
+    res = next(r for r in log.results if r.mode == "shared")
+    n = res.N.shape[0]
+    assert res.J_c.shape == (6, n) and n == 10
+    np.testing.assert_allclose(res.J_c @ res.N, 0.0, atol=1e-9)
+    np.testing.assert_allclose(res.N @ res.N, res.N, atol=1e-9)
+
+
+def test_long_run_keeps_d_holds_orientation_and_speed_limits() -> None:
+    c = 0.5 * (START + GOAL) + 0.03 * lateral()
+    log = drive(ControllerConfig(), [(c, np.zeros(3))], T=12.0)
+    dist = np.array(log.dist)[:, 0]
+    active = log.active
+    assert active.sum() * DT > 1.0  # over a second of avoidance
+    assert np.max(np.abs(dist[active] - D)) < 0.002  # d ± 2 mm while active
+    assert dist.min() > D - 0.002
+    assert max(log.ori) < 2.0  # degrees, the whole run
+    assert max(log.speed_ratio) <= 1.0 + 1e-12
+    assert np.linalg.norm(log.p[-1] - GOAL) < 0.02
+
+
+def test_speed_limits_scale_the_command_as_a_whole() -> None:
+    cfg = ControllerConfig(k_lin=6.0, command_max_speed=5.0)  # 0.9 m/s at the tool: too fast
+    c = 0.5 * (START + GOAL) + 0.03 * lateral()
+    log = drive(cfg, [(c, np.zeros(3))], T=2.0, keep=True)
+    scales = [r.scale for r in log.results]
+    assert min(scales) < 0.99  # the limit was hit ...
+    assert max(log.speed_ratio) <= 1.0 + 1e-12  # ... and never exceeded
+    dist = np.array(log.dist)[:, 0]
+    assert dist.min() > D - 0.003
+
+
+@pytest.mark.parametrize("weighted", [True, False])
+def test_weighted_projection_slides_plain_one_sticks(weighted: bool) -> None:
+    """DESIGN.md's prototype: 15 cm/s, 3 cm off the centre, 12 s (plain: 0.45 m short)."""
+    if weighted:
+        cfg = ControllerConfig()
+    else:
+        cfg = ControllerConfig(virtual_weight=1.0, arm_metric="joint", bias_ratio=0.0)
+    c = 0.5 * (START + GOAL) + 0.03 * lateral()
+    log = drive(cfg, [(c, np.zeros(3))], T=12.0)
+    miss = np.linalg.norm(log.p[-1] - GOAL)
+    if weighted:
+        assert miss < 0.05 and max(log.ori) < 1.2
+    else:
+        assert miss > 0.3
+
+
+def test_head_on_deadlock_and_its_bias() -> None:
+    c = 0.5 * (START + GOAL)  # exactly on the line: the command points at the centre
+    stuck = drive(ControllerConfig(bias_ratio=0.0), [(c, np.zeros(3))], T=8.0)
+    assert np.linalg.norm(stuck.p[-1] - GOAL) > 0.25
+    freed = drive(ControllerConfig(), [(c, np.zeros(3))], T=8.0)
+    assert np.linalg.norm(freed.p[-1] - GOAL) < 0.02
+    z = np.array(freed.p)[:, 2]
+    assert z.max() > START[2] + 0.1  # went over the ball (bias_direction up)
+    assert np.array(freed.dist).min() > D - 0.002
+
+
+def test_activation_hysteresis() -> None:
+    c = START + np.array([0.0, 0.17, 0.0])  # inside d at the start
+
+    def command(t: float, p: np.ndarray) -> np.ndarray:
+        if t < 0.5:
+            return np.array([0, 0.05, 0])  # towards: activates, pushed out to d
+        if t < 0.7:
+            return np.array([0.05, 0, 0])  # tangential, 1 cm (cos > -release_cos): stays
+        return np.array([0, -0.05, 0])  # away: released
+
+    log = drive(ControllerConfig(), [(c, np.zeros(3))], T=1.0, command=command)
+    modes = np.array(log.mode)
+    i1, i2 = round(0.5 / DT), round(0.7 / DT)
+    assert (modes[1:i2] == "shared").all()
+    assert (modes[i2 + 1 :] == "free").all()
+    assert abs(np.array(log.dist)[i1, 0] - D) < 0.002
+    # hysteresis band: a command at cos = -0.05 keeps the chain, one at cos = -0.15 drops it
+    ctl = SharedController(ARM, ControllerConfig())
+    q = ARM.solve_ik(START, R_DOWN)
+    ctl.reset(q, R_DOWN)
+    est = [ObstacleEstimate(START + np.array([0.0, 0.17, 0.0]), 0.06, 0.0)]
+    assert ctl.step(q, [0, 0.05, 0], 0.0, est, DT).mode == "shared"
+    for cos, mode in [(-0.05, "shared"), (-0.15, "free")]:
+        v = 0.05 * np.array([np.sqrt(1 - cos**2), cos, 0.0])
+        assert ctl.step(q, v, 0.0, est, DT).mode == mode
+
+
+def test_two_obstacles_get_two_chains() -> None:
+    mid = 0.5 * (START + GOAL)
+    obs = [(mid + 0.10 * lateral(), np.zeros(3)), (mid - 0.10 * lateral(), np.zeros(3))]
+    log = drive(ControllerConfig(), obs, T=10.0, keep=True)
+    assert max(len(r.active) for r in log.results) == 2
+    dist = np.array(log.dist)
+    assert dist.min() > D - 0.003
+    assert max(log.ori) < 2.0
+
+
+def test_moving_obstacle_is_tracked_by_the_tip() -> None:
+    mid = 0.5 * (START + GOAL)
+    vel = -0.04 * lateral()  # drifts across the path at 4 cm/s
+    log = drive(ControllerConfig(), [(mid + 0.25 * lateral(), vel)], T=10.0)
+    dist = np.array(log.dist)[:, 0]
+    assert log.active.any()
+    assert dist.min() > D - 0.003
+    assert np.max(np.abs(dist[log.active] - D)) < 0.003
+
+
+def test_moving_obstacle_onto_a_still_tool_pushes_it_away() -> None:
+    vel = np.array([0.0, -0.05, 0.0])
+    log = drive(ControllerConfig(), [(START + np.array([0.0, 0.30, 0.0]), vel)], T=4.0,
+                command=lambda t, p: np.zeros(3))  # fmt: skip
+    dist = np.array(log.dist)[:, 0]
+    assert log.active.any()
+    assert dist.min() > D - 0.003
+
+
+@pytest.mark.parametrize("policy", ["hold", "stop"])
+def test_stale_estimates_follow_the_policy(policy: str) -> None:
+    c = 0.5 * (START + GOAL) + 0.03 * lateral()
+    cfg = ControllerConfig(stale_policy=policy, stale_after_s=0.2)
+    # the estimate freezes at t = 1 s (perception lost): stamp stays 1.0
+    log = drive(cfg, [(c, np.zeros(3))], T=4.0, stamp=lambda t: min(t, 1.0))
+    modes = np.array(log.mode)
+    late = modes[round(2.5 / DT) :]
+    if policy == "stop":
+        assert "stopped" in late
+        p = np.array(log.p)
+        stopped = np.where(modes == "stopped")[0]
+        assert np.linalg.norm(p[stopped[-1]] - p[stopped[0]]) < 1e-9
+    else:
+        assert "stopped" not in modes
+        assert np.array(log.dist)[:, 0].min() > D - 0.002
+
+
+def test_stacking_the_orientation_removes_the_drift() -> None:
+    """Tip-only projection (joint metric) lets the null-space motion turn the tool; stacking
+    the orientation rows holds it (the cartesian metric alone keeps it small too)."""
+    c = 0.5 * (START + GOAL) + 0.03 * lateral()
+    joint = {"arm_metric": "joint", "bias_ratio": 0.0}
+    tip_only = drive(ControllerConfig(hold_orientation=False, **joint), [(c, np.zeros(3))], T=6.0)
+    stacked = drive(ControllerConfig(**joint), [(c, np.zeros(3))], T=6.0)
+    assert max(tip_only.ori) > 2.0
+    assert max(stacked.ori) < 0.05

@@ -1,0 +1,94 @@
+"""The synth config: shipped YAML = defaults with every key documented; split assignment."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+from pydantic import BaseModel
+from vlink.data.config import SPLITS, SynthConfig
+from vlink.data.synth_job import DEFAULT_CONFIG, parse_shard
+from vlink.data.writer import split_counts, split_of
+
+from vlink.config import load_config
+from vlink.errors import ConfigError
+from vlink.jobs import default_path
+
+
+def _keys(model: type[BaseModel], prefix: str = "") -> list[str]:
+    out = []
+    for name, f in model.model_fields.items():
+        out.append(prefix + name)
+        if isinstance(f.annotation, type) and issubclass(f.annotation, BaseModel):
+            out += _keys(f.annotation, prefix + name + ".")
+    return out
+
+
+def test_shipped_config_is_the_defaults_and_documents_every_key():
+    path = default_path(DEFAULT_CONFIG)
+    assert load_config(SynthConfig, path) == SynthConfig()
+    documented: dict[str, bool] = {}  # dotted key -> has a comment on its line
+    stack: list[tuple[int, str]] = []
+    for line in path.read_text().splitlines():
+        m = re.match(r"(\s*)([a-z_]+):", line)
+        if not m:
+            continue
+        indent = len(m.group(1))
+        while stack and stack[-1][0] >= indent:
+            stack.pop()
+        key = ".".join([*(k for _, k in stack), m.group(2)])
+        documented[key] = "#" in line
+        stack.append((indent, m.group(2)))
+    for key in _keys(SynthConfig):
+        assert key in documented, f"{key} missing from {DEFAULT_CONFIG}"
+        parent = key.rpartition(".")[0]
+        # documented on its own line, or self-explanatory inside a documented section
+        assert documented[key] or documented.get(parent), f"{key} has no comment"
+    assert set(documented) <= set(_keys(SynthConfig))
+
+
+def test_split_counts_sum_and_follow_proportions():
+    for frames in (1, 2, 7, 10, 999):
+        cfg = SynthConfig(frames=frames)
+        counts = split_counts(cfg)
+        assert sum(counts.values()) == frames
+    assert split_counts(SynthConfig(frames=1000)) == {"train": 800, "val": 100, "test": 100}
+    cfg = SynthConfig(frames=10, splits={"train": 1, "val": 0, "test": 1})
+    assert split_counts(cfg) == {"train": 5, "val": 0, "test": 5}
+
+
+def test_split_of_is_contiguous_and_complete():
+    cfg = SynthConfig(frames=23)
+    seen = {s: [] for s in SPLITS}
+    for i in range(cfg.frames):
+        s, local = split_of(i, cfg)
+        seen[s].append(local)
+    for s, n in split_counts(cfg).items():
+        assert seen[s] == list(range(n))
+    with pytest.raises(ValueError):
+        split_of(23, cfg)
+
+
+@pytest.mark.parametrize(
+    "override, needle",
+    [
+        ("balls.count_min=7", "count_max"),
+        ("balls.radius_max=0.01", "radius_max"),
+        ("camera.far=0.2", "far"),
+        ("splits={train: 0, val: 0, test: 0}", "not all be 0"),
+        ("classes=[{name: a, rgb: [0, 0, 2]}]", "colour"),
+        ("classes=[{name: a, rgb: [0, 0, 1]}, {name: a, rgb: [1, 0, 0]}]", "unique"),
+        ("noise.lateral.sigma=1", "unknown key"),
+        ("frames=0", "frames"),
+    ],
+)
+def test_bad_values_name_their_key(override, needle):
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        load_config(SynthConfig, None, [override])
+
+
+def test_parse_shard():
+    assert parse_shard("1/4") == (1, 4)
+    for bad in ("4/4", "-1/2", "a/b", "1"):
+        with pytest.raises(ConfigError):
+            parse_shard(bad)

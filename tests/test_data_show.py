@@ -1,0 +1,35 @@
+"""`vlink show`: a contact sheet from a tiny dataset; bad input as one-line errors."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from vlink.data.config import SynthConfig
+from vlink.data.show_job import depth_colormap
+from vlink.data.synth_job import run
+
+from vlink.cli import main as cli_main
+from vlink.config import load_config
+
+
+def test_contact_sheet(tmp_path, capsys):
+    data = tmp_path / "d"
+    run(load_config(SynthConfig, None, ["frames=3", "splits={train: 1, val: 0, test: 0}"]), data,
+        workers=1)  # fmt: skip
+    sheet = tmp_path / "sheet.png"
+    assert cli_main(["show", str(data), "--out", str(sheet), "--split", "train", "--n", "3"]) == 0
+    img = cv2.imread(str(sheet))
+    assert img.shape == (2 * 424, 2 * 2 * 512, 3)
+    assert img[:424, :512].std() > 10  # colour drawn
+    assert cli_main(["show", str(data), "--out", str(sheet), "--split", "val"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no images" in err and len(err.splitlines()) == 1
+    assert cli_main(["show", str(tmp_path / "nope"), "--out", str(sheet)]) == 2
+    assert "not a dataset split" in capsys.readouterr().err
+
+
+def test_depth_colormap_invalid_is_black():
+    d = np.array([[0.0, 0.5, 4.5, np.nan]], np.float32)
+    rgb = depth_colormap(d)
+    assert rgb.dtype == np.uint8 and np.all(rgb[0, 0] == 0) and np.all(rgb[0, 3] == 0)
+    assert rgb[0, 1].any() and not np.array_equal(rgb[0, 1], rgb[0, 2])

@@ -1,0 +1,51 @@
+"""The shipped model (models/yolov2_balls.onnx) on frames synthesised now, never seen before.
+
+Fresh frames come from ``vlink synth`` with the default config and a seed no shipped
+dataset used (777); recall and precision on blue_ball (the paper's obstacle) are counted at
+the model's operating threshold with IoU >= 0.5, balls marked iscrowd (too few visible
+pixels) neither counted as missed nor as false positives.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from vlink.jobs import default_path
+
+MODEL = default_path("models/yolov2_balls.onnx")
+
+
+@pytest.fixture(scope="module")
+def fresh_split(tmp_path_factory):
+    from vlink.data.synth_job import run
+
+    out = tmp_path_factory.mktemp("fresh") / "balls"
+    run(None, out, frames=40, seed=777, workers=1)
+    from vlink.data.dataset import DatasetSplit
+
+    return DatasetSplit(out / "train")  # 32 frames: the split name does not matter here
+
+
+@pytest.mark.skipif(not MODEL.is_file(), reason="models/yolov2_balls.onnx is not built yet")
+def test_shipped_model_finds_blue_balls_in_fresh_frames(fresh_split):
+    from vlink.detector import OnnxDetector
+    from vlink.training.evaluate import evaluate
+
+    det = OnnxDetector(MODEL, threads=1)
+    assert det.class_names[0] == "blue_ball" and len(det.class_names) == 4
+    r = evaluate(det, fresh_split, det.conf_threshold)
+    blue = r.for_class("blue_ball")
+    assert blue.n_true >= 10
+    assert blue.recall >= 0.85, r.table()
+    assert blue.precision >= 0.85, r.table()
+
+
+@pytest.mark.skipif(not MODEL.is_file(), reason="models/yolov2_balls.onnx is not built yet")
+def test_shipped_model_is_small_and_described():
+    import onnx
+
+    assert MODEL.stat().st_size <= 10_000_000
+    meta = {p.key: p.value for p in onnx.load(str(MODEL)).metadata_props}
+    for key in ("class_names", "input_size", "anchors", "preprocess", "conf_threshold"):
+        assert key in meta
+    assert default_path("models/README.md").is_file()

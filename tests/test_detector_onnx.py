@@ -1,0 +1,151 @@
+"""Export and the onnxruntime detector: agreement with torch, metadata, bad model files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnx
+import pytest
+import torch
+from vlink.detector import ModelConfig, OnnxDetector, PostConfig, TorchDetector, build_model
+from vlink.detector.export import OPSET, export_model
+
+from vlink.errors import ModelError
+
+torch.set_num_threads(1)
+NAMES = ["blue_ball", "red_ball"]
+ANCHORS = [[12.0, 12.0], [20.0, 20.0], [28.0, 28.0], [36.0, 36.0], [48.0, 48.0]]
+SIZE = (160, 128)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        model = build_model(ModelConfig(width=0.125, input_size=SIZE), 2, ANCHORS).eval()
+    # give BN non-trivial statistics so the check is not of an identity
+    with torch.no_grad():
+        for m in model.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.uniform_(-0.1, 0.1)
+                m.running_var.uniform_(0.5, 1.5)
+    path = tmp_path_factory.mktemp("onnx") / "m.onnx"
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 256, (424, 512, 3), dtype=np.uint8)]
+    check = export_model(model, NAMES, SIZE, PostConfig(conf_threshold=0.3), path, frames)
+    return model, path, check
+
+
+def test_export_is_clean_opset17_with_metadata_and_dynamic_batch(exported):
+    model, path, check = exported
+    assert check.ok and check.max_abs_raw <= 1e-4 and check.n_inputs == 3
+    proto = onnx.load(str(path))
+    onnx.checker.check_model(proto, full_check=True)
+    assert proto.opset_import[0].version >= OPSET
+    meta = {p.key: p.value for p in proto.metadata_props}
+    assert json.loads(meta["class_names"]) == NAMES
+    assert json.loads(meta["input_size"]) == list(SIZE)
+    assert np.allclose(json.loads(meta["anchors"]), ANCHORS)
+    assert json.loads(meta["preprocess"])["resize"] == "letterbox"
+    assert float(meta["conf_threshold"]) == 0.3
+    assert meta["vlink_format"].startswith("vlink-yolov2-onnx/")
+    batch = proto.graph.input[0].type.tensor_type.shape.dim[0]
+    assert batch.dim_param  # symbolic: dynamic batch
+    det = OnnxDetector(path, threads=1)
+    x = np.random.default_rng(1).random((3, 3, SIZE[1], SIZE[0]), dtype=np.float32)
+    raw_o = det.raw(x)[0]
+    with torch.no_grad():
+        raw_t = model(torch.from_numpy(x)).numpy()
+    assert np.abs(raw_o - raw_t).max() <= 1e-4
+
+
+def test_onnx_and_torch_detectors_agree_on_any_image_size(exported):
+    model, path, _ = exported
+    det_o = OnnxDetector(path, threads=1, conf_threshold=0.0005)
+    det_t = TorchDetector(model, NAMES, SIZE, PostConfig(conf_threshold=0.0005))
+    assert det_o.class_names == NAMES
+    rng = np.random.default_rng(2)
+    for shape in [(424, 512, 3), (100, 333, 3), (50, 40)]:
+        img = rng.integers(0, 256, shape, dtype=np.uint8)
+        a, b = det_o(img), det_t(img)
+        assert len(a) == len(b) > 0
+        h, w = shape[:2]
+        for x, y in zip(a, b, strict=True):
+            assert x.class_id == y.class_id and abs(x.score - y.score) < 1e-5
+            assert np.allclose(x.box_xyxy, y.box_xyxy, atol=1e-2)
+            assert 0 <= x.box_xyxy[0] < x.box_xyxy[2] <= w
+            assert 0 <= x.box_xyxy[1] < x.box_xyxy[3] <= h
+
+
+def test_bad_images_are_refused(exported):
+    det = OnnxDetector(exported[1], threads=1)
+    for bad in [
+        np.zeros((50, 60, 3), np.float32),
+        np.zeros((50, 60, 4), np.uint8),
+        np.zeros((0, 60, 3), np.uint8),
+        np.zeros((5,), np.uint8),
+    ]:
+        with pytest.raises(ValueError):
+            det(bad)
+    assert isinstance(det(np.zeros((50, 60), np.uint8)), list)  # grey: replicated
+
+
+def test_missing_corrupt_and_metadata_less_models_raise_model_error(exported, tmp_path):
+    with pytest.raises(ModelError, match="not found"):
+        OnnxDetector(tmp_path / "nope.onnx")
+    bad = tmp_path / "corrupt.onnx"
+    bad.write_bytes(b"\x08\x07garbage" * 10)
+    with pytest.raises(ModelError, match="cannot be loaded"):
+        OnnxDetector(bad)
+    proto = onnx.load(str(exported[1]))
+    del proto.metadata_props[:]
+    bare = tmp_path / "bare.onnx"
+    onnx.save(proto, str(bare))
+    with pytest.raises(ModelError, match="metadata lacks"):
+        OnnxDetector(bare)
+    proto = onnx.load(str(exported[1]))
+    for p in proto.metadata_props:
+        if p.key == "preprocess":
+            p.value = json.dumps({"resize": "stretch"})
+    other = tmp_path / "other.onnx"
+    onnx.save(proto, str(other))
+    with pytest.raises(ModelError, match="another preprocessing"):
+        OnnxDetector(other)
+
+
+def test_missing_and_corrupt_checkpoints_raise_model_error(tmp_path):
+    from vlink.detector import load_checkpoint
+
+    with pytest.raises(ModelError, match="not found"):
+        load_checkpoint(tmp_path / "nope.pt")
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ModelError, match="cannot be read"):
+        load_checkpoint(tmp_path / "bad.pt")
+    torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pt")
+    with pytest.raises(ModelError, match="not a vlink checkpoint"):
+        load_checkpoint(tmp_path / "other.pt")
+
+
+def test_int8_quantised_model_keeps_metadata_and_runs(exported, tmp_path):
+    from vlink.detector.quantize import quantize_int8
+
+    rng = np.random.default_rng(4)
+    frames = [rng.integers(0, 256, (424, 512, 3), dtype=np.uint8) for _ in range(3)]
+    q = quantize_int8(exported[1], tmp_path / "q.onnx", frames)
+    det_q = OnnxDetector(q, threads=1, conf_threshold=0.0005)
+    det_f = OnnxDetector(exported[1], threads=1, conf_threshold=0.0005)
+    assert det_q.class_names == NAMES and det_q.input_size == SIZE
+    proto = onnx.load(str(q))
+    assert any(n.op_type == "QuantizeLinear" for n in proto.graph.node)
+    x = preprocess_frame(frames[0])
+    raw_q, raw_f = det_q.raw(x)[0], det_f.raw(x)[0]
+    # INT8 is an approximation: close to float, not equal
+    assert np.abs(raw_q - raw_f).max() < 0.25 * np.abs(raw_f).max() + 0.05
+    assert isinstance(det_q(frames[1]), list)
+
+
+def preprocess_frame(rgb):
+    from vlink.detector import preprocess
+
+    return preprocess(rgb, SIZE)[0]

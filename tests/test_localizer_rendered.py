@@ -1,0 +1,119 @@
+"""Localisation on frames rendered by ``vlink synth`` (Kinect v2 noise on), and ``eval-loc``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from vlink.data.dataset import DatasetSplit
+from vlink.data.synth_job import run as synth
+from vlink.localizer import localize, to_world
+from vlink.localizer.eval_job import EvalLocConfig, main
+from vlink.localizer.eval_job import run as eval_loc
+
+from vlink.config import load_config
+from vlink.errors import ConfigError
+from vlink.jobs import default_path
+
+FRAMES = 24
+
+
+@pytest.fixture(scope="module")
+def split(tmp_path_factory):
+    from vlink.data.config import SynthConfig
+
+    out = tmp_path_factory.mktemp("loc_synth")
+    cfg = load_config(
+        SynthConfig,
+        default_path("configs/data/kinect2_balls.yaml"),
+        ["splits.train=0", "splits.val=0", "splits.test=1", f"frames={FRAMES}", "seed=0"],
+    )
+    synth(cfg, out, workers=1)
+    return out / "test"
+
+
+@pytest.fixture(scope="module")
+def report(split, tmp_path_factory):
+    cfg = EvalLocConfig(
+        data=str(split),
+        out=str(tmp_path_factory.mktemp("loc_report")),
+        methods=["sphere", "kmeans", "kmeans+bc", "bbox_center"],
+        jitter=[0.2],
+    )
+    return eval_loc(cfg, progress=False)
+
+
+@pytest.mark.slow
+def test_sphere_meets_its_targets_on_rendered_frames(report):
+    """GT boxes: median <= 3 mm, p95 <= 10 mm; GT boxes jittered by 0.2: median <= 5 mm."""
+    gt, jit = report.metrics["gt"]["sphere"], report.metrics["jitter0.2"]["sphere"]
+    assert report.balls >= 50
+    assert gt["median_mm"] <= 3.0 and gt["p95_mm"] <= 10.0, gt
+    assert jit["median_mm"] <= 5.0, jit
+    assert gt["failure_rate"] <= 0.1 and jit["failure_rate"] <= 0.1
+
+
+def test_naive_methods_sit_in_front_of_the_centre(report):
+    """The paper's centroid ~2r/3 and the box-centre pixel ~r in front (r = 3..10 cm)."""
+    m = report.metrics["gt"]
+    assert m["kmeans"]["along_median_mm"] < -15
+    assert m["bbox_center"]["along_median_mm"] < m["kmeans"]["along_median_mm"]
+    assert abs(m["kmeans+bc"]["along_median_mm"]) < abs(m["kmeans"]["along_median_mm"]) / 3
+    assert abs(m["sphere"]["along_median_mm"]) < 2.0
+
+
+def test_report_files(report):
+    for name in ("report", "metrics", "samples", "error_cdf", "error_vs_depth", "config"):
+        assert report.outputs[name].is_file(), name
+    text = report.outputs["report"].read_text()
+    assert "no --model" in text and "non-crowd" in text
+    assert (report.out / "error_vs_jitter.png").stat().st_size > 10_000
+
+
+def test_world_frame_estimate_matches_the_label(split):
+    frame = DatasetSplit(split)[0]
+    checked = 0
+    for lb in frame.labels:
+        if lb.iscrowd or lb.visible_fraction < 0.8:
+            continue
+        est = localize(frame.depth_m, lb.box_xyxy, frame.K, "sphere")
+        w = to_world(est, frame.T_world_cam)
+        assert np.linalg.norm(w.center - lb.center_world) < 0.01
+        R = frame.T_world_cam[:3, :3]
+        assert np.allclose(w.cov, R @ est.cov @ R.T)
+        assert np.allclose(np.linalg.eigvalsh(w.cov), np.linalg.eigvalsh(est.cov), atol=1e-12)
+        checked += 1
+    assert checked >= 1
+
+
+def test_cli_main_and_bad_config(split, tmp_path, capsys):
+    out = tmp_path / "r"
+    rc = main(["--data", str(split), "--out", str(out), "--methods", "sphere",
+               "--jitter", "0,0.1", "--max-frames", "2", "--quiet"])  # fmt: skip
+    assert rc == 0 and (out / "report.md").is_file() and (out / "config.yaml").is_file()
+    assert "vlink eval-loc" in capsys.readouterr().out
+    with pytest.raises(ConfigError, match="methods"):
+        main(["--data", str(split), "--out", str(out), "--methods", "centroid"])
+    with pytest.raises(ConfigError, match="unknown key"):
+        main(["--data", str(split), "--out", str(out), "jiter=[0.1]"])
+    with pytest.raises(ConfigError, match=r"method_options\.sphere"):
+        main(["--data", str(split), "--out", str(out), "method_options={sphere: {window: 3}}"])
+    from vlink.cli import main as vlink
+
+    assert vlink(["eval-loc", "--data", str(tmp_path / "none"), "--out", str(out)]) == 2
+
+
+def test_detector_source_matches_boxes_and_counts_misses(split):
+    """The detector source through evaluate_frame: matched at IoU 0.5, misses counted."""
+    from vlink.detector import Detection
+    from vlink.localizer.eval import evaluate_frame
+
+    frame = DatasetSplit(split)[1]
+    labels = [lb for lb in frame.labels if not lb.iscrowd]
+    assert len(labels) >= 2
+    dets = [Detection(lb.box_xyxy + 1.0, 0.9, lb.class_id, lb.class_name) for lb in labels[1:]]
+    dets.append(Detection(np.array([0.0, 0.0, 30.0, 30.0]), 0.95, 0, "blue_ball"))  # false positive
+    methods = {"sphere": {"method": "sphere"}}
+    samples, n, missed = evaluate_frame(frame, methods, [], np.random.default_rng(0), dets)
+    det = [s for s in samples if s.source == "detector"]
+    assert n == len(labels) and missed == 1 and len(det) == len(labels) - 1
+    assert {s.ann_id for s in det} == {lb.id for lb in labels[1:]}

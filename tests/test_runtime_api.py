@@ -1,0 +1,77 @@
+"""The public surface of vlink.runtime, its configs and its jobs' one-line errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+import vlink.runtime as rt
+from vlink.runtime.perceive_job import PerceiveConfig
+from vlink.runtime.perception import RuntimePerceptionConfig, runtime_config
+
+from vlink.config import load_config
+from vlink.errors import ConfigError, ModelError, VlinkError
+from vlink.jobs import default_path
+
+
+def test_every_public_name_imports():
+    for name in rt.__all__:
+        assert getattr(rt, name) is not None, name
+    with pytest.raises(AttributeError):
+        rt.not_a_name  # noqa: B018
+    assert issubclass(rt.ProtocolError, VlinkError) and issubclass(rt.TransportError, VlinkError)
+
+
+def test_shipped_configs_load():
+    cfg = load_config(PerceiveConfig, default_path("configs/runtime/perceive.yaml"))
+    assert cfg.perception.obstacle_classes == ("blue_ball",) and cfg.transport.host == "127.0.0.1"
+    from vlink.controller.config import TeleopConfig
+
+    demo = load_config(TeleopConfig, default_path("configs/runtime/demo.yaml"))
+    assert runtime_config(demo.perception).method == "sphere"
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("perception.method=hough", "perception.method"),
+        ("transport.host=0.0.0.0", "transport.host"),
+        ("perception.faults.drop_frac=1.5", "perception.faults.drop_frac"),
+        ("perception.tracking.radius_range=[0.2, 0.1]", "perception.tracking.radius_range"),
+        ("perception.obstacle_classes=[]", "perception.obstacle_classes"),
+        ("perception.nonsense=1", "perception.nonsense"),
+    ],
+)
+def test_bad_values_name_their_key(override, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        load_config(PerceiveConfig, None, [override])
+
+
+def test_detector_mapping_of_the_controller_config_is_validated():
+    from vlink.controller.config import TeleopConfig
+
+    cfg = TeleopConfig.model_validate({"perception": {"detector": {"latency": 1}}})
+    with pytest.raises(ConfigError, match=r"perception\.detector.*latency"):
+        runtime_config(cfg.perception)
+    ok = TeleopConfig.model_validate({"perception": {"delay_s": 0.1, "detector": {"mode": "tcp"}}})
+    rc = runtime_config(ok.perception)
+    assert isinstance(rc, RuntimePerceptionConfig) and rc.latency_s == 0.1 and rc.mode == "tcp"
+
+
+def test_missing_model_is_a_one_line_error(tmp_path):
+    from vlink.controller.config import TeleopConfig
+    from vlink.runtime.demo_job import check_model
+
+    missing = tmp_path / "none.onnx"
+    cfg = TeleopConfig.model_validate({"perception": {"detector": {"model": str(missing)}}})
+    with pytest.raises(ModelError, match=r"none\.onnx"):
+        check_model(cfg)
+    out = subprocess.run(
+        [sys.executable, "-m", "vlink.cli", "demo", f"perception.detector.model={missing}"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 2
+    # pybullet prints its build banner when vlink.controller imports it; the rest is one line
+    err = [ln for ln in out.stderr.splitlines() if ln.strip() and "pybullet build" not in ln]
+    assert len(err) == 1 and "none.onnx" in err[0] and "not found" in err[0], out.stderr

@@ -1,0 +1,121 @@
+"""The deployed perception in the controller's loop: nominal run and injected faults.
+
+Each test runs a real episode (pybullet rendering, detector, sphere-fit localisation,
+tracking, the shared controller) on one scene where the ``direct`` operator collides
+without the avoidance. The detector is the shipped ONNX model when models/yolov2_balls.onnx
+exists, else the learning-free colour detector (the same interface), so the runtime's
+plumbing is tested either way; ``DETECTOR`` says which ran.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from vlink.controller.config import TeleopConfig
+from vlink.controller.episode import run_episode
+from vlink.controller.kinematics import ArmModel
+from vlink.controller.perception import make_perception
+from vlink.controller.scene import sample_scene
+from vlink.controller.sim import SimWorld
+from vlink.runtime.color_detector import ColorDetector
+from vlink.runtime.perception import DetectorPerception, RuntimePerceptionConfig
+
+from vlink.jobs import default_path
+
+pytestmark = pytest.mark.slow
+
+MODEL = default_path("models/yolov2_balls.onnx")
+DETECTOR = "onnx" if MODEL.is_file() else "color"
+SCENE_SEED = 1  # white goal, 7.8 cm ball in the way: collides without avoidance
+
+
+@pytest.fixture(scope="module")
+def sim():
+    cfg = TeleopConfig.model_validate({"episode": {"time_limit_s": 12.0}})
+    world = SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
+    yield cfg, ArmModel(), world
+    world.close()
+
+
+@pytest.fixture(scope="module")
+def detector():
+    if DETECTOR == "onnx":
+        from vlink.detector import OnnxDetector
+
+        return OnnxDetector(MODEL, threads=1)
+    return ColorDetector()
+
+
+@pytest.fixture(scope="module")
+def perception(detector):
+    p = DetectorPerception(RuntimePerceptionConfig(), np.random.default_rng(0), detector)
+    yield p
+    p.close()
+
+
+def _episode(sim, perception, avoidance=True, cfg=None, seed=SCENE_SEED):
+    base, arm, world = sim
+    cfg = cfg or base
+    scene = sample_scene(cfg.scene, np.random.default_rng(seed), seed)
+    return run_episode(
+        cfg, scene, "direct", avoidance, perception, "detector",
+        np.random.default_rng(100 + seed), world, arm, seed=seed,
+    )  # fmt: skip
+
+
+def _with_faults(perception, **faults):
+    cfg = RuntimePerceptionConfig.model_validate({"faults": faults})
+    perception.cfg = cfg
+    perception.pipeline.cfg = cfg
+    perception.ticks.latency_s = cfg.latency_s + cfg.faults.extra_latency_s
+    return perception
+
+
+def test_factory_builds_the_detector_perception():
+    cfg = TeleopConfig.model_validate(
+        {"perception": {"rate_hz": 15.0, "detector": {"detector_kind": "color"}}}
+    )
+    p = make_perception("detector", cfg.perception, np.random.default_rng(0))
+    try:
+        assert isinstance(p, DetectorPerception)
+        assert p.cfg.rate_hz == 15.0 and p.cfg.latency_s == 0.05
+    finally:
+        p.close()
+
+
+def test_nominal_avoids_and_baseline_collides(sim, perception):
+    _with_faults(perception)
+    on = _episode(sim, perception, avoidance=True)
+    assert on.outcome == "success", on
+    assert on.min_link_obstacle_m > 0.0
+    assert perception.stats.frames > 0.8 * 30 * on.completion_time_s
+    # without the avoidance the same operator hits the ball within 1.5 s (the estimates are
+    # not consulted then, so the baseline episode is cut short to save time)
+    short = sim[0].model_copy(
+        update={"episode": sim[0].episode.model_copy(update={"time_limit_s": 1.5})}
+    )
+    off = _episode(sim, perception, avoidance=False, cfg=short)
+    assert off.collided
+
+
+@pytest.mark.parametrize(
+    "faults",
+    [
+        {"drop_frac": 0.3},
+        {"extra_latency_s": 0.05},  # 0.05 s pipeline latency + 0.05 s: 100 ms in all
+        {"false_per_frame": 1.0, "misclass_frac": 0.3},
+    ],
+    ids=["drop30", "latency100ms", "false_detections"],
+)
+def test_faults_no_collision(sim, perception, faults):
+    _with_faults(perception, **faults)
+    frames0, dropped0 = perception.stats.frames, perception.stats.dropped
+    res = _episode(sim, perception)
+    assert not res.collided, res
+    assert res.outcome == "success", res
+    if "drop_frac" in faults:
+        n = perception.stats.frames - frames0
+        d = perception.stats.dropped - dropped0
+        assert 0.2 < d / (n + d) < 0.4
+    if "false_per_frame" in faults:  # every injected box was seen by the gates
+        assert sum(perception.pipeline.tracker.rejected.values()) > 0

@@ -1,0 +1,53 @@
+"""The runtime's Kinect view: the same frame as the data stage's renderer, and sane geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vlink.geometry import transform_points
+from vlink.localizer.api import localize
+from vlink.runtime.color_detector import ColorDetector
+from vlink.runtime.protocol import BallMsg
+from vlink.runtime.scene_view import SceneView
+
+BALL = BallMsg("blue_ball", (0.6, 0.1, 0.05), 0.05)
+Q = (0.0, 0.6, 0.0, -1.3, 0.0, 1.25, 0.0)
+
+
+@pytest.fixture(scope="module")
+def view():
+    v = SceneView(depth_noise=True)
+    v.set_state(Q, [BALL, BallMsg("red_ball", (0.8, -0.2, 0.04), 0.04)])
+    yield v
+    v.close()
+
+
+def test_render_equals_the_data_stage_renderer(view):
+    rgb, depth = view.render()
+    rgb0, depth0, _ = view.camera.render(view.client, view.T_world_cam, view.light)
+    np.testing.assert_array_equal(rgb, rgb0)
+    np.testing.assert_array_equal(depth, depth0)
+
+
+def test_detect_and_localise_a_rendered_ball_in_the_world_frame(view):
+    rgb, depth = view.render()  # clean depth
+    dets = [d for d in ColorDetector()(rgb) if d.class_name == "blue_ball"]
+    assert len(dets) == 1
+    est = localize(depth, dets[0].box_xyxy, view.K, method="sphere")
+    c_world = transform_points(view.T_world_cam, est.center)
+    assert np.linalg.norm(c_world - BALL.center_world) < 1e-3
+    assert abs(est.radius - BALL.radius) < 1e-3
+    noisy = view.add_noise_in_boxes(depth, [dets[0].box_xyxy], np.random.default_rng(0))
+    changed = noisy != depth
+    b = dets[0].box_xyxy.astype(int)
+    assert changed[b[1] : b[3], b[0] : b[2]].any()  # noise inside the box
+    changed[max(b[1] - 8, 0) : b[3] + 8, max(b[0] - 8, 0) : b[2] + 8] = False
+    assert not changed.any()  # and only there
+    est_n = localize(noisy, dets[0].box_xyxy, view.K, method="sphere")
+    assert np.linalg.norm(transform_points(view.T_world_cam, est_n.center) - BALL.center_world) < 5e-3
+
+
+def test_bad_state_is_a_value_error(view):
+    with pytest.raises(ValueError, match="7 joint angles"):
+        view.set_state((0.0,) * 6, [BALL])

@@ -1,0 +1,165 @@
+"""Perception as its own process over TCP: garbage on the socket, the process killed, staleness.
+
+The detector is the shipped ONNX model when it exists, else the colour detector (as in
+test_runtime_closed_loop.py). Episodes are real; the server is ``vlink perceive``'s own
+as a subprocess (pybullet is not thread-safe), SIGKILLed mid-episode where it dies.
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from vlink.controller.config import TeleopConfig
+from vlink.controller.episode import run_episode
+from vlink.controller.kinematics import ArmModel
+from vlink.controller.scene import sample_scene
+from vlink.controller.sim import SimWorld
+from vlink.runtime.perception import RemotePerception, RuntimePerceptionConfig
+
+from vlink.jobs import default_path
+
+pytestmark = pytest.mark.slow
+
+KIND = "onnx" if default_path("models/yolov2_balls.onnx").is_file() else "color"
+SCENE_SEED = 1
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def sim():
+    world = SimWorld()
+    yield ArmModel(), world
+    world.close()
+
+
+def _cfg(time_limit: float, policy: str = "hold") -> TeleopConfig:
+    return TeleopConfig.model_validate(
+        {"episode": {"time_limit_s": time_limit}, "controller": {"stale_policy": policy}}
+    )
+
+
+def _remote(port: int, timeout: float = 0.3) -> RemotePerception:
+    rc = RuntimePerceptionConfig.model_validate(
+        {
+            "mode": "tcp",
+            "transport": {"port": port, "frame_timeout_s": timeout, "reconnect_s": 0.05},
+        }
+    )
+    return RemotePerception(rc)
+
+
+def _episode(sim, cfg, perception, record_every=0):
+    arm, world = sim
+    scene = sample_scene(cfg.scene, np.random.default_rng(SCENE_SEED), SCENE_SEED)
+    res = run_episode(
+        cfg, scene, "direct", True, perception, "detector-tcp",
+        np.random.default_rng(100 + SCENE_SEED), world, arm, seed=SCENE_SEED,
+        record_every=record_every,
+    )  # fmt: skip
+    return scene, res
+
+
+def _spawn(*overrides: str) -> tuple[subprocess.Popen, int]:
+    """Start ``vlink perceive`` on a free port (pybullet is not thread-safe: a process)."""
+    port = _free_port()
+    cmd = [
+        sys.executable, "-m", "vlink.cli", "perceive", f"transport.port={port}",
+        f"perception.detector_kind={KIND}", "progress=false", *overrides,
+    ]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return proc, port
+
+
+def _stop(proc: subprocess.Popen) -> str:
+    if proc.poll() is None:
+        proc.terminate()
+    out, _ = proc.communicate(timeout=10)
+    return out
+
+
+def test_garbage_on_the_socket(sim):
+    proc, port = _spawn("perception.faults.garbage_frac=0.15")
+    remote = _remote(port)
+    try:
+        assert remote.client.wait_connected(60), "vlink perceive did not start"
+        _, res = _episode(sim, _cfg(12.0), remote)
+    finally:
+        remote.close()
+        out = _stop(proc)
+    assert not res.collided and res.outcome == "success", res
+    st = remote.client.stats
+    assert st.malformed + st.disconnects > 0, out  # the client saw the garbage and lived
+    assert remote.stats.frames > 0.5 * 30 * res.completion_time_s
+
+
+class _KillAt:
+    """Wraps a perception; at sim time ``t_kill`` the perception process is SIGKILLed."""
+
+    def __init__(self, inner, t_kill, kill):
+        self.inner, self.t_kill, self.kill = inner, t_kill, kill
+        self.killed_at = None
+        self.after: list[tuple[float, list]] = []
+
+    def reset(self):
+        self.inner.reset()
+
+    def estimates(self, t, world):
+        if self.killed_at is None and t >= self.t_kill:
+            self.kill()
+            self.killed_at = t
+        est = self.inner.estimates(t, world)
+        if self.killed_at is not None:
+            self.after.append((t, est))
+        return est
+
+
+def test_perception_process_killed_mid_episode_hold(sim):
+    """``stale_policy: hold``: the last estimate is kept (stale) and still avoided."""
+    proc, port = _spawn()
+    remote = _remote(port)
+    try:
+        assert remote.client.wait_connected(60), "vlink perceive did not start"
+        wrapped = _KillAt(remote, 1.0, lambda: (proc.kill(), proc.wait(5)))
+        _, res = _episode(sim, _cfg(12.0, "hold"), wrapped)
+    finally:
+        remote.close()
+        _stop(proc)
+    assert proc.returncode == -9  # it was killed, not crashed
+    assert not res.collided and res.outcome == "success", res
+    # after the kill the held estimate never gets younger: stale from 0.25 s on
+    stamps = [max(e.stamp_s for e in est) for _, est in wrapped.after if est]
+    assert stamps and max(stamps) <= wrapped.killed_at
+    assert remote.stats.timeouts > 0
+
+
+def test_perception_dies_stop_policy_holds_the_arm(sim):
+    """``stale_policy: stop``: once the estimate of a near obstacle is stale, the arm stops."""
+    proc, port = _spawn()
+    remote = _remote(port)
+    cfg = _cfg(3.0, "stop")
+    t_kill = 1.0
+    try:
+        assert remote.client.wait_connected(60), "vlink perceive did not start"
+        wrapped = _KillAt(remote, t_kill, lambda: (proc.kill(), proc.wait(5)))
+        scene, res = _episode(sim, cfg, wrapped, record_every=10)
+    finally:
+        remote.close()
+        _stop(proc)
+    assert not res.collided and res.outcome == "timeout", res
+    traj = np.array(res.trajectory)  # rows: t, x, y, z, shared
+    # stale once the last frame's age passes stale_after_s (+ latency and a frame period)
+    t_stop = t_kill + cfg.controller.stale_after_s + 0.05 + 1 / 30
+    late = traj[traj[:, 0] > t_stop + 0.01]
+    assert len(late) > 10
+    assert np.ptp(late[:, 1:4], axis=0).max() < 1e-3  # the tool holds still
+    near = np.linalg.norm(late[0, 1:4] - scene.obstacles[0].center_world)
+    assert near < 2 * cfg.controller.threshold_m  # the stop rule concerns near obstacles

@@ -1,0 +1,134 @@
+"""End to end on freshly synthesised frames: train -> checkpoint -> val -> export -> onnxruntime.
+
+Also: checkpoints load with weights_only=True, runs repeat with a seed, --resume continues
+exactly, images without boxes are handled, the CLI reports bad input in one line.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from vlink.training.config import TrainConfig
+
+from vlink.config import load_config
+from vlink.jobs import default_path
+
+torch.set_num_threads(2)
+
+
+@pytest.fixture(scope="module")
+def synth_root(tmp_path_factory):
+    from vlink.data.synth_job import run
+
+    out = tmp_path_factory.mktemp("synth") / "balls"
+    r = run(None, out, frames=20, seed=5, workers=1)
+    assert r.complete
+    return out
+
+
+def _cfg(data, out, *extra):
+    """The shipped default config, shrunk to a smoke test."""
+    return load_config(
+        TrainConfig,
+        default_path("configs/train/yolov2_tiny.yaml"),
+        [
+            f"data={data}",
+            f"out={out}",
+            "epochs=1",
+            "batch_size=4",
+            "limit_train=8",
+            "model.input_size=[256,224]",
+            "threads=2",
+            *extra,
+        ],
+    )
+
+
+def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path):
+    from vlink.data.dataset import DatasetSplit
+    from vlink.detector import OnnxDetector, TorchDetector
+    from vlink.detector.export_job import ExportConfig
+    from vlink.detector.export_job import run as export
+    from vlink.training.train_job import run as train
+    from vlink.training.val_job import ValConfig
+    from vlink.training.val_job import run as val
+
+    res = train(_cfg(synth_root, tmp_path / "run"), progress=False)
+    assert res.best.is_file() and res.last.is_file()
+    assert (tmp_path / "run" / "results.csv").is_file()
+    assert (tmp_path / "run" / "curves.png").stat().st_size > 1000
+    assert (tmp_path / "run" / "config.yaml").is_file()
+    ckpt = torch.load(res.best, map_location="cpu", weights_only=True)  # plain data only
+    assert ckpt["class_names"] == ["blue_ball", "red_ball", "yellow_ball", "white_ball"]
+    assert tuple(ckpt["anchors"].shape) == (5, 2)
+
+    onnx_path = tmp_path / "m.onnx"
+    figures = export(
+        ExportConfig(
+            checkpoint=res.best, out=onnx_path, frames_from=synth_root / "val", check_frames=2
+        )
+    )
+    assert figures["max |raw diff|"] <= 1e-4 and figures["checked inputs"] == 4
+
+    # one validator, two backends: the same numbers
+    r_pt, _ = val(
+        ValConfig(model=res.best, data=synth_root / "test", out=tmp_path / "a.json"), progress=False
+    )
+    r_ox, _ = val(
+        ValConfig(model=onnx_path, data=synth_root / "test", out=tmp_path / "b.json"),
+        progress=False,
+    )
+    assert r_ox.map50_95 == pytest.approx(r_pt.map50_95, abs=1e-3)
+    assert (tmp_path / "b.json").is_file()
+
+    split = DatasetSplit(synth_root / "val")
+    det_o = OnnxDetector(onnx_path, threads=1, conf_threshold=0.01)
+    det_t = TorchDetector.from_checkpoint(res.best)
+    det_t.conf_threshold = 0.01
+    for i in range(len(split)):
+        a, b = det_o(split.read_rgb(i)), det_t(split.read_rgb(i))
+        assert len(a) == len(b)
+        for x, y in zip(a, b, strict=True):
+            assert x.class_id == y.class_id and abs(x.score - y.score) < 1e-4
+            assert np.allclose(x.box_xyxy, y.box_xyxy, atol=1e-2)
+
+
+def test_seeded_runs_repeat_and_resume_continues_exactly(synth_root, tmp_path):
+    from vlink.training.loop import train
+
+    a = train(_cfg(synth_root, tmp_path / "a", "epochs=2", "limit_val=1"), progress=False)
+    b = train(_cfg(synth_root, tmp_path / "b", "epochs=2", "limit_val=1"), progress=False)
+    assert a.first_loss == b.first_loss and a.last_loss == b.last_loss
+    c1 = train(_cfg(synth_root, tmp_path / "c", "epochs=1", "limit_val=1"), progress=False)
+    assert c1.first_loss == a.first_loss
+    c2 = train(
+        _cfg(synth_root, tmp_path / "c", "epochs=2", "limit_val=1"), resume=True, progress=False
+    )
+    assert c2.epochs_run == 1
+    assert c2.last_loss == pytest.approx(a.last_loss, rel=1e-5)
+    wa = torch.load(a.last, weights_only=True)["raw_model"]
+    wc = torch.load(c2.last, weights_only=True)["raw_model"]
+    assert all(torch.allclose(wa[k].float(), wc[k].float(), atol=1e-5) for k in wa)
+
+
+def test_images_without_boxes_train_and_validate(tmp_path):
+    from vlink.training.loop import train
+    from vlink.training.toy_data import write_toy_dataset
+
+    root = write_toy_dataset(tmp_path / "toy", {"train": 10, "val": 5}, seed=1, empty_every=2)
+    res = train(_cfg(root, tmp_path / "run", "limit_train=10", "batch_size=5"), progress=False)
+    assert np.isfinite(res.last_loss) and res.last_eval is not None
+    assert res.last_eval.n_images == 5
+
+
+def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
+    from vlink.cli import main
+
+    assert main(["train", "--data", str(tmp_path), "epochs=0"]) == 2
+    assert "epochs" in capsys.readouterr().err
+    assert main(["train", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
+    assert "not a dataset split" in capsys.readouterr().err
+    assert main(["val", "--model", str(tmp_path / "missing.onnx"), "--data", str(tmp_path)]) == 2
+    assert main(["export", "--out", str(tmp_path / "x.onnx")]) == 2
+    assert "checkpoint" in capsys.readouterr().err
