@@ -17,10 +17,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from vlink.localizer import METHODS, localize
-from vlink.localizer.analytic import add_noise, render_depth, sphere_box
 
 from vlink.geometry import intrinsics
+from vlink.localizer import METHODS, localize
+from vlink.localizer.analytic import add_noise, render_depth, sphere_box
 
 
 def analytic_cases(rng: np.random.Generator, n: int) -> list[tuple]:

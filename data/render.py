@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 from vlink.data._bullet import p, quiet_c_output
+from vlink.data.config import CameraConfig
 
 from vlink.errors import DataError
 from vlink.geometry import check_K, intrinsics
@@ -141,11 +142,11 @@ class KinectCamera:
         return cls(intrinsics(365.0, 365.0, 255.5, 211.5), 512, 424)
 
     @classmethod
-    def from_config(cls, cfg: object) -> KinectCamera:
-        """From a :class:`~vlink.data.config.CameraConfig`."""
-        c = cfg
-        K = intrinsics(c.fx, c.fy, c.cx, c.cy)  # type: ignore[attr-defined]
-        return cls(K, c.width, c.height, c.near, c.far)  # type: ignore[attr-defined]
+    def from_config(cls, cfg: CameraConfig) -> KinectCamera:
+        """From the ``camera`` section of a :class:`~vlink.data.config.SynthConfig`."""
+        return cls(
+            intrinsics(cfg.fx, cfg.fy, cfg.cx, cfg.cy), cfg.width, cfg.height, cfg.near, cfg.far
+        )
 
     def projection_matrix(self, renderer: str = "egl") -> NDArray[np.float64]:
         """(4, 4) OpenGL projection from ``K`` (module docstring), for ``renderer``."""

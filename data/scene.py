@@ -64,7 +64,9 @@ def build_workspace(
     """
     c = client.id
     t = ws.TABLE
-    floor = _box(c, (5.0, 5.0, 0.01), (0.0, 0.0, ws.FLOOR_Z - 0.01), FLOOR_RGBA)
+    # 6 m x 6 m: all the floor within the Kinect's 4.5 m range (a larger floor costs the EGL
+    # renderer ~10 ms a frame in its shadow pass, whatever the image size)
+    floor = _box(c, (3.0, 3.0, 0.01), (0.0, 0.0, ws.FLOOR_Z - 0.01), FLOOR_RGBA)
     ph = ws.PEDESTAL_HALF_EXTENTS
     pedestal = _box(c, ph, (0.0, 0.0, -ph[2]), PEDESTAL_RGBA)
     half = ((t.x_range[1] - t.x_range[0]) / 2, (t.y_range[1] - t.y_range[0]) / 2, t.thickness / 2)

@@ -25,10 +25,11 @@ _PALETTE = [(40, 120, 255), (255, 60, 60), (255, 220, 0), (240, 240, 240), (0, 2
 
 def depth_colormap(depth_m: np.ndarray, z_min: float = 0.5, z_max: float = 4.5) -> np.ndarray:
     """(H, W) depth [m] -> (H, W, 3) uint8 RGB (turbo colour map), invalid pixels black."""
-    t = np.clip((np.asarray(depth_m, np.float64) - z_min) / (z_max - z_min), 0, 1)
+    d = np.nan_to_num(np.asarray(depth_m, np.float64), nan=0.0)
+    t = np.clip((d - z_min) / (z_max - z_min), 0, 1)
     bgr = cv2.applyColorMap(np.rint(t * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
     rgb = bgr[..., ::-1].copy()
-    rgb[~(np.asarray(depth_m) > 0)] = 0
+    rgb[~(d > 0)] = 0
     return rgb
 
 

@@ -39,6 +39,7 @@ from vlink.data.writer import (
     write_dataset_yaml,
 )
 
+from vlink.config import validate_config
 from vlink.errors import ConfigError, DataError
 from vlink.jobs import job_parser, print_summary, resolve_config
 
@@ -95,10 +96,14 @@ def run(
     cfg = cfg or SynthConfig()
     update = {k: v for k, v in (("frames", frames), ("seed", seed)) if v is not None}
     if update:
-        cfg = SynthConfig.model_validate({**cfg.model_dump(), **update})
+        cfg = validate_config(SynthConfig, {**cfg.model_dump(), **update}, source="synth arguments")
+    i_shard, n_shard = shard
+    if not (n_shard >= 1 and 0 <= i_shard < n_shard):
+        raise ValueError(f"shard must be (i, n) with 0 <= i < n, got {shard}")
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
     out = Path(out_dir)
     prepare_output(out, cfg)
-    i_shard, n_shard = shard
     todo = [] if merge_only else [
         k for k in range(i_shard, cfg.frames, n_shard) if not is_finished(out, *split_of(k, cfg))
     ]  # fmt: skip

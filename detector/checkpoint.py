@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from vlink.detector.model import ModelConfig, PostConfig, YoloV2, build_model
 
+from vlink.detector.model import ModelConfig, PostConfig, YoloV2, build_model
 from vlink.errors import ModelError
 from vlink.io import atomic_write
 

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 import onnx
 import torch
+
 from vlink.detector.metadata import ModelMeta
 from vlink.detector.model import DecodedYolo, PostConfig, YoloV2
 from vlink.detector.preprocess import preprocess
-
 from vlink.errors import ModelError
 from vlink.io import write_bytes
 

@@ -12,10 +12,10 @@ import time
 from pathlib import Path
 
 from pydantic import Field
-from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
-from vlink.detector.export import export_model
 
 from vlink.config import Config
+from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
+from vlink.detector.export import export_model
 from vlink.jobs import job_parser, print_summary, resolve_config
 
 

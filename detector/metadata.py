@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 from vlink.detector.box_coder import STRIDE
 from vlink.detector.preprocess import PREPROCESS_SPEC
-
 from vlink.errors import ModelError
 
 FORMAT = "vlink-yolov2-onnx/1"

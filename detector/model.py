@@ -12,11 +12,11 @@ from typing import Literal
 import torch
 from pydantic import Field, field_validator
 from torch import nn
+
+from vlink.config import Config
 from vlink.detector.backbone import build_backbone
 from vlink.detector.box_coder import STRIDE, BoxCoder
 from vlink.detector.head import YoloHead
-
-from vlink.config import Config
 
 
 class ModelConfig(Config):

@@ -11,11 +11,11 @@ import os
 from pathlib import Path
 
 import numpy as np
+
 from vlink.detector.detection import Detection
 from vlink.detector.metadata import ModelMeta
 from vlink.detector.postprocess import postprocess
 from vlink.detector.preprocess import preprocess
-
 from vlink.errors import ModelError
 
 

@@ -8,6 +8,7 @@ box is kept, boxes of the same class overlapping it by IoU > ``iou_threshold`` a
 from __future__ import annotations
 
 import numpy as np
+
 from vlink.detector.detection import Detection
 from vlink.detector.preprocess import LetterboxInfo
 

@@ -2,9 +2,8 @@
 
 Calibration runs real frames through THE :func:`~vlink.detector.preprocess.preprocess`;
 activations (UINT8) are calibrated by MinMax, weights are INT8 per channel. Only the
-convolutions are quantised; the decode
-(sigmoid, exp, softmax) stays in float. The float model's metadata is copied over, so an
-INT8 file is an ordinary :class:`~vlink.detector.onnx_runtime.OnnxDetector` model.
+convolutions are quantised; the decode (sigmoid, exp, softmax) stays in float. The float
+model's metadata is copied over, so an INT8 file is an ordinary OnnxDetector model.
 """
 
 from __future__ import annotations
@@ -15,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 import onnx
+
 from vlink.detector.metadata import ModelMeta
 from vlink.detector.preprocess import preprocess
-
 from vlink.io import write_bytes
 
 

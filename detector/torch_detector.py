@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 import torch
+
 from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
 from vlink.detector.detection import Detection
 from vlink.detector.model import PostConfig, YoloV2

@@ -17,25 +17,27 @@ image, a flat patch, an implausible fit) give None with a reason.
 >>> from vlink.geometry import intrinsics
 >>> K = intrinsics(365.0, 365.0, 255.5, 211.5)
 >>> localize_ex(np.zeros((424, 512), np.float32), [250, 200, 270, 220], K).reason
-'0 points, a sphere fit needs at least 12'
+'0 points, a sphere needs at least 4'
 """
 
 from __future__ import annotations
 
+import functools
 import inspect
 from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from vlink.geometry import box_center_index, deproject, project
 from vlink.localizer.bbox_center import bbox_center
 from vlink.localizer.bias import box_half_width, radius_from_box
 from vlink.localizer.crop import check_inputs, crop_box, iou_matrix, plane_rms
 from vlink.localizer.kmeans import kmeans_centroid
+from vlink.localizer.lateral import sphere_depth
 from vlink.localizer.silhouette import SilhouettePrior, silhouette_edges
 from vlink.localizer.sphere_fit import SphereFitRefused, fit_sphere, ransac_sphere
 from vlink.localizer.types import Estimate, LocalizeResult, failure
-
-from vlink.geometry import box_center_index, deproject, project
 
 #: Every accepted ``method`` name.
 METHODS: tuple[str, ...] = ("sphere", "kmeans", "kmeans+bc", "bbox_center", "bbox_center+bc")
@@ -77,9 +79,12 @@ def sphere(
     lateral_sigma_px: float = 1.6,
     lateral_iterations: int = 1,
     loss: str = "soft_l1",
+    solver: str = "irls",
     box_radius_fallback: bool = True,
     min_box_fill: float = 0.6,
     flat_ratio: float = 0.05,
+    flat_snr: float = 1.0,
+    min_disc_support: float = 0.5,
     box_sigma_px: float = 1.0,
 ) -> LocalizeResult:
     """Robust sphere fit to the near points of the box (checked inputs).
@@ -103,8 +108,11 @@ def sphere(
             its pixel-quantisation error is added to the covariance along the ray. Such a fit
             is kept only when the projected ball and the box overlap by IoU >= ``min_box_fill``
             and its points are not flat (:func:`.crop.flat_reason`).
-        flat_ratio: refuse fits whose inliers' plane RMS exceeds their sphere RMS by less
-            than ``flat_ratio * r`` (in quadrature): a flat patch or a too-shallow sliver.
+        flat_ratio, flat_snr: refuse fits whose inliers' plane RMS exceeds their sphere RMS
+            by less than ``flat_ratio * r`` or ``sqrt(flat_snr)`` x the sphere RMS (in
+            quadrature): a flat patch, a too-shallow sliver, or noise a sphere overfits.
+        min_disc_support: share of the box's valid pixels whose rays hit the fitted ball
+            that must be inliers of the fit.
         box_sigma_px: σ [px] of the box's edges as measurements of the ball's silhouette
             (:mod:`.silhouette`; 0.29 px for a tight ground-truth box, more for a detector's);
             the edges that are silhouette edges join the final refinement. 0 switches it off.
@@ -134,6 +142,7 @@ def sphere(
         lateral=(lateral_sigma_px, K[0, 0], K[1, 1]) if lateral_sigma_px > 0 else None,
         lateral_iterations=lateral_iterations,
         loss=loss,
+        solver=solver,
     )
     box_r_sigma = 0.0
     rng = np.random.default_rng(seed)
@@ -179,10 +188,18 @@ def sphere(
     # sphere (a ball's visible cap adds about (0.24 r)² to it, crop.flat_reason)
     inl = pts[fit.inliers]
     excess = plane_rms(inl) ** 2 - fit.residual_rms**2 if len(inl) >= 3 else 0.0
-    if excess < (flat_ratio * fit.radius) ** 2:
+    if excess < max((flat_ratio * fit.radius) ** 2, flat_snr * fit.residual_rms**2):
         return failure(
             f"depth in the box is flat: no ball (plane RMS {plane_rms(inl) * 1e3:.1f} mm, "
             f"sphere RMS {fit.residual_rms * 1e3:.1f} mm)"
+        )
+    # support: the fitted ball must explain most box pixels whose rays would hit it
+    # (a sphere through a noisy patch and a few stray pixels explains few of them)
+    _, hit = sphere_depth(crop.points / crop.points[:, 2:3], fit.center, fit.radius)
+    if fit.n_inliers < min_disc_support * int(hit.sum()):
+        return failure(
+            f"fitted ball explains {fit.n_inliers} of the {int(hit.sum())} box pixels "
+            f"that would see it (needs {min_disc_support:.0%})"
         )
     r_box = radius_from_box(crop.box_xyxy, fit.center, K, 0.0, use="max")
     ratio = fit.radius / r_box
@@ -212,8 +229,14 @@ _IMPL: dict[str, tuple[Callable[..., LocalizeResult], dict[str, object]]] = {
 
 def method_options(method: str) -> list[str]:
     """The option names that ``method`` accepts."""
-    fn, _ = _resolve(method)
-    return [p for p in inspect.signature(fn).parameters if p not in ("depth", "box", "K")]
+    return list(_options(method))
+
+
+@functools.cache
+def _options(method: str) -> tuple[str, ...]:
+    fn, preset = _resolve(method)
+    names = inspect.signature(fn).parameters
+    return tuple(p for p in names if p not in ("depth", "box", "K") and p not in preset)
 
 
 def _resolve(method: str) -> tuple[Callable[..., LocalizeResult], dict[str, object]]:
@@ -239,7 +262,7 @@ def localize_ex(
         ValueError: malformed arguments, unknown method or option.
     """
     fn, preset = _resolve(method)
-    accepted = method_options(method)
+    accepted = _options(method)
     unknown = sorted(set(options) - set(accepted))
     if unknown:
         raise ValueError(

@@ -11,11 +11,11 @@ argues against this method; it is kept as the baseline). ``bias_correction`` mov
 from __future__ import annotations
 
 import numpy as np
+
+from vlink.geometry import box_center_index, deproject
 from vlink.localizer.bias import BOX_CENTER_OFFSET, push_along_ray, radius_from_box
 from vlink.localizer.crop import crop_box, flat_reason
 from vlink.localizer.types import Estimate, LocalizeResult, failure
-
-from vlink.geometry import box_center_index, deproject
 
 
 def bbox_center(

@@ -19,15 +19,14 @@ frame; negative = in front of the centre, towards the camera), and the lateral r
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
 from vlink.localizer.api import localize_ex
 from vlink.localizer.crop import iou_matrix
 from vlink.localizer.types import to_world
-
-from vlink.geometry import transform_points
 
 
 @dataclass(frozen=True)
@@ -203,16 +202,3 @@ def summarize(samples: Iterable[Sample], bands: Sequence[float]) -> dict:
                     met["by_depth"].append({"band_m": [lo, hi], **summarize_group(g)})
             out[src][m] = met
     return out
-
-
-def world_center_check(frame, est) -> float:
-    """Distance [m] between ``to_world(est)`` and ``T_world_cam @ est.center`` (identity check)."""
-    return float(
-        np.linalg.norm(
-            to_world(est, frame.T_world_cam).center
-            - transform_points(frame.T_world_cam, est.center)
-        )
-    )
-
-
-DetectFn = Callable[[np.ndarray], list]

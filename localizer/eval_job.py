@@ -30,14 +30,14 @@ from pathlib import Path
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 from tqdm import tqdm
-from vlink.localizer.api import METHODS, method_options
-from vlink.localizer.eval import Sample, evaluate_frame, summarize
-from vlink.localizer.report import write_report
 
 from vlink.config import Config
 from vlink.errors import ConfigError, DataError
 from vlink.io import ensure_writable_dir
 from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.localizer.api import METHODS, method_options
+from vlink.localizer.eval import Sample, evaluate_frame, summarize
+from vlink.localizer.report import write_report
 
 DEFAULT_CONFIG = "configs/loc/eval.yaml"
 

@@ -16,6 +16,7 @@ import numpy as np
 import open3d as o3d
 from sklearn.cluster import KMeans
 from sklearn.exceptions import ConvergenceWarning
+
 from vlink.localizer.bias import CENTROID_OFFSET, push_along_ray, radius_from_box
 from vlink.localizer.crop import crop_box, flat_reason
 from vlink.localizer.types import Estimate, LocalizeResult, failure

@@ -15,9 +15,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from vlink.localizer.eval import Sample
 
 from vlink.io import write_json, write_text
+from vlink.localizer.eval import Sample
 
 #: One colour per method, the same in every plot.
 COLORS = {
@@ -100,12 +100,15 @@ def samples_csv(samples: Sequence[Sample]) -> str:
 
 def _plain_log_ticks(axis) -> None:
     """Log axis with plain numbers (1, 10, 100) instead of powers of ten."""
-    from matplotlib.ticker import FuncFormatter
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
+    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
     axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
 
 
 def _save(fig, path: Path) -> None:
+    fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     from vlink.io import write_bytes

@@ -16,13 +16,17 @@ Model. A sphere of centre ``c`` and radius ``r``; a point's geometric residual i
    through a table and the ball's rim) cannot win. Hypotheses with a radius outside
    ``radius_range`` (or far from a known radius) are dropped before scoring, which is what
    keeps a plane (an infinite-radius sphere) from capturing the fit.
-3. Refinement. ``scipy.optimize.least_squares`` minimises ``Σ ρ(e_i)`` (``loss="soft_l1"``,
-   scale ``τ/2.5``) over the inliers, with the analytic Jacobian
-   ``∂e_i/∂c = -(p_i - c)/||p_i - c||``, ``∂e_i/∂r = -1``; with a known radius only ``c``
-   is free.
+3. Refinement. Robust least squares ``Σ ρ(e_i²)`` (``loss="soft_l1"``, scale ``τ/2.5``) over
+   the inliers, with the analytic Jacobian ``∂e_i/∂c = -(p_i - c)/||p_i - c||``,
+   ``∂e_i/∂r = -1`` (known radius: only ``c`` free), by reweighted Gauss-Newton
+   (:mod:`.irls`) or ``scipy.optimize.least_squares`` (``solver="scipy"``), which agree.
+   Optionally (``lateral``) the Kinect v2 model: the expected depth bias of lateral pixel
+   noise is removed and each point weighted by its σ (:mod:`.lateral`); and (``silhouette``)
+   the box's silhouette edges join as measurements (:mod:`.silhouette`).
 4. Uncertainty. ``Σ = s² (JᵀJ)⁻¹`` with ``s² = Σ e_i² / (n - k)`` at the solution (k = 4
-   free, 3 with a known radius). On a small cap the radius and the centre's depth trade off
-   and ``Σ`` grows; fits whose centre sigma exceeds ``max_center_sigma`` are refused.
+   free, 3 with a known radius; residuals normalised when weighted). On a small cap the
+   radius and the centre's depth trade off and ``Σ`` grows; fits whose centre sigma exceeds
+   ``max_center_sigma`` are refused.
 
 >>> rng = np.random.default_rng(0)
 >>> d = rng.normal(size=(300, 3)); d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -38,10 +42,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from vlink.localizer.lateral import depth_bias, kinect_sigma
-from vlink.localizer.silhouette import SilhouettePrior
 
 from vlink.errors import VlinkError
+from vlink.localizer.irls import LOSSES, robust_gauss_newton
+from vlink.localizer.lateral import depth_bias, kinect_sigma
+from vlink.localizer.silhouette import SilhouettePrior
 
 
 class SphereFitRefused(VlinkError):
@@ -172,6 +177,7 @@ def fit_sphere(
     silhouette: SilhouettePrior | None = None,
     init: tuple[np.ndarray, float] | None = None,
     loss: str = "soft_l1",
+    solver: str = "irls",
 ) -> SphereFit:
     """Fit a sphere robustly to ``points`` (N, 3) [m] seen from the origin (camera frame).
 
@@ -192,8 +198,10 @@ def fit_sphere(
         silhouette: box edges as measurements of the sphere's image (:mod:`.silhouette`),
             added to the final refinement.
         init: ``(center, radius)`` to start from; skips RANSAC (steps 1-2).
-        loss: robust loss of ``scipy.optimize.least_squares`` (``"soft_l1"``, ``"huber"``,
-            ``"cauchy"``, ``"linear"``).
+        loss: robust loss, as ``scipy.optimize.least_squares`` names them (``"soft_l1"``,
+            ``"huber"``, ``"cauchy"``, ``"linear"``).
+        solver: ``"irls"`` (reweighted Gauss-Newton on the same objective, fast) or
+            ``"scipy"`` (``least_squares``, trust region); they agree to micrometres.
 
     Returns:
         The accepted :class:`SphereFit`.
@@ -214,6 +222,11 @@ def fit_sphere(
         raise ValueError(f"radius must be positive, got {radius}")
     if inlier_tol <= 0 or n_hypotheses < 1 or max_points < 4:
         raise ValueError("inlier_tol must be > 0, n_hypotheses >= 1, max_points >= 4")
+    if loss not in LOSSES or solver not in ("irls", "scipy"):
+        raise ValueError(
+            f"loss must be one of {sorted(LOSSES)} and solver 'irls' or 'scipy', "
+            f"got {loss!r}, {solver!r}"
+        )
     if not 0 < max_incidence_deg <= 90:
         raise ValueError(f"max_incidence_deg must be in (0, 90], got {max_incidence_deg}")
     cos_max = float(np.cos(np.deg2rad(max_incidence_deg)))
@@ -239,7 +252,7 @@ def fit_sphere(
     use_sil = silhouette is not None and bool(silhouette.use.any())
     x, res = np.r_[c0, r0], None
     if init is None or lateral is None:
-        x, J, res = _refine(R, c0, r0, radius, loss, inlier_tol / 2.5)
+        x, J, res = _refine(R, c0, r0, radius, loss, inlier_tol / 2.5, solver=solver)
     Rw, sig = R, None
     if lateral is not None:
         # 3b. Kinect model (lateral.py): weight by each point's σ and remove the expected
@@ -253,15 +266,17 @@ def fit_sphere(
             sig = kinect_sigma(Rw, x[:3], float(x[3]), sigma_px, 0.5 * (fx + fy))
             if use_sil and it == lateral_iterations - 1:
                 break  # the last round is the silhouette refinement below
-            x, J, res = _refine(Rw, x[:3], float(x[3]), radius, loss, 2.0, sig)
+            x, J, res = _refine(Rw, x[:3], float(x[3]), radius, loss, 2.0, sig, solver=solver)
     if use_sil:
         # 3c. the box's silhouette edges join the (normalised) point residuals
         if sig is None:
             e0 = np.linalg.norm(Rw - x[:3], axis=1) - x[3]
             sig = np.full(len(Rw), max(1.4826 * float(np.median(np.abs(e0))), 2e-4))
-        x, J, res = _refine(Rw, x[:3], float(x[3]), radius, loss, 2.0, sig, silhouette)
+        x, J, res = _refine(
+            Rw, x[:3], float(x[3]), radius, loss, 2.0, sig, silhouette, solver=solver
+        )
     if res is None:  # started from init and no lateral round ran
-        x, J, res = _refine(R, x[:3], float(x[3]), radius, loss, inlier_tol / 2.5)
+        x, J, res = _refine(R, x[:3], float(x[3]), radius, loss, inlier_tol / 2.5, solver=solver)
     center = x[:3]
     r_fit = float(x[3]) if radius is None else float(radius)
 
@@ -305,6 +320,7 @@ def _refine(
     f_scale: float,
     sigma: np.ndarray | None = None,
     silhouette: SilhouettePrior | None = None,
+    solver: str = "irls",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Robust (weighted) geometric least squares; returns ``((c, r), J (n, k), residuals (n,))``.
 
@@ -332,8 +348,13 @@ def _refine(
         return J if silhouette is None else np.vstack([J, silhouette.jacobian(c, rr, free_r)])
 
     x0 = np.r_[c0, r0] if free_r else c0.copy()
-    sol = least_squares(
-        fun, x0, jac=jac, loss=loss, f_scale=f_scale, method="trf", max_nfev=15, xtol=1e-6, ftol=1e-6
-    )
-    x = sol.x if free_r else np.r_[sol.x, radius]
-    return x, jac(sol.x), fun(sol.x)
+    if solver == "scipy":
+        sol = least_squares(
+            fun, x0, jac=jac, loss=loss, f_scale=f_scale, method="trf", max_nfev=15,
+            xtol=1e-6, ftol=1e-6,
+        )  # fmt: skip
+        xs = sol.x
+    else:
+        xs = robust_gauss_newton(fun, jac, x0, loss, f_scale)
+    x = xs if free_r else np.r_[xs, radius]
+    return x, jac(xs), fun(xs)

@@ -44,8 +44,9 @@ class PerceptionConfig(Config):
     balls, which only feed the tracks' class vote (a cheaper method does: about 1 ms a box
     against about 4 ms for the sphere fit).
 
-    ``stale_after_s``: an estimate whose frame is older than this is stale; the controller
-    then applies its staleness policy (docs/runtime.md, "When perception goes quiet").
+    Staleness is the controller's business (``controller.stale_after_s`` and
+    ``controller.stale_policy``): each estimate carries the stamp of the frame that last saw
+    the obstacle (docs/runtime.md, "When perception goes quiet").
     """
 
     model: str = "models/yolov2_balls.onnx"
@@ -56,7 +57,6 @@ class PerceptionConfig(Config):
     others_method: Method = "bbox_center+bc"
     rate_hz: float = Field(30.0, gt=0.0, le=120.0)
     latency_s: float = Field(0.05, ge=0.0, le=5.0)
-    stale_after_s: float = Field(0.5, gt=0.0)
     renderer: Literal["auto", "egl", "tiny"] = "auto"
     depth_noise: bool = True
     sigma_floor_m: float = Field(0.003, ge=0.0, le=0.5)

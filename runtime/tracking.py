@@ -8,13 +8,17 @@ persistent obstacle tracks:
 1. Gating (:func:`gate`): a candidate must have a score >= ``min_score``, a fitted radius in
    ``radius_range``, a centre inside the workspace box, and a depth-consistent fit (the
    depth at the box centre is the ball's front surface, ``z_c - r``; :func:`depth_gap`).
-2. Association: greedy nearest-neighbour on the centre distance, gated at
+2. Duplicates: two solid balls' centres are at least ``r1 + r2`` apart, so candidates (and
+   tracks) closer than ``max(r1, r2)`` are the same ball (the detector's NMS can leave two
+   boxes on one ball): the lower-scored candidate, the younger track, is dropped
+   (:func:`dedupe`).
+3. Association: greedy nearest-neighbour on the centre distance, gated at
    ``max(assoc_gate_m, 3 sigma)``, over *all* ball classes (so a red ball misread as blue
    in one frame lands on the red ball's track).
-3. Update: a static-position Kalman filter per track, ``P <- P + q dt``,
+4. Update: a static-position Kalman filter per track, ``P <- P + q dt``,
    ``K = P / (P + R)``, ``c <- c + K (z - c)``, ``P <- (1 - K) P`` (isotropic, [m^2]);
    the radius is a running mean; the class is the score-weighted vote of all hits.
-4. Life cycle: a track is *confirmed* after ``confirm_hits`` hits; a tentative track dies at
+5. Life cycle: a track is *confirmed* after ``confirm_hits`` hits; a tentative track dies at
    its first miss. A confirmed one is forgotten only on evidence that its ball is gone:
    ``forget_misses`` frames in a row in which it was missed although the camera could see
    through where it was (``free_space(center, radius)``, e.g. the depth at its projection
@@ -145,6 +149,19 @@ def sees_through(
     return bool(z.size > 0 and np.median(z) > p_cam[2])
 
 
+def dedupe(cands: list[Candidate]) -> list[Candidate]:
+    """Drop candidates within ``max(r1, r2)`` of a higher-scored one (the same ball)."""
+    keep: list[Candidate] = []
+    for c in sorted(cands, key=lambda c: -c.score):
+        r = c.radius or 0.0
+        if all(
+            np.linalg.norm(c.center_world - k.center_world) >= max(r, k.radius or 0.0)
+            for k in keep
+        ):
+            keep.append(c)
+    return keep
+
+
 def gate(c: Candidate, cfg: TrackingConfig) -> str:
     """Empty string when ``c`` is plausible, else the reason it is rejected."""
     if c.score < cfg.min_score:
@@ -198,6 +215,7 @@ class BallTracker:
                 self.rejected[why] += 1
             else:
                 good.append(c)
+        good = dedupe(good)
         for t in self.tracks:
             t.P += cfg.process_noise_m2ps * dt
         pairs = sorted(
@@ -247,8 +265,23 @@ class BallTracker:
                 t.class_votes[c.class_name] += c.score
                 self._next_id += 1
                 keep.append(t)
-        self.tracks = keep
+        self.tracks = self._merge(keep)
         return self.tracks
+
+    def _merge(self, tracks: list[Track]) -> list[Track]:
+        """Fold a track into an older one closer than ``max(r1, r2)`` (the same ball)."""
+        out: list[Track] = []
+        for t in sorted(tracks, key=lambda t: (t.first_s, t.track_id)):
+            for o in out:
+                if np.linalg.norm(t.center - o.center) < max(t.radius, o.radius):
+                    for k, v in t.class_votes.items():
+                        o.class_votes[k] += v
+                    o.hits += t.hits
+                    o.last_s = max(o.last_s, t.last_s)
+                    break
+            else:
+                out.append(t)
+        return out
 
     def obstacles(self, now_s: float) -> list[tuple[Track, float]]:
         """Confirmed obstacle-class tracks and their reported sigma [m] at ``now_s``."""

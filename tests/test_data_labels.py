@@ -18,6 +18,9 @@ from vlink.data.scene import add_ball
 
 from vlink.geometry import deproject, make_transform
 
+# pycocotools 2.0 calls numpy's __array__ without copy=: numpy 2 warns on every mask
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning:pycocotools")
+
 
 @pytest.fixture(scope="module")
 def client():

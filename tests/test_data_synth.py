@@ -25,6 +25,9 @@ from vlink.cli import main as cli_main
 from vlink.config import load_config
 from vlink.geometry import depth_to_points, transform_points
 
+# pycocotools 2.0 calls numpy's __array__ without copy=: numpy 2 warns on every mask
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning:pycocotools")
+
 FRAMES = 8
 CLEAN = ["noise.enabled=false"]
 

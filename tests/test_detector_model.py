@@ -8,6 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from torchvision.ops import batched_nms
+
 from vlink.detector import ModelConfig, build_model, preprocess
 from vlink.detector.backbone import Reorg
 from vlink.detector.box_coder import STRIDE, BoxCoder

@@ -8,9 +8,9 @@ import numpy as np
 import onnx
 import pytest
 import torch
+
 from vlink.detector import ModelConfig, OnnxDetector, PostConfig, TorchDetector, build_model
 from vlink.detector.export import OPSET, export_model
-
 from vlink.errors import ModelError
 
 torch.set_num_threads(1)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from vlink.geometry import intrinsics, project
 from vlink.localizer import localize, localize_ex
 from vlink.localizer.analytic import add_noise, render_depth, sphere_box
 from vlink.localizer.bias import CENTROID_OFFSET, radius_from_box
-
-from vlink.geometry import intrinsics, project
 
 K = intrinsics(365.0, 365.0, 255.5, 211.5)
 SHAPE = (424, 512)

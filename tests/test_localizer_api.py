@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 import vlink.localizer as loc
+from vlink.config import validate_config
 from vlink.data.workspace import KINECT_EYE, KINECT_TARGET, look_at
+from vlink.errors import ConfigError
+from vlink.geometry import intrinsics
 from vlink.localizer import Estimate, fit_sphere, localize, to_world
 from vlink.localizer.analytic import add_noise, render_depth, sphere_box
 from vlink.localizer.eval import jitter_box, match_boxes
@@ -13,10 +17,6 @@ from vlink.localizer.eval_job import EvalLocConfig
 from vlink.localizer.lateral import depth_bias, displacement_law
 from vlink.localizer.silhouette import SilhouettePrior, sphere_box_edges
 from vlink.localizer.sphere_fit import _refine
-
-from vlink.config import validate_config
-from vlink.errors import ConfigError
-from vlink.geometry import intrinsics
 
 K = intrinsics(365.0, 365.0, 255.5, 211.5)
 SHAPE = (424, 512)
@@ -136,3 +136,24 @@ def test_eval_config_errors_name_the_key(data, match):
         validate_config(
             EvalLocConfig, {"methods": ["sphere"], **data} if "methods" not in data else data
         )
+
+
+def test_irls_and_scipy_solvers_agree():
+    """The fast reweighted Gauss-Newton minimises the same robust objective as least_squares."""
+    rng = np.random.default_rng(4)
+    c = np.array([0.05, -0.02, 1.3])
+    depth = add_noise(render_depth(K, SHAPE, [(c, 0.06)]), rng, 0.002, 0.05)
+    box = sphere_box(K, SHAPE, c, 0.06)
+    a = localize(depth, box, K, solver="irls")
+    b = localize(depth, box, K, solver="scipy")
+    assert np.linalg.norm(a.center - b.center) < 2e-5 and abs(a.radius - b.radius) < 2e-5
+    assert np.linalg.norm(a.center - c) < 0.003
+
+
+@pytest.mark.parametrize("module", ["api", "analytic", "sphere_fit"])
+def test_docstring_examples(module):
+    import doctest
+    import importlib
+
+    res = doctest.testmod(importlib.import_module(f"vlink.localizer.{module}"))
+    assert res.attempted > 0 and res.failed == 0

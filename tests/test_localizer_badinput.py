@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from vlink.localizer import METHODS, localize, localize_ex
-from vlink.localizer.analytic import add_noise, render_depth, sphere_box
 
 from vlink.geometry import intrinsics
+from vlink.localizer import METHODS, localize, localize_ex
+from vlink.localizer.analytic import add_noise, render_depth, sphere_box
 
 K = intrinsics(365.0, 365.0, 255.5, 211.5)
 SHAPE = (424, 512)

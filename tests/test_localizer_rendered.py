@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from vlink.config import load_config
 from vlink.data.dataset import DatasetSplit
 from vlink.data.synth_job import run as synth
+from vlink.errors import ConfigError
+from vlink.jobs import default_path
 from vlink.localizer import localize, to_world
 from vlink.localizer.eval_job import EvalLocConfig, main
 from vlink.localizer.eval_job import run as eval_loc
-
-from vlink.config import load_config
-from vlink.errors import ConfigError
-from vlink.jobs import default_path
 
 FRAMES = 24
 

@@ -3,11 +3,15 @@
 Each test runs a real episode (pybullet rendering, detector, sphere-fit localisation,
 tracking, the shared controller) on one scene where the ``direct`` operator collides
 without the avoidance. The detector is the shipped ONNX model when models/yolov2_balls.onnx
-exists, else the learning-free colour detector (the same interface), so the runtime's
-plumbing is tested either way; ``DETECTOR`` says which ran.
+exists (or the file named by $VLINK_TEST_MODEL), else the learning-free colour detector
+(the same interface), so the runtime's plumbing is tested either way; ``DETECTOR`` says
+which ran.
 """
 
 from __future__ import annotations
+
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +28,7 @@ from vlink.jobs import default_path
 
 pytestmark = pytest.mark.slow
 
-MODEL = default_path("models/yolov2_balls.onnx")
+MODEL = Path(os.environ.get("VLINK_TEST_MODEL") or default_path("models/yolov2_balls.onnx"))
 DETECTOR = "onnx" if MODEL.is_file() else "color"
 SCENE_SEED = 1  # white goal, 7.8 cm ball in the way: collides without avoidance
 
@@ -119,3 +123,26 @@ def test_faults_no_collision(sim, perception, faults):
         assert 0.2 < d / (n + d) < 0.4
     if "false_per_frame" in faults:  # every injected box was seen by the gates
         assert sum(perception.pipeline.tracker.rejected.values()) > 0
+
+
+def test_two_obstacles_give_two_estimates_and_a_red_ball_none(perception):
+    """Two blue balls and a red one: two tracked obstacles (two chains), each where it is."""
+    from vlink.controller.perception import BallState, WorldState
+
+    _with_faults(perception)
+    perception.reset()
+    blues = (
+        BallState(np.array([0.55, -0.15, 0.30]), 0.06),
+        BallState(np.array([0.60, 0.20, 0.30]), 0.05),
+    )
+    red = (BallState(np.array([0.70, 0.0, 0.40]), 0.04, class_name="red_ball"),)
+    q = ArmModel().q_home
+    est = []
+    for k in range(12):  # 12 frames at 30 Hz, estimates released 50 ms later
+        t = k / 30 + 0.06
+        est = perception.estimates(t, WorldState(t, q, blues, red))
+    assert len(est) == 2 and len({e.track_id for e in est}) == 2
+    for b in blues:
+        err = min(np.linalg.norm(e.center_world - b.center_world) for e in est)
+        assert err < 0.01
+        assert any(abs(e.radius - b.radius) < 0.01 for e in est)

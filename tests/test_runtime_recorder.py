@@ -87,8 +87,9 @@ def test_record_real_episodes_with_the_detector_perception(tmp_path):
 
     from vlink.controller.config import TeleopConfig
     from vlink.controller.episode import run_episode
-    from vlink.errors import ConfigError
     from vlink.runtime.recorder import record_episodes
+
+    from vlink.errors import ConfigError
 
     cfg = TeleopConfig.model_validate(
         {"episode": {"time_limit_s": 0.5}, "perception": {"detector": {"detector_kind": "color"}}}

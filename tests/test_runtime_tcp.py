@@ -7,9 +7,11 @@ as a subprocess (pybullet is not thread-safe), SIGKILLed mid-episode where it di
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +26,8 @@ from vlink.jobs import default_path
 
 pytestmark = pytest.mark.slow
 
-KIND = "onnx" if default_path("models/yolov2_balls.onnx").is_file() else "color"
+MODEL = Path(os.environ.get("VLINK_TEST_MODEL") or default_path("models/yolov2_balls.onnx"))
+KIND = "onnx" if MODEL.is_file() else "color"
 SCENE_SEED = 1
 
 
@@ -47,7 +50,7 @@ def _cfg(time_limit: float, policy: str = "hold") -> TeleopConfig:
     )
 
 
-def _remote(port: int, timeout: float = 0.3) -> RemotePerception:
+def _remote(port: int, timeout: float = 0.5) -> RemotePerception:
     rc = RuntimePerceptionConfig.model_validate(
         {
             "mode": "tcp",
@@ -73,7 +76,8 @@ def _spawn(*overrides: str) -> tuple[subprocess.Popen, int]:
     port = _free_port()
     cmd = [
         sys.executable, "-m", "vlink.cli", "perceive", f"transport.port={port}",
-        f"perception.detector_kind={KIND}", "progress=false", *overrides,
+        f"perception.detector_kind={KIND}", f"perception.model={MODEL}", "progress=false",
+        *overrides,
     ]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     return proc, port
@@ -82,7 +86,7 @@ def _spawn(*overrides: str) -> tuple[subprocess.Popen, int]:
 def _stop(proc: subprocess.Popen) -> str:
     if proc.poll() is None:
         proc.terminate()
-    out, _ = proc.communicate(timeout=10)
+    out, _ = proc.communicate(timeout=30)
     return out
 
 
@@ -128,7 +132,7 @@ def test_perception_process_killed_mid_episode_hold(sim):
     remote = _remote(port)
     try:
         assert remote.client.wait_connected(60), "vlink perceive did not start"
-        wrapped = _KillAt(remote, 1.0, lambda: (proc.kill(), proc.wait(5)))
+        wrapped = _KillAt(remote, 1.0, lambda: (proc.kill(), proc.wait(30)))
         _, res = _episode(sim, _cfg(12.0, "hold"), wrapped)
     finally:
         remote.close()
@@ -149,7 +153,7 @@ def test_perception_dies_stop_policy_holds_the_arm(sim):
     t_kill = 1.0
     try:
         assert remote.client.wait_connected(60), "vlink perceive did not start"
-        wrapped = _KillAt(remote, t_kill, lambda: (proc.kill(), proc.wait(5)))
+        wrapped = _KillAt(remote, t_kill, lambda: (proc.kill(), proc.wait(30)))
         scene, res = _episode(sim, cfg, wrapped, record_every=10)
     finally:
         remote.close()

@@ -7,6 +7,7 @@ import pytest
 from vlink.runtime.tracking import (
     BallTracker,
     Candidate,
+    Track,
     TrackingConfig,
     depth_gap,
     gate,
@@ -111,3 +112,22 @@ def test_sees_through_an_analytic_scene():
     assert sees_through(depth, K, T_cam_world, ball)
     assert not sees_through(depth, K, T_cam_world, np.array([5.0, 0, 1]))  # outside the image
     assert not sees_through(depth, K, T_cam_world, np.array([0.0, 0, -1]))  # behind the camera
+
+
+def test_two_boxes_on_one_ball_make_one_track():
+    tr = BallTracker(CFG, ("blue_ball",))
+    for k in range(5):  # NMS left a second, smaller box on the same ball
+        tr.update(k / 30, [_c(BLUE), _c(BLUE + 0.004, score=0.4)])
+    assert len(tr.tracks) == 1 and len(tr.obstacles(0.2)) == 1
+    # balls that touch (centres r1 + r2 apart) stay two
+    touching = BLUE + np.array([0.1, 0, 0])
+    tr2 = BallTracker(CFG, ("blue_ball",))
+    for k in range(3):
+        tr2.update(k / 30, [_c(BLUE), _c(touching)])
+    assert len(tr2.obstacles(0.1)) == 2
+    # a duplicate track created before the dedupe could see it is merged into the older one
+    tr3 = BallTracker(CFG, ("blue_ball",))
+    tr3.update(0.0, [_c(BLUE)])
+    tr3.tracks.append(Track(99, BLUE + 0.003, 1e-4, 0.05, 0.01, 0.01))
+    tr3.update(1 / 30, [_c(BLUE)])
+    assert [t.track_id for t in tr3.tracks] == [0]

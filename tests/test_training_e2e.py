@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from vlink.training.config import TrainConfig
 
 from vlink.config import load_config
 from vlink.jobs import default_path
+from vlink.training.config import TrainConfig
 
 torch.set_num_threads(2)
 
@@ -39,6 +39,7 @@ def _cfg(data, out, *extra):
             "batch_size=4",
             "limit_train=8",
             "model.input_size=[256,224]",
+            "model.width=0.25",
             "threads=2",
             *extra,
         ],

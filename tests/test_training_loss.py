@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
+
 from vlink.detector.box_coder import STRIDE, BoxCoder
 from vlink.detector.detection import Detection
 from vlink.training.anchors import kmeans_anchors, mean_best_iou

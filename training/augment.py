@@ -14,12 +14,12 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import torch
-from pydantic import Field
+from pydantic import Field, field_validator
 from torchvision import tv_tensors
 from torchvision.transforms import v2
-from vlink.detector.preprocess import PAD_VALUE
 
 from vlink.config import Config
+from vlink.detector.preprocess import PAD_VALUE
 
 
 class AugmentConfig(Config):
@@ -34,21 +34,27 @@ class AugmentConfig(Config):
     translate: float = Field(0.1, ge=0, le=0.5)  #: affine shift, fraction of the size
     min_box: float = Field(3.0, ge=0)  #: boxes smaller than this [px] after the crop go
 
+    @field_validator("scale")
+    @classmethod
+    def _scale_range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not 0 < v[0] <= v[1]:
+            raise ValueError(f"must be 0 < low <= high, got {list(v)}")
+        return v
+
 
 def build_augment(cfg: AugmentConfig) -> v2.Transform:
-    return v2.Compose(
-        [
-            v2.RandomHorizontalFlip(cfg.flip_lr),
+    steps: list[v2.Transform] = [v2.RandomHorizontalFlip(cfg.flip_lr)]
+    if cfg.translate > 0 or tuple(cfg.scale) != (1.0, 1.0):  # the affine costs ~10 ms/frame
+        steps.append(
             v2.RandomAffine(
                 degrees=0.0,
                 translate=(cfg.translate, cfg.translate),
                 scale=cfg.scale,
                 fill=PAD_VALUE,
-            ),
-            v2.ClampBoundingBoxes(),
-            v2.SanitizeBoundingBoxes(min_size=cfg.min_box),
-        ]
-    )
+            )
+        )
+    steps += [v2.ClampBoundingBoxes(), v2.SanitizeBoundingBoxes(min_size=cfg.min_box)]
+    return v2.Compose(steps)
 
 
 def hsv_jitter(rgb: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:

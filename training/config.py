@@ -6,11 +6,11 @@ from pathlib import Path
 from typing import Literal
 
 from pydantic import Field, model_validator
+
+from vlink.config import Config
 from vlink.detector.model import ModelConfig, PostConfig
 from vlink.training.augment import AugmentConfig
 from vlink.training.loss import LossConfig
-
-from vlink.config import Config
 
 
 class OptimConfig(Config):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch.utils.data import Dataset
+
 from vlink.data.dataset import DatasetSplit
 from vlink.detector.preprocess import letterbox_info, preprocess
 from vlink.training.augment import AugmentConfig, augment, build_augment

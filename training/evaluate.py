@@ -18,10 +18,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from tqdm import tqdm
+
 from vlink.data.dataset import DatasetSplit
 from vlink.detector.detection import Detection, Detector
 from vlink.detector.postprocess import box_iou_np
-
 from vlink.errors import DataError
 
 

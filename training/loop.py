@@ -20,10 +20,13 @@ import torch
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
+
 from vlink.data.dataset import DatasetSplit
 from vlink.detector.checkpoint import load_checkpoint, save_checkpoint
 from vlink.detector.model import PostConfig, YoloV2, build_model
 from vlink.detector.torch_detector import TorchDetector
+from vlink.errors import ConfigError, DataError
+from vlink.io import ensure_writable_dir
 from vlink.training.anchors import kmeans_anchors, mean_best_iou
 from vlink.training.config import TrainConfig
 from vlink.training.curves import append_row, plot_curves
@@ -32,9 +35,6 @@ from vlink.training.distributed import DistInfo, all_reduce_mean, barrier, init_
 from vlink.training.ema import ModelEMA
 from vlink.training.evaluate import EvalResult, evaluate
 from vlink.training.loss import RegionLoss
-
-from vlink.errors import ConfigError, DataError
-from vlink.io import ensure_writable_dir
 
 
 @dataclass

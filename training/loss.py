@@ -23,9 +23,9 @@ from __future__ import annotations
 import torch
 from pydantic import Field
 from torchvision.ops import box_convert, box_iou
-from vlink.detector.box_coder import STRIDE, BoxCoder
 
 from vlink.config import Config
+from vlink.detector.box_coder import STRIDE, BoxCoder
 
 
 class LossConfig(Config):

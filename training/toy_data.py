@@ -13,9 +13,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from vlink.data.dataset import write_depth_png, write_rgb_png
 from vlink.data.workspace import BALL_COLORS
-
 from vlink.io import write_json
 
 

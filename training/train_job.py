@@ -12,38 +12,28 @@ OUT/results.csv, OUT/curves.png and OUT/config.yaml.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-from vlink.training.config import TrainConfig
-
 from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.training.config import TrainConfig
 
 DEFAULT_CONFIG = "configs/train/yolov2_tiny.yaml"
 
 
 def run(cfg: TrainConfig, resume: bool = False, progress: bool = True):
-    """Train (see :func:`vlink.training.loop.train`); returns its TrainResult."""
-    from vlink.training.distributed import shutdown
+    """Train (see :func:`vlink.training.loop.train`); save the config; return its TrainResult."""
+    from vlink.training.distributed import DistInfo, shutdown
     from vlink.training.loop import train
 
-    try:
-        result = train(cfg, resume=resume, progress=progress)
-    except BaseException:
-        raise
-    else:
-        import os
-
-        if int(os.environ.get("RANK", "0")) == 0:
-            cfg.save(Path(cfg.out) / "config.yaml")
-        from vlink.training.distributed import DistInfo
-
-        shutdown(DistInfo(world_size=int(os.environ.get("WORLD_SIZE", "1"))))
+    result = train(cfg, resume=resume, progress=progress)
+    if int(os.environ.get("RANK", "0")) == 0:
+        cfg.save(Path(cfg.out) / "config.yaml")
+    shutdown(DistInfo(world_size=int(os.environ.get("WORLD_SIZE", "1"))))
     return result
 
 
 def main(argv: list[str] | None = None) -> int:
-    import os
-
     p = job_parser("train", __doc__, DEFAULT_CONFIG)
     p.add_argument("--data", type=Path, help="dataset root with train/ and val/")
     p.add_argument("--out", type=Path, help="output folder")

@@ -53,10 +53,9 @@ def load_detector(path: Path, eval_conf: float, threads: int | None = None):
 def run(cfg: ValConfig, progress: bool = True):
     """Score ``cfg.model`` on ``cfg.data``; write the JSON report; return EvalResult."""
     from vlink.data.dataset import DatasetSplit
-    from vlink.training.evaluate import evaluate
-
     from vlink.errors import ConfigError
     from vlink.io import write_json
+    from vlink.training.evaluate import evaluate
 
     if cfg.model is None or cfg.data is None:
         raise ConfigError("vlink val needs --model PATH and --data DIR/split")

@@ -23,8 +23,12 @@ TMP_PREFIX = ".tmp-"
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
+def atomic_write(path: str | os.PathLike[str], *, durable: bool = True) -> Iterator[BinaryIO]:
     """Open a binary file that appears at ``path`` only once fully written.
+
+    ``durable=False`` skips the fsync: the rename alone already guarantees that a killed
+    process never leaves a truncated target; the fsync adds safety against power loss,
+    at a cost per file that matters for jobs writing thousands of small files.
 
     >>> with atomic_write("/tmp/vlink-doctest.bin") as f:
     ...     _ = f.write(b"abc")
@@ -36,7 +40,8 @@ def atomic_write(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
         with os.fdopen(fd, "wb") as f:
             yield f
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -44,9 +49,9 @@ def atomic_write(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
         raise
 
 
-def write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Atomically write ``data`` to ``path``."""
-    with atomic_write(path) as f:
+def write_bytes(path: str | os.PathLike[str], data: bytes, *, durable: bool = True) -> None:
+    """Atomically write ``data`` to ``path`` (see :func:`atomic_write` for ``durable``)."""
+    with atomic_write(path, durable=durable) as f:
         f.write(data)
 
 

@@ -10,7 +10,6 @@ perception:
   others_method: bbox_center+bc   # other balls (they only vote on a track's class)
   rate_hz: 30.0               # Kinect v2 frame rate [Hz]
   latency_s: 0.05             # frame -> estimate latency on the simulation clock [s]
-  stale_after_s: 0.5          # informative; the controller's own stale_after_s decides
   renderer: auto              # auto (EGL, else TinyRenderer) | egl | tiny
   depth_noise: true           # Kinect v2 depth noise (vlink.data.kinect)
   sigma_floor_m: 0.003        # least reported 1-sigma of a centre [m]

@@ -1,11 +1,11 @@
-# vlink train: tiny YOLOv2 (yolov2-tiny.cfg) at width 0.25, the shipped default model.
+# vlink train: tiny YOLOv2 (yolov2-tiny.cfg) at width 0.5, the shipped default model.
 # Sized to train in <= 30 minutes on a 2-core CPU from a `vlink synth` dataset.
 # Every key may be overridden on the command line: `vlink train ... epochs=10 optim.lr=1e-3`.
 
 data: null            # dataset root holding train/ and val/ (usually given by --data)
 out: runs/train       # output folder: best.pt, last.pt, results.csv, curves.png, config.yaml
 seed: 0               # fixes model init, sample order, augmentation, multi-scale sizes
-epochs: 22            # passes over the training split
+epochs: 18            # passes over the training split
 batch_size: 8         # global batch; under torchrun it is split evenly over the processes
 multiscale: 0         # +-k steps of 32 px around model.input_size, drawn per batch (0: off;
                       # the deployed camera and input size are fixed, so off by default)
@@ -18,13 +18,13 @@ workers: 0            # DataLoader worker processes (0: load in the training pro
 cache_images: true    # keep decoded training images in memory (~0.65 MB each)
 limit_train: null     # use only the first N training images (smoke tests)
 limit_val: null       # validate on the first N images only
-val_every: 1          # validation mAP every N epochs (and always after the last)
+val_every: 2          # validation mAP every N epochs (and always after the last)
 eval_conf: 0.001      # score threshold of the detections that mAP is computed from
 anchor_seed: 0        # seed of the k-means (1 - IoU) anchor search over the training boxes
 
 model:
   arch: tiny          # tiny (yolov2-tiny.cfg) | darknet19 (yolov2.cfg, with passthrough)
-  width: 0.25         # channel multiplier (multiples of 8): 0.25 -> 406k weights, 1.6 MB ONNX
+  width: 0.5          # channel multiplier (multiples of 8): 0.5 -> 1.6M weights, 6.4 MB ONNX
   input_size: [352, 288]  # network input (W, H), multiples of 32; 512x424 letterboxes at 0.679
   num_anchors: 5      # anchors found by k-means, stored in the checkpoint and ONNX metadata
 
@@ -40,8 +40,10 @@ augment:
   saturation: 0.4     # saturation gain in 1 +- this
   value: 0.3          # value (exposure) gain in 1 +- this
   flip_lr: 0.5        # probability of a left-right flip (boxes flip too)
-  scale: [0.9, 1.1]   # random affine scale range (zoom in crops the frame)
-  translate: 0.1      # random affine shift, fraction of width/height
+  scale: [1.0, 1.0]   # random affine scale range (zoom in crops the frame); [1, 1] and
+                      # translate 0 skip the affine (the camera and ball sizes are those of the
+                      # test frames; the affine costs ~10 ms a frame on this CPU)
+  translate: 0.0      # random affine shift, fraction of width/height
   min_box: 3.0        # boxes smaller than this [px] after the crop are dropped
 
 optim:

@@ -1,0 +1,69 @@
+"""Augmentation moves the boxes with the pixels (flip, scale, translate, crop) and repeats."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from vlink.training.augment import AugmentConfig, augment, build_augment
+
+torch.set_num_threads(1)
+
+
+def _disc_image(w=200, h=160, cx=60.0, cy=50.0, r=18.0):
+    yy, xx = np.mgrid[0:h, 0:w]
+    img = np.full((h, w, 3), 60, np.uint8)
+    m = (xx + 0.5 - cx) ** 2 + (yy + 0.5 - cy) ** 2 <= r * r
+    img[m] = (20, 40, 230)
+    vs, us = np.nonzero(m)
+    return img, np.array([[us.min(), vs.min(), us.max() + 1, vs.max() + 1]], float)
+
+
+def _tight_box(img):
+    blue = (img[..., 2] > 150) & (img[..., 0] < 100)
+    vs, us = np.nonzero(blue)
+    return np.array([us.min(), vs.min(), us.max() + 1, vs.max() + 1], float)
+
+
+def test_flip_mirrors_the_box_exactly():
+    img, box = _disc_image()
+    cfg = AugmentConfig(hue=0, saturation=0, value=0, flip_lr=1.0, scale=(1, 1), translate=0)
+    out, b, extra = augment(build_augment(cfg), img, box, np.array([[2.0, 0.0]]), 0, cfg)
+    w = img.shape[1]
+    assert np.allclose(b[0], [w - box[0, 2], box[0, 1], w - box[0, 0], box[0, 3]])
+    assert np.allclose(b[0], _tight_box(out))
+    assert extra.tolist() == [[2.0, 0.0]]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_affine_box_stays_tight_on_the_moved_disc(seed):
+    img, box = _disc_image()
+    cfg = AugmentConfig(hue=0.0, saturation=0.0, value=0.0, scale=(0.7, 1.4), translate=0.2)
+    out, b, extra = augment(build_augment(cfg), img, box, np.array([[0.0, 0.0]]), seed, cfg)
+    if len(b) == 0:  # moved out of the frame: dropped with its per-box values
+        assert len(extra) == 0
+        return
+    # the transformed box matches the disc's pixels to interpolation accuracy
+    assert np.abs(b[0] - _tight_box(out)).max() <= 2.0
+
+
+def test_box_moved_out_of_frame_is_dropped_and_runs_repeat():
+    img, box = _disc_image(cx=20, cy=20, r=10)
+    cfg = AugmentConfig(scale=(1.0, 1.0), translate=0.45, flip_lr=0.0)
+    t = build_augment(cfg)
+    runs = [augment(t, img, box, np.array([[1.0, 0.0]]), s, cfg) for s in range(40)]
+    assert any(len(r[1]) == 0 for r in runs)  # some shifts push the small disc out
+    again = augment(t, img, box, np.array([[1.0, 0.0]]), 7, cfg)
+    assert np.array_equal(again[0], runs[7][0]) and np.array_equal(again[1], runs[7][1])
+
+
+def test_hsv_jitter_keeps_blue_blue():
+    img, box = _disc_image()
+    cfg = AugmentConfig(flip_lr=0.0, scale=(1, 1), translate=0)
+    for s in range(5):
+        out, b, _ = augment(build_augment(cfg), img, box, np.zeros((1, 2)), s, cfg)
+        cx, cy = 60, 50
+        r, g, bl = out[cy, cx].astype(int)
+        assert bl > r and bl > g
+        assert np.allclose(b, box)
