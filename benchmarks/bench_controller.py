@@ -15,6 +15,7 @@ import argparse
 import time
 
 import numpy as np
+
 from vlink.controller.config import ControllerConfig, TeleopConfig
 from vlink.controller.episode import R_TOOL_DOWN
 from vlink.controller.experiment import Condition, EpisodeRunner

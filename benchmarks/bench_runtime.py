@@ -23,15 +23,15 @@ import sys
 import time
 
 import numpy as np
+
 from vlink.controller.config import TeleopConfig
 from vlink.controller.episode import run_episode
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import BallState, OraclePerception, WorldState
 from vlink.controller.scene import sample_scene
 from vlink.controller.sim import SimWorld
-from vlink.runtime.perception import DetectorPerception, RemotePerception, RuntimePerceptionConfig
-
 from vlink.jobs import default_path
+from vlink.runtime.perception import DetectorPerception, RemotePerception, RuntimePerceptionConfig
 
 MODEL = default_path("models/yolov2_balls.onnx")
 KIND = "onnx" if MODEL.is_file() else "color"

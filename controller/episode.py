@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+
 from vlink.controller.config import TeleopConfig
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.master import SimulatedOperator

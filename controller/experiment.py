@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
+
 from vlink.controller.config import TeleopConfig
 from vlink.controller.episode import EpisodeResult, run_episode
 from vlink.controller.kinematics import ArmModel

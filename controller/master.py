@@ -28,6 +28,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
 from vlink.controller.config import OperatorConfig
 from vlink.controller.perception import BallState
 

@@ -17,8 +17,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from vlink.controller.episode import EpisodeResult
 
+from vlink.controller.episode import EpisodeResult
 from vlink.io import write_bytes
 
 _COLOURS = {("direct", True): "tab:green", ("direct", False): "magenta",

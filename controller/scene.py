@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
 from vlink.controller.config import SceneConfig
 from vlink.controller.perception import BallState
 from vlink.data.workspace import OBSTACLE_CLASS

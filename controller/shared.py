@@ -4,7 +4,8 @@ Free motion is eq. (1), q̇ = J* K ẋ_M (:mod:`vlink.controller.dls`). When the
 within d (``threshold_m``) of an obstacle centre and the operator's command has a component
 towards it (cos > ``activate_cos``, relative to the obstacle's velocity), a
 :class:`VirtualChain` is attached whose tip sits on the obstacle centre; the augmented
-robot has m + 3k joints for k active chains. Each control step then solves, with q̇_d = M J* K ẋ_M, M = m_gain [I_m; 0_{3k x m}]:
+robot has m + 3k joints for k active chains. Each control step then solves, with
+q̇_d = M J* K ẋ_M, M = m_gain [I_m; 0_{3k x m}]:
 
     q̇_o = q̇_d + W⁻¹ J_cᵀ (J_c W⁻¹ J_cᵀ)⁻¹ (ẋ_c − J_c q̇_d)
         = (I − J_c^# J_c) q̇_d + J_c^# ẋ_c,       J_c^# = W⁻¹ J_cᵀ (J_c W⁻¹ J_cᵀ)⁻¹
@@ -51,6 +52,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
 from vlink.controller.config import ControllerConfig, FeedbackConfig
 from vlink.controller.dls import (
     adaptive_damping,

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
+
+import vlink
 from vlink.controller.config import TeleopConfig
 from vlink.controller.episode import EpisodeResult
 from vlink.controller.experiment import (
@@ -26,8 +28,6 @@ from vlink.controller.experiment import (
     summarize,
 )
 from vlink.controller.plots import plot_completion_times, plot_top_view
-
-import vlink
 from vlink.io import ensure_writable_dir, write_json, write_text
 
 

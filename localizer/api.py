@@ -67,7 +67,7 @@ def sphere(
     radius: float | None = None,
     radius_range: tuple[float, float] = (0.02, 0.15),
     box_ratio_range: tuple[float, float] = (0.5, 3.0),
-    depth_window: float = 2.0,
+    depth_window: float = 5.0,
     inlier_tol: float = 0.008,
     n_hypotheses: int = 64,
     max_points: int = 250,

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+
 from vlink.data.workspace import BALL_COLORS
 from vlink.detector import Detection
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 from typing import Literal
 
 from pydantic import Field, field_validator
-from vlink.runtime.tracking import TrackingConfig
-from vlink.runtime.transport import LOOPBACK_HOSTS
 
 from vlink.config import Config
+from vlink.runtime.tracking import TrackingConfig
+from vlink.runtime.transport import LOOPBACK_HOSTS
 
 Method = Literal["sphere", "kmeans", "kmeans+bc", "bbox_center", "bbox_center+bc"]
 

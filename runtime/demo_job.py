@@ -23,10 +23,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from vlink.controller.config import TeleopConfig
-from vlink.runtime.perception import resolve_model, runtime_config
-
 from vlink.errors import ModelError
 from vlink.jobs import default_path, job_parser, print_summary, resolve_config
+from vlink.runtime.perception import resolve_model, runtime_config
 
 if TYPE_CHECKING:
     from vlink.runtime.detector_study import DetectorStudy

@@ -22,7 +22,6 @@ from pathlib import Path
 from vlink.controller.config import TeleopConfig
 from vlink.controller.experiment import Condition, relative_change
 from vlink.controller.study import StudyResult, run_study
-
 from vlink.io import ensure_writable_dir, write_json, write_text
 
 OPERATORS = ("direct", "careful")

@@ -19,7 +19,6 @@ from pathlib import Path
 from vlink.controller.config import TeleopConfig
 from vlink.controller.experiment import Condition
 from vlink.controller.study import StudyResult, headline, run_study
-
 from vlink.jobs import job_parser, print_summary, resolve_config
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"

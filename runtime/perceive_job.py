@@ -26,13 +26,13 @@ from collections.abc import Callable
 import numpy as np
 from pydantic import Field
 from tqdm import tqdm
+
+from vlink.config import Config
+from vlink.jobs import job_parser, print_summary, resolve_config
 from vlink.runtime.config import TransportConfig
 from vlink.runtime.perception import DetectorPerception, RuntimePerceptionConfig
 from vlink.runtime.protocol import HEADER, EstimateMsg
 from vlink.runtime.transport import EstimateServer
-
-from vlink.config import Config
-from vlink.jobs import job_parser, print_summary, resolve_config
 
 DEFAULT_CONFIG = "configs/runtime/perceive.yaml"
 

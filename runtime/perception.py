@@ -34,16 +34,16 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+
+from vlink.config import validate_config
 from vlink.controller.perception import ObstacleEstimate, WorldState
 from vlink.detector import Detector
+from vlink.jobs import default_path
 from vlink.runtime.config import PerceptionConfig, TransportConfig
 from vlink.runtime.pipeline import PerceptionPipeline
 from vlink.runtime.protocol import BallMsg, EstimateMsg, ObstacleMsg, SceneMsg
 from vlink.runtime.tracking import sees_through
 from vlink.runtime.transport import EstimateClient
-
-from vlink.config import validate_config
-from vlink.jobs import default_path
 
 if TYPE_CHECKING:  # pybullet loads (and prints its banner) only when a view is built
     from vlink.runtime.scene_view import SceneView

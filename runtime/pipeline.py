@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from vlink.detector import Detection, Detector
 from vlink.localizer.api import localize
 from vlink.localizer.types import to_world

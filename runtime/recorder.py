@@ -298,9 +298,8 @@ def record_episodes(
     from vlink.controller.kinematics import ArmModel
     from vlink.controller.scene import sample_scene
     from vlink.controller.sim import SimWorld
-    from vlink.runtime.perception import DetectorPerception, runtime_config
-
     from vlink.errors import ConfigError
+    from vlink.runtime.perception import DetectorPerception, runtime_config
 
     if "on_step" not in inspect.signature(run_episode).parameters:
         raise ConfigError(

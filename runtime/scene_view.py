@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 import pybullet as p
+
 from vlink.data.render import KinectCamera, Light, connect
 from vlink.data.scene import add_ball, build_workspace, set_arm
 from vlink.data.workspace import BALL_COLORS, KINECT_EYE, KINECT_TARGET, look_at

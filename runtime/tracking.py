@@ -155,8 +155,7 @@ def dedupe(cands: list[Candidate]) -> list[Candidate]:
     for c in sorted(cands, key=lambda c: -c.score):
         r = c.radius or 0.0
         if all(
-            np.linalg.norm(c.center_world - k.center_world) >= max(r, k.radius or 0.0)
-            for k in keep
+            np.linalg.norm(c.center_world - k.center_world) >= max(r, k.radius or 0.0) for k in keep
         ):
             keep.append(c)
     return keep

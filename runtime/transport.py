@@ -30,6 +30,7 @@ import threading
 import time
 from dataclasses import dataclass
 
+from vlink.errors import VlinkError
 from vlink.runtime.protocol import (
     EstimateMsg,
     FrameReader,
@@ -38,8 +39,6 @@ from vlink.runtime.protocol import (
     decode,
     encode,
 )
-
-from vlink.errors import VlinkError
 
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
 

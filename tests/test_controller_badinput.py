@@ -9,6 +9,8 @@ import sys
 
 import numpy as np
 import pytest
+
+from vlink.config import load_config
 from vlink.controller.config import TeleopConfig
 from vlink.controller.episode import run_episode
 from vlink.controller.kinematics import ArmModel
@@ -17,8 +19,6 @@ from vlink.controller.perception import ObstacleEstimate, OraclePerception, make
 from vlink.controller.scene import custom_scene
 from vlink.controller.shared import SharedController
 from vlink.controller.sim import SimWorld
-
-from vlink.config import load_config
 from vlink.errors import ConfigError
 
 CFG = TeleopConfig(episode={"time_limit_s": 8.0})

@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+
 import vlink.controller as ctl_pkg
 from vlink.controller.config import TeleopConfig
 from vlink.controller.experiment import Condition, run_conditions

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vlink.controller.kinematics import IIWA_QD_LIMIT_DEG, ArmModel
 from vlink.controller.sim import SimWorld
 from vlink.controller.virtual_chain import rotation_between

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+
 from vlink.controller.config import ControllerConfig
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import ObstacleEstimate

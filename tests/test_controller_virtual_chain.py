@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.virtual_chain import VirtualChain, augmented_jacobian
 

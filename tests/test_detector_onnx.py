@@ -71,9 +71,13 @@ def test_onnx_and_torch_detectors_agree_on_any_image_size(exported):
         a, b = det_o(img), det_t(img)
         assert len(a) == len(b) > 0
         h, w = shape[:2]
-        for x, y in zip(a, b, strict=True):
-            assert x.class_id == y.class_id and abs(x.score - y.score) < 1e-5
-            assert np.allclose(x.box_xyxy, y.box_xyxy, atol=1e-2)
+        for x in a:  # near-equal scores may swap order between backends: match each one
+            assert any(
+                x.class_id == y.class_id
+                and abs(x.score - y.score) < 1e-5
+                and np.allclose(x.box_xyxy, y.box_xyxy, atol=1e-2)
+                for y in b
+            )
             assert 0 <= x.box_xyxy[0] < x.box_xyxy[2] <= w
             assert 0 <= x.box_xyxy[1] < x.box_xyxy[3] <= h
 

@@ -139,3 +139,19 @@ def test_box_over_background_only_gives_no_estimate():
         res = localize_ex(depth, box, K, method=m)
         assert res.estimate is None, m
         assert "flat" in res.reason or "sphere" in res.reason or "radius" in res.reason, res.reason
+
+
+def test_ball_partly_hidden_by_a_nearer_ball_is_still_found():
+    """A nearer ball covers part of the target's box: the fit must stay on the target."""
+    target, r_t = np.array([0.0, 0.0, 1.6]), 0.09
+    occ, r_o = np.array([-0.055, 0.0, 1.15]), 0.045
+    both = render_depth(K, SHAPE, [(target, r_t), (occ, r_o)], BACKWALL)
+    alone = render_depth(K, SHAPE, [(target, r_t)], BACKWALL)
+    v, u = np.nonzero((np.abs(both - alone) < 1e-6) & (alone < 2.0))  # target's visible pixels
+    box = np.array([u.min(), v.min(), u.max() + 1, v.max() + 1], dtype=np.float64)
+    depth = add_noise(both, np.random.default_rng(2), 0.0015)
+    hidden = 1 - len(u) / int((alone < 2.0).sum())
+    assert 0.15 < hidden < 0.5
+    est = localize(depth, box, K, method="sphere", **NOLAT)
+    assert est is not None
+    assert np.linalg.norm(est.center - target) < 0.005

@@ -6,13 +6,13 @@ import subprocess
 import sys
 
 import pytest
-import vlink.runtime as rt
-from vlink.runtime.perceive_job import PerceiveConfig
-from vlink.runtime.perception import RuntimePerceptionConfig, runtime_config
 
+import vlink.runtime as rt
 from vlink.config import load_config
 from vlink.errors import ConfigError, ModelError, VlinkError
 from vlink.jobs import default_path
+from vlink.runtime.perceive_job import PerceiveConfig
+from vlink.runtime.perception import RuntimePerceptionConfig, runtime_config
 
 
 def test_every_public_name_imports():

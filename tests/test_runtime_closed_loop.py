@@ -15,16 +15,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from vlink.controller.config import TeleopConfig
 from vlink.controller.episode import run_episode
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import make_perception
 from vlink.controller.scene import sample_scene
 from vlink.controller.sim import SimWorld
+from vlink.jobs import default_path
 from vlink.runtime.color_detector import ColorDetector
 from vlink.runtime.perception import DetectorPerception, RuntimePerceptionConfig
-
-from vlink.jobs import default_path
 
 pytestmark = pytest.mark.slow
 

@@ -6,9 +6,9 @@ import os
 
 import numpy as np
 import pytest
-from vlink.runtime.recorder import EpisodeRecorder, load_dataset, obstacle_rows
 
 from vlink.errors import DataError
+from vlink.runtime.recorder import EpisodeRecorder, load_dataset, obstacle_rows
 
 H, W = 24, 32  # tiny frames keep the test fast; the shapes are parameters of the recorder
 
@@ -87,9 +87,8 @@ def test_record_real_episodes_with_the_detector_perception(tmp_path):
 
     from vlink.controller.config import TeleopConfig
     from vlink.controller.episode import run_episode
-    from vlink.runtime.recorder import record_episodes
-
     from vlink.errors import ConfigError
+    from vlink.runtime.recorder import record_episodes
 
     cfg = TeleopConfig.model_validate(
         {"episode": {"time_limit_s": 0.5}, "perception": {"detector": {"detector_kind": "color"}}}

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from vlink.geometry import transform_points
 from vlink.localizer.api import localize
 from vlink.runtime.color_detector import ColorDetector
 from vlink.runtime.protocol import BallMsg
 from vlink.runtime.scene_view import SceneView
-
-from vlink.geometry import transform_points
 
 BALL = BallMsg("blue_ball", (0.6, 0.1, 0.05), 0.05)
 Q = (0.0, 0.6, 0.0, -1.3, 0.0, 1.25, 0.0)

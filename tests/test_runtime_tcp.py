@@ -15,14 +15,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from vlink.controller.config import TeleopConfig
 from vlink.controller.episode import run_episode
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.scene import sample_scene
 from vlink.controller.sim import SimWorld
-from vlink.runtime.perception import RemotePerception, RuntimePerceptionConfig
-
 from vlink.jobs import default_path
+from vlink.runtime.perception import RemotePerception, RuntimePerceptionConfig
 
 pytestmark = pytest.mark.slow
 

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from vlink.config import validate_config
+from vlink.errors import ConfigError
 from vlink.runtime.tracking import (
     BallTracker,
     Candidate,
@@ -13,9 +16,6 @@ from vlink.runtime.tracking import (
     gate,
     sees_through,
 )
-
-from vlink.config import validate_config
-from vlink.errors import ConfigError
 
 CFG = TrackingConfig()
 BLUE = np.array([0.6, 0.1, 0.05])

@@ -10,6 +10,7 @@ import time
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from vlink.runtime.protocol import (
     MAX_PAYLOAD_BYTES,
     BallMsg,

@@ -49,8 +49,10 @@ def plot_curves(csv_path: str | os.PathLike[str], png_path: str | os.PathLike[st
     a.set_xlabel("epoch")
     a.set_title("training loss (per image)")
     a.legend()
-    for k in ("map50", "map50_95"):
-        b.plot(ep, [float(r[k]) for r in rows], label=k)
+    for k in ("map50", "map50_95"):  # epochs without validation hold NaN: skip them
+        pts = [(e, float(r[k])) for e, r in zip(ep, rows, strict=True) if r[k] != "nan"]
+        if pts:
+            b.plot(*zip(*pts, strict=True), marker="o", label=k)
     b.set_ylim(0, 1)
     b.set_xlabel("epoch")
     b.set_title("validation mAP")
