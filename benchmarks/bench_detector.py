@@ -116,12 +116,15 @@ def main() -> None:
     if drift > 1e-3:
         raise SystemExit(f"torch twin drifts from onnxruntime by {drift}")
 
+    # torch first: onnxruntime's worker threads spin for a while after each of its runs and
+    # would take the cores from torch if it ran right after them
+    with torch.inference_mode():
+        eager = timings(det_t, rgb, args.n)
     results = {
         "onnxruntime float32": timings(det_f, rgb, args.n),
         "onnxruntime int8 QDQ": timings(det_q, rgb, args.n),
+        "torch eager": eager,
     }
-    with torch.inference_mode():
-        results["torch eager"] = timings(det_t, rgb, args.n)
     m = det_f.meta
     print(
         f"{args.model.name}: {m.arch} width {m.width}, input {m.input_size}, "

@@ -71,3 +71,10 @@ def test_public_names_import():
     for name in vlink.__all__:
         assert hasattr(vlink, name)
     assert issubclass(vlink.ConfigError, vlink.VlinkError)
+
+
+def test_atomic_files_get_the_usual_mode(tmp_path):
+    write_json(tmp_path / "x.json", {"a": 1})
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "x.json").stat().st_mode & 0o777 == 0o666 & ~umask

@@ -95,6 +95,7 @@ def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path):
             assert np.allclose(x.box_xyxy, y.box_xyxy, atol=1e-2)
 
 
+@pytest.mark.slow
 def test_seeded_runs_repeat_and_resume_continues_exactly(synth_root, tmp_path):
     from vlink.training.loop import train
 

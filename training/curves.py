@@ -56,7 +56,8 @@ def plot_curves(csv_path: str | os.PathLike[str], png_path: str | os.PathLike[st
     b.set_ylim(0, 1)
     b.set_xlabel("epoch")
     b.set_title("validation mAP")
-    b.legend()
+    if b.get_legend_handles_labels()[0]:
+        b.legend()
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)

@@ -22,6 +22,16 @@ from vlink.errors import DataError
 TMP_PREFIX = ".tmp-"
 
 
+def _file_mode() -> int:
+    """The mode ``open()`` would give a new file (0o666 less the umask); mkstemp gives 0o600."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+_FILE_MODE = _file_mode()
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike[str], *, durable: bool = True) -> Iterator[BinaryIO]:
     """Open a binary file that appears at ``path`` only once fully written.
@@ -37,6 +47,7 @@ def atomic_write(path: str | os.PathLike[str], *, durable: bool = True) -> Itera
     ensure_writable_dir(path.parent)
     fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
     try:
+        os.fchmod(fd, _FILE_MODE)
         with os.fdopen(fd, "wb") as f:
             yield f
             f.flush()
