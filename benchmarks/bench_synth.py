@@ -18,6 +18,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from vlink.config import load_config
 from vlink.data._bullet import p
 from vlink.data.config import SynthConfig
 from vlink.data.generate import FrameMaker
@@ -25,8 +27,6 @@ from vlink.data.render import KinectCamera, connect
 from vlink.data.scene import add_ball
 from vlink.data.synth_job import run
 from vlink.data.writer import prepare_output
-
-from vlink.config import load_config
 from vlink.geometry import depth_to_points
 
 

@@ -19,6 +19,7 @@ episode is exact whenever it is below the query radius (0.3 m).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -29,7 +30,7 @@ from vlink.controller.kinematics import ArmModel
 from vlink.controller.master import SimulatedOperator
 from vlink.controller.perception import ObstaclePerception, WorldState
 from vlink.controller.scene import Scene
-from vlink.controller.shared import SharedController
+from vlink.controller.shared import SharedController, StepResult
 from vlink.controller.sim import SimWorld
 
 F64 = NDArray[np.float64]
@@ -102,11 +103,14 @@ def run_episode(
     seed: int = 0,
     record_every: int = 0,
     master: SimulatedOperator | None = None,
+    on_step: Callable[[float, np.ndarray, np.ndarray, StepResult], None] | None = None,
 ) -> EpisodeResult:
     """Run one episode; ``record_every`` > 0 keeps every n-th tool position (for plots).
 
     ``master`` replaces the simulated operator named by ``operator`` (anything with
-    ``observe(t, p_tool)`` and the :class:`MasterDevice` methods).
+    ``observe(t, p_tool)`` and the :class:`MasterDevice` methods). ``on_step(t, q,
+    xdot_master, result)``, when given, is called after every control step with the joint
+    state the step started from (a recorder hooks in here).
     """
     dt = 1.0 / cfg.arm.control_rate_hz
     q = arm.solve_ik(scene.start, R_TOOL_DOWN)
@@ -139,6 +143,8 @@ def run_episode(
         xdot = op.read_twist(t)
         ests = perception.estimates(t, WorldState(t, q, balls, scene.others))
         res = ctl.step(q, xdot, t, ests, dt)
+        if on_step is not None:
+            on_step(t, q, xdot, res)
         op.apply_force(res.force)
         q = np.clip(q + res.qdot * dt, arm.q_min, arm.q_max)
         p_new, _ = arm.tool_pose(q)

@@ -11,9 +11,9 @@ from __future__ import annotations
 from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
-from vlink.data.workspace import BALL_COLORS
 
 from vlink.config import Config
+from vlink.data.workspace import BALL_COLORS
 
 SPLITS = ("train", "val", "test")
 

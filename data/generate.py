@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from vlink.data.config import SynthConfig
 from vlink.data.kinect import apply_kinect_noise, rounded_gaussian_lut
 from vlink.data.labels import ball_annotations

@@ -26,8 +26,8 @@ import functools
 
 import numpy as np
 from numpy.typing import NDArray
-from vlink.data.config import NoiseConfig
 
+from vlink.data.config import NoiseConfig
 from vlink.geometry import check_K
 
 F32 = NDArray[np.float32]

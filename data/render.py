@@ -39,9 +39,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+
 from vlink.data._bullet import p, quiet_c_output
 from vlink.data.config import CameraConfig
-
 from vlink.errors import DataError
 from vlink.geometry import check_K, intrinsics
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet_data
+
 from vlink.data import workspace as ws
 from vlink.data._bullet import p
 from vlink.data.config import SynthConfig

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from vlink.data.dataset import DatasetSplit
 
+from vlink.data.dataset import DatasetSplit
 from vlink.errors import ConfigError, DataError
 from vlink.io import write_bytes
 from vlink.jobs import print_summary

@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
+
+from vlink.config import validate_config
 from vlink.data.config import SPLITS, SynthConfig
 from vlink.data.generate import FrameMaker, _init_worker, _work
 from vlink.data.writer import (
@@ -38,8 +40,6 @@ from vlink.data.writer import (
     split_of,
     write_dataset_yaml,
 )
-
-from vlink.config import validate_config
 from vlink.errors import ConfigError, DataError
 from vlink.jobs import job_parser, print_summary, resolve_config
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from vlink.data.mesh import sphere_mesh_file
 
+from vlink.data.mesh import sphere_mesh_file
 from vlink.io import write_bytes
 
 #: Bumped when the generator changes; part of the file names.

@@ -26,10 +26,10 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from vlink.data.config import SPLITS, SynthConfig
-from vlink.data.dataset import write_depth_png, write_rgb_png
 
 import vlink
+from vlink.data.config import SPLITS, SynthConfig
+from vlink.data.dataset import write_depth_png, write_rgb_png
 from vlink.errors import DataError
 from vlink.io import ensure_writable_dir, remove_stale_tmp, write_json, write_text
 

@@ -286,26 +286,17 @@ def record_episodes(
     """Run ``episodes`` teleoperation episodes with the detector perception and record them.
 
     ``cfg`` is a :class:`~vlink.controller.config.TeleopConfig`; episode ``i`` uses the
-    scene and noise streams of :func:`vlink.controller.experiment.episode_rng`. Needs
-    ``run_episode(..., on_step=...)`` from the controller (a per-step callback with
-    ``(t, q, xdot_master, step_result)``); raises :class:`~vlink.errors.ConfigError` if the
-    installed controller has none.
+    scene and noise streams of :func:`vlink.controller.experiment.episode_rng` (the same
+    scenes as ``vlink run`` with that seed); the controller's per-step callback
+    ``run_episode(..., on_step=...)`` feeds the recorder.
     """
-    import inspect
-
     from vlink.controller.episode import run_episode
     from vlink.controller.experiment import episode_rng
     from vlink.controller.kinematics import ArmModel
     from vlink.controller.scene import sample_scene
     from vlink.controller.sim import SimWorld
-    from vlink.errors import ConfigError
     from vlink.runtime.perception import DetectorPerception, runtime_config
 
-    if "on_step" not in inspect.signature(run_episode).parameters:
-        raise ConfigError(
-            "recording needs vlink.controller.episode.run_episode(..., on_step=callback), "
-            "which this installation lacks"
-        )
     rc = runtime_config(cfg.perception)
     rec = EpisodeRecorder(root, fps=round(rc.rate_hz))
     arm = ArmModel(cfg.arm.tool_offset)

@@ -4,6 +4,13 @@
     vlink run --operator careful --no-avoidance --episodes 20 --seed 3 --out runs/careful
     vlink run --out runs/noisy perception.noise_sigma_m=0.003 perception.delay_s=0.033
     vlink run configs/sim/teleop.yaml --perception detector --out runs/detector
+    vlink run --perception detector --episodes 2 --record runs/rec --out runs/det
+
+``--record DIR`` also writes the episodes of the first (operator, avoidance) condition as a
+LeRobotDataset (v3): Kinect colour, depth (float32 metres), joint state, master twist,
+joint command, obstacle estimates, feedback force, active flag and the task text, one
+frame per Kinect frame; ``LeRobotDataset(repo_id, root=DIR)`` reads it offline. The
+recording needs the detector perception (it stores the frames the detector saw).
 
 Each episode: a randomised Fig. 7 scene, a simulated operator on the master, the
 perception (oracle: the true obstacle, optionally noisy and late), the shared controller
@@ -19,6 +26,7 @@ from pathlib import Path
 from vlink.controller.config import TeleopConfig
 from vlink.controller.experiment import Condition
 from vlink.controller.study import StudyResult, headline, run_study
+from vlink.errors import ConfigError
 from vlink.jobs import job_parser, print_summary, resolve_config
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
@@ -39,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, help="number of randomised scenes")
     p.add_argument("--seed", type=int, help="seed of the scenes and the noise")
     p.add_argument("--workers", type=int, help="processes (0: one per core)")
+    p.add_argument("--record", metavar="DIR", help="also write a LeRobotDataset of the episodes")
     args = p.parse_intermixed_args(argv)
     extra = []
     if args.perception:
@@ -51,6 +60,16 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, key) is not None:
             extra.append(f"{key}={getattr(args, key)}")
     cfg = resolve_config(TeleopConfig, args, extra)
+    if args.record and cfg.perception_kind != "detector":
+        raise ConfigError("--record needs --perception detector (it records the Kinect frames)")
     result = run(cfg, args.out)
-    print_summary("vlink run", result.outputs, headline(result))
+    outputs = dict(result.outputs)
+    if args.record:
+        from vlink.runtime.recorder import record_episodes
+
+        rec = record_episodes(
+            cfg, args.record, cfg.episodes, cfg.operators[0], cfg.avoidance[0], cfg.seed
+        )
+        outputs["lerobot_dataset"] = f"{args.record} ({rec.n_frames} frames)"
+    print_summary("vlink run", outputs, headline(result))
     return 0

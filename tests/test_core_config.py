@@ -17,7 +17,7 @@ class Noise(Config):
 class Job(Config):
     noise: Noise = Noise()
     frames: int = Field(10, gt=0)
-    classes: list[str] = ["blue_ball"]
+    classes: tuple[str, ...] = ("blue_ball",)
 
 
 def test_overrides_are_typed_yaml_scalars():

@@ -48,7 +48,7 @@ def test_unwritable_folder_is_refused_as_non_root(tmp_path):
 def test_output_path_that_is_a_file_is_refused(tmp_path):
     f = tmp_path / "file"
     f.write_text("x")
-    with pytest.raises(DataError, match="cannot create output folder|not a folder"):
+    with pytest.raises(DataError, match=r"cannot create output folder|not a folder"):
         write_json(f / "sub" / "x.json", {})
 
 

@@ -6,11 +6,11 @@ import re
 
 import pytest
 from pydantic import BaseModel
+
+from vlink.config import load_config
 from vlink.data.config import SPLITS, SynthConfig
 from vlink.data.synth_job import DEFAULT_CONFIG, parse_shard
 from vlink.data.writer import split_counts, split_of
-
-from vlink.config import load_config
 from vlink.errors import ConfigError
 from vlink.jobs import default_path
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vlink.data._bullet import p
 from vlink.data.config import NoiseConfig
 from vlink.data.kinect import apply_kinect_noise, axial_sigma, incidence_angle
 from vlink.data.render import KinectCamera, connect
-
 from vlink.geometry import intrinsics
 
 K = intrinsics(365.0, 365.0, 255.5, 211.5)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pycocotools import mask as mask_utils
+
 from vlink.data._bullet import p
 from vlink.data.labels import (
     ball_annotations,
@@ -15,7 +16,6 @@ from vlink.data.labels import (
 )
 from vlink.data.render import KinectCamera, connect
 from vlink.data.scene import add_ball
-
 from vlink.geometry import deproject, make_transform
 
 # pycocotools 2.0 calls numpy's __array__ without copy=: numpy 2 warns on every mask

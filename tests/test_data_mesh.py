@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vlink.data._bullet import p
 from vlink.data.mesh import ball_mesh_file, icosphere, obj_text, sphere_mesh_file
 from vlink.data.render import KinectCamera, connect
 from vlink.data.scene import add_ball
-
 from vlink.geometry import depth_to_points
 
 

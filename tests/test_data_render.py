@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vlink.data._bullet import p
 from vlink.data.render import KinectCamera, connect
 from vlink.data.scene import add_ball
-
 from vlink.geometry import depth_to_points, intrinsics, make_transform
 
 
@@ -113,7 +113,6 @@ def test_projection_matrix_maps_pixel_centres():
 def test_falls_back_to_tinyrenderer_when_egl_is_missing(monkeypatch):
     """No EGL plugin on the machine: auto gives TinyRenderer, egl is a one-line DataError."""
     import vlink.data.render as render
-
     from vlink.errors import DataError
 
     monkeypatch.setattr(render.pkgutil, "get_loader", lambda name: None)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 import vlink.data as vdata
 from vlink.data import workspace as ws
 from vlink.data._bullet import p

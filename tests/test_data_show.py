@@ -5,12 +5,12 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from vlink.data.config import SynthConfig
-from vlink.data.show_job import depth_colormap
-from vlink.data.synth_job import run
 
 from vlink.cli import main as cli_main
 from vlink.config import load_config
+from vlink.data.config import SynthConfig
+from vlink.data.show_job import depth_colormap
+from vlink.data.synth_job import run
 
 # pycocotools 2.0 calls numpy's __array__ without copy=: numpy 2 warns on every mask
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning:pycocotools")

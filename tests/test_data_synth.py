@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
-from vlink.data.config import SynthConfig
-from vlink.data.dataset import DatasetSplit
-from vlink.data.synth_job import run
 
 from vlink.cli import main as cli_main
 from vlink.config import load_config
+from vlink.data.config import SynthConfig
+from vlink.data.dataset import DatasetSplit
+from vlink.data.synth_job import run
 from vlink.geometry import depth_to_points, transform_points
 
 # pycocotools 2.0 calls numpy's __array__ without copy=: numpy 2 warns on every mask

@@ -83,20 +83,12 @@ def test_shape_mismatch_is_a_value_error(tmp_path):
 
 def test_record_real_episodes_with_the_detector_perception(tmp_path):
     """Two short real episodes (colour detector) recorded through the controller's hook."""
-    import inspect
-
     from vlink.controller.config import TeleopConfig
-    from vlink.controller.episode import run_episode
-    from vlink.errors import ConfigError
     from vlink.runtime.recorder import record_episodes
 
     cfg = TeleopConfig.model_validate(
         {"episode": {"time_limit_s": 0.5}, "perception": {"detector": {"detector_kind": "color"}}}
     )
-    if "on_step" not in inspect.signature(run_episode).parameters:
-        with pytest.raises(ConfigError, match="on_step"):
-            record_episodes(cfg, tmp_path / "rec", 2)
-        return
     rec = record_episodes(cfg, tmp_path / "rec", 2)
     ds = load_dataset(tmp_path / "rec")
     assert ds.num_episodes == 2 and len(ds) == rec.n_frames
@@ -108,3 +100,20 @@ def test_record_real_episodes_with_the_detector_perception(tmp_path):
     obs = item["observation.obstacles"].numpy()
     assert obs[0, 5] == 1.0 and 0.03 < obs[0, 3] < 0.1  # the blue ball, tracked
     assert item["task"].startswith("reach the ")
+
+
+def test_vlink_run_record_writes_a_loadable_dataset(tmp_path, capsys):
+    """``vlink run --record`` end to end: the CLI, the episode hook and an offline load."""
+    from vlink.cli import main
+
+    argv = [
+        "run", "--perception", "detector", "--episodes", "1", "--workers", "1",
+        "--record", str(tmp_path / "rec"), "--out", str(tmp_path / "out"),
+        "episode.time_limit_s=0.4", "perception.detector.detector_kind=color",
+    ]  # fmt: skip
+    assert main(argv) == 0
+    ds = load_dataset(tmp_path / "rec")
+    assert ds.num_episodes == 1 and 10 <= len(ds) <= 14  # 0.4 s at 30 Hz
+    assert (tmp_path / "out" / "summary.json").is_file()
+    assert main(["run", "--record", str(tmp_path / "r2"), "--out", str(tmp_path / "o2")]) == 2
+    assert "--record needs --perception detector" in capsys.readouterr().err
