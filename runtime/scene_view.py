@@ -54,8 +54,6 @@ class SceneView:
         self._noise = _noise_model() if depth_noise else None
         self.workspace = build_workspace(self.client)
         self.light = Light()
-        self._view = self.camera.view_matrix(self.T_world_cam)
-        self._proj = self.camera.projection_matrix(self.client.renderer)
         self._balls: list[tuple[str, float, int]] = []
 
     def set_state(self, q: Sequence[float], balls: Sequence[BallMsg]) -> None:
@@ -84,38 +82,11 @@ class SceneView:
         With ``rng`` the depth gets the full-frame Kinect noise; without, it is clean (for
         :meth:`add_noise_in_boxes`).
         """
-        rgb, depth = self._render_no_seg()
+        rgb, depth, _ = self.camera.render(
+            self.client, self.T_world_cam, self.light, segmentation=False
+        )
         if rng is not None and self._noise is not None:
             depth = self._noise(depth, self.camera.K, rng)
-        return rgb, depth
-
-    def _render_no_seg(self) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`KinectCamera.render` without its segmentation pass (the same rgb and depth).
-
-        The segmentation mask costs pybullet's EGL renderer an extra pass (about 8 % of a
-        frame); the runtime needs no mask: background depth is already 0 (d >= 1).
-        """
-        cam, light = self.camera, self.light
-        flag = p.ER_BULLET_HARDWARE_OPENGL if self.client.renderer == "egl" else p.ER_TINY_RENDERER
-        _, _, rgba, dbuf, _ = p.getCameraImage(
-            cam.width,
-            cam.height,
-            viewMatrix=self._view.T.ravel().tolist(),  # column-major, as OpenGL
-            projectionMatrix=self._proj.T.ravel().tolist(),
-            lightDirection=list(light.direction),
-            lightColor=list(light.color),
-            lightDistance=light.distance,
-            shadow=int(light.shadow),
-            lightAmbientCoeff=light.ambient,
-            lightDiffuseCoeff=light.diffuse,
-            lightSpecularCoeff=light.specular,
-            renderer=flag,
-            flags=p.ER_NO_SEGMENTATION_MASK,
-            physicsClientId=self.client.id,
-        )
-        H, W = cam.height, cam.width
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(H, W, 4)[..., :3].copy()
-        depth = cam.linearize(np.asarray(dbuf, dtype=np.float32).reshape(H, W))
         return rgb, depth
 
     def add_noise_in_boxes(
