@@ -12,14 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from vlink.detector.detection import Detection
 from vlink.detector.metadata import ModelMeta
-from vlink.detector.postprocess import postprocess
-from vlink.detector.preprocess import preprocess
+from vlink.detector.postprocess import RawDetector
 from vlink.errors import ModelError
 
 
-class OnnxDetector:
+class OnnxDetector(RawDetector):
     """``OnnxDetector(path, providers=None, threads=None)``; ``det(rgb) -> list[Detection]``.
 
     Args:
@@ -74,16 +72,3 @@ class OnnxDetector:
         """Network outputs (raw, boxes, scores) for a preprocessed batch (N, 3, H_in, W_in)."""
         raw, boxes, scores = self.session.run(None, {self._input: x})
         return raw, boxes, scores
-
-    def __call__(self, rgb: np.ndarray) -> list[Detection]:
-        x, info = preprocess(rgb, self.input_size)
-        _, boxes, scores = self.session.run(["raw", "boxes", "scores"], {self._input: x})
-        return postprocess(
-            boxes[0],
-            scores[0],
-            info,
-            self.class_names,
-            self.conf_threshold,
-            self.nms_iou,
-            self.max_det,
-        )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from vlink.detector.detection import Detection
-from vlink.detector.preprocess import LetterboxInfo
+from vlink.detector.preprocess import LetterboxInfo, preprocess
 
 CLASS_OFFSET = 1e7
 
@@ -71,3 +71,35 @@ def postprocess(
             continue  # entirely on the padding
         out.append(Detection(box, float(s[k]), int(c[k]), class_names[int(c[k])]))
     return out
+
+
+class RawDetector:
+    """The one ``__call__`` of every detector backend: preprocess -> ``raw`` -> postprocess.
+
+    A backend (onnxruntime, torch) provides ``raw(x) -> (raw, boxes, scores)`` on the
+    preprocessed (1, 3, H, W) float32 batch, and the attributes ``input_size``,
+    ``class_names``, ``conf_threshold``, ``nms_iou`` and ``max_det``.
+    """
+
+    input_size: tuple[int, int]
+    class_names: list[str]
+    conf_threshold: float
+    nms_iou: float
+    max_det: int
+
+    def raw(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def __call__(self, rgb: np.ndarray) -> list[Detection]:
+        """Detections in ``rgb`` (H, W, 3) uint8 RGB; boxes in its edge-coordinate pixels."""
+        x, info = preprocess(rgb, self.input_size)
+        _, boxes, scores = self.raw(x)
+        return postprocess(
+            boxes[0],
+            scores[0],
+            info,
+            self.class_names,
+            self.conf_threshold,
+            self.nms_iou,
+            self.max_det,
+        )

@@ -9,13 +9,11 @@ import numpy as np
 import torch
 
 from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
-from vlink.detector.detection import Detection
 from vlink.detector.model import PostConfig, YoloV2
-from vlink.detector.postprocess import postprocess
-from vlink.detector.preprocess import preprocess
+from vlink.detector.postprocess import RawDetector
 
 
-class TorchDetector:
+class TorchDetector(RawDetector):
     """``TorchDetector(model, class_names, input_size, post)`` or ``.from_checkpoint(path)``."""
 
     def __init__(
@@ -46,16 +44,3 @@ class TorchDetector:
         raw = self.model(torch.from_numpy(x).to(self.device))
         boxes, scores = self.model.decode(raw)
         return raw.cpu().numpy(), boxes.cpu().numpy(), scores.cpu().numpy()
-
-    def __call__(self, rgb: np.ndarray) -> list[Detection]:
-        x, info = preprocess(rgb, self.input_size)
-        _, boxes, scores = self.raw(x)
-        return postprocess(
-            boxes[0],
-            scores[0],
-            info,
-            self.class_names,
-            self.conf_threshold,
-            self.nms_iou,
-            self.max_det,
-        )
