@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from vlink.controller.episode import EpisodeResult
+from vlink.data.workspace import BALL_COLORS
 from vlink.io import write_bytes
 
 _COLOURS = {("direct", True): "tab:green", ("direct", False): "magenta",
@@ -47,7 +48,8 @@ def plot_top_view(
         ax.add_patch(plt.Circle((c[0], c[1]), threshold_m, fill=False, ls="--", color="tab:blue",
                                 label=f"threshold d = {threshold_m:.3f} m"))  # fmt: skip
     ax.plot(*ref.start_xyz[:2], "ks", label="start")
-    ax.plot(*ref.goal_xyz[:2], "o", color="tab:red", ms=10, label=f"goal ({ref.goal})")
+    goal_rgb = BALL_COLORS.get(ref.goal, (0.85, 0.08, 0.08))
+    ax.plot(*ref.goal_xyz[:2], "o", color=goal_rgb, mec="k", ms=10, label=f"goal ({ref.goal})")
     for ep in episodes:
         tr = np.asarray(ep.trajectory)
         if tr.size == 0:
