@@ -14,8 +14,7 @@ on first use (``from vlink.controller.perception import ...`` stays light too).
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from vlink.lazy import lazy_exports
 
 _EXPORTS = {
     "ArmModel": "vlink.controller.kinematics",
@@ -39,14 +38,4 @@ _EXPORTS = {
     "run_study": "vlink.controller.study",
 }
 
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'vlink.controller' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return __all__
+__getattr__, __dir__, __all__ = lazy_exports(__name__, _EXPORTS)

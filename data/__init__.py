@@ -14,8 +14,7 @@ The public surface other stages use:
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from vlink.lazy import lazy_exports
 
 #: public name -> module. Imported on first use, so ``import vlink.data.dataset`` (training,
 #: evaluation) stays light and does not load pybullet.
@@ -37,41 +36,7 @@ _EXPORTS = {
     "build_workspace": "vlink.data.scene",
     "randomize_scene": "vlink.data.scene",
     "set_arm": "vlink.data.scene",
-    "synthesize": "vlink.data.synth_job",
+    "synthesize": "vlink.data.synth_job:run",
 }
 
-
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'vlink.data' has no attribute {name!r}")
-    attr = "run" if name == "synthesize" else name
-    value = getattr(importlib.import_module(module), attr)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *__all__])
-
-
-__all__ = [
-    "BallLabel",
-    "BulletClient",
-    "DatasetSplit",
-    "Frame",
-    "KinectCamera",
-    "Light",
-    "NoiseConfig",
-    "SynthConfig",
-    "Workspace",
-    "add_ball",
-    "apply_kinect_noise",
-    "axial_sigma",
-    "build_workspace",
-    "connect",
-    "incidence_angle",
-    "randomize_scene",
-    "set_arm",
-    "synthesize",
-]
+__getattr__, __dir__, __all__ = lazy_exports(__name__, _EXPORTS)

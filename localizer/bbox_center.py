@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 
 from vlink.geometry import box_center_index, deproject
-from vlink.localizer.bias import BOX_CENTER_OFFSET, push_along_ray, radius_from_box
-from vlink.localizer.crop import crop_box, flat_reason
-from vlink.localizer.types import Estimate, LocalizeResult, failure
+from vlink.localizer.bias import BOX_CENTER_OFFSET, naive_result, radius_from_box
+from vlink.localizer.crop import crop_box
+from vlink.localizer.types import LocalizeResult, failure
 
 
 def bbox_center(
@@ -56,20 +56,15 @@ def bbox_center(
     zc = float(np.median(z))
     p = deproject(uc, vc, zc, K)
     r_box = radius_from_box(crop.box_xyxy, p, K, BOX_CENTER_OFFSET)
-    if not radius_range[0] <= r_box <= radius_range[1]:
-        return failure(
-            f"box size implies a {r_box * 100:.1f} cm radius at {zc:.2f} m, "
-            f"outside {list(radius_range)} m"
-        )
-    near = crop.points[crop.z <= zc + r_box]
-    reason = flat_reason(near, r_box, flat_ratio)
-    if reason:
-        return failure(reason)
-    method = "bbox_center"
-    if bias_correction:
-        p = push_along_ray(p, BOX_CENTER_OFFSET * r_box)
-        method += "+bc"
-    resid = float(np.sqrt(np.mean((z - zc) ** 2)))
-    return LocalizeResult(
-        Estimate(p, method, len(z), resid, radius=r_box if bias_correction else None)
+    return naive_result(
+        p,
+        r_box,
+        crop.points[crop.z <= zc + r_box],
+        method="bbox_center",
+        offset=BOX_CENTER_OFFSET,
+        radius_range=radius_range,
+        flat_ratio=flat_ratio,
+        bias_correction=bias_correction,
+        n_points=len(z),
+        residual_m=float(np.sqrt(np.mean((z - zc) ** 2))),
     )

@@ -22,6 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from vlink.localizer.crop import flat_reason
+from vlink.localizer.types import Estimate, LocalizeResult, failure
+
 BOX_CENTER_OFFSET = 1.0
 CENTROID_OFFSET = 2.0 / 3.0
 
@@ -53,3 +56,39 @@ def push_along_ray(p_cam: np.ndarray, dist: float) -> np.ndarray:
     """``p + dist · p/||p||``: move a camera-frame point ``dist`` [m] further along its ray."""
     p = np.asarray(p_cam, dtype=np.float64)
     return p + dist * p / np.linalg.norm(p)
+
+
+def naive_result(
+    p_cam: np.ndarray,
+    r_box: float,
+    support: np.ndarray,
+    *,
+    method: str,
+    offset: float,
+    radius_range: tuple[float, float],
+    flat_ratio: float,
+    bias_correction: bool,
+    n_points: int,
+    residual_m: float,
+) -> LocalizeResult:
+    """The shared end of ``bbox_center`` and ``kmeans``: refuse, then optionally correct.
+
+    Refuses a box whose size implies a radius outside ``radius_range`` [m], or whose
+    ``support`` points (N, 3) are flat (:func:`.crop.flat_reason`); otherwise returns
+    ``p_cam`` (3,), pushed ``offset * r_box`` along its ray with ``bias_correction``
+    (method name ``+bc``, radius ``r_box``).
+    """
+    if not radius_range[0] <= r_box <= radius_range[1]:
+        return failure(
+            f"box size implies a {r_box * 100:.1f} cm radius at {p_cam[2]:.2f} m, "
+            f"outside {list(radius_range)} m"
+        )
+    reason = flat_reason(support, r_box, flat_ratio)
+    if reason:
+        return failure(reason)
+    if bias_correction:
+        p_cam = push_along_ray(p_cam, offset * r_box)
+        method += "+bc"
+    return LocalizeResult(
+        Estimate(p_cam, method, n_points, residual_m, radius=r_box if bias_correction else None)
+    )

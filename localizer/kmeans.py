@@ -17,9 +17,9 @@ import open3d as o3d
 from sklearn.cluster import KMeans
 from sklearn.exceptions import ConvergenceWarning
 
-from vlink.localizer.bias import CENTROID_OFFSET, push_along_ray, radius_from_box
-from vlink.localizer.crop import crop_box, flat_reason
-from vlink.localizer.types import Estimate, LocalizeResult, failure
+from vlink.localizer.bias import CENTROID_OFFSET, naive_result, radius_from_box
+from vlink.localizer.crop import crop_box
+from vlink.localizer.types import LocalizeResult, failure
 
 
 def obstacle_cluster(points: np.ndarray, *, random_state: int = 0, n_init: int = 1) -> np.ndarray:
@@ -81,19 +81,15 @@ def kmeans_centroid(
     obs = pts[obstacle_cluster(pts, random_state=random_state, n_init=n_init)]
     c = obs.mean(axis=0)
     r_box = radius_from_box(crop.box_xyxy, c, K, CENTROID_OFFSET)
-    if not radius_range[0] <= r_box <= radius_range[1]:
-        return failure(
-            f"box size implies a {r_box * 100:.1f} cm radius at {c[2]:.2f} m, "
-            f"outside {list(radius_range)} m"
-        )
-    reason = flat_reason(obs, r_box, flat_ratio)
-    if reason:
-        return failure(reason)
-    method = "kmeans"
-    if bias_correction:
-        c = push_along_ray(c, CENTROID_OFFSET * r_box)
-        method += "+bc"
-    resid = float(np.sqrt(np.mean(np.sum((obs - obs.mean(axis=0)) ** 2, axis=1))))
-    return LocalizeResult(
-        Estimate(c, method, len(obs), resid, radius=r_box if bias_correction else None)
+    return naive_result(
+        c,
+        r_box,
+        obs,
+        method="kmeans",
+        offset=CENTROID_OFFSET,
+        radius_range=radius_range,
+        flat_ratio=flat_ratio,
+        bias_correction=bias_correction,
+        n_points=len(obs),
+        residual_m=float(np.sqrt(np.mean(np.sum((obs - obs.mean(axis=0)) ** 2, axis=1)))),
     )

@@ -10,8 +10,7 @@ are loaded on first use.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from vlink.lazy import lazy_exports
 
 _EXPORTS = {
     "PROTOCOL_VERSION": "vlink.runtime.protocol",
@@ -37,14 +36,4 @@ _EXPORTS = {
     "load_dataset": "vlink.runtime.recorder",
 }
 
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'vlink.runtime' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return __all__
+__getattr__, __dir__, __all__ = lazy_exports(__name__, _EXPORTS)

@@ -65,3 +65,17 @@ def test_modules_stay_small():
         if (n := len(p.read_text(encoding="utf-8").splitlines())) > 600
     ]
     assert not big, "modules over 600 lines hold two ideas: " + ", ".join(big)
+
+
+def test_lazy_packages_export_every_listed_name():
+    import importlib
+
+    for stage in ("data", "controller", "runtime"):
+        pkg = importlib.import_module(f"vlink.{stage}")
+        assert pkg.__all__ == sorted(pkg.__all__) and pkg.__all__
+        assert set(pkg.__all__) <= set(dir(pkg))
+        with pytest.raises(AttributeError, match=f"vlink.{stage}"):
+            _ = pkg.no_such_name
+    import vlink.data
+
+    assert vlink.data.synthesize.__name__ == "run"  # "module:attr" alias
