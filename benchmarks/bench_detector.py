@@ -46,7 +46,13 @@ def torch_twin(det_onnx):
     from vlink.detector import ModelConfig, PostConfig, TorchDetector, build_model
 
     meta = det_onnx.meta
-    cfg = ModelConfig(arch=meta.arch, width=meta.width, input_size=meta.input_size)
+    cfg = ModelConfig(
+        arch=meta.arch,
+        width=meta.width,
+        input_size=meta.input_size,
+        stride=meta.stride,
+        channels=meta.channels,
+    )
     model = build_model(cfg, len(meta.class_names), meta.anchors).eval()
     proto = onnx.load(str(det_onnx.path))
     inits = {i.name: numpy_helper.to_array(i) for i in proto.graph.initializer}

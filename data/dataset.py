@@ -155,25 +155,28 @@ class DatasetSplit:
 
 
 def write_depth_png(
-    path: str | os.PathLike[str], depth_m: np.ndarray, scale: float = 0.001
+    path: str | os.PathLike[str], depth_m: np.ndarray, scale: float = 0.001, durable: bool = True
 ) -> None:
-    """Atomically write float metres as a uint16 PNG in units of ``scale`` (0 = invalid)."""
+    """Atomically write float metres as a uint16 PNG in units of ``scale`` (0 = invalid).
+
+    ``durable=False`` skips the fsync (:func:`vlink.io.atomic_write`)."""
     from vlink.io import write_bytes
 
-    d = np.nan_to_num(np.asarray(depth_m, dtype=np.float64), nan=0.0)
-    units = np.rint(d / scale)
-    units[(units < 0) | (units > 65535)] = 0
+    d = np.asarray(depth_m)
+    d = d.astype(np.float32 if d.dtype == np.float32 else np.float64, copy=False)
+    units = np.rint(d / d.dtype.type(scale))  # NaN stays NaN and fails the range test
+    units[~((units >= 0) & (units <= 65535))] = 0
     ok, buf = cv2.imencode(".png", units.astype(np.uint16))
     if not ok:
         raise DataError(f"PNG encoding failed for {str(path)!r}")
-    write_bytes(path, buf.tobytes())
+    write_bytes(path, buf.tobytes(), durable=durable)
 
 
-def write_rgb_png(path: str | os.PathLike[str], rgb: np.ndarray) -> None:
-    """Atomically write an (H, W, 3) uint8 RGB image as PNG."""
+def write_rgb_png(path: str | os.PathLike[str], rgb: np.ndarray, durable: bool = True) -> None:
+    """Atomically write an (H, W, 3) uint8 RGB image as PNG (``durable``: as for depth)."""
     from vlink.io import write_bytes
 
     ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
     if not ok:
         raise DataError(f"PNG encoding failed for {str(path)!r}")
-    write_bytes(path, buf.tobytes())
+    write_bytes(path, buf.tobytes(), durable=durable)

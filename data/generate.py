@@ -31,7 +31,7 @@ def frame_rng(seed: int, index: int) -> np.random.Generator:
 
 @dataclass
 class FrameData:
-    """A frame in memory: noisy rgb/depth, the clean depth and seg, and its labels."""
+    """A frame in memory: noisy rgb/depth, the clean depth, and its labels."""
 
     index: int
     split: str
@@ -39,7 +39,6 @@ class FrameData:
     rgb: NDArray[np.uint8]
     depth_m: NDArray[np.float32]
     depth_clean_m: NDArray[np.float32]
-    seg: NDArray[np.int32]
     image: dict[str, Any]
     annotations: list[dict[str, Any]]
     scene: Scene
@@ -65,7 +64,9 @@ class FrameMaker:
         rng = frame_rng(cfg.seed, index)
         scene = randomize_scene(self.workspace, rng, cfg)
         try:
-            rgb, depth_clean, seg = self.camera.render(self.client, scene.T_world_cam, scene.light)
+            rgb, depth_clean, _ = self.camera.render(
+                self.client, scene.T_world_cam, scene.light, segmentation=False
+            )
         finally:
             scene.clear(self.client)
         K = self.camera.K
@@ -74,9 +75,9 @@ class FrameMaker:
             lut = rounded_gaussian_lut(cfg.appearance.rgb_noise_std, np.int16)
             noisy = rgb.astype(np.int16) + lut.take(rng.integers(0, 256, rgb.shape, dtype=np.uint8))
             rgb = np.clip(noisy, 0, 255).astype(np.uint8)
-        balls = [(b.body, b.class_id + 1, b.center_world, b.radius) for b in scene.balls]
+        balls = [(b.class_id + 1, b.center_world, b.radius) for b in scene.balls]
         anns = ball_annotations(
-            seg, balls, K, scene.T_world_cam, cfg.balls.min_visible_pixels, depth_clean
+            balls, K, scene.T_world_cam, cfg.balls.min_visible_pixels, depth_clean
         )
         name = frame_name(local)
         image = {
@@ -91,7 +92,7 @@ class FrameMaker:
             "frame_index": index,
             "renderer": self.renderer,
         }
-        return FrameData(index, split, local, rgb, depth, depth_clean, seg, image, anns, scene)
+        return FrameData(index, split, local, rgb, depth, depth_clean, image, anns, scene)
 
     def write(self, out: Path, index: int) -> int:
         """Make frame ``index`` and write its files; return its number of annotations."""

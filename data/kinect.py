@@ -169,8 +169,8 @@ def apply_kinect_noise(
             drop |= rng.random((H, W), dtype=np.float32) < d.random_prob
         z = np.where(drop, 0, z)
     if cfg.quantization.enabled:
-        step = cfg.quantization.step_m
-        z = (np.rint(z.astype(np.float64) / step) * step).astype(np.float32)
+        step = np.float32(cfg.quantization.step_m)
+        z = np.rint(z / step) * step  # float32 counts steps exactly below 2^24 steps
     z[~(z > 0)] = 0
     return z.astype(np.float32, copy=False)
 
@@ -223,9 +223,10 @@ def _flying_pixels(
     np.maximum(gap[:, 1:], dh, out=gap[:, 1:])
     np.maximum(gap[:-1], dv, out=gap[:-1])
     np.maximum(gap[1:], dv, out=gap[1:])
-    edge = (gap > threshold) & (rng.random((H, W), dtype=np.float32) < prob)
-    t = rng.random((H, W), dtype=np.float32)
-    v, u = np.nonzero(edge)
+    cand = np.flatnonzero(gap > threshold)  # the few edge pixels: draw only for them
+    idx = cand[rng.random(cand.size, dtype=np.float32) < prob]
+    t = rng.random(idx.size, dtype=np.float32)
+    v, u = np.divmod(idx, W)
     # gaps to the right, left, below and above neighbours at the edge pixels, (4, n)
     g4 = np.zeros((4, len(v)), np.float32)
     r, l, b, a = u < W - 1, u > 0, v < H - 1, v > 0
@@ -237,5 +238,5 @@ def _flying_pixels(
     nv = v + np.array([0, 0, 1, -1])[which]
     nu = u + np.array([1, -1, 0, 0])[which]
     out = z.copy()
-    out[v, u] = z[v, u] + t[v, u] * (z[nv, nu] - z[v, u])
+    out[v, u] = z[v, u] + t * (z[nv, nu] - z[v, u])
     return out

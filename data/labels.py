@@ -1,15 +1,23 @@
-"""Segmentation mask -> COCO labels of the balls in a frame.
+"""Clean depth -> COCO labels of the balls in a frame.
 
-For each ball (its body id in the renderer's segmentation mask): the tight box of its visible
-pixels in edge coordinates (pixels ``u0..u1`` give ``x1 = u0, x2 = u1 + 1``, see
-:mod:`vlink.geometry`), an RLE mask (pycocotools), the area (visible pixel count), the
-visible fraction and the centre in the camera and world frames.
+A pixel belongs to ball ``k`` (centre ``c``, radius ``r``, camera frame) when its ray
+``d = K^-1 (u, v, 1)`` hits the sphere and the rendered depth lies on it:
 
-The visible fraction is ``visible pixels / pixels of the unoccluded silhouette``; the
-silhouette is computed analytically: pixel (u, v) sees the ball when its ray
-``d = K^-1 (u, v, 1)`` passes within the radius of the centre ``c``,
-``|c|^2 - (c . d)^2 / |d|^2 <= r^2`` with ``c . d > 0``, over the whole image plane (so a ball
-cut by the image border counts as partly hidden).
+    silhouette:  |c|^2 - (c . d)^2 / |d|^2 <= r^2  and  c . d > 0
+    on sphere:   | |z d - c| - r | <= 1 mm + 1 % of r      (z: the clean depth, > 0)
+
+Anything in front of the ball (the arm, another ball, a distractor) puts its own depth on
+the ray and fails the second test, so occlusion comes from the depth buffer itself. Where two
+spheres both pass (at a contact point), the pixel goes to the one with the smaller residual.
+This replaces the renderer's segmentation pass (7 ms of a 40 ms EGL frame), whose rim pixels
+now and then disagree with the depth pass by one pixel (seen: one in eight frames, reading
+the floor 2.7 m behind the ball); the masks are tested against that pass.
+
+For each ball: the tight box of its visible pixels in edge coordinates (pixels ``u0..u1``
+give ``x1 = u0, x2 = u1 + 1``, see :mod:`vlink.geometry`), an RLE mask (pycocotools), the
+area (visible pixel count), the visible fraction and the centre in the camera and world
+frames. The visible fraction is ``visible pixels / pixels of the unoccluded silhouette``,
+counted over the whole image plane (a ball cut by the image border counts as partly hidden).
 """
 
 from __future__ import annotations
@@ -20,10 +28,53 @@ import numpy as np
 from numpy.typing import NDArray
 from pycocotools import mask as mask_utils
 
-from vlink.geometry import check_K, deproject, invert_transform, transform_points
+from vlink.geometry import check_K, invert_transform, transform_points
 
 #: Silhouettes larger than this (per side, px) are counted inside the image only.
 _MAX_GRID = 4096
+
+
+def _window(
+    c: NDArray[np.float64], radius: float, K: NDArray[np.float64], shape: tuple[int, int]
+) -> tuple[int, int, int, int]:
+    """Pixel window ``(u0, u1, v0, v1)`` (inclusive) of the sphere's silhouette, padded by
+    2 px, on the whole image plane; the image itself when the sphere reaches behind the camera
+    or the silhouette is huge."""
+    H, W = shape
+    dist = float(np.linalg.norm(c))
+    if c[2] - radius <= 1e-3 or dist <= radius:
+        return 0, W - 1, 0, H - 1
+    # bounding box of the tangency circle
+    a = np.arcsin(radius / dist)
+    axis = c / dist
+    e1 = np.cross(axis, [0.0, 1.0, 0.0] if abs(axis[1]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    phi = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    ring = np.outer(np.cos(phi), e1) + np.outer(np.sin(phi), e2)
+    rim = dist * np.cos(a) * (np.cos(a) * axis + np.sin(a) * ring)
+    uv = rim[:, :2] / rim[:, 2:] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+    lo, hi = np.floor(uv.min(0)) - 2, np.ceil(uv.max(0)) + 2
+    if np.any(hi - lo >= _MAX_GRID):
+        return 0, W - 1, 0, H - 1
+    return int(lo[0]), int(hi[0]), int(lo[1]), int(hi[1])
+
+
+def _rays(
+    K: NDArray[np.float64], u0: int, u1: int, v0: int, v1: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``xb`` (h, w) and ``yb`` (h, 1) of ``K^-1 (u, v, 1)`` over the window."""
+    u = np.arange(u0, u1 + 1, dtype=np.float64)
+    v = np.arange(v0, v1 + 1, dtype=np.float64)
+    yb = ((v - K[1, 2]) / K[1, 1])[:, None]
+    xb = (u[None, :] - K[0, 2] - K[0, 1] * yb) / K[0, 0]
+    return xb, yb
+
+
+def _hits(c, radius, xb, yb) -> NDArray[np.bool_]:
+    cd = c[0] * xb + c[1] * yb + c[2]
+    dd = xb**2 + yb**2 + 1.0
+    return (c @ c - cd**2 / dd <= radius**2) & (cd > 0)
 
 
 def silhouette_pixels(
@@ -36,39 +87,55 @@ def silhouette_pixels(
     """
     K = check_K(K)
     c = np.asarray(center_cam, dtype=np.float64)
-    H, W = shape
-    dist = float(np.linalg.norm(c))
-    if dist <= radius:
-        return H * W
-    u0, u1, v0, v1 = 0, W - 1, 0, H - 1
-    if c[2] - radius > 1e-3:
-        # bounding box of the silhouette from the tangency circle, padded by 2 px
-        a = np.arcsin(radius / dist)
-        axis = c / dist
-        e1 = np.cross(axis, [0.0, 1.0, 0.0] if abs(axis[1]) < 0.9 else [1.0, 0.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(axis, e1)
-        phi = np.linspace(0, 2 * np.pi, 72, endpoint=False)
-        rim = (
-            dist
-            * np.cos(a)
-            * (
-                np.cos(a) * axis
-                + np.sin(a) * (np.outer(np.cos(phi), e1) + np.outer(np.sin(phi), e2))
-            )
-        )
-        uv = rim[:, :2] / rim[:, 2:] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
-        lo, hi = np.floor(uv.min(0)) - 2, np.ceil(uv.max(0)) + 2
-        if np.all(hi - lo < _MAX_GRID):
-            u0, v0, u1, v1 = int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
-    u = np.arange(u0, u1 + 1, dtype=np.float64)
-    v = np.arange(v0, v1 + 1, dtype=np.float64)
-    yb = ((v - K[1, 2]) / K[1, 1])[:, None]
-    xb = (u[None, :] - K[0, 2] - K[0, 1] * yb) / K[0, 0]
-    cd = c[0] * xb + c[1] * yb + c[2]
-    dd = xb**2 + yb**2 + 1.0
-    hit = (c @ c - cd**2 / dd <= radius**2) & (cd > 0)
-    return int(hit.sum())
+    if float(np.linalg.norm(c)) <= radius:
+        return shape[0] * shape[1]
+    xb, yb = _rays(K, *_window(c, radius, K, shape))
+    return int(_hits(c, radius, xb, yb).sum())
+
+
+def sphere_residual(
+    center_cam: NDArray[np.float64],
+    radius: float,
+    K: NDArray[np.float64],
+    depth_m: NDArray[np.floating],
+) -> tuple[tuple[slice, slice], NDArray[np.float64]]:
+    """Where the depth lies on the sphere: ``(window, residual)``, residual (h, w) [m] of
+    ``| |z d - c| - r |`` inside the silhouette, ``inf`` elsewhere (and where z <= 0).
+
+    ``window`` is the (rows, cols) slice of the image that holds the silhouette.
+    """
+    c = np.asarray(center_cam, dtype=np.float64)
+    H, W = depth_m.shape
+    u0, u1, v0, v1 = _window(c, radius, K, (H, W))
+    u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, W - 1), min(v1, H - 1)
+    if u0 > u1 or v0 > v1:  # the silhouette lies outside the image
+        return (slice(0, 0), slice(0, 0)), np.full((0, 0), np.inf)
+    win = (slice(v0, v1 + 1), slice(u0, u1 + 1))
+    xb, yb = _rays(K, u0, u1, v0, v1)
+    z = np.asarray(depth_m[win], dtype=np.float64)
+    dx, dy, dz = z * xb - c[0], z * yb - c[1], z - c[2]
+    res = np.abs(np.sqrt(dx * dx + dy * dy + dz * dz) - radius)
+    res[~(_hits(c, radius, xb, yb) & (z > 0))] = np.inf
+    return win, res
+
+
+def visible_masks(
+    spheres_cam: list[tuple[NDArray[np.float64], float]],
+    K: NDArray[np.float64],
+    depth_m: NDArray[np.floating],
+) -> list[NDArray[np.bool_]]:
+    """(H, W) visible mask of each sphere ``(center_cam, radius)`` from the clean depth
+    (module docstring: silhouette, on-sphere within 1 mm + 1 % of r, smaller residual wins)."""
+    K = check_K(K)
+    H, W = depth_m.shape
+    owner = np.full((H, W), -1, np.int32)
+    best = np.full((H, W), np.inf)
+    for k, (c, r) in enumerate(spheres_cam):
+        win, res = sphere_residual(c, r, K, depth_m)
+        take = (res <= 1e-3 + 0.01 * r) & (res < best[win])
+        best[win][take] = res[take]
+        owner[win][take] = k
+    return [owner == k for k in range(len(spheres_cam))]
 
 
 def tight_box(mask: NDArray[np.bool_]) -> tuple[float, float, float, float]:
@@ -86,61 +153,36 @@ def encode_rle(mask: NDArray[np.bool_]) -> dict[str, Any]:
     return {"size": [int(rle["size"][0]), int(rle["size"][1])], "counts": rle["counts"].decode()}
 
 
-def on_sphere(
-    mask: NDArray[np.bool_],
-    depth_m: NDArray[np.floating],
-    K: NDArray[np.float64],
-    center_cam: NDArray[np.float64],
-    radius: float,
-) -> NDArray[np.bool_]:
-    """The pixels of ``mask`` whose depth deprojects onto the sphere, within 1 mm + 1 % of r.
-
-    pybullet's EGL plugin draws the segmentation in a second pass, and at a ball's rim the two
-    passes now and then disagree by a pixel (seen: one pixel in eight frames, reading the floor
-    2.7 m behind the ball); such a pixel would wreck any fit of the label to the depth.
-    """
-    v, u = np.nonzero(mask)
-    z = np.asarray(depth_m, dtype=np.float64)[v, u]
-    pts = deproject(u, v, z, K)
-    ok = np.abs(np.linalg.norm(pts - center_cam, axis=1) - radius) <= 1e-3 + 0.01 * radius
-    out = np.zeros_like(mask)
-    out[v[ok], u[ok]] = True
-    return out
-
-
 def ball_annotations(
-    seg: NDArray[np.int32],
-    balls: list[tuple[int, int, NDArray[np.float64], float]],
+    balls: list[tuple[int, NDArray[np.float64], float]],
     K: NDArray[np.float64],
     T_world_cam: NDArray[np.float64],
     min_visible_pixels: int,
-    depth_m: NDArray[np.floating] | None = None,
+    depth_m: NDArray[np.floating],
 ) -> list[dict[str, Any]]:
     """COCO annotations (without ``id``/``image_id``) of the visible balls of one frame.
 
     Args:
-        seg: (H, W) body id per pixel.
-        balls: ``(body_id, category_id, center_world (3,), radius)`` per ball; category ids
-            from 1.
+        balls: ``(category_id, center_world (3,), radius)`` per ball; category ids from 1.
         K, T_world_cam: the frame's camera.
         min_visible_pixels: balls with fewer visible pixels get ``iscrowd = 1``.
-        depth_m: the clean (noise-free) depth of the same render; when given, the mask keeps
-            only pixels whose depth lies on the ball (:func:`on_sphere`).
+        depth_m: (H, W) the clean (noise-free) depth of the frame [m], 0 = nothing hit.
 
     Balls with no visible pixel get no annotation. Order follows ``balls``.
     """
     T_cam_world = invert_transform(T_world_cam)
+    centers_cam = [transform_points(T_cam_world, cw) for _, cw, _ in balls]
+    spheres = [(c, b[2]) for c, b in zip(centers_cam, balls, strict=True)]
+    masks = visible_masks(spheres, K, depth_m)
     out = []
-    for body, cat, center_world, radius in balls:
-        mask = seg == body
-        center_cam = transform_points(T_cam_world, center_world)
-        if depth_m is not None and mask.any():
-            mask = on_sphere(mask, depth_m, K, center_cam, radius)
+    for (cat, center_world, radius), (center_cam, _), mask in zip(
+        balls, spheres, masks, strict=True
+    ):
         n = int(mask.sum())
         if n == 0:
             continue
         x1, y1, x2, y2 = tight_box(mask)
-        full = silhouette_pixels(center_cam, radius, K, seg.shape)
+        full = silhouette_pixels(center_cam, radius, K, mask.shape)
         out.append(
             {
                 "category_id": int(cat),

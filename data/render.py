@@ -170,11 +170,13 @@ class KinectCamera:
 
     def linearize(self, depth_buffer: NDArray[np.float32]) -> NDArray[np.float32]:
         """OpenGL depth buffer (H, W) in [0, 1] -> z [m]; background (d >= 1) -> 0."""
-        d = np.asarray(depth_buffer, dtype=np.float64)
-        n, f = self.near, self.far
-        z = f * n / (f - d * (f - n))
+        d = np.asarray(depth_buffer, dtype=np.float32)
+        n, f = np.float32(self.near), np.float32(self.far)
+        # float32 throughout: the buffer is float32, and the cancellation in f - d (f - n)
+        # costs ~1e-6 relative, micrometres at the Kinect's 4.5 m
+        z = (f * n) / (f - d * (f - n))
         z[d >= 1.0] = 0.0
-        return z.astype(np.float32)
+        return z
 
     def render(
         self,

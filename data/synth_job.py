@@ -158,6 +158,7 @@ def _make_frames(
                 ) from None
     finally:
         bar.close()
+    os.sync()  # the frame files are not fsync'd one by one (vlink.data.writer)
     return "/".join(sorted(renderers))
 
 

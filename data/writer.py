@@ -11,7 +11,11 @@ resumable and shardable::
 
 A frame is finished when its label file exists: the PNGs are written before it and every
 write is atomic (:mod:`vlink.io`), so a killed run leaves at worst ``.tmp-*`` files, which
-the next run removes, and frames without a label file, which it redoes.
+the next run removes, and frames without a label file, which it redoes. The frame files are
+renamed into place without a per-file fsync (three fsyncs a frame cost more than the PNG
+encoding); a run flushes them all with one ``os.sync()`` when its frames are made, before it
+writes the (fsync'd) split files. A killed process loses nothing; a power cut during a run
+can lose frames the next run would not notice, so rerun the last shard after one.
 
 Frame index -> split is a pure function of the config: the splits are contiguous blocks of
 ``split_counts(frames, splits)`` frames (train, then val, then test), so any worker or shard
@@ -102,11 +106,12 @@ def write_frame(
     image: dict[str, Any],
     annotations: list[dict[str, Any]],
 ) -> None:
-    """Write one frame: colour, depth, then (last) its label file."""
+    """Write one frame: colour, depth, then (last) its label file; atomic, not fsync'd."""
     name = frame_name(local)
-    write_rgb_png(out / split / "rgb" / f"{name}.png", rgb)
-    write_depth_png(out / split / "depth" / f"{name}.png", depth_m, DEPTH_SCALE)
-    write_json(label_path(out, split, local), {"image": image, "annotations": annotations})
+    write_rgb_png(out / split / "rgb" / f"{name}.png", rgb, durable=False)
+    write_depth_png(out / split / "depth" / f"{name}.png", depth_m, DEPTH_SCALE, durable=False)
+    labels = {"image": image, "annotations": annotations}
+    write_json(label_path(out, split, local), labels, durable=False)
 
 
 def missing_frames(out: Path, cfg: SynthConfig, split: str) -> list[int]:

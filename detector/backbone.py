@@ -5,8 +5,14 @@ convolutions, each followed by batch norm and leaky ReLU (slope 0.1), with 2x2 m
 between stages, for a total stride of 32. A ``width`` multiplier scales every channel
 count (rounded to a multiple of 8, at least 8), so a small model fits a CPU budget.
 
+The tiny backbone may also end at stride 16 or 8: its last one or two stride-2 pools become
+the stride-1 pool that ``yolov2-tiny.cfg`` already uses for its sixth, so the layer list
+and receptive field stay Darknet's while the grid gets finer (a 20 px ball in a 32 px cell
+is where stride 32 loses recall and box precision). Its seven 3x3 convolutions may be given
+explicit channel counts, to pay for the finer grid.
+
 Shapes: input (N, 3, H, W) float in [0, 1], H and W multiples of 32; output
-(N, out_channels, H/32, W/32).
+(N, out_channels, H/s, W/s) for the output stride s.
 """
 
 from __future__ import annotations
@@ -45,20 +51,36 @@ class Reorg(nn.Module):
         return nn.functional.pixel_unshuffle(x, self.stride)
 
 
-class TinyDarknet(nn.Module):
-    """The backbone of ``yolov2-tiny.cfg``: six conv+pool stages, then two 3x3 convs.
+#: channels of the seven 3x3 convolutions of ``yolov2-tiny.cfg`` at width 1.
+TINY_CHANNELS = (16, 32, 64, 128, 256, 512, 1024)
 
-    The sixth pool has stride 1 (Darknet pads it right/bottom so the grid keeps its size).
+
+class TinyDarknet(nn.Module):
+    """The backbone of ``yolov2-tiny.cfg``: six conv+pool stages, then a 3x3 conv.
+
+    The sixth pool has stride 1 (Darknet pads it right/bottom so the grid keeps its size);
+    with ``stride`` 16 or 8 the fifth (and fourth) do too. ``channels``: the seven conv
+    widths (default :data:`TINY_CHANNELS` times ``width``).
     """
 
-    def __init__(self, width: float = 1.0) -> None:
+    def __init__(
+        self, width: float = 1.0, stride: int = 32, channels: tuple[int, ...] | None = None
+    ) -> None:
         super().__init__()
-        c = [scaled(n, width) for n in (16, 32, 64, 128, 256, 512, 1024)]
+        n_down = {8: 3, 16: 4, 32: 5}.get(stride)
+        if n_down is None:
+            raise ValueError(f"tiny backbone stride must be 8, 16 or 32, got {stride}")
+        if channels is None:
+            c = [scaled(n, width) for n in TINY_CHANNELS]
+        elif len(channels) != len(TINY_CHANNELS) or min(channels) < 1:
+            raise ValueError(f"channels must be 7 positive counts, got {list(channels)}")
+        else:
+            c = [int(n) for n in channels]
         layers: list[nn.Module] = []
         c_in = 3
         for i in range(6):
             layers.append(ConvBNLeaky(c_in, c[i], 3))
-            if i < 5:
+            if i < n_down:
                 layers.append(nn.MaxPool2d(2, 2))
             else:
                 layers += [nn.ZeroPad2d((0, 1, 0, 1)), nn.MaxPool2d(2, 1)]
@@ -124,10 +146,15 @@ class Darknet19(nn.Module):
         return self.fuse(torch.cat([route, f32], dim=1))
 
 
-def build_backbone(arch: str, width: float) -> nn.Module:
-    """``"tiny"`` -> :class:`TinyDarknet`, ``"darknet19"`` -> :class:`Darknet19`."""
+def build_backbone(
+    arch: str, width: float, stride: int = 32, channels: tuple[int, ...] | None = None
+) -> nn.Module:
+    """``"tiny"`` -> :class:`TinyDarknet`, ``"darknet19"`` -> :class:`Darknet19` (stride 32,
+    default channels only)."""
     if arch == "tiny":
-        return TinyDarknet(width)
+        return TinyDarknet(width, stride, channels)
     if arch == "darknet19":
+        if stride != 32 or channels is not None:
+            raise ValueError("darknet19 has stride 32 and Darknet's channels (times width)")
         return Darknet19(width)
     raise ValueError(f"unknown backbone {arch!r}; expected 'tiny' or 'darknet19'")

@@ -1,7 +1,7 @@
 """YOLOv2 box coder: the raw grid <-> boxes against the anchors (YOLO9000 paper, eq. 2-3).
 
 For grid cell (row i, column j), anchor a with prior size (p_w, p_h) in input pixels and
-stride s = 32:
+the backbone's output stride s (32 in the paper's YOLOv2; 8 or 16 for small objects):
 
     b_x = (j + sigmoid(t_x)) * s        b_w = p_w * exp(t_w)
     b_y = (i + sigmoid(t_y)) * s        b_h = p_h * exp(t_h)
@@ -15,20 +15,31 @@ from __future__ import annotations
 
 import torch
 
+#: the output stride of Darknet's YOLOv2 (the default of every model).
 STRIDE = 32
+#: output strides a backbone may have (number of stride-2 pools: 3, 4 or 5).
+STRIDES = (8, 16, 32)
 #: t_w, t_h are clamped before exp so a wild logit cannot overflow to inf.
 MAX_LOG_SCALE = 8.0
 
 
 class BoxCoder:
-    """Decode the raw grid (N, A*(5+C), h, w) with ``anchors`` (A, 2) in input pixels."""
+    """Decode the raw grid (N, A*(5+C), h, w) with ``anchors`` (A, 2) in input pixels.
 
-    def __init__(self, anchors: torch.Tensor | list[list[float]], num_classes: int) -> None:
+    ``stride``: input pixels per grid cell (one of :data:`STRIDES`).
+    """
+
+    def __init__(
+        self, anchors: torch.Tensor | list[list[float]], num_classes: int, stride: int = STRIDE
+    ) -> None:
         a = torch.as_tensor(anchors, dtype=torch.float32)
         if a.ndim != 2 or a.shape[1] != 2 or not bool((a > 0).all()):
             raise ValueError(f"anchors must be (A, 2) positive pixel sizes, got {tuple(a.shape)}")
+        if stride not in STRIDES:
+            raise ValueError(f"stride must be one of {list(STRIDES)}, got {stride}")
         self.anchors = a
         self.num_classes = num_classes
+        self.stride = int(stride)
 
     @property
     def num_anchors(self) -> int:
@@ -54,7 +65,7 @@ class BoxCoder:
     def decode_cxcywh(self, p: torch.Tensor) -> torch.Tensor:
         """Split grid (N, h, w, A, 5+C) -> boxes (N, h, w, A, 4) as (cx, cy, w, h) pixels."""
         h, w = p.shape[1], p.shape[2]
-        xy = (self.grid_xy(h, w, p.device) + torch.sigmoid(p[..., 0:2])) * STRIDE
+        xy = (self.grid_xy(h, w, p.device) + torch.sigmoid(p[..., 0:2])) * self.stride
         anchors = self.anchors.to(p.device)
         wh = torch.exp(p[..., 2:4].clamp(max=MAX_LOG_SCALE)) * anchors
         return torch.cat([xy, wh], dim=-1)
@@ -78,6 +89,6 @@ class BoxCoder:
 
         t_x* is the target of sigmoid(t_x) (the offset in the cell, in [0, 1)), t_w* of t_w.
         """
-        xy = box_cxcywh[:, 0:2] / STRIDE - cell_ij.flip(-1).to(box_cxcywh.dtype)
+        xy = box_cxcywh[:, 0:2] / self.stride - cell_ij.flip(-1).to(box_cxcywh.dtype)
         wh = torch.log(box_cxcywh[:, 2:4] / self.anchors.to(box_cxcywh.device)[anchor])
         return torch.cat([xy, wh], dim=-1)

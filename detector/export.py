@@ -113,6 +113,7 @@ def export_model(
     seed: int = 0,
     arch: str = "",
     width: float = 0.0,
+    channels: tuple[int, ...] | None = None,
 ) -> ExportCheck:
     """Export, check (raises ModelError beyond 1e-4) and atomically write ``out``."""
     meta = ModelMeta(
@@ -124,6 +125,8 @@ def export_model(
         max_det=post.max_det,
         arch=arch,
         width=width,
+        stride=model.coder.stride,
+        channels=channels,
     )
     data = to_onnx_bytes(model, meta.input_size, meta)
     check = check_export(model, data, meta.input_size, frames or [], np.random.default_rng(seed))

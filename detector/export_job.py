@@ -44,7 +44,16 @@ def run(cfg: ExportConfig) -> dict[str, object]:
         split = DatasetSplit(cfg.frames_from)
         frames = [split.read_rgb(i) for i in range(min(cfg.check_frames, len(split)))]
     check = export_model(
-        model, names, mcfg.input_size, pcfg, cfg.out, frames, cfg.seed, mcfg.arch, mcfg.width
+        model,
+        names,
+        mcfg.input_size,
+        pcfg,
+        cfg.out,
+        frames,
+        cfg.seed,
+        mcfg.arch,
+        mcfg.width,
+        mcfg.channels,
     )
     size_mb = cfg.out.stat().st_size / 1e6
     return {

@@ -4,7 +4,7 @@ Keys: ``vlink_format`` (:data:`FORMAT`), ``class_names`` (JSON list), ``input_si
 (JSON [W, H]), ``anchors`` (JSON [[w, h], ...] in input pixels), ``stride``,
 ``preprocess`` (JSON of :data:`~vlink.detector.preprocess.PREPROCESS_SPEC`),
 ``conf_threshold``, ``nms_iou``, ``max_det``, ``outputs`` (their layout), ``nms``
-(where NMS runs), ``arch`` and ``width`` (the network's shape).
+(where NMS runs), ``arch``, ``width`` and ``channels`` (the network's shape).
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ class ModelMeta:
     max_det: int = 100
     arch: str = ""
     width: float = 0.0
+    stride: int = STRIDE
+    channels: tuple[int, ...] | None = None  # tiny's conv widths when not Darknet's x width
 
     def to_props(self) -> dict[str, str]:
         return {
@@ -37,16 +39,17 @@ class ModelMeta:
             "class_names": json.dumps(self.class_names),
             "input_size": json.dumps(list(self.input_size)),
             "anchors": json.dumps(self.anchors),
-            "stride": str(STRIDE),
+            "stride": str(self.stride),
             "preprocess": json.dumps(PREPROCESS_SPEC),
             "conf_threshold": repr(self.conf_threshold),
             "nms_iou": repr(self.nms_iou),
             "max_det": str(self.max_det),
-            "outputs": "raw (N, A*(5+C), H/32, W/32); boxes (N, P, 4) xyxy input pixels; "
-            "scores (N, P, C) = sigmoid(obj) * softmax(cls)",
+            "outputs": f"raw (N, A*(5+C), H/{self.stride}, W/{self.stride}); "
+            "boxes (N, P, 4) xyxy input pixels; scores (N, P, C) = sigmoid(obj) * softmax(cls)",
             "nms": "runtime (numpy, per class, vlink.detector.postprocess)",
             "arch": self.arch,
             "width": repr(self.width),
+            "channels": json.dumps(None if self.channels is None else list(self.channels)),
         }
 
     @classmethod
@@ -69,6 +72,13 @@ class ModelMeta:
                 max_det=int(props.get("max_det", 100)),
                 arch=props.get("arch", ""),
                 width=float(props.get("width", 0.0)),
+                stride=int(props.get("stride", STRIDE)),
+                channels=_channels(props.get("channels", "null")),
             )
         except (ValueError, TypeError, IndexError) as e:
             raise ModelError(f"{source}: malformed metadata: {e}") from None
+
+
+def _channels(text: str) -> tuple[int, ...] | None:
+    v = json.loads(text)
+    return None if v is None else tuple(int(c) for c in v)

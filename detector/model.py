@@ -1,6 +1,7 @@
 """YOLOv2 assembled from its parts: backbone, head, box coder (post-processing is separate).
 
-``YoloV2.forward`` returns the raw grid (N, A*(5+C), H/32, W/32) in every mode; the loss
+``YoloV2.forward`` returns the raw grid (N, A*(5+C), H/s, W/s) for the output stride s
+(32 unless the config says 16 or 8) in every mode; the loss
 (vlink.training.loss) and the decode (:class:`~vlink.detector.box_coder.BoxCoder`,
 :meth:`YoloV2.decode`) work from it.
 """
@@ -10,7 +11,7 @@ from __future__ import annotations
 from typing import Literal
 
 import torch
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from torch import nn
 
 from vlink.config import Config
@@ -28,6 +29,10 @@ class ModelConfig(Config):
     #: network input (W, H) in pixels, multiples of 32; images are letterboxed onto it
     input_size: tuple[int, int] = (416, 352)
     num_anchors: int = Field(5, ge=1, le=16)
+    #: input pixels per output cell: 32 is YOLOv2's; 16 or 8 (tiny only) for small objects
+    stride: Literal[8, 16, 32] = 32
+    #: tiny only: the seven 3x3 conv widths, replacing Darknet's (16 .. 1024) x width
+    channels: tuple[int, int, int, int, int, int, int] | None = None
 
     @field_validator("input_size")
     @classmethod
@@ -35,6 +40,14 @@ class ModelConfig(Config):
         if any(s <= 0 or s % STRIDE for s in v):
             raise ValueError(f"must be positive multiples of {STRIDE}, got {list(v)}")
         return v
+
+    @model_validator(mode="after")
+    def _darknet19_is_published(self) -> ModelConfig:
+        if self.arch == "darknet19" and (self.stride != 32 or self.channels is not None):
+            raise ValueError("darknet19 takes neither stride nor channels (tiny only)")
+        if self.channels is not None and min(self.channels) < 1:
+            raise ValueError(f"channels must be positive, got {list(self.channels)}")
+        return self
 
 
 class PostConfig(Config):
@@ -85,9 +98,9 @@ class DecodedYolo(nn.Module):
 
 def build_model(cfg: ModelConfig, num_classes: int, anchors: torch.Tensor | list) -> YoloV2:
     """A fresh :class:`YoloV2` of ``cfg`` for ``num_classes`` with ``anchors`` (A, 2) pixels."""
-    coder = BoxCoder(anchors, num_classes)
+    coder = BoxCoder(anchors, num_classes, cfg.stride)
     if coder.num_anchors != cfg.num_anchors:
         raise ValueError(f"{coder.num_anchors} anchors given, config says {cfg.num_anchors}")
-    backbone = build_backbone(cfg.arch, cfg.width)
+    backbone = build_backbone(cfg.arch, cfg.width, cfg.stride, cfg.channels)
     head = YoloHead(backbone.out_channels, cfg.num_anchors, num_classes)
     return YoloV2(backbone, head, coder)

@@ -10,13 +10,14 @@ from vlink.data._bullet import p
 from vlink.data.labels import (
     ball_annotations,
     encode_rle,
-    on_sphere,
     silhouette_pixels,
     tight_box,
+    visible_masks,
 )
 from vlink.data.render import KinectCamera, connect
 from vlink.data.scene import add_ball
-from vlink.geometry import deproject, make_transform
+from vlink.geometry import deproject, make_transform, transform_points
+from vlink.localizer.analytic import render_depth
 
 # pycocotools 2.0 calls numpy's __array__ without copy=: numpy 2 warns on every mask
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning:pycocotools")
@@ -76,18 +77,20 @@ def test_tight_box_and_rle_round_trip():
 
 def test_annotations_skip_hidden_balls_and_mark_small_ones_crowd():
     K = KinectCamera.kinect_v2().K
-    seg = np.full((424, 512), -1, np.int32)
-    seg[100:120, 200:230] = 7  # 600 px
-    seg[300:303, 50:53] = 8  # 9 px
-    T = make_transform(np.eye(3), [0.5, 0.0, 0.2])
-    balls = [(7, 1, np.array([0.5, 0.0, 2.2]), 0.05), (8, 2, np.array([0.1, 0.2, 3.2]), 0.03),
-             (9, 3, np.array([0.0, 0.0, 2.0]), 0.05)]  # fmt: skip
-    anns = ball_annotations(seg, balls, K, T, min_visible_pixels=40)
+    T = make_transform(np.eye(3), [0.5, 0.0, 0.2])  # T_world_cam
+    T_cam_world = np.linalg.inv(T)
+    big = (np.array([0.5, 0.0, 2.2]), 0.05)  # world; 2.0 m straight ahead of the camera
+    small = (np.array([0.9, 0.4, 4.2]), 0.012)  # a few pixels at 4 m
+    hidden = (np.array([0.5, 0.0, 3.0]), 0.04)  # right behind the big one
+    balls = [(1, *big), (2, *small), (3, *hidden)]
+    spheres = [(transform_points(T_cam_world, c), r) for _, c, r in balls]
+    depth = render_depth(K, (424, 512), spheres, (np.array([0.0, 0.0, 1.0]), 5.0))
+    anns = ball_annotations(balls, K, T, 40, depth)
     assert [a["category_id"] for a in anns] == [1, 2]
-    assert anns[0]["bbox"] == [200.0, 100.0, 30.0, 20.0] and anns[0]["iscrowd"] == 0
-    assert anns[1]["iscrowd"] == 1 and anns[1]["area"] == 9
+    assert anns[0]["iscrowd"] == 0 and anns[1]["iscrowd"] == 1 and 0 < anns[1]["area"] < 40
     assert np.allclose(anns[0]["center_cam"], [0.0, 0.0, 2.0])
-    assert 0 < anns[0]["visible_fraction"] <= 1
+    n_full = silhouette_pixels(spheres[0][0], 0.05, K, (424, 512))
+    assert anns[0]["area"] == n_full and anns[0]["visible_fraction"] == 1.0
 
 
 def _hits(c, r, K, u, v):
@@ -96,21 +99,63 @@ def _hits(c, r, K, u, v):
     return c @ c - cd**2 / (x**2 + y**2 + 1) <= r**2
 
 
-def test_on_sphere_drops_pixels_whose_depth_is_off_the_ball():
-    """A rim pixel the segmentation pass gives the ball but the depth pass gives the floor."""
+def test_visible_masks_are_the_analytic_visible_sets_with_occlusion():
+    """Two balls, the nearer hiding part of the farther, in front of a wall: each mask is the
+    set of pixels whose first hit is that ball, and its depth deprojects onto the sphere."""
+    K = KinectCamera.kinect_v2().K
+    near, far = (np.array([0.0, 0.0, 1.5]), 0.1), (np.array([0.12, 0.03, 2.0]), 0.12)
+    depth = render_depth(K, (424, 512), [near, far], (np.array([0.0, 0.0, 1.0]), 3.0))
+    m_near, m_far = visible_masks([near, far], K, depth)
+    v, u = np.mgrid[0:424, 0:512]
+    hit_near = _hits(*near, K, u, v)
+    hit_far = _hits(*far, K, u, v) & ~hit_near
+    assert np.array_equal(m_near, hit_near) and np.array_equal(m_far, hit_far)
+    assert 0 < m_far.sum() < silhouette_pixels(*far, K, (424, 512))  # partly hidden
+    for (c, r), m in ((near, m_near), (far, m_far)):
+        pts = deproject(u[m], v[m], depth[m], K)
+        assert np.allclose(np.linalg.norm(pts - c, axis=1), r, atol=1e-5)
+
+
+def test_visible_masks_drop_pixels_whose_depth_is_off_the_ball():
+    """A rim pixel reading the wall, and an occluder 5 cm in front of part of the ball."""
     K = KinectCamera.kinect_v2().K
     c, r = np.array([0.0, 0.0, 1.5]), 0.1
+    depth = render_depth(K, (424, 512), [(c, r)], (np.array([0.0, 0.0, 1.0]), 4.0))
     v, u = np.mgrid[0:424, 0:512]
     hit = _hits(c, r, K, u, v)
-    x, y = (u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1]
-    d2 = x**2 + y**2 + 1
-    cd = c[0] * x + c[1] * y + c[2]
-    t = (cd - np.sqrt(np.maximum(cd**2 - d2 * (c @ c - r**2), 0))) / d2  # near intersection
-    depth = np.where(hit, t, 4.0)
-    mask = hit.copy()
-    stray = tuple(np.argwhere(~hit & np.roll(hit, 1, axis=1))[0])
-    mask[stray] = True
-    kept = on_sphere(mask, depth, K, c, r)
-    assert np.array_equal(kept, hit)
-    pts = deproject(u[kept], v[kept], depth[kept], K)
-    assert np.allclose(np.linalg.norm(pts - c, axis=1), r)
+    depth[200:210, 240:250] -= 0.05  # something in front of the ball there
+    stray = tuple(np.argwhere(hit & ~np.roll(hit, 1, axis=1))[0])
+    depth[stray] = 4.0  # a rim pixel that reads the wall
+    (m,) = visible_masks([(c, r)], K, depth)
+    expect = hit.copy()
+    expect[200:210, 240:250] = False
+    expect[stray] = False
+    assert np.array_equal(m, expect)
+
+
+def test_masks_agree_with_the_renderers_segmentation_pass(client):
+    """The depth-derived masks against pybullet's own segmentation of a rendered frame: two
+    balls (one partly behind the other) and a box occluder in front."""
+    cam = KinectCamera.kinect_v2()
+    spheres = [(np.array([0.05, 0.0, 1.4]), 0.08), (np.array([0.15, 0.02, 1.8]), 0.1)]
+    bodies = [add_ball(client, c, r, (1, 1, 1, 1)) for c, r in spheres]
+    vs = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.03, 0.2, 0.03], physicsClientId=client.id)
+    box = p.createMultiBody(0, -1, vs, basePosition=[0.0, 0.0, 1.2], physicsClientId=client.id)
+    try:
+        _, depth, seg = cam.render(client, np.eye(4))
+    finally:
+        for b in [*bodies, box]:
+            p.removeBody(b, physicsClientId=client.id)
+    masks = visible_masks(spheres, cam.K, depth)
+    for body, m in zip(bodies, masks, strict=True):
+        ref = seg == body
+        inter, union = (m & ref).sum(), (m | ref).sum()
+        assert inter / union >= 0.995, (body, inter, union)
+        assert not (m & (seg == box)).any()
+
+
+def test_balls_outside_the_image_or_behind_the_camera_get_empty_masks():
+    K = KinectCamera.kinect_v2().K
+    depth = np.full((424, 512), 3.0, np.float32)
+    spheres = [(np.array([-3.0, 0.0, 1.0]), 0.1), (np.array([0.0, 0.0, -1.0]), 0.1)]
+    assert [m.sum() for m in visible_masks(spheres, K, depth)] == [0, 0]

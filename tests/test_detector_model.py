@@ -42,6 +42,34 @@ def test_forward_returns_raw_grid_in_every_mode(arch):
     assert torch.all((scores >= 0) & (scores <= 1))
 
 
+@pytest.mark.parametrize("stride", [8, 16, 32])
+def test_tiny_output_stride_sets_the_grid_and_the_decode(stride):
+    cfg = ModelConfig(width=0.125, input_size=(128, 96), stride=stride)
+    m = build_model(cfg, 2, ANCHORS).eval()
+    raw = m(torch.rand(1, 3, 96, 128))
+    h, w = 96 // stride, 128 // stride
+    assert raw.shape == (1, 5 * 7, h, w)
+    # zero logits put every box centre mid-cell: (j + 0.5) * stride
+    boxes, _ = m.decode(torch.zeros_like(raw))
+    cx = (boxes[0, :, 0] + boxes[0, :, 2]) / 2
+    assert torch.allclose(cx.view(h, w, 5)[0, :, 0], (torch.arange(w) + 0.5) * stride)
+
+
+def test_tiny_explicit_channels_and_darknet19_refuses_them():
+    from vlink.config import validate_config
+    from vlink.errors import ConfigError
+
+    cfg = ModelConfig(input_size=(64, 64), stride=16, channels=(8, 8, 16, 16, 32, 32, 48))
+    m = build_model(cfg, 2, ANCHORS)
+    assert m.head.conv.in_channels == 48
+    with pytest.raises(ConfigError, match="darknet19"):
+        validate_config(ModelConfig, {"arch": "darknet19", "stride": 16})
+    with pytest.raises(ConfigError, match="stride"):
+        validate_config(ModelConfig, {"stride": 4})
+    with pytest.raises(ConfigError, match="channels"):
+        validate_config(ModelConfig, {"channels": [8, 8, 16, 16, 32, 32, 0]})
+
+
 def test_model_rejects_bad_input_shape():
     m = build_model(ModelConfig(width=0.125, input_size=(64, 64)), 2, ANCHORS)
     with pytest.raises(ValueError, match="multiples of 32"):
@@ -72,10 +100,11 @@ def test_input_size_must_be_multiple_of_32():
     st.floats(5, 120),
     st.floats(5, 120),
     st.integers(0, 4),
+    st.sampled_from([8, 16, STRIDE]),
 )
-def test_box_coder_encode_decode_round_trip(cx_cells, cy_cells, w, h, a):
-    coder = BoxCoder(ANCHORS, 3)
-    box = torch.tensor([[cx_cells * STRIDE, cy_cells * STRIDE, w, h]], dtype=torch.float64)
+def test_box_coder_encode_decode_round_trip(cx_cells, cy_cells, w, h, a, stride):
+    coder = BoxCoder(ANCHORS, 3, stride)
+    box = torch.tensor([[cx_cells * stride, cy_cells * stride, w, h]], dtype=torch.float64)
     ij = torch.tensor([[int(cy_cells), int(cx_cells)]])
     t = coder.encode(box, ij, torch.tensor([a]))
     # build a raw grid whose prediction at (i, j, a) has sigmoid(tx) = t_x*, tw = t_w*

@@ -60,6 +60,23 @@ def test_export_is_clean_opset17_with_metadata_and_dynamic_batch(exported):
     assert np.abs(raw_o - raw_t).max() <= 1e-4
 
 
+def test_stride16_model_exports_its_grid_and_shape_in_the_metadata(tmp_path):
+    chans = (8, 8, 16, 16, 24, 24, 32)
+    cfg = ModelConfig(input_size=SIZE, stride=16, channels=chans)
+    model = build_model(cfg, 2, ANCHORS).eval()
+    path = tmp_path / "s16.onnx"
+    check = export_model(model, NAMES, SIZE, PostConfig(), path, channels=chans)
+    assert check.ok
+    det = OnnxDetector(path, threads=1)
+    assert det.meta.stride == 16 and det.meta.channels == chans
+    x = np.random.default_rng(3).random((1, 3, SIZE[1], SIZE[0]), dtype=np.float32)
+    raw, boxes, _ = det.raw(x)
+    assert raw.shape[2:] == (SIZE[1] // 16, SIZE[0] // 16)
+    with torch.no_grad():
+        b_t = model.decode(model(torch.from_numpy(x)))[0].numpy()
+    assert np.abs(boxes - b_t).max() <= 1e-3
+
+
 def test_onnx_and_torch_detectors_agree_on_any_image_size(exported):
     model, path, _ = exported
     det_o = OnnxDetector(path, threads=1, conf_threshold=0.0005)

@@ -248,10 +248,12 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             append_row(csv_path, row)
             plot_curves(csv_path, png_path)
             if progress:
-                tqdm.write(
-                    f"epoch {epoch + 1}/{cfg.epochs}: loss {last_loss:.3f}  "
+                val = (
                     f"val mAP50 {row['map50']:.3f}  mAP50-95 {row['map50_95']:.3f}"
+                    if not math.isnan(row["map50"])
+                    else f"(validation every {cfg.val_every} epochs)"
                 )
+                tqdm.write(f"epoch {epoch + 1}/{cfg.epochs}: loss {last_loss:.3f}  {val}")
         barrier(dinfo)
     return TrainResult(
         out,

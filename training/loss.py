@@ -25,7 +25,7 @@ from pydantic import Field
 from torchvision.ops import box_convert, box_iou
 
 from vlink.config import Config
-from vlink.detector.box_coder import STRIDE, BoxCoder
+from vlink.detector.box_coder import BoxCoder
 
 
 class LossConfig(Config):
@@ -67,7 +67,8 @@ class RegionLoss:
         if p.dtype in (torch.float16, torch.bfloat16):
             p = p.float()
         n, h, w, A = p.shape[:4]
-        in_w, in_h = w * STRIDE, h * STRIDE
+        stride = self.coder.stride
+        in_w, in_h = w * stride, h * stride
         anchors = self.coder.anchors.to(p.device)
         pred = self.coder.decode_cxcywh(p)  # (N, h, w, A, 4) cxcywh pixels
         pred_xyxy = box_convert(pred.detach().reshape(n, -1, 4), "cxcywh", "xyxy")
@@ -89,8 +90,8 @@ class RegionLoss:
             if len(t) == 0:
                 continue
             cxcywh = box_convert(t[:, 1:5], "xyxy", "cxcywh")
-            j = (cxcywh[:, 0] / STRIDE).floor().clamp(0, w - 1).long()
-            i = (cxcywh[:, 1] / STRIDE).floor().clamp(0, h - 1).long()
+            j = (cxcywh[:, 0] / stride).floor().clamp(0, w - 1).long()
+            i = (cxcywh[:, 1] / stride).floor().clamp(0, h - 1).long()
             a = wh_iou_t(cxcywh[:, 2:4], anchors).argmax(dim=1)
             # two boxes on one (cell, anchor): the later one wins, as in Darknet
             key = (i * w + j) * A + a

@@ -66,14 +66,16 @@ def write_bytes(path: str | os.PathLike[str], data: bytes, *, durable: bool = Tr
         f.write(data)
 
 
-def write_text(path: str | os.PathLike[str], text: str) -> None:
+def write_text(path: str | os.PathLike[str], text: str, *, durable: bool = True) -> None:
     """Atomically write UTF-8 ``text`` to ``path``."""
-    write_bytes(path, text.encode("utf-8"))
+    write_bytes(path, text.encode("utf-8"), durable=durable)
 
 
-def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2) -> None:
+def write_json(
+    path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2, durable: bool = True
+) -> None:
     """Atomically write ``obj`` as JSON (keys in insertion order, UTF-8)."""
-    write_text(path, json.dumps(obj, indent=indent, ensure_ascii=False) + "\n")
+    write_text(path, json.dumps(obj, indent=indent, ensure_ascii=False) + "\n", durable=durable)
 
 
 def ensure_writable_dir(path: str | os.PathLike[str]) -> Path:
