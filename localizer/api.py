@@ -127,7 +127,7 @@ def sphere(
         z_near = near_surface_depth(z)
         h = box_half_width(crop.box_xyxy, "max")
         r_box = h * z_near / (0.5 * (K[0, 0] + K[1, 1]))
-        r_max = float(np.clip(1.5 * r_box, *radius_range))
+        r_max = min(max(1.5 * r_box, radius_range[0]), radius_range[1])  # clip to the range
         pts = pts[z <= z_near + depth_window * r_max]
     fit_opts = dict(
         radius_range=radius_range,

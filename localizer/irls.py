@@ -2,10 +2,12 @@
 
 Minimises ``Σ ρ((f_i(x)/f_scale)²)`` for scipy's robust losses (the same ``ρ`` as
 ``scipy.optimize.least_squares(loss=...)``): each step solves
-``(Jᵀ W J + μ I) δ = -Jᵀ W f`` with ``W = diag ρ'(s_i)``, ``s_i = (f_i/f_scale)²``, and halves
-the step while the cost rises. For a handful of parameters and a few hundred residuals a step
-costs tens of microseconds, about a tenth of the trust-region bookkeeping of
-``least_squares``, which keeps a sphere fit near a millisecond.
+``(Jᵀ W J + μ I) δ = -Jᵀ W f`` with ``W = diag ρ'(s_i)``, ``s_i = (f_i/f_scale)²``,
+``μ = 10⁻⁹ tr(Jᵀ W J)``, and halves the step while the cost rises. The model returns the
+residuals and the Jacobian together (``fun_jac``), so a step evaluates it once at the trial
+point, and the solution comes back with ``f`` and ``J`` there (the covariance needs them).
+For a handful of parameters and a few hundred residuals a step costs tens of microseconds,
+about a tenth of the trust-region bookkeeping of ``least_squares``.
 """
 
 from __future__ import annotations
@@ -14,63 +16,78 @@ from collections.abc import Callable
 
 import numpy as np
 
-#: ρ'(s) of scipy's robust losses, s = (e / f_scale)²: the IRLS weight of a residual.
-LOSSES = {
-    "linear": lambda s: np.ones_like(s),
-    "soft_l1": lambda s: 1.0 / np.sqrt(1.0 + s),
-    "huber": lambda s: np.where(s <= 1.0, 1.0, 1.0 / np.sqrt(np.maximum(s, 1e-300))),
-    "cauchy": lambda s: 1.0 / (1.0 + s),
+
+def _linear(s: np.ndarray) -> tuple[float, np.ndarray]:
+    return float(s.sum()), np.ones_like(s)
+
+
+def _soft_l1(s: np.ndarray) -> tuple[float, np.ndarray]:
+    q = np.sqrt(1.0 + s)
+    return 2.0 * float((q - 1.0).sum()), 1.0 / q
+
+
+def _huber(s: np.ndarray) -> tuple[float, np.ndarray]:
+    q = np.sqrt(np.maximum(s, 1e-300))  # only used where s > 1
+    inner = s <= 1.0
+    return float(np.where(inner, s, 2.0 * q - 1.0).sum()), np.where(inner, 1.0, 1.0 / q)
+
+
+def _cauchy(s: np.ndarray) -> tuple[float, np.ndarray]:
+    return float(np.log1p(s).sum()), 1.0 / (1.0 + s)
+
+
+#: ``s -> (Σ ρ(s_i), ρ'(s))`` of scipy's robust losses, ``s = (e / f_scale)²``: the total
+#: cost and each residual's IRLS weight. soft_l1: ``ρ = 2(sqrt(1 + s) - 1)``,
+#: ``ρ' = 1/sqrt(1 + s)``; huber: ``ρ = s`` for ``s <= 1``, else ``2 sqrt(s) - 1``; cauchy:
+#: ``ρ = log(1 + s)``.
+LOSSES: dict[str, Callable[[np.ndarray], tuple[float, np.ndarray]]] = {
+    "linear": _linear,
+    "soft_l1": _soft_l1,
+    "huber": _huber,
+    "cauchy": _cauchy,
 }
-_LOSS_RHO = {
-    "linear": lambda s: s,
-    "soft_l1": lambda s: 2.0 * (np.sqrt(1.0 + s) - 1.0),
-    "huber": lambda s: np.where(s <= 1.0, s, 2.0 * np.sqrt(np.maximum(s, 0.0)) - 1.0),
-    "cauchy": lambda s: np.log1p(s),
-}
+
+#: ``fun_jac(x)``: residuals (n,) and their Jacobian (n, k) at the parameters x (k,).
+FunJac = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 def robust_gauss_newton(
-    fun: Callable[[np.ndarray], np.ndarray],
-    jac: Callable[[np.ndarray], np.ndarray],
+    fun_jac: FunJac,
     x0: np.ndarray,
     loss: str,
     f_scale: float,
     iters: int = 10,
-) -> np.ndarray:
-    """``x`` minimising ``Σ ρ((fun(x)/f_scale)²)`` from ``x0``; ``jac(x)`` is (n, k).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(x, f, J)``: ``x`` (k,) minimising ``Σ ρ((f(x)/f_scale)²)`` from ``x0``, and the
+    residuals ``f`` (n,) and Jacobian ``J`` (n, k) at ``x``.
 
     Stops after ``iters`` steps, when a step moves no parameter by 1e-6, or when no step
     length down to 1/1000 lowers the cost.
     """
-    weight, rho = LOSSES[loss], _LOSS_RHO[loss]
-
-    def cost(f: np.ndarray) -> float:
-        return float(np.sum(rho((f / f_scale) ** 2)))
-
+    cost_w = LOSSES[loss]
     x = x0.copy()
-    f = fun(x)
-    c = cost(f)
+    f, J = fun_jac(x)
+    c, w = cost_w((f / f_scale) ** 2)  # the cost, and each residual's weight (n,)
+    eye = np.eye(len(x))
     for _ in range(iters):
-        J = jac(x)
-        w = weight((f / f_scale) ** 2)
-        A = J.T @ (J * w[:, None])
-        g = J.T @ (w * f)
+        A = J.T @ (J * w[:, None])  # (k, k)
+        g = J.T @ (w * f)  # (k,)
         try:
-            step = -np.linalg.solve(A + 1e-9 * np.trace(A) * np.eye(len(x)), g)
+            step = -np.linalg.solve(A + 1e-9 * A.trace() * eye, g)
         except np.linalg.LinAlgError:
             break
         t = 1.0
         while t > 1e-3:
             xn = x + t * step
-            fn = fun(xn)
-            cn = cost(fn)
+            fn, Jn = fun_jac(xn)
+            cn, wn = cost_w((fn / f_scale) ** 2)
             if cn <= c:
                 break
             t *= 0.5
         else:
             break
         done = float(np.abs(xn - x).max()) < 1e-6
-        x, f, c = xn, fn, cn
+        x, f, J, w, c = xn, fn, Jn, wn, cn
         if done:
             break
-    return x
+    return x, f, J

@@ -74,13 +74,29 @@ def depth_bias(
     off, w = displacement_law(float(sigma_px), min_weight)
     d0 = points / points[:, 2:3]  # (N, 3), unit z
     z0, hit0 = sphere_depth(d0, c, r)
-    step = np.zeros((len(off), 3))
-    step[:, 0], step[:, 1] = off[:, 0] / fx, off[:, 1] / fy
-    d = d0[:, None, :] + step[None, :, :]  # (N, M, 3)
-    z, hit = sphere_depth(d, c, r)
-    miss = (w[None, :] * ~hit).sum(axis=1)
-    ez = (w[None, :] * np.where(hit, z, 0.0)).sum(axis=1) / np.maximum(1.0 - miss, 1e-9)
+    # displaced rays d = d0 + (du/fx, dv/fy, 0) with unit z: sphere_depth on their x and y as
+    # (N, M) arrays, in place (no (N, M, 3) array; this is the fit's largest array work)
+    dx = d0[:, 0:1] + (off[:, 0] / fx)[None, :]  # (N, M)
+    dy = d0[:, 1:2] + (off[:, 1] / fy)[None, :]
+    a = dx * dx
+    a += dy * dy
+    a += 1.0  # |d|²
+    b = np.multiply(dx, c[0], out=dx)
+    b += np.multiply(dy, c[1], out=dy)
+    b += c[2]  # d·c
+    disc = b * b
+    disc -= np.multiply(a, c @ c - r * r, out=dy)  # b² - |d|² (|c|² - r²)
+    hit = disc >= 0
+    np.maximum(disc, 0.0, out=disc)
+    z = np.subtract(b, np.sqrt(disc, out=disc), out=b)
+    z /= a  # (N, M) depth of each displaced ray
+    hit &= z > 0
+    miss = (~hit) @ w  # (N,) weight of the rays that miss
+    ez = np.multiply(z, hit, out=z) @ w / np.maximum(1.0 - miss, 1e-9)
     return ez - z0, hit0 & (miss <= max_miss)
+
+
+_COS_85 = float(np.cos(np.deg2rad(85.0)))
 
 
 def kinect_sigma(
@@ -95,10 +111,9 @@ def kinect_sigma(
     the point for the current sphere, clipped to 85 deg.
     """
     q = points - c
-    cos_t = -np.einsum("nk,nk->n", q, points) / np.maximum(
-        np.linalg.norm(q, axis=1) * np.linalg.norm(points, axis=1), 1e-12
-    )
-    th = np.arccos(np.clip(cos_t, np.cos(np.deg2rad(85.0)), 1.0))
+    qq, pp = np.einsum("nk,nk->n", q, q), np.einsum("nk,nk->n", points, points)
+    cos_t = -np.einsum("nk,nk->n", q, points) / np.maximum(np.sqrt(qq * pp), 1e-12)
+    th = np.arccos(np.clip(cos_t, _COS_85, 1.0))
     z = points[:, 2]
     ax_mm = 1.5 - 0.5 * z + 0.3 * z**2 + 0.1 * z**1.5 * th**2 / (np.pi / 2 - th) ** 2
     lat = sigma_px * z / f * np.sin(th)

@@ -17,12 +17,15 @@ pins the front surface but trades the radius against the centre's depth; the sil
 width gives ``r/z``. An edge is a silhouette edge only where the ball ends there: not at the
 image border, not against a nearer occluder, not cut through the ball (a too-tight box) and
 not out in the background (a too-loose one); :func:`silhouette_edges` tests each edge
-against the depth just inside and just outside it.
+against the depth just inside and just outside it. The refinement takes the used edges and
+their analytic derivatives in ``(c, r)`` from :func:`edge_pair`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -49,6 +52,37 @@ def sphere_box_edges(c: np.ndarray, r: float | np.ndarray, K: np.ndarray) -> np.
     return out[0] if np.ndim(c) == 1 else out
 
 
+def edge_pair(
+    a: float, cz: float, r: float, f: float, p: float
+) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
+    """The two silhouette edges along one image axis of one sphere, with their derivatives.
+
+    ``a`` is ``c_x`` (left and right edges) or ``c_y`` (top and bottom), ``f`` and ``p`` that
+    axis's focal length and principal point + ½ [px]. With ``D = c_z² - r²`` and
+    ``S = sqrt(a² + D)``, the edges are ``f u'± + p``, ``u'± = (a c_z ± r S) / D`` (module
+    docstring), computed with the same IEEE operations as :func:`sphere_box_edges`, and
+
+        ∂u'±/∂a   = (c_z ± r a / S) / D,
+        ∂u'±/∂c_z = (a ± r c_z / S - 2 c_z u'±) / D,
+        ∂u'±/∂r   = (±(S - r² / S) + 2 r u'±) / D.
+
+    Returns ``(edge, ∂edge/∂a, ∂edge/∂c_z, ∂edge/∂r)`` [px, px/m] for the lower edge, then
+    the upper one; NaN where ``c_z <= r``. Python floats: a refinement step needs one sphere,
+    for which numpy's per-call cost would dominate.
+    """
+    den = cz * cz - r * r
+    if not den > 0:
+        nan4 = (math.nan,) * 4
+        return nan4, nan4
+    S = math.sqrt(max(a * a + den, 0.0))
+    root = r * S
+    u_lo, u_hi = (a * cz - root) / den, (a * cz + root) / den
+    ra, rz, rr = r * a / S, r * cz / S, S - r * r / S  # the ± terms of the derivatives
+    lo = (f * u_lo + p, f * ((cz - ra) / den), f * ((a - rz - 2.0 * cz * u_lo) / den))
+    hi = (f * u_hi + p, f * ((cz + ra) / den), f * ((a + rz - 2.0 * cz * u_hi) / den))
+    return (*lo, f * ((2.0 * r * u_lo - rr) / den)), (*hi, f * ((rr + 2.0 * r * u_hi) / den))
+
+
 @dataclass(frozen=True)
 class SilhouettePrior:
     """Box edges used as measurements of the silhouette: ``(edge - model) / sigma_px``."""
@@ -64,13 +98,57 @@ class SilhouettePrior:
         return np.where(np.isfinite(e), e, 1e3)
 
     def jacobian(self, c: np.ndarray, r: float, free_r: bool, h: float = 1e-7) -> np.ndarray:
-        """(k, 4 or 3) forward-difference Jacobian of :meth:`residuals` in (c, r)."""
+        """(k, 4 or 3) forward-difference Jacobian of :meth:`residuals` in (c, r).
+
+        The reference for the analytic one of :meth:`residuals_and_jacobian`.
+        """
         k = 4 if free_r else 3
         X = np.tile(np.r_[c, r], (k + 1, 1))  # (k+1, 4): base, then one step per parameter
         X[np.arange(1, k + 1), np.arange(k)] += h
         E = (self.box_xyxy - sphere_box_edges(X[:, :3], X[:, 3], self.K))[:, self.use]
         E = np.where(np.isfinite(E), E, 1e3) / self.sigma_px
         return (E[1:] - E[0]).T / h
+
+    @cached_property
+    def _scalars(self) -> tuple[list[tuple[int, float]], tuple[float, float, float, float]]:
+        """``(index, box value [px])`` of the used edges, and ``(fx, fy, cx + ½, cy + ½)``."""
+        K = self.K
+        fp = (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]) + 0.5, float(K[1, 2]) + 0.5)
+        return [(int(i), float(self.box_xyxy[i])) for i in np.flatnonzero(self.use)], fp
+
+    @cached_property
+    def _axes(self) -> tuple[bool, bool]:
+        """Whether any x edge (x1, x2) and any y edge (y1, y2) is used."""
+        return bool(self.use[0] or self.use[2]), bool(self.use[1] or self.use[3])
+
+    def residuals_and_jacobian(
+        self, c: np.ndarray, r: float, free_r: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`residuals` (k,) and their analytic Jacobian (k, 4 or 3) in (c, r).
+
+        ``∂res/∂θ = -(∂edge/∂θ) / σ`` from :func:`edge_pair`; rows of non-finite residuals
+        (the 1e3 stand-ins) have a zero Jacobian. The residuals are the same numbers as
+        :meth:`residuals`; the Jacobian agrees with :meth:`jacobian` to its finite-difference
+        error.
+        """
+        used, (fx, fy, px, py) = self._scalars
+        cz, rr = float(c[2]), float(r)
+        xe = edge_pair(float(c[0]), cz, rr, fx, px) if self._axes[0] else None
+        ye = edge_pair(float(c[1]), cz, rr, fy, py) if self._axes[1] else None
+        k = 4 if free_r else 3
+        sig = self.sigma_px
+        res, jac = [], []
+        for i, b in used:  # i: 0 x1, 1 y1, 2 x2, 3 y2
+            e, d_a, d_z, d_r = (xe if i % 2 == 0 else ye)[i // 2]  # type: ignore[index]
+            v = (b - e) / sig
+            if math.isfinite(v):
+                row = [-d_a / sig, 0.0] if i % 2 == 0 else [0.0, -d_a / sig]
+                row += [-d_z / sig, -d_r / sig]
+            else:
+                v, row = 1e3, [0.0, 0.0, 0.0, 0.0]
+            res.append(v)
+            jac.append(row[:k])
+        return np.array(res), np.array(jac).reshape(len(used), k)
 
 
 def silhouette_edges(
@@ -90,7 +168,6 @@ def silhouette_edges(
     """
     H, W = depth.shape
     x1, y1, x2, y2 = (round(float(b)) for b in box)
-    zc = float(c[2])
     use = np.zeros(4, dtype=bool)
     if x2 - x1 < 2 or y2 - y1 < 2:
         return use
@@ -101,14 +178,17 @@ def silhouette_edges(
         ((slice(y2, y2 + strip_px), slice(x1, x2)), (slice(y2 - 2, y2), slice(x1, x2))),
     ]
     inside_image = [x1 >= 1, y1 >= 1, x2 <= W - 1, y2 <= H - 1]
+    # float64 scalars: float32 depth is compared in float64, as if converted first
+    zc, rr = np.float64(c[2]), np.float64(r)
+    zfar = zc + rr
     for k, ((ov, ou), (iv, iu)) in enumerate(strips):
         if not inside_image[k]:
             continue
-        out = np.nan_to_num(np.asarray(depth[ov, ou], dtype=np.float64), nan=0.0)
-        ins = np.nan_to_num(np.asarray(depth[iv, iu], dtype=np.float64), nan=0.0)
+        out, ins = depth[ov, ou], depth[iv, iu]
         if out.size == 0 or ins.size == 0:
             continue
-        background = np.mean((out <= 0) | (out > zc + r))
-        ball = np.count_nonzero((ins > 0) & (np.abs(ins - zc) < r))
-        use[k] = background >= min_background and ball >= 2
+        # background: no return (0, NaN) or farther than the ball's back
+        background = out.size - np.count_nonzero((out > 0) & (out <= zfar))
+        if background / out.size >= min_background:
+            use[k] = np.count_nonzero((ins > 0) & (np.abs(ins - zc) < rr)) >= 2
     return use

@@ -39,6 +39,7 @@ Model. A sphere of centre ``c`` and radius ``r``; a point's geometric residual i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -73,9 +74,9 @@ class SphereFit:
     inliers: np.ndarray
     residual_rms: float
 
-    @property
+    @cached_property
     def n_inliers(self) -> int:
-        return int(self.inliers.sum())
+        return int(np.count_nonzero(self.inliers))
 
 
 def _hypotheses(Q: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -93,27 +94,52 @@ def _hypotheses(Q: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return c[good], np.sqrt(r2[good])
 
 
-def _residuals(
-    P: np.ndarray, c: np.ndarray, r: np.ndarray | float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Residuals (M, N) of points P (N, 3) about spheres (c (M, 3), r (M,)), and facing mask.
+def _msac_cost(S: np.ndarray, c: np.ndarray, r: np.ndarray | float, tol: float) -> np.ndarray:
+    """MSAC costs (M,) of spheres (c (M, 3), r (M,) or scalar) over points S (N, 3) [m²].
 
-    ``||p - c||² = ||p||² - 2 c·p + ||c||²`` and ``(p - c)·p = ||p||² - c·p`` from one
-    (M, N) product, so no (M, N, 3) array is formed.
+    ``cost_m = Σ_i min(e_mi², τ²)`` over the points on the sphere's near half, ``τ²`` for
+    the others, with ``e_mi = ||p_i - c_m|| - r_m``. ``||p - c||² = ||p||² - 2 c·p + ||c||²``
+    and the facing test ``(p - c)·p < 0`` (i.e. ``c·p > ||p||²``) come from one (M, N)
+    product; the (M, N) work is done in place (this is RANSAC's hot loop).
     """
-    pp = np.einsum("nk,nk->n", P, P)  # (N,)
-    cp = c @ P.T  # (M, N)
-    d2 = pp[None, :] - 2.0 * cp + np.einsum("mk,mk->m", c, c)[:, None]
-    e = np.sqrt(np.maximum(d2, 0.0)) - np.asarray(r, dtype=np.float64).reshape(-1, 1)
-    facing = (pp[None, :] - cp) < 0
-    return e, facing
+    pp = np.einsum("nk,nk->n", S, S)  # (N,)
+    cp = c @ S.T  # (M, N)
+    tol2 = tol**2
+    back = (cp <= pp) * tol2  # (M, N): τ² where the point is on the far half, else 0
+    e = cp * -2.0
+    e += pp
+    e += np.einsum("mk,mk->m", c, c)[:, None]  # ||p - c||²
+    np.maximum(e, 0.0, out=e)
+    np.sqrt(e, out=e)
+    e -= np.asarray(r, dtype=np.float64).reshape(-1, 1)  # e_mi
+    np.multiply(e, e, out=e)
+    np.minimum(e, tol2, out=e)
+    np.maximum(e, back, out=e)  # min(e², τ²) <= τ²: far-half points cost τ²
+    return e.sum(axis=1)
 
 
-def _incidence_cos(P: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """(N,) cosine of the incidence angle at each point: ``-(p - c)·p / (||p - c|| ||p||)``."""
-    q = P - c
-    num = -np.einsum("nk,nk->n", q, P)
-    return num / np.maximum(np.linalg.norm(q, axis=1) * np.linalg.norm(P, axis=1), 1e-12)
+def _inliers(
+    P: np.ndarray,
+    pp: np.ndarray,
+    p_norm: np.ndarray,
+    c: np.ndarray,
+    r: float,
+    inlier_tol: float,
+    cos_max: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals ``e_i = ||p_i - c|| - r`` (N,) [m] and the inlier mask (N,) of one sphere.
+
+    Inliers: ``|e_i| < inlier_tol`` and an incidence angle under ``acos(cos_max)``, with
+    ``cos θ_i = -(p_i - c)·p_i / (||p_i - c|| ||p_i||)``. ``pp`` (N,) = ``||p_i||²`` and
+    ``p_norm`` (N,) = ``||p_i||`` are the points' own; ``c·p_i`` gives both
+    ``||p_i - c||² = ||p_i||² - 2 c·p_i + ||c||²`` (as :func:`_msac_cost`) and
+    ``-(p_i - c)·p_i = c·p_i - ||p_i||²``.
+    """
+    cp = P @ c  # (N,)
+    d = np.sqrt(np.maximum(pp - 2.0 * cp + c @ c, 0.0))  # ||p_i - c||
+    e = d - r
+    cos_inc = (cp - pp) / np.maximum(d * p_norm, 1e-12)
+    return e, (np.abs(e) < inlier_tol) & (cos_inc > cos_max)
 
 
 def ransac_sphere(
@@ -150,8 +176,7 @@ def ransac_sphere(
         raise SphereFitRefused(f"no sphere hypothesis with a radius in {list(radius_range)} m")
 
     # 2. MSAC scoring over the subsample, visible-hemisphere test included
-    e, facing = _residuals(S, c, r if radius is None else radius)
-    cost = np.where(facing, np.minimum(e * e, inlier_tol**2), inlier_tol**2).sum(axis=1)
+    cost = _msac_cost(S, c, r if radius is None else radius, inlier_tol)
     best = int(np.argmin(cost))
     c0, r0 = c[best], float(r[best] if radius is None else radius)
 
@@ -241,16 +266,17 @@ def fit_sphere(
         c0, r0 = ransac_sphere(P, rng, radius, radius_range, inlier_tol, n_hypotheses, max_points)
 
     # 3. robust refinement on the inliers of the best hypothesis
-    e_all, _ = _residuals(P, c0[None], r0)
-    inl = (np.abs(e_all[0]) < inlier_tol) & (_incidence_cos(P, c0) > cos_max)
-    if inl.sum() < need:
-        raise SphereFitRefused(f"best sphere has {int(inl.sum())} inliers, needs {need}")
+    pp = np.einsum("nk,nk->n", P, P)  # (N,) ||p_i||²
+    p_norm = np.sqrt(pp)
+    _, inl = _inliers(P, pp, p_norm, c0, r0, inlier_tol, cos_max)
     idx = np.flatnonzero(inl)
+    if len(idx) < need:
+        raise SphereFitRefused(f"best sphere has {len(idx)} inliers, needs {need}")
     if len(idx) > max_points:
         idx = rng.choice(idx, size=max_points, replace=False)
     R = P[idx]
     use_sil = silhouette is not None and bool(silhouette.use.any())
-    x, res = np.r_[c0, r0], None
+    x, res = np.append(c0, r0), None
     if init is None or lateral is None:
         x, J, res = _refine(R, c0, r0, radius, loss, inlier_tol / 2.5, solver=solver)
     Rw, sig = R, None
@@ -260,9 +286,10 @@ def fit_sphere(
         sigma_px, fx, fy = lateral
         for it in range(lateral_iterations):
             bias, usable = depth_bias(R, x[:3], float(x[3]), sigma_px, fx, fy)
-            if usable.sum() < need:
+            if np.count_nonzero(usable) < need:
                 break
-            Rw = R[usable] * (1.0 - bias[usable] / R[usable, 2])[:, None]  # z -> z - b
+            Ru = R[usable]
+            Rw = Ru * (1.0 - bias[usable] / Ru[:, 2])[:, None]  # z -> z - b
             sig = kinect_sigma(Rw, x[:3], float(x[3]), sigma_px, 0.5 * (fx + fy))
             if use_sil and it == lateral_iterations - 1:
                 break  # the last round is the silhouette refinement below
@@ -281,8 +308,7 @@ def fit_sphere(
     r_fit = float(x[3]) if radius is None else float(radius)
 
     # 4. final inliers, residual and covariance s² (JᵀJ)⁻¹
-    e_all, _ = _residuals(P, center[None], r_fit)
-    inl = (np.abs(e_all[0]) < inlier_tol) & (_incidence_cos(P, center) > cos_max)
+    e_fit, inl = _inliers(P, pp, p_norm, center, r_fit, inlier_tol, cos_max)
     k = J.shape[1]
     dof = max(len(res) - k, 1)
     s2 = float(res @ res) / dof
@@ -292,13 +318,14 @@ def fit_sphere(
         raise SphereFitRefused("sphere fit is degenerate (singular normal equations)") from None
     cov = cov_full[:3, :3]
     r_sigma = float(np.sqrt(max(cov_full[3, 3], 0.0))) if radius is None else 0.0
-    rms = float(np.sqrt(np.mean(e_all[0][inl] ** 2))) if inl.any() else float("inf")
+    n_inl = int(np.count_nonzero(inl))
+    rms = float(np.sqrt(np.mean(e_fit[inl] ** 2))) if n_inl else float("inf")
 
     if not r_lo <= r_fit <= r_hi:
         raise SphereFitRefused(f"fitted radius {r_fit * 100:.1f} cm outside {list(radius_range)} m")
-    if inl.sum() < max(need, min_inlier_fraction * n):
+    if n_inl < max(need, min_inlier_fraction * n):
         raise SphereFitRefused(
-            f"sphere supported by {int(inl.sum())} of {n} points "
+            f"sphere supported by {n_inl} of {n} points "
             f"(needs {max(need, int(np.ceil(min_inlier_fraction * n)))})"
         )
     if rms > max_residual:
@@ -329,32 +356,37 @@ def _refine(
     box-edge residuals (already normalised).
     """
     free_r = radius is None
-    w = np.ones(len(R)) if sigma is None else 1.0 / sigma
+    n, k = len(R), 4 if free_r else 3
+    w = np.ones(n) if sigma is None else 1.0 / sigma  # (n,)
+    neg_w = -w
+    n_sil = 0 if silhouette is None else int(np.count_nonzero(silhouette.use))
 
-    def unpack(x: np.ndarray) -> tuple[np.ndarray, float]:
-        return x[:3], float(x[3]) if free_r else float(radius)
+    def fun_jac(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals ``e_i = (||p_i - c|| - r) w_i`` (+ silhouette) and J (n + n_sil, k)."""
+        c = x[:3]
+        rr = float(x[3]) if free_r else float(radius)
+        q = R - c  # (n, 3)
+        d = np.sqrt(np.einsum("nk,nk->n", q, q))  # (n,) ||p_i - c||
+        f = np.empty(n + n_sil)
+        J = np.empty((n + n_sil, k))
+        np.multiply(d - rr, w, out=f[:n])
+        # ∂e_i/∂c = -w_i (p_i - c) / ||p_i - c||, ∂e_i/∂r = -w_i
+        np.multiply(q, (neg_w / np.maximum(d, 1e-12))[:, None], out=J[:n, :3])
+        if free_r:
+            J[:n, 3] = neg_w
+        if silhouette is not None:
+            f[n:], J[n:] = silhouette.residuals_and_jacobian(c, rr, free_r)
+        return f, J
 
-    def fun(x: np.ndarray) -> np.ndarray:
-        c, rr = unpack(x)
-        e = (np.linalg.norm(R - c, axis=1) - rr) * w
-        return e if silhouette is None else np.r_[e, silhouette.residuals(c, rr)]
-
-    def jac(x: np.ndarray) -> np.ndarray:
-        c, rr = unpack(x)
-        q = R - c
-        dc = -q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-12)
-        J = np.hstack([dc, -np.ones((len(R), 1))]) if free_r else dc
-        J = J * w[:, None]
-        return J if silhouette is None else np.vstack([J, silhouette.jacobian(c, rr, free_r)])
-
-    x0 = np.r_[c0, r0] if free_r else c0.copy()
+    x0 = np.append(c0, r0) if free_r else c0.copy()
     if solver == "scipy":
         sol = least_squares(
-            fun, x0, jac=jac, loss=loss, f_scale=f_scale, method="trf", max_nfev=15,
-            xtol=1e-6, ftol=1e-6,
+            lambda x: fun_jac(x)[0], x0, jac=lambda x: fun_jac(x)[1], loss=loss,
+            f_scale=f_scale, method="trf", max_nfev=15, xtol=1e-6, ftol=1e-6,
         )  # fmt: skip
         xs = sol.x
+        f, J = fun_jac(xs)
     else:
-        xs = robust_gauss_newton(fun, jac, x0, loss, f_scale)
-    x = xs if free_r else np.r_[xs, radius]
-    return x, jac(xs), fun(xs)
+        xs, f, J = robust_gauss_newton(fun_jac, x0, loss, f_scale)
+    x = xs if free_r else np.append(xs, radius)
+    return x, J, f
