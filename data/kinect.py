@@ -105,24 +105,28 @@ def _grad(z: NDArray[np.float32], axis: int) -> NDArray[np.float32]:
 
     An invalid neighbour (z = 0, while valid depths are >= near) differs by metres, so it is
     never the smaller one-sided difference; only isolated pixels get a meaningless slope.
+    The one-sided differences are views into one padded difference array ``D`` (forward
+    ``D[1:]``, backward ``D[:-1]``; the border repeats its neighbour), so no copy is made.
     """
-    fwd = np.empty_like(z)
-    bwd = np.empty_like(z)
-    if axis == 1:
-        np.subtract(z[:, 1:], z[:, :-1], out=fwd[:, :-1])
-        fwd[:, -1] = fwd[:, -2]
-        bwd[:, 1:] = fwd[:, :-1]
-        bwd[:, 0] = fwd[:, 0]
-    else:
-        np.subtract(z[1:], z[:-1], out=fwd[:-1])
-        fwd[-1] = fwd[-2]
-        bwd[1:] = fwd[:-1]
-        bwd[0] = fwd[0]
-    af, ab = np.abs(fwd), np.abs(bwd)
+    zz = z if axis == 1 else z.T
+    H, W = zz.shape
+    D = np.empty((H, W + 1), np.float32)
+    np.subtract(zz[:, 1:], zz[:, :-1], out=D[:, 1:-1])
+    D[:, 0] = D[:, 1]
+    D[:, -1] = D[:, -2]
+    fwd, bwd = D[:, 1:], D[:, :-1]
+    aD = np.abs(D)
+    af, ab = aD[:, 1:], aD[:, :-1]
     g = np.where(af <= ab, fwd, bwd)
-    smooth = np.abs(fwd - bwd) <= np.float32(0.5) * np.minimum(af, ab) + np.float32(1e-3)
-    np.copyto(g, np.float32(0.5) * (fwd + bwd), where=smooth)  # central away from edges
-    return g
+    tol = np.minimum(af, ab)  # smooth where |fwd - bwd| <= tol / 2 + 1 mm/px
+    tol *= np.float32(0.5)
+    tol += np.float32(1e-3)
+    jump = np.subtract(fwd, bwd)
+    np.abs(jump, out=jump)
+    central = np.add(fwd, bwd)
+    central *= np.float32(0.5)
+    np.copyto(g, central, where=jump <= tol)  # central away from edges
+    return g if axis == 1 else g.T
 
 
 def apply_kinect_noise(
