@@ -133,7 +133,9 @@ def main() -> None:
     }
     m = det_f.meta
     print(
-        f"{args.model.name}: {m.arch} width {m.width}, input {m.input_size}, "
+        f"{args.model.name}: {m.arch} "
+        f"{'channels ' + str(list(m.channels)) if m.channels else 'width ' + str(m.width)}, "
+        f"stride {m.stride}, input {m.input_size}, "
         f"{args.threads} threads, one 512x424 frame, {args.n} calls "
         f"[ms, preprocessing + network + decode + NMS]"
     )

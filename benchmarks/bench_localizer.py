@@ -106,14 +106,24 @@ def main() -> int:
     frames = [split[i] for i in range(min(len(split), 20))]
     det(frames[0].rgb)
 
-    def frame_step(fr) -> None:
+    def frame_step(fr, classes: tuple[str, ...] | None) -> None:
         for d in det(fr.rgb):
-            localize(fr.depth_m, d.box_xyxy, fr.K, "sphere")
+            if classes is None or d.class_name in classes:
+                localize(fr.depth_m, d.box_xyxy, fr.K, "sphere")
 
+    obstacle = ("blue_ball",)  # the runtime's default obstacle class
+    n_all = sum(len(det(fr.rgb)) for fr in frames) / len(frames)
+    n_obs = sum(d.class_name in obstacle for fr in frames for d in det(fr.rgb)) / len(frames)
     t_det = np.concatenate([timeit(lambda fr=fr: det(fr.rgb), 3) for fr in frames])
-    t_all = np.concatenate([timeit(lambda fr=fr: frame_step(fr), 3) for fr in frames])
-    for name, t in (("detect per frame", t_det), ("detect + localise (sphere)", t_all)):
-        print(f"{name:<27} {_line(t)}")
+    t_all = np.concatenate([timeit(lambda fr=fr: frame_step(fr, None), 3) for fr in frames])
+    t_obs = np.concatenate([timeit(lambda fr=fr: frame_step(fr, obstacle), 3) for fr in frames])
+    print(f"{len(frames)} frames, {n_all:.1f} detections and {n_obs:.1f} blue_ball a frame")
+    for name, t in (
+        ("detect per frame", t_det),
+        ("detect + sphere, every ball", t_all),
+        ("detect + sphere, blue_ball", t_obs),
+    ):
+        print(f"{name:<28} {_line(t)}")
     return 0
 
 

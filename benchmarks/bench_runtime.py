@@ -1,6 +1,7 @@
 """Benchmark of the deployed perception runtime: per-frame cost and closed-loop real-time factor.
 
     .venv/bin/python benchmarks/bench_runtime.py [--frames 60] [--episodes 2] [--no-tcp]
+        [--threads 1]
 
 1. Perception per frame (render, Kinect noise in the boxes, detect, localise, track),
    on the Fig. 7 scene with the arm moving: median and p99 [ms] per stage.
@@ -8,8 +9,9 @@
    in a second process, pipelined), versus the oracle perception: real-time factor
    RTF = simulated time / wall time (1 = real time; higher is faster).
 
-The detector is the shipped models/yolov2_balls.onnx (1 onnxruntime thread); without it the
-learning-free colour detector stands in and the output says so. The machine is shared:
+The detector is the shipped models/yolov2_balls.onnx with ``--threads`` onnxruntime threads
+(default 1, as the runtime config); without it the learning-free colour detector stands in
+and the output says so. The machine is shared:
 other jobs load the CPU, so figures vary from run to run.
 """
 
@@ -42,10 +44,11 @@ def stats_ms(x: list[float]) -> str:
     return f"median {np.median(a):7.2f} ms   p99 {np.percentile(a, 99):7.2f} ms   (n={a.size})"
 
 
-def bench_frames(n: int) -> float:
+def bench_frames(n: int, threads: int) -> float:
     cfg = TeleopConfig()
     scene = sample_scene(cfg.scene, np.random.default_rng(0), 0)
-    perc = DetectorPerception(RuntimePerceptionConfig(detector_kind=KIND), np.random.default_rng(0))
+    rc = RuntimePerceptionConfig(detector_kind=KIND, threads=threads)
+    perc = DetectorPerception(rc, np.random.default_rng(0))
     arm = ArmModel()
     q0 = arm.q_home if hasattr(arm, "q_home") else np.zeros(7)
     walls = []
@@ -75,10 +78,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def bench_loop(episodes: int, tcp: bool) -> None:
+def bench_loop(episodes: int, tcp: bool, threads: int) -> None:
     cfg = TeleopConfig()
     arm, world = ArmModel(), SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
-    rc = RuntimePerceptionConfig(detector_kind=KIND)
+    rc = RuntimePerceptionConfig(detector_kind=KIND, threads=threads)
     runs: dict[str, object] = {
         "oracle": lambda: OraclePerception(0.0, 0.05, 30.0, np.random.default_rng(0)),
         "detector, in process": lambda: DetectorPerception(rc, np.random.default_rng(0)),
@@ -87,7 +90,8 @@ def bench_loop(episodes: int, tcp: bool) -> None:
     if tcp:
         port = _free_port()
         cmd = [sys.executable, "-m", "vlink.cli", "perceive", f"transport.port={port}",
-               f"perception.detector_kind={KIND}", "progress=false"]  # fmt: skip
+               f"perception.detector_kind={KIND}", f"perception.threads={threads}",
+               "progress=false"]  # fmt: skip
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         rt = RuntimePerceptionConfig.model_validate(
             {"detector_kind": KIND, "mode": "tcp", "transport": {"port": port}}
@@ -130,11 +134,13 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--episodes", type=int, default=2)
     ap.add_argument("--no-tcp", action="store_true")
+    ap.add_argument("--threads", type=int, default=1, help="onnxruntime threads of the detector")
     args = ap.parse_args()
     note = "" if KIND == "onnx" else " (no shipped model: colour detector stands in)"
-    print(f"vlink runtime benchmark: {os.cpu_count()} CPUs (shared), detector={KIND}{note}")
-    bench_frames(args.frames)
-    bench_loop(args.episodes, not args.no_tcp)
+    print(f"vlink runtime benchmark: {os.cpu_count()} CPUs (shared), detector={KIND}{note}, "
+          f"{args.threads} onnxruntime thread(s)")  # fmt: skip
+    bench_frames(args.frames, args.threads)
+    bench_loop(args.episodes, not args.no_tcp, args.threads)
     return 0
 
 

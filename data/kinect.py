@@ -88,16 +88,36 @@ def incidence_angle(depth_m: NDArray[np.floating], K: NDArray[np.float64]) -> ND
     if z.ndim != 2:
         raise ValueError(f"depth must have shape (H, W), got {z.shape}")
     H, W = z.shape
-    valid = z > 0
-    gu = _grad(z, 1) * np.float32(K[0, 0])
-    gv = _grad(z, 0) * np.float32(K[1, 1])
+    xb, yb, r2 = _ray_tables(K.tobytes(), H, W)
+    gu = _grad(z, 1)
+    gu *= np.float32(K[0, 0])
+    gv = _grad(z, 0)
+    gv *= np.float32(K[1, 1])
+    nz = gu * xb
+    nz += gv * yb
+    nz += z
+    norm = gu * gu  # |n|^2 |r|^2, then its root, in place
+    norm += gv * gv
+    norm += nz * nz
+    norm *= r2
+    np.sqrt(norm, out=norm)
+    cos = np.zeros_like(z)
+    np.divide(z, norm, out=cos, where=(z > 0) & (norm > 0))
+    np.clip(cos, 0, 1, out=cos)
+    return np.arccos(cos, out=cos)
+
+
+@functools.lru_cache(maxsize=8)
+def _ray_tables(K_bytes: bytes, H: int, W: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``xb`` (1, W), ``yb`` (H, 1) and ``|r|^2 = xb^2 + yb^2 + 1`` (H, W), float32, of the
+    rays ``r = K^-1 (u, v, 1)`` (zero skew), for one camera (``K.tobytes()``) and image size."""
+    K = np.frombuffer(K_bytes, dtype=np.float64).reshape(3, 3)
     xb = ((np.arange(W) - K[0, 2]) / K[0, 0]).astype(np.float32)[None, :]
     yb = ((np.arange(H) - K[1, 2]) / K[1, 1]).astype(np.float32)[:, None]
-    nz = gu * xb + gv * yb + z
-    norm = np.sqrt((gu * gu + gv * gv + nz * nz) * (xb * xb + yb * yb + 1))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = np.where(valid & (norm > 0), z / norm, 0)
-    return np.arccos(np.clip(cos, 0, 1)).astype(np.float32)
+    r2 = xb * xb + yb * yb + 1
+    for a in (xb, yb, r2):
+        a.flags.writeable = False
+    return xb, yb, r2
 
 
 def _grad(z: NDArray[np.float32], axis: int) -> NDArray[np.float32]:

@@ -36,11 +36,11 @@ def test_shipped_model_finds_blue_balls_in_fresh_frames(fresh_split):
     r = evaluate(det, fresh_split, det.conf_threshold)
     blue = r.for_class("blue_ball")
     assert blue.n_true >= 10
-    # floors, not targets: the shipped model measures R 0.82, P 0.83 on blue_ball of its
-    # 250-frame test split (models/README.md); the floors leave room for this ~20-ball
-    # sample and for the TinyRenderer fallback's pixels
-    assert blue.recall >= 0.6, r.table()
-    assert blue.precision >= 0.6, r.table()
+    # floors, not targets: the shipped model measures R 0.97, P 0.92 on blue_ball of its
+    # 400-frame test split (models/README.md); the floors leave room for this ~20-ball
+    # sample (one miss is 5 %) and for the TinyRenderer fallback's pixels
+    assert blue.recall >= 0.8, r.table()
+    assert blue.precision >= 0.8, r.table()
 
 
 @pytest.mark.skipif(not MODEL.is_file(), reason="models/yolov2_balls.onnx is not built yet")

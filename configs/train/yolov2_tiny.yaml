@@ -1,19 +1,19 @@
-# vlink train: tiny YOLOv2 (yolov2-tiny.cfg) at width 0.5, the shipped default model.
-# Sized to train in <= 30 minutes on a 2-core CPU from a `vlink synth` dataset.
+# vlink train: tiny YOLOv2 (yolov2-tiny.cfg layers) at output stride 16, the shipped default model.
+# Sized to train in <= 30 minutes on a 2-core CPU from `vlink synth --frames 4000`.
 # Every key may be overridden on the command line: `vlink train ... epochs=10 optim.lr=1e-3`.
 
 data: null            # dataset root holding train/ and val/ (usually given by --data)
 out: runs/train       # output folder: best.pt, last.pt, results.csv, curves.png, config.yaml
 seed: 0               # fixes model init, sample order, augmentation, multi-scale sizes
-epochs: 7             # passes over the training split (2000 frames of `vlink synth --frames 2500`)
+epochs: 8             # passes over the training split (3200 frames of `vlink synth --frames 4000`)
 batch_size: 8         # global batch; under torchrun it is split evenly over the processes
 multiscale: 0         # +-k steps of 32 px around model.input_size, drawn per batch (0: off;
                       # the deployed camera and input size are fixed, so off by default)
 ema_decay: 0.998      # exponential moving average of the weights (0: off); EMA weights ship
 device: auto          # auto (CUDA when present, else CPU) | cpu | cuda
 amp: true             # mixed precision on CUDA (ignored on CPU)
-threads: 1            # torch CPU threads (null: torch's default, all cores); 1 is 2x faster
-                      # than 2 on a 2-core machine that other jobs share
+threads: null         # torch CPU threads (null: torch's default, all cores); 2 threads train
+                      # 1.9x faster than 1 on a quiet 2-core machine, 1 is faster on a busy one
 workers: 0            # DataLoader worker processes (0: load in the training process)
 cache_images: true    # keep decoded training images in memory (~0.65 MB each)
 limit_train: null     # use only the first N training images (smoke tests)
@@ -24,8 +24,12 @@ anchor_seed: 0        # seed of the k-means (1 - IoU) anchor search over the tra
 
 model:
   arch: tiny          # tiny (yolov2-tiny.cfg) | darknet19 (yolov2.cfg, with passthrough)
-  width: 0.5          # channel multiplier (multiples of 8): 0.5 -> 1.6M weights, 6.4 MB ONNX
-  input_size: [352, 288]  # network input (W, H), multiples of 32; 512x424 letterboxes at 0.679
+  width: 0.5          # channel multiplier (multiples of 8); ignored where channels are given
+  stride: 16          # output stride: 16 puts a 15-30 px ball (half the test balls) in a cell
+                      # of its own size; Darknet's 32 lost 29 % of them (recall 0.71)
+  channels: [8, 16, 32, 64, 128, 128, 256]  # the seven 3x3 convs: width 0.5 up to stride 16,
+                      # then 128/256 instead of 256/512 to pay for the 4x finer grid
+  input_size: [416, 352]  # network input (W, H), multiples of 32; 512x424 letterboxes at 0.8125
   num_anchors: 5      # anchors found by k-means, stored in the checkpoint and ONNX metadata
 
 post:                 # the deployed operating point (recorded in the ONNX metadata)
