@@ -75,5 +75,6 @@ def test_torchrun_two_processes_match_one(tmp_path):
     assert two.returncode == 0, two.stderr[-2000:]
     l1, l2 = _loss(tmp_path / "one"), _loss(tmp_path / "two")
     assert (tmp_path / "two" / "best.pt").is_file()
-    print(f"\n[torchrun] loss 1 process {l1:.4f}, 2 processes {l2:.4f}, rel {abs(l2 - l1) / l1:.3%}")
+    rel = abs(l2 - l1) / l1
+    print(f"\n[torchrun] loss 1 process {l1:.4f}, 2 processes {l2:.4f}, rel {rel:.3%}")
     assert l2 == pytest.approx(l1, rel=0.05), (l1, l2)
