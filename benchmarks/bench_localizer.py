@@ -112,8 +112,9 @@ def main() -> int:
                 localize(fr.depth_m, d.box_xyxy, fr.K, "sphere")
 
     obstacle = ("blue_ball",)  # the runtime's default obstacle class
-    n_all = sum(len(det(fr.rgb)) for fr in frames) / len(frames)
-    n_obs = sum(d.class_name in obstacle for fr in frames for d in det(fr.rgb)) / len(frames)
+    dets = [det(fr.rgb) for fr in frames]
+    n_all = sum(len(ds) for ds in dets) / len(frames)
+    n_obs = sum(d.class_name in obstacle for ds in dets for d in ds) / len(frames)
     t_det = np.concatenate([timeit(lambda fr=fr: det(fr.rgb), 3) for fr in frames])
     t_all = np.concatenate([timeit(lambda fr=fr: frame_step(fr, None), 3) for fr in frames])
     t_obs = np.concatenate([timeit(lambda fr=fr: frame_step(fr, obstacle), 3) for fr in frames])

@@ -71,7 +71,10 @@ def _rays(
     return xb, yb
 
 
-def _hits(c, radius, xb, yb) -> NDArray[np.bool_]:
+def _hits(
+    c: NDArray[np.float64], radius: float, xb: NDArray[np.float64], yb: NDArray[np.float64]
+) -> NDArray[np.bool_]:
+    """Whether each ray ``(xb, yb, 1)`` of the window meets the sphere (module docstring)."""
     cd = c[0] * xb + c[1] * yb + c[2]
     dd = xb**2 + yb**2 + 1.0
     return (c @ c - cd**2 / dd <= radius**2) & (cd > 0)
@@ -171,11 +174,10 @@ def ball_annotations(
     Balls with no visible pixel get no annotation. Order follows ``balls``.
     """
     T_cam_world = invert_transform(T_world_cam)
-    centers_cam = [transform_points(T_cam_world, cw) for _, cw, _ in balls]
-    spheres = [(c, b[2]) for c, b in zip(centers_cam, balls, strict=True)]
+    spheres = [(transform_points(T_cam_world, cw), r) for _, cw, r in balls]
     masks = visible_masks(spheres, K, depth_m)
     out = []
-    for (cat, center_world, radius), (center_cam, _), mask in zip(
+    for (cat, center_world, _), (center_cam, radius), mask in zip(
         balls, spheres, masks, strict=True
     ):
         n = int(mask.sum())
