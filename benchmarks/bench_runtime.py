@@ -1,7 +1,7 @@
 """Benchmark of the deployed perception runtime: per-frame cost and closed-loop real-time factor.
 
     .venv/bin/python benchmarks/bench_runtime.py [--frames 60] [--episodes 2] [--no-tcp]
-        [--threads 1]
+        [--threads 1] [--shadows]
 
 1. Perception per frame (render, Kinect noise in the boxes, detect, localise, track),
    on the Fig. 7 scene with the arm moving: median and p99 [ms] per stage.
@@ -10,7 +10,9 @@
    RTF = simulated time / wall time (1 = real time; higher is faster).
 
 The detector is the shipped models/yolov2_balls.onnx with ``--threads`` onnxruntime threads
-(default 1, as the runtime config); without it the learning-free colour detector stands in
+(default 1, as the runtime config); ``--shadows`` renders the colour image with cast shadows
+(the runtime's ``shadows`` key, off by default: the EGL shadow pass is more than half a
+frame). Without it the learning-free colour detector stands in
 and the output says so. The machine is shared:
 other jobs load the CPU, so figures vary from run to run.
 """
@@ -44,10 +46,10 @@ def stats_ms(x: list[float]) -> str:
     return f"median {np.median(a):7.2f} ms   p99 {np.percentile(a, 99):7.2f} ms   (n={a.size})"
 
 
-def bench_frames(n: int, threads: int) -> float:
+def bench_frames(n: int, threads: int, shadows: bool) -> float:
     cfg = TeleopConfig()
     scene = sample_scene(cfg.scene, np.random.default_rng(0), 0)
-    rc = RuntimePerceptionConfig(detector_kind=KIND, threads=threads)
+    rc = RuntimePerceptionConfig(detector_kind=KIND, threads=threads, shadows=shadows)
     perc = DetectorPerception(rc, np.random.default_rng(0))
     arm = ArmModel()
     q0 = arm.q_home if hasattr(arm, "q_home") else np.zeros(7)
@@ -78,10 +80,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def bench_loop(episodes: int, tcp: bool, threads: int) -> None:
+def bench_loop(episodes: int, tcp: bool, threads: int, shadows: bool) -> None:
     cfg = TeleopConfig()
     arm, world = ArmModel(), SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
-    rc = RuntimePerceptionConfig(detector_kind=KIND, threads=threads)
+    rc = RuntimePerceptionConfig(detector_kind=KIND, threads=threads, shadows=shadows)
     runs: dict[str, object] = {
         "oracle": lambda: OraclePerception(0.0, 0.05, 30.0, np.random.default_rng(0)),
         "detector, in process": lambda: DetectorPerception(rc, np.random.default_rng(0)),
@@ -91,7 +93,7 @@ def bench_loop(episodes: int, tcp: bool, threads: int) -> None:
         port = _free_port()
         cmd = [sys.executable, "-m", "vlink.cli", "perceive", f"transport.port={port}",
                f"perception.detector_kind={KIND}", f"perception.threads={threads}",
-               "progress=false"]  # fmt: skip
+               f"perception.shadows={str(shadows).lower()}", "progress=false"]  # fmt: skip
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         rt = RuntimePerceptionConfig.model_validate(
             {"detector_kind": KIND, "mode": "tcp", "transport": {"port": port}}
@@ -135,12 +137,14 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=2)
     ap.add_argument("--no-tcp", action="store_true")
     ap.add_argument("--threads", type=int, default=1, help="onnxruntime threads of the detector")
+    ap.add_argument("--shadows", action="store_true", help="cast shadows in the colour image")
     args = ap.parse_args()
     note = "" if KIND == "onnx" else " (no shipped model: colour detector stands in)"
+    shadows = "on" if args.shadows else "off"
     print(f"vlink runtime benchmark: {os.cpu_count()} CPUs (shared), detector={KIND}{note}, "
-          f"{args.threads} onnxruntime thread(s)")  # fmt: skip
-    bench_frames(args.frames, args.threads)
-    bench_loop(args.episodes, not args.no_tcp, args.threads)
+          f"{args.threads} onnxruntime thread(s), shadows {shadows}")  # fmt: skip
+    bench_frames(args.frames, args.threads, args.shadows)
+    bench_loop(args.episodes, not args.no_tcp, args.threads, args.shadows)
     return 0
 
 

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from vlink.controller.config import TeleopConfig
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.master import SimulatedOperator
-from vlink.controller.perception import ObstaclePerception, WorldState
+from vlink.controller.perception import ObstaclePerception, WorldState, perception_figures
 from vlink.controller.scene import Scene
 from vlink.controller.shared import SharedController, StepResult
 from vlink.controller.sim import SimWorld
@@ -67,6 +67,11 @@ class EpisodeResult:
     commands_rejected: int
     outcome: str
     notes: list[str] = field(default_factory=list)
+    #: perception figures (None for a perception that keeps none, e.g. the oracle)
+    perception_frames: int | None = None
+    perception_dropouts: int | None = None
+    perception_error_mm: float | None = None
+    perception_missed: int | None = None
     start_xyz: list[float] = field(default_factory=list)
     goal_xyz: list[float] = field(default_factory=list)
     obstacle_center_m: list[float] = field(default_factory=list)
@@ -180,6 +185,7 @@ def run_episode(
     collided = min_link <= 0.0
     notes = scene_notes(scene, d) if avoidance else []
     outcome = "collision" if collided else ("success" if success else "timeout")
+    fig = perception_figures(perception)
     return EpisodeResult(
         operator=operator, avoidance=avoidance, perception=perception_name, seed=seed,
         index=scene.index, goal=scene.goal_name,
@@ -190,6 +196,10 @@ def run_episode(
         max_orientation_err_deg=float(np.degrees(peak_ori)), max_speed_ratio=peak_speed,
         active_distance_dev_mm=1000.0 * dev, commands_rejected=rejected, outcome=outcome,
         notes=notes,
+        perception_frames=fig.frames if fig else None,
+        perception_dropouts=fig.dropouts if fig else None,
+        perception_error_mm=fig.error_mm if fig else None,
+        perception_missed=fig.missed if fig else None,
         start_xyz=scene.start.tolist(), goal_xyz=scene.goal.tolist(),
         obstacle_center_m=scene.obstacles[0].center_world.tolist() if scene.obstacles else [],
         trajectory=traj,

@@ -174,9 +174,25 @@ def summarize(results: Sequence[EpisodeResult], conditions: Sequence[Condition])
                 "min_tool_obstacle_m": min((r.min_tool_obstacle_m for r in rs), default=None),
                 "mean_active_time_s": float(np.mean([r.active_time_s for r in rs])) if rs else 0,
                 "peak_force_n": max((r.peak_force_n for r in rs), default=0.0),
+                **perception_row(rs),
             }
         )  # fmt: skip
     return rows
+
+
+def perception_row(rs: Sequence[EpisodeResult]) -> dict:
+    """Per-condition perception figures (detector runs): frames and dropouts per episode,
+    localisation error [mm] (mean over episodes of each episode's mean), missed frames."""
+    fs = [r for r in rs if r.perception_frames is not None]
+    if not fs:
+        return {}
+    errs = [r.perception_error_mm for r in fs if r.perception_error_mm is not None]
+    return {
+        "perception_frames_per_episode": float(np.mean([r.perception_frames for r in fs])),
+        "perception_dropouts_per_episode": float(np.mean([r.perception_dropouts for r in fs])),
+        "perception_error_mean_mm": float(np.mean(errs)) if errs else None,
+        "perception_missed_per_episode": float(np.mean([r.perception_missed for r in fs])),
+    }
 
 
 def relative_change(

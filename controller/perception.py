@@ -86,6 +86,39 @@ class ObstaclePerception(Protocol):
         """The estimates current at sim time ``t`` [s]."""
 
 
+@dataclass(frozen=True)
+class PerceptionFigures:
+    """What a perception did in one episode (:func:`perception_figures`).
+
+    ``frames``: measurements processed; ``dropouts``: frames lost (dropped, late, garbled,
+    peer dead); ``error_mm``: mean distance [mm] between each true obstacle and the nearest
+    estimate that frame produced (None: no estimate at all); ``missed``: frames in which a
+    true obstacle had no estimate.
+    """
+
+    frames: int
+    dropouts: int
+    error_mm: float | None
+    missed: int
+
+
+def perception_figures(perception: object) -> PerceptionFigures | None:
+    """A perception's :class:`PerceptionFigures` if it keeps them (``figures()``), else None."""
+    fn = getattr(perception, "figures", None)
+    return fn() if callable(fn) else None
+
+
+def truth_errors(
+    truth: list[np.ndarray] | tuple[np.ndarray, ...], centers: list[np.ndarray]
+) -> list[float | None]:
+    """Per true obstacle centre (3,) [m], the distance [m] to the nearest estimate centre (None
+    when there is no estimate)."""
+    if not centers:
+        return [None] * len(truth)
+    C = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
+    return [float(np.min(np.linalg.norm(C - np.asarray(c), axis=1))) for c in truth]
+
+
 class OraclePerception:
     """The true obstacles, sampled at ``rate_hz``, released ``delay_s`` later, with noise.
 

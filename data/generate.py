@@ -9,7 +9,7 @@ whatever it made before.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +91,7 @@ class FrameMaker:
             "depth_scale": DEPTH_SCALE,
             "frame_index": index,
             "renderer": self.renderer,
+            "light": asdict(scene.light),  # direction, colour, shading, shadow
         }
         return FrameData(index, split, local, rgb, depth, depth_clean, image, anns, scene)
 

@@ -15,6 +15,10 @@ An OpenGL pixel ``u`` spans NDC ``[2u/W - 1, 2(u+1)/W - 1]``, its centre at edge
 
 and the depth buffer ``d`` in [0, 1] linearises to ``z = f n / (f - d (f - n))``.
 
+Shadows: ``Light.shadow`` switches the shadow map for both renderers; pybullet's EGL plugin
+ignores the flag, so :mod:`vlink.data.egl_shadows` sets the plugin's own switch per frame.
+Without shadows an EGL frame costs less than half (9.9 against 25.6 ms on the 2-core VM).
+
 Depth precision: the EGL plugin's depth buffer resolves only about 2^-16, i.e. a step of
 ``~1.5e-5 z^2 / n`` metres: with the default ``near = 0.4`` m a flat wall reads 0.02 mm off
 at 1 m, 0.05 mm at 2 m, 0.1 mm at 3 m and 0.2 mm at 4.5 m (measured); with ``near = 0.1``
@@ -33,6 +37,7 @@ EGL (Mesa llvmpipe, ``EGL_PLATFORM=surfaceless``) is about 3x faster than TinyRe
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import pkgutil
 from dataclasses import dataclass, field
@@ -42,6 +47,7 @@ from numpy.typing import NDArray
 
 from vlink.data._bullet import p, quiet_c_output
 from vlink.data.config import CameraConfig
+from vlink.data.egl_shadows import EglShadowSwitch
 from vlink.errors import DataError
 from vlink.geometry import check_K, intrinsics
 
@@ -58,8 +64,10 @@ class BulletClient:
 
     id: int
     renderer: str
-    #: image sizes already rendered once (see :meth:`KinectCamera.render`)
-    warmed: set[tuple[int, int]] = field(default_factory=set, compare=False, repr=False)
+    #: the EGL plugin's shadow pass, found when this client loaded it (None: TinyRenderer)
+    shadows: EglShadowSwitch | None = field(default=None, compare=False, repr=False)
+    #: (width, height, shadow) already rendered once (see :meth:`KinectCamera.render`)
+    warmed: set[tuple[int, int, bool]] = field(default_factory=set, compare=False, repr=False)
 
     def disconnect(self) -> None:
         with contextlib.suppress(p.error), quiet_c_output():
@@ -79,15 +87,20 @@ def connect(renderer: str = "auto") -> BulletClient:
     if renderer == "tiny":
         return BulletClient(cid, "tiny")
     os.environ.setdefault("EGL_PLATFORM", "surfaceless")
-    loader = pkgutil.get_loader("eglRenderer")
+    path = egl_plugin_path()
     plugin = -1
-    if loader is not None:
+    if path is not None:
         with contextlib.suppress(p.error), quiet_c_output():
-            plugin = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid)
+            plugin = p.loadPlugin(path, "_eglRendererPlugin", physicsClientId=cid)
+    shadows = EglShadowSwitch(path) if plugin >= 0 and path is not None else None
+    if shadows is not None:
+        # the client's first image sets up the plugin's shadow map: always a shadowed one,
+        # whatever the last client left the process-wide switch at
+        shadows.set(True)
     with quiet_c_output():
         works = plugin >= 0 and _egl_works(cid)
     if works:
-        return BulletClient(cid, "egl")
+        return BulletClient(cid, "egl", shadows)
     if renderer == "egl":
         with quiet_c_output():
             p.disconnect(physicsClientId=cid)
@@ -95,6 +108,13 @@ def connect(renderer: str = "auto") -> BulletClient:
     with quiet_c_output():
         p.disconnect(physicsClientId=cid)
     return BulletClient(p.connect(p.DIRECT), "tiny")
+
+
+@functools.cache
+def egl_plugin_path() -> str | None:
+    """File of pybullet's EGL renderer plugin (the ``eglRenderer`` extension), or None."""
+    loader = pkgutil.get_loader("eglRenderer")
+    return loader.get_filename() if loader is not None else None  # type: ignore[union-attr]
 
 
 def _egl_works(cid: int) -> bool:
@@ -194,14 +214,18 @@ class KinectCamera:
             8 % of an EGL frame; rgb and depth are the same).
         """
         light = light or Light()
-        if (self.width, self.height) not in client.warmed:
-            # The first image of a client (per size) is shaded without the shadow map of the
-            # current frame; render it twice so every frame's pixels depend on that frame only.
-            client.warmed.add((self.width, self.height))
+        key = (self.width, self.height, light.shadow)
+        if key not in client.warmed:
+            # The first image of a client (per size, and the first one with shadows) is
+            # shaded without the shadow map of the current frame; render it twice so every
+            # frame's pixels depend on that frame only.
+            client.warmed.add(key)
             self.render(client, T_world_cam, light, segmentation)
         view = self.view_matrix(T_world_cam)
         proj = self.projection_matrix(client.renderer)
         flag = p.ER_BULLET_HARDWARE_OPENGL if client.renderer == "egl" else p.ER_TINY_RENDERER
+        if client.shadows is not None:
+            client.shadows.set(light.shadow)
         with quiet_c_output():  # the EGL plugin prints on a new framebuffer size
             _, _, rgba, dbuf, seg = p.getCameraImage(
                 self.width,

@@ -25,6 +25,9 @@ class OnnxDetector(RawDetector):
         providers: onnxruntime execution providers (default: CPU).
         threads: intra-op threads (default: onnxruntime's choice).
         conf_threshold: override of the metadata's operating threshold (e.g. 0.001 for mAP).
+        spin: let idle intra-op threads spin-wait for work (onnxruntime's default). Off, they
+            sleep between calls and leave the cores to other work of the process (the
+            runtime's renderer): slower to wake, but no CPU burnt between frames.
     """
 
     def __init__(
@@ -33,6 +36,7 @@ class OnnxDetector(RawDetector):
         providers: list[str] | None = None,
         threads: int | None = None,
         conf_threshold: float | None = None,
+        spin: bool = True,
     ) -> None:
         import onnxruntime as ort
 
@@ -46,6 +50,8 @@ class OnnxDetector(RawDetector):
             opts.intra_op_num_threads = int(threads)
             opts.inter_op_num_threads = 1
         opts.log_severity_level = 3
+        if not spin:
+            opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(
                 str(p), opts, providers=providers or ["CPUExecutionProvider"]

@@ -44,6 +44,16 @@ class PerceptionConfig(Config):
     balls, which only feed the tracks' class vote (a cheaper method does: about 1 ms a box
     against about 4 ms for the sphere fit).
 
+    ``shadows``: cast shadows in the simulated Kinect's colour image. Off by default: the
+    EGL renderer's shadow pass is more than half of a frame (12 against 29 ms on the 2-core
+    VM), and the detector is trained on both (``appearance.shadow_prob`` 0.7 of its frames
+    have shadows, the others none).
+
+    ``pipelined`` (in process): frame k is detected, localised and tracked in a worker
+    thread while the controller steps on and renders frame k+1; its estimates are collected
+    when they are due (``t_k + latency_s``), so an episode is the same as without, only
+    faster (onnxruntime and the renderer leave Python's lock while they work).
+
     Staleness is the controller's business (``controller.stale_after_s`` and
     ``controller.stale_policy``): each estimate carries the stamp of the frame that last saw
     the obstacle (docs/runtime.md, "When perception goes quiet").
@@ -59,6 +69,8 @@ class PerceptionConfig(Config):
     latency_s: float = Field(0.05, ge=0.0, le=5.0)
     renderer: Literal["auto", "egl", "tiny"] = "auto"
     depth_noise: bool = True
+    shadows: bool = False
+    pipelined: bool = True
     sigma_floor_m: float = Field(0.003, ge=0.0, le=0.5)
     tracking: TrackingConfig = TrackingConfig()
     faults: FaultConfig = FaultConfig()

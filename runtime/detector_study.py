@@ -71,6 +71,8 @@ def run_detector_study(
             "relative_change": changes,
             "wall_s": {"detector": t1 - t0, "oracle": t2 - t1},
             "detector_frames_per_episode_note": "30 Hz over each episode's duration",
+            "perception_error_note": "mean distance of each true obstacle to the nearest "
+            "estimate of each frame (world frame, mm); missed: frames without an estimate",
         },
     )
     for k, v in det.outputs.items():
@@ -119,6 +121,20 @@ def combined_report(det: StudyResult, ora: StudyResult, changes: list[dict], tit
         txt = "n/a" if rc is None else f"{100 * rc:+.2f} % {ci(tuple(100 * x for x in c['ci95']))}"
         op = c["with"].split("/")[0]
         lines.append(f"| {op} | {c['perception']} | {c['paired_episodes']} | {txt} |")
+    lines += [
+        "",
+        "| condition | Kinect frames / episode | dropouts / episode | localisation error [mm] "
+        "| frames without an estimate / episode |",
+        "|---|---|---|---|---|",
+    ]
+    for r in det.rows:
+        err = r.get("perception_error_mean_mm")
+        lines.append(
+            f"| {r['condition']} | {r.get('perception_frames_per_episode', 0):.1f} | "
+            f"{r.get('perception_dropouts_per_episode', 0):.1f} | "
+            f"{'n/a' if err is None else f'{err:.1f}'} | "
+            f"{r.get('perception_missed_per_episode', 0):.1f} |"
+        )
     lines += [
         "",
         "Without the avoidance the controller runs eq. (1) only and never reads the "

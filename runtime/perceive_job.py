@@ -22,6 +22,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 from pydantic import Field
@@ -31,7 +32,7 @@ from vlink.config import Config
 from vlink.jobs import job_parser, print_summary, resolve_config
 from vlink.runtime.config import TransportConfig
 from vlink.runtime.perception import DetectorPerception, RuntimePerceptionConfig
-from vlink.runtime.protocol import HEADER, EstimateMsg
+from vlink.runtime.protocol import HEADER, EstimateMsg, SceneMsg
 from vlink.runtime.transport import EstimateServer
 
 DEFAULT_CONFIG = "configs/runtime/perceive.yaml"
@@ -69,42 +70,73 @@ def serve(
     stop: threading.Event | None = None,
     on_frame: Callable[[EstimateMsg], None] | None = None,
 ) -> dict[str, float]:
-    """The serving loop: scene in, estimate (or a fault) out. Returns its counters."""
+    """The serving loop: scene in, estimate (or a fault) out. Returns its counters.
+
+    With ``perception.pipelined`` the frame is rendered here and detected, localised,
+    tracked and sent by a worker thread, so frame k+1 renders while frame k is detected;
+    frames are finished and sent in order. Drops draw from ``rng``, garbage from a stream
+    split off it, so both are the same whatever the timing.
+    """
     stop = stop or threading.Event()
     f = cfg.perception.faults
     counts = {"frames": 0, "dropped": 0, "garbage": 0, "episodes": 0}
-    episode, last_stamp, seq = None, -np.inf, 0
-    idle_since = time.monotonic()
-    while not stop.is_set():
-        if cfg.max_frames is not None and counts["frames"] >= cfg.max_frames:
-            break
-        scene = server.next_scene(0.05)
-        if scene is None:
-            if cfg.idle_exit_s is not None and time.monotonic() - idle_since > cfg.idle_exit_s:
-                break
-            continue
-        idle_since = time.monotonic()
-        if scene.episode != episode or scene.stamp_s < last_stamp:
-            perception.reset()
-            episode = scene.episode
-            counts["episodes"] += 1
-        last_stamp = scene.stamp_s
-        counts["frames"] += 1
-        if rng.random() < f.drop_frac:
-            counts["dropped"] += 1
-            continue
-        t0 = time.perf_counter()
-        obstacles = perception.process_frame(scene.stamp_s, scene.q, list(scene.balls))
+    episode, last_stamp, seq = 0, -np.inf, 0
+    garbage_rng = np.random.default_rng(int(rng.integers(2**63)))
+    pool = ThreadPoolExecutor(1, "vlink-perceive") if cfg.perception.pipelined else None
+    pending: list[Future] = []
+
+    def finish(scene: SceneMsg, seq: int, episode: int, frame: tuple, t0: float) -> None:
+        obstacles = perception.analyse_frame(scene.stamp_s, *frame)
         spent = time.perf_counter() - t0
         msg = EstimateMsg(seq, scene.stamp_s + spent, scene.stamp_s, tuple(obstacles), episode)
-        seq += 1
-        if rng.random() < f.garbage_frac:
-            server.send_raw(garbage(rng))
+        if garbage_rng.random() < f.garbage_frac:
+            server.send_raw(garbage(garbage_rng))
             counts["garbage"] += 1
         else:
             server.publish(msg)
         if on_frame is not None:
             on_frame(msg)
+
+    def drain() -> None:
+        while pending:
+            pending.pop(0).result()
+
+    idle_since = time.monotonic()
+    try:
+        while not stop.is_set():
+            if cfg.max_frames is not None and counts["frames"] >= cfg.max_frames:
+                break
+            scene = server.next_scene(0.05)
+            if scene is None:
+                if cfg.idle_exit_s is not None and time.monotonic() - idle_since > cfg.idle_exit_s:
+                    break
+                continue
+            idle_since = time.monotonic()
+            if counts["frames"] == 0 or scene.episode != episode or scene.stamp_s < last_stamp:
+                drain()  # the worker is done with the last episode's frames
+                perception.reset()
+                episode = scene.episode
+                counts["episodes"] += 1
+            last_stamp = scene.stamp_s
+            counts["frames"] += 1
+            if rng.random() < f.drop_frac:
+                counts["dropped"] += 1
+                continue
+            t0 = time.perf_counter()
+            frame = perception.render_frame(scene.q, list(scene.balls))
+            if pool is None:
+                finish(scene, seq, episode, frame, t0)
+            else:
+                pending.append(pool.submit(finish, scene, seq, episode, frame, t0))
+                # collect finished frames (raising what the worker raised); at most two in
+                # flight, so a slow worker slows the renderer instead of queueing frames
+                while pending and (pending[0].done() or len(pending) > 2):
+                    pending.pop(0).result()
+            seq += 1
+    finally:
+        drain()
+        if pool is not None:
+            pool.shutdown()
     return counts
 
 

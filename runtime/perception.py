@@ -29,14 +29,22 @@ section's ``rate_hz`` / ``delay_s``, where the user set them, stand for ``rate_h
 
 from __future__ import annotations
 
+import threading
 import time
+from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from vlink.config import validate_config
-from vlink.controller.perception import ObstacleEstimate, WorldState
+from vlink.controller.perception import (
+    ObstacleEstimate,
+    PerceptionFigures,
+    WorldState,
+    truth_errors,
+)
 from vlink.detector import Detector
 from vlink.jobs import default_path
 from vlink.runtime.config import PerceptionConfig, TransportConfig
@@ -59,16 +67,41 @@ class RuntimePerceptionConfig(PerceptionConfig):
 
 @dataclass
 class PerceptionStats:
-    """Frame counters and per-stage wall times [s] (medians are the benchmark's business)."""
+    """Frame counters, localisation errors against the simulator's truth [m], and per-stage
+    wall times [s] (medians are the benchmark's business)."""
 
     frames: int = 0
     dropped: int = 0
     timeouts: int = 0
+    errors_m: list[float] = field(default_factory=list)
+    missed: int = 0
     timings: dict[str, list[float]] = field(default_factory=dict)
+    #: (frames, dropouts, errors, missed) when the episode started (:meth:`mark`)
+    _mark: tuple[int, int, int, int] = field(default=(0, 0, 0, 0), repr=False)
 
     def add(self, timings: dict[str, float]) -> None:
         for k, v in timings.items():
             self.timings.setdefault(k, []).append(v)
+
+    def score(self, truth: list[np.ndarray], obstacles: Sequence[ObstacleMsg]) -> None:
+        """One frame's estimates against the true obstacle centres (world frame)."""
+        for e in truth_errors(truth, [np.asarray(o.center) for o in obstacles]):
+            if e is None:
+                self.missed += 1
+            else:
+                self.errors_m.append(e)
+
+    def mark(self) -> None:
+        """Start an episode: :meth:`figures` counts from here (the counters run on)."""
+        self._mark = (self.frames, self.dropped + self.timeouts, len(self.errors_m), self.missed)
+
+    def figures(self) -> PerceptionFigures:
+        """Frames, dropouts, mean error [mm] and missed frames since :meth:`mark`."""
+        f0, d0, e0, m0 = self._mark
+        errs = self.errors_m[e0:]
+        err = 1e3 * float(np.mean(errs)) if errs else None
+        lost = self.dropped + self.timeouts - d0
+        return PerceptionFigures(self.frames - f0, lost, err, self.missed - m0)
 
 
 def world_balls(world: WorldState) -> list[BallMsg]:
@@ -102,7 +135,8 @@ def load_detector(cfg: PerceptionConfig, kind: str = "onnx") -> Detector:
     from vlink.detector import OnnxDetector
 
     path = resolve_model(cfg.model)
-    return OnnxDetector(path, threads=cfg.threads, conf_threshold=cfg.conf_threshold)
+    # no spin-waiting: between frames the detector's threads would take the renderer's cores
+    return OnnxDetector(path, threads=cfg.threads, conf_threshold=cfg.conf_threshold, spin=False)
 
 
 def resolve_model(model: str) -> str:
@@ -116,12 +150,12 @@ def resolve_model(model: str) -> str:
     return str(shipped if shipped.is_file() else p)
 
 
-_VIEWS: dict[tuple[str, bool], SceneView] = {}
+_VIEWS: dict[tuple[str, bool, bool], SceneView] = {}
 _DETECTORS: dict[tuple[str, str, int, float | None], Detector] = {}
 
 
-def shared_view(renderer: str, depth_noise: bool) -> SceneView:
-    """This process's :class:`SceneView` for ``(renderer, depth_noise)``, built once.
+def shared_view(renderer: str, depth_noise: bool, shadows: bool = False) -> SceneView:
+    """This process's :class:`SceneView` for ``(renderer, depth_noise, shadows)``, built once.
 
     A view holds a pybullet client (an EGL context) and the workspace's meshes; building
     one takes about a second, so the perceptions of successive episodes share it (each
@@ -129,9 +163,9 @@ def shared_view(renderer: str, depth_noise: bool) -> SceneView:
     """
     from vlink.runtime.scene_view import SceneView
 
-    key = (renderer, depth_noise)
+    key = (renderer, depth_noise, shadows)
     if key not in _VIEWS:
-        _VIEWS[key] = SceneView(renderer, depth_noise=depth_noise)
+        _VIEWS[key] = SceneView(renderer, depth_noise=depth_noise, shadows=shadows)
     return _VIEWS[key]
 
 
@@ -144,6 +178,16 @@ def shared_detector(cfg: PerceptionConfig, kind: str = "onnx") -> Detector:
 
 
 _CLIENTS: dict[tuple[str, int], EstimateClient] = {}
+_WORKER: list[ThreadPoolExecutor] = []
+_WORKER_LOCK = threading.Lock()
+
+
+def shared_worker() -> ThreadPoolExecutor:
+    """This process's one perception worker thread (frames are processed in order)."""
+    with _WORKER_LOCK:
+        if not _WORKER:
+            _WORKER.append(ThreadPoolExecutor(1, thread_name_prefix="vlink-perception"))
+        return _WORKER[0]
 
 
 def shared_client(tc: TransportConfig) -> EstimateClient:
@@ -167,7 +211,8 @@ class _Ticks:
 
     def reset(self) -> None:
         self.k = 0
-        self.pending: list[tuple[float, list[ObstacleEstimate]]] = []
+        #: (release time, estimates or the Future of the worker that makes them)
+        self.pending: list[tuple[float, list[ObstacleEstimate] | Future]] = []
         self.current: list[ObstacleEstimate] = []
 
     def due(self, t: float) -> list[float]:
@@ -180,13 +225,20 @@ class _Ticks:
                 out.append(stamp)
         return out
 
-    def release(self, stamp: float, est: list[ObstacleEstimate]) -> None:
+    def release(self, stamp: float, est: list[ObstacleEstimate] | Future) -> None:
         self.pending.append((stamp + self.latency_s, est))
 
     def current_at(self, t: float) -> list[ObstacleEstimate]:
         while self.pending and self.pending[0][0] <= t + 1e-12:
-            self.current = self.pending.pop(0)[1]
+            est = self.pending.pop(0)[1]
+            self.current = est.result() if isinstance(est, Future) else est
         return self.current
+
+    def wait_all(self) -> None:
+        """Block until every frame handed to a worker is processed (results kept queued)."""
+        for _, est in self.pending:
+            if isinstance(est, Future):
+                est.result()
 
 
 class DetectorPerception:
@@ -212,7 +264,7 @@ class DetectorPerception:
         seeds = rng.integers(0, 2**63, 3)
         self._drop_rng = np.random.default_rng(seeds[0])
         self._noise_rng = np.random.default_rng(seeds[1])
-        self.view = view or shared_view(cfg.renderer, cfg.depth_noise)
+        self.view = view or shared_view(cfg.renderer, cfg.depth_noise, cfg.shadows)
         self.pipeline = PerceptionPipeline(self.detector, cfg, np.random.default_rng(seeds[2]))
         self._T_cam_world = np.linalg.inv(self.view.T_world_cam)
         self.ticks = _Ticks(cfg.rate_hz, cfg.latency_s + cfg.faults.extra_latency_s)
@@ -222,16 +274,31 @@ class DetectorPerception:
         self.record_full_noise = False
 
     def reset(self) -> None:
+        self.ticks.wait_all()  # the worker is done with the last episode's frames
         self.pipeline.reset()
         self.ticks.reset()
+        self.stats.mark()
 
     def process_frame(self, stamp: float, q: Any, balls: list[BallMsg]) -> list[ObstacleMsg]:
         """Render the world at ``stamp`` and run the pipeline on it; the current obstacles."""
+        rgb, depth, t_render = self.render_frame(q, balls)
+        return self.analyse_frame(stamp, rgb, depth, t_render)
+
+    def render_frame(self, q: Any, balls: list[BallMsg]) -> tuple[np.ndarray, np.ndarray, float]:
+        """The Kinect frame of the world (q, balls): rgb, depth, render wall time [s]."""
         t0 = time.perf_counter()
         self.view.set_state(q, balls)
         full = self.record_full_noise
         rgb, depth = self.view.render(self._noise_rng if full else None)
-        t1 = time.perf_counter()
+        self.stats.frames += 1
+        self.last_frame = (rgb, depth)
+        return rgb, depth, time.perf_counter() - t0
+
+    def analyse_frame(
+        self, stamp: float, rgb: np.ndarray, depth: np.ndarray, t_render: float
+    ) -> list[ObstacleMsg]:
+        """Detect, localise and track one rendered frame (no pybullet: a worker may run it)."""
+        full = self.record_full_noise
         K = self.view.K
 
         def free(c: np.ndarray, r: float) -> bool:
@@ -243,22 +310,40 @@ class DetectorPerception:
         res = self.pipeline.process(
             stamp, rgb, depth, K, self.view.T_world_cam, free, None if full else noisy
         )
-        self.stats.frames += 1
-        self.stats.add({"render": t1 - t0, **res.timings})
-        self.last_frame = (rgb, depth)
+        self.stats.add({"render": t_render, **res.timings})
         return self.pipeline.obstacles(stamp)
+
+    def _frame_estimates(
+        self, stamp: float, rgb: np.ndarray, depth: np.ndarray, t_render: float, truth: list
+    ) -> list[ObstacleEstimate]:
+        obs = self.analyse_frame(stamp, rgb, depth, t_render)
+        self.stats.score(truth, obs)
+        return to_estimates(obs)
 
     def estimates(self, t: float, world: WorldState) -> list[ObstacleEstimate]:
         for stamp in self.ticks.due(t):
             if self._drop_rng.random() < self.cfg.faults.drop_frac:
                 self.stats.dropped += 1
                 continue
-            obs = self.process_frame(stamp, world.q, world_balls(world))
-            self.ticks.release(stamp, to_estimates(obs))
+            truth = [b.center_world for b in world.obstacles]
+            rgb, depth, t_render = self.render_frame(world.q, world_balls(world))
+            args = (stamp, rgb, depth, t_render, truth)
+            if self.cfg.pipelined and not self.record_full_noise:
+                # frame k is analysed while the controller steps on and renders frame k+1;
+                # its estimates are collected when due (t_k + latency): the same as in line
+                self.ticks.release(stamp, shared_worker().submit(self._frame_estimates, *args))
+            else:
+                self.ticks.release(stamp, self._frame_estimates(*args))
         return self.ticks.current_at(t)
 
+    def figures(self) -> PerceptionFigures:
+        """This episode's frames, dropouts and localisation error (the episode result's)."""
+        self.ticks.wait_all()
+        return self.stats.figures()
+
     def close(self) -> None:
-        """Nothing to release: the view and the detector are shared per process."""
+        """Wait for the frames in the worker; the view, detector and worker are shared."""
+        self.ticks.wait_all()
 
 
 class RemotePerception:
@@ -284,12 +369,14 @@ class RemotePerception:
         self.stats = PerceptionStats()
         self.episode = -1
         self._seq = 0
-        self._in_flight: list[float] = []  # stamps sent, estimate not yet collected
+        #: (stamp, true obstacle centres) of the frames sent, estimate not yet collected
+        self._in_flight: list[tuple[float, list[np.ndarray]]] = []
 
     def reset(self) -> None:
         self.episode = self.client.start_episode()
         self.ticks.reset()
         self._in_flight.clear()
+        self.stats.mark()
 
     def estimates(self, t: float, world: WorldState) -> list[ObstacleEstimate]:
         if self.episode < 0:
@@ -299,19 +386,24 @@ class RemotePerception:
             msg = SceneMsg(self._seq, stamp, q, tuple(world_balls(world)), self.episode)
             self._seq += 1
             if self.client.send_scene(msg):
-                self._in_flight.append(stamp)
+                self._in_flight.append((stamp, [b.center_world for b in world.obstacles]))
             else:
                 self.stats.timeouts += 1
-        while self._in_flight and self._in_flight[0] + self.latency_s <= t + 1e-12:
-            stamp = self._in_flight.pop(0)
+        while self._in_flight and self._in_flight[0][0] + self.latency_s <= t + 1e-12:
+            stamp, truth = self._in_flight.pop(0)
             timeout = self.cfg.transport.frame_timeout_s if self.client.connected else 0.0
             got: EstimateMsg | None = self.client.wait_for(stamp, timeout)
             if got is None or abs(got.frame_stamp_s - stamp) > 1e-9:
                 self.stats.timeouts += 1
                 continue
             self.stats.frames += 1
+            self.stats.score(truth, got.obstacles)
             self.ticks.current = to_estimates(got.obstacles)
         return self.ticks.current
+
+    def figures(self) -> PerceptionFigures:
+        """This episode's frames, dropouts (timeouts) and localisation error."""
+        return self.stats.figures()
 
     def close(self) -> None:
         """Close the connection (also the shared one: the next perception reconnects)."""

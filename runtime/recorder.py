@@ -246,6 +246,10 @@ class StepRecorder:
         self._estimates = est
         return est
 
+    def figures(self) -> Any:
+        """The wrapped perception's episode figures."""
+        return self.perception.figures()
+
     # -- the controller's side ------------------------------------------------------------
     def on_step(self, t: float, q: np.ndarray, xdot_master: np.ndarray, res: Any) -> None:
         """Called by the episode loop after each control step."""

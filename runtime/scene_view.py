@@ -34,6 +34,7 @@ class SceneView:
         camera: the Kinect model (default: :meth:`KinectCamera.kinect_v2`).
         T_world_cam: (4, 4) camera pose (default: the nominal mount).
         depth_noise: apply the Kinect v2 noise model to depth.
+        shadows: cast shadows (the light's shadow map; about 17 ms of an EGL frame).
     """
 
     def __init__(
@@ -42,6 +43,7 @@ class SceneView:
         camera: KinectCamera | None = None,
         T_world_cam: np.ndarray | None = None,
         depth_noise: bool = True,
+        shadows: bool = True,
     ) -> None:
         self.client = connect(renderer)
         self.camera = camera or KinectCamera.kinect_v2()
@@ -53,7 +55,7 @@ class SceneView:
         self.depth_noise = depth_noise
         self._noise = _noise_model() if depth_noise else None
         self.workspace = build_workspace(self.client)
-        self.light = Light()
+        self.light = Light(shadow=shadows)
         self._balls: list[tuple[str, float, int]] = []
 
     def set_state(self, q: Sequence[float], balls: Sequence[BallMsg]) -> None:

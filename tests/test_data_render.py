@@ -115,7 +115,7 @@ def test_falls_back_to_tinyrenderer_when_egl_is_missing(monkeypatch):
     import vlink.data.render as render
     from vlink.errors import DataError
 
-    monkeypatch.setattr(render.pkgutil, "get_loader", lambda name: None)
+    monkeypatch.setattr(render, "egl_plugin_path", lambda: None)
     c = render.connect("auto")
     try:
         assert c.renderer == "tiny"

@@ -101,6 +101,9 @@ def test_layout_and_provenance(clean):
     assert sum(c["images"] for c in meta["counts"].values()) == FRAMES
     ds = DatasetSplit(clean / "train")
     f = ds[0]
+    light = ds.images[0]["light"]  # the frame's light, shadow flag included
+    assert set(light) >= {"direction", "color", "ambient", "shadow"}
+    assert isinstance(light["shadow"], bool)
     assert f.rgb.shape == (424, 512, 3) and f.rgb.dtype == np.uint8
     assert f.depth_m.shape == (424, 512)
     assert ds.images[0]["depth_scale"] == 0.001

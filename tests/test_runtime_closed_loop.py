@@ -93,6 +93,11 @@ def test_nominal_avoids_and_baseline_collides(sim, perception):
     assert on.outcome == "success", on
     assert on.min_link_obstacle_m > 0.0
     assert perception.stats.frames > 0.8 * 30 * on.completion_time_s
+    # the episode's perception figures: every frame counted, the ball placed to centimetres
+    assert abs(on.perception_frames - 30 * on.completion_time_s) <= 2
+    assert on.perception_dropouts == 0
+    assert on.perception_error_mm is not None and 0 < on.perception_error_mm < 20
+    assert on.perception_missed <= 3  # the first frame: a track is confirmed on its 2nd hit
     # without the avoidance the same operator hits the ball within 1.5 s (the estimates are
     # not consulted then, so the baseline episode is cut short to save time)
     short = sim[0].model_copy(
@@ -121,6 +126,7 @@ def test_faults_no_collision(sim, perception, faults):
         n = perception.stats.frames - frames0
         d = perception.stats.dropped - dropped0
         assert 0.2 < d / (n + d) < 0.4
+        assert (res.perception_frames, res.perception_dropouts) == (n, d)
     if "false_per_frame" in faults:  # every injected box was seen by the gates
         assert sum(perception.pipeline.tracker.rejected.values()) > 0
 
@@ -146,3 +152,20 @@ def test_two_obstacles_give_two_estimates_and_a_red_ball_none(perception):
         err = min(np.linalg.norm(e.center_world - b.center_world) for e in est)
         assert err < 0.01
         assert any(abs(e.radius - b.radius) < 0.01 for e in est)
+
+
+def test_pipelined_perception_gives_the_same_episode(sim, detector):
+    """Detecting frame k in a worker thread while frame k+1 renders changes nothing: the
+    estimates are collected when due, so both runs are the same episode, value for value
+    (with frame drops, so the drop stream is checked too)."""
+    faults = {"drop_frac": 0.2}
+    results = []
+    for pipelined in (True, False):
+        cfg = RuntimePerceptionConfig.model_validate({"pipelined": pipelined, "faults": faults})
+        p = DetectorPerception(cfg, np.random.default_rng(7), detector)
+        try:
+            results.append(_episode(sim, p).to_dict())
+        finally:
+            p.close()
+    assert results[0]["perception_frames"] > 0
+    assert results[0] == results[1]

@@ -58,8 +58,8 @@ arm:                    # the iiwa (pybullet_data kuka_iiwa/model.urdf) on its p
 
 appearance:             # domain randomisation of colours, textures and light
   texture_prob: 0.5     # probability the table / the floor gets a procedural texture
-  shadow_prob: 0.7      # probability of cast shadows in a frame (TinyRenderer only: the EGL
-                        # plugin ignores the flag, measured identical pixels)
+  shadow_prob: 0.7      # probability of cast shadows in a frame (both renderers: vlink sets
+                        # the EGL plugin's own shadow switch, vlink.data.egl_shadows)
   light_strength_min: 0.6   # light colour scale, uniform in [min, max]
   light_strength_max: 1.2
   ambient_min: 0.4      # ambient coefficient, uniform in [min, max]

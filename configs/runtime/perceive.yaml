@@ -12,8 +12,12 @@ perception:
   latency_s: 0.05             # frame -> estimate latency on the simulation clock [s]
   renderer: auto              # auto (EGL, else TinyRenderer) | egl | tiny
   depth_noise: true           # Kinect v2 depth noise (vlink.data.kinect)
+  shadows: false              # cast shadows in the colour image (the EGL shadow pass is more
+                              # than half a frame; the detector is trained with and without)
   sigma_floor_m: 0.003        # least reported 1-sigma of a centre [m]
   mode: inprocess             # (controller side) inprocess | tcp
+  pipelined: true             # (in process) detect frame k in a worker thread while frame k+1
+                              # renders; the same estimates at the same times, faster
   tracking:
     min_score: 0.3            # detections below this score are ignored
     radius_range: [0.015, 0.12]   # plausible fitted ball radius [m]

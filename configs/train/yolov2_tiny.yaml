@@ -5,7 +5,7 @@
 data: null            # dataset root holding train/ and val/ (usually given by --data)
 out: runs/train       # output folder: best.pt, last.pt, results.csv, curves.png, config.yaml
 seed: 0               # fixes model init, sample order, augmentation, multi-scale sizes
-epochs: 8             # passes over the training split (3200 frames of `vlink synth --frames 4000`)
+epochs: 9             # passes over the training split (3200 frames of `vlink synth --frames 4000`)
 batch_size: 8         # global batch; under torchrun it is split evenly over the processes
 multiscale: 0         # +-k steps of 32 px around model.input_size, drawn per batch (0: off;
                       # the deployed camera and input size are fixed, so off by default)
