@@ -29,6 +29,7 @@ section's ``rate_hz`` / ``delay_s``, where the user set them, stand for ``rate_h
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Sequence
@@ -178,16 +179,21 @@ def shared_detector(cfg: PerceptionConfig, kind: str = "onnx") -> Detector:
 
 
 _CLIENTS: dict[tuple[str, int], EstimateClient] = {}
-_WORKER: list[ThreadPoolExecutor] = []
+_WORKER: dict[int, ThreadPoolExecutor] = {}  # by process id
 _WORKER_LOCK = threading.Lock()
 
 
 def shared_worker() -> ThreadPoolExecutor:
-    """This process's one perception worker thread (frames are processed in order)."""
+    """This process's one perception worker thread (frames are processed in order).
+
+    Keyed by process id: a process forked from one that had a worker (the experiment's
+    pool forks) inherits the executor but not its thread, so it makes its own.
+    """
+    pid = os.getpid()
     with _WORKER_LOCK:
-        if not _WORKER:
-            _WORKER.append(ThreadPoolExecutor(1, thread_name_prefix="vlink-perception"))
-        return _WORKER[0]
+        if pid not in _WORKER:
+            _WORKER[pid] = ThreadPoolExecutor(1, thread_name_prefix="vlink-perception")
+        return _WORKER[pid]
 
 
 def shared_client(tc: TransportConfig) -> EstimateClient:

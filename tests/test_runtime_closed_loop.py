@@ -169,3 +169,23 @@ def test_pipelined_perception_gives_the_same_episode(sim, detector):
             p.close()
     assert results[0]["perception_frames"] > 0
     assert results[0] == results[1]
+
+
+def test_a_forked_process_gets_its_own_perception_worker():
+    """The experiment's pool forks; a child must not reuse the parent's worker, whose thread
+    it does not have (a submit would never run)."""
+    import multiprocessing as mp
+
+    from vlink.runtime.perception import shared_worker
+
+    parent = shared_worker()
+    assert parent.submit(lambda: 1).result(timeout=10) == 1
+    ctx = mp.get_context("fork")
+    with ctx.Pool(1) as pool:
+        assert pool.apply_async(_submit_in_child).get(timeout=30) == 2
+
+
+def _submit_in_child() -> int:
+    from vlink.runtime.perception import shared_worker
+
+    return shared_worker().submit(lambda: 2).result(timeout=10)
