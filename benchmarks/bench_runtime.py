@@ -12,9 +12,9 @@
 The detector is the shipped models/yolov2_balls.onnx with ``--threads`` onnxruntime threads
 (default 1, as the runtime config); ``--shadows`` renders the colour image with cast shadows
 (the runtime's ``shadows`` key, off by default: the EGL shadow pass is more than half a
-frame). Without it the learning-free colour detector stands in
-and the output says so. The machine is shared:
-other jobs load the CPU, so figures vary from run to run.
+frame). Without the shipped model the learning-free colour detector stands in and the
+output says so. The machine is shared: other jobs load the CPU, so figures vary from run
+to run.
 """
 
 from __future__ import annotations

@@ -105,9 +105,9 @@ class EglShadowSwitch:
     def __init__(self, plugin_path: str) -> None:
         self._flag: ctypes.c_bool | None = None
         sym = elf_symbol(plugin_path, SYMBOL)
-        base = mapped_base(plugin_path)
-        vaddr = first_load_vaddr(plugin_path) if sym and base is not None else None
-        if sym is None or base is None or vaddr is None or sym[1] != 1:
+        base = mapped_base(plugin_path) if sym is not None and sym[1] == 1 else None
+        vaddr = first_load_vaddr(plugin_path) if base is not None else None
+        if sym is None or base is None or vaddr is None:
             return
         flag = ctypes.c_bool.from_address(base - vaddr + sym[0])
         if ctypes.c_uint8.from_address(ctypes.addressof(flag)).value in (0, 1):

@@ -45,7 +45,7 @@ class PerceptionConfig(Config):
     against about 4 ms for the sphere fit).
 
     ``shadows``: cast shadows in the simulated Kinect's colour image. Off by default: the
-    EGL renderer's shadow pass is more than half of a frame (12 against 29 ms on the 2-core
+    EGL renderer's shadow pass is more than half of a frame (13 against 34 ms on the 2-core
     VM), and the detector is trained on both (``appearance.shadow_prob`` 0.7 of its frames
     have shadows, the others none).
 

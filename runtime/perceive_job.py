@@ -80,12 +80,12 @@ def serve(
     stop = stop or threading.Event()
     f = cfg.perception.faults
     counts = {"frames": 0, "dropped": 0, "garbage": 0, "episodes": 0}
-    episode, last_stamp, seq = 0, -np.inf, 0
+    episode, last_stamp, seq = None, -np.inf, 0
     garbage_rng = np.random.default_rng(int(rng.integers(2**63)))
     pool = ThreadPoolExecutor(1, "vlink-perceive") if cfg.perception.pipelined else None
     pending: list[Future] = []
 
-    def finish(scene: SceneMsg, seq: int, episode: int, frame: tuple, t0: float) -> None:
+    def finish(scene: SceneMsg, seq: int, episode: int | None, frame: tuple, t0: float) -> None:
         obstacles = perception.analyse_frame(scene.stamp_s, *frame)
         spent = time.perf_counter() - t0
         msg = EstimateMsg(seq, scene.stamp_s + spent, scene.stamp_s, tuple(obstacles), episode)
@@ -112,7 +112,7 @@ def serve(
                     break
                 continue
             idle_since = time.monotonic()
-            if counts["frames"] == 0 or scene.episode != episode or scene.stamp_s < last_stamp:
+            if scene.episode != episode or scene.stamp_s < last_stamp:
                 drain()  # the worker is done with the last episode's frames
                 perception.reset()
                 episode = scene.episode

@@ -34,7 +34,7 @@ class SceneView:
         camera: the Kinect model (default: :meth:`KinectCamera.kinect_v2`).
         T_world_cam: (4, 4) camera pose (default: the nominal mount).
         depth_noise: apply the Kinect v2 noise model to depth.
-        shadows: cast shadows (the light's shadow map; about 17 ms of an EGL frame).
+        shadows: cast shadows (the light's shadow map; about 20 ms of an EGL frame).
     """
 
     def __init__(
