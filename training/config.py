@@ -36,7 +36,7 @@ class TrainConfig(Config):
     multiscale: int = Field(0, ge=0, le=4)  #: +-steps of 32 px around input_size per batch
     ema_decay: float = Field(0.999, ge=0, lt=1)  #: 0 switches the EMA off
     device: Literal["auto", "cpu", "cuda"] = "auto"
-    amp: bool = True  #: mixed precision (CUDA only)
+    amp: bool = True  #: mixed precision: float16 on CUDA, bfloat16 on a CPU with AMX/AVX512-BF16
     threads: int | None = Field(None, ge=1)  #: torch CPU threads (None: torch's default)
     workers: int = Field(0, ge=0)  #: DataLoader worker processes
     cache_images: bool = True  #: keep decoded training images in memory

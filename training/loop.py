@@ -60,6 +60,24 @@ def select_device(cfg: TrainConfig, dinfo: DistInfo) -> torch.device:
     return torch.device("cpu")
 
 
+def autocast_dtype(cfg: TrainConfig, device: torch.device) -> torch.dtype | None:
+    """The mixed-precision dtype of the forward pass, or None for float32.
+
+    ``amp``: float16 on CUDA (with a gradient scaler); bfloat16 on a CPU whose oneDNN runs
+    it natively (AMX or AVX512-BF16: the default model's training step is 1.86x faster on the
+    2-core Sapphire Rapids VM, benchmarks/bench_train_step.py), with no scaler (bfloat16
+    has float32's exponent range). Elsewhere float32. Weights, optimiser state, loss and
+    validation stay float32 either way.
+    """
+    if not cfg.amp:
+        return None
+    if device.type == "cuda":
+        return torch.float16
+    if torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported():
+        return torch.bfloat16
+    return None
+
+
 def lr_factor(it: int, warmup_iters: int, total_iters: int, final: float) -> float:
     """Linear warm-up over ``warmup_iters``, then cosine from 1 to ``final``."""
     if it < warmup_iters:
@@ -150,8 +168,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         optimizer, lambda it: lr_factor(it, warmup_iters, total_iters, cfg.optim.final_lr_fraction)
     )
     ema = ModelEMA(model, cfg.ema_decay) if cfg.ema_decay > 0 else None
-    use_amp = cfg.amp and device.type == "cuda"
-    scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
+    amp_dtype = autocast_dtype(cfg, device)
+    scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype == torch.float16)
     start_epoch, best = 0, -1.0
     if ckpt is not None:
         model.load_state_dict(ckpt["raw_model"])
@@ -168,6 +186,13 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     loader = DataLoader(
         ds, batch_size=local_bs, sampler=sampler, collate_fn=collate, num_workers=cfg.workers
     )
+    if progress and dinfo.is_main:
+        precision = {torch.float16: "float16", torch.bfloat16: "bfloat16"}.get(amp_dtype, "float32")
+        tqdm.write(
+            f"training {cfg.model.arch} YOLOv2 on {len(ds)} images ({len(val_split)} val) "
+            f"for {cfg.epochs} epochs: {device}, {torch.get_num_threads()} threads x "
+            f"{dinfo.world_size} process(es), {precision} -> {out}"
+        )
     ev: EvalResult | None = None
     first_loss = last_loss = float("nan")
     for epoch in range(start_epoch, cfg.epochs):
@@ -190,7 +215,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             x, ts = to_network(images, targets, size)
             x = x.to(device, non_blocking=True)
             seen = (epoch * steps_per_epoch + step) * cfg.batch_size
-            with torch.autocast(device.type, dtype=torch.float16, enabled=use_amp):
+            with torch.autocast(device.type, dtype=amp_dtype, enabled=amp_dtype is not None):
                 raw = net(x)
             loss, parts = loss_fn(raw.float(), ts, seen)
             optimizer.zero_grad(set_to_none=True)

@@ -1,24 +1,27 @@
 # vlink train: tiny YOLOv2 (yolov2-tiny.cfg layers) at output stride 16, the shipped default model.
-# Sized to train in <= 30 minutes on a 2-core CPU from `vlink synth --frames 4000`.
+# Sized to train in <= 30 minutes on a 2-core CPU from `vlink synth --frames 4000` (26.5 min with
+# bfloat16 autocast on an AMX CPU; a CPU without bfloat16 trains in float32, about 1.75x longer).
 # Every key may be overridden on the command line: `vlink train ... epochs=10 optim.lr=1e-3`.
 
 data: null            # dataset root holding train/ and val/ (usually given by --data)
 out: runs/train       # output folder: best.pt, last.pt, results.csv, curves.png, config.yaml
 seed: 0               # fixes model init, sample order, augmentation, multi-scale sizes
-epochs: 9             # passes over the training split (3200 frames of `vlink synth --frames 4000`)
+epochs: 13            # passes over the training split (3200 frames of `vlink synth --frames 4000`)
 batch_size: 8         # global batch; under torchrun it is split evenly over the processes
 multiscale: 0         # +-k steps of 32 px around model.input_size, drawn per batch (0: off;
                       # the deployed camera and input size are fixed, so off by default)
 ema_decay: 0.998      # exponential moving average of the weights (0: off); EMA weights ship
 device: auto          # auto (CUDA when present, else CPU) | cpu | cuda
-amp: true             # mixed precision on CUDA (ignored on CPU)
+amp: true             # mixed precision: float16 on CUDA, bfloat16 on a CPU with AMX or
+                      # AVX512-BF16 (2x faster steps here), float32 elsewhere
 threads: null         # torch CPU threads (null: torch's default, all cores); 2 threads train
                       # 1.9x faster than 1 on a quiet 2-core machine, 1 is faster on a busy one
 workers: 0            # DataLoader worker processes (0: load in the training process)
 cache_images: true    # keep decoded training images in memory (~0.65 MB each)
 limit_train: null     # use only the first N training images (smoke tests)
 limit_val: null       # validate on the first N images only
-val_every: 2          # validation mAP every N epochs (and always after the last)
+val_every: 5          # validation mAP every N epochs (and always after the last); 400 val frames
+                      # cost ~15 s, an eighth of an epoch
 eval_conf: 0.001      # score threshold of the detections that mAP is computed from
 anchor_seed: 0        # seed of the k-means (1 - IoU) anchor search over the training boxes
 
@@ -29,7 +32,8 @@ model:
                       # of its own size; Darknet's 32 lost 29 % of them (recall 0.71)
   channels: [8, 16, 32, 64, 128, 128, 256]  # the seven 3x3 convs: width 0.5 up to stride 16,
                       # then 128/256 instead of 256/512 to pay for the 4x finer grid
-  input_size: [416, 352]  # network input (W, H), multiples of 32; 512x424 letterboxes at 0.8125
+  input_size: [448, 384]  # network input (W, H), multiples of 32; 512x424 letterboxes at 0.875
+                      # (416x352 for 15 epochs in the same time: val mAP50-95 0.789, not 0.807)
   num_anchors: 5      # anchors found by k-means, stored in the checkpoint and ONNX metadata
 
 post:                 # the deployed operating point (recorded in the ONNX metadata)
