@@ -8,6 +8,7 @@ side of a step (augmentation of cached images, letterbox to the input) is timed 
 
     .venv/bin/python benchmarks/bench_train_step.py
     .venv/bin/python benchmarks/bench_train_step.py --data /tmp/balls4k --steps 20
+    .venv/bin/python benchmarks/bench_train_step.py --input-size 416,352
 
 bfloat16 is fast only where oneDNN runs it natively (AMX or AVX512-BF16); elsewhere that
 variant is skipped, as ``vlink train`` then trains in float32.
@@ -86,10 +87,12 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--data", type=Path, default=None, help="dataset root (times the data side)")
+    ap.add_argument("--input-size", default=None, help="W,H instead of the config's input size")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    cfg = load_config(TrainConfig, args.config, [])
+    overrides = [f"model.input_size=[{args.input_size}]"] if args.input_size else []
+    cfg = load_config(TrainConfig, args.config, overrides)
     bf16 = autocast_dtype(cfg.model_copy(update={"amp": True}), torch.device("cpu"))
     batch = random_batch(cfg, cfg.batch_size, 4, np.random.default_rng(0))
     w, h = cfg.model.input_size
