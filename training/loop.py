@@ -64,18 +64,23 @@ def autocast_dtype(cfg: TrainConfig, device: torch.device) -> torch.dtype | None
     """The mixed-precision dtype of the forward pass, or None for float32.
 
     ``amp``: float16 on CUDA (with a gradient scaler); bfloat16 on a CPU whose oneDNN runs
-    it natively (AMX or AVX512-BF16: the default model's training step is 1.86x faster on the
-    2-core Sapphire Rapids VM, benchmarks/bench_train_step.py), with no scaler (bfloat16
-    has float32's exponent range). Elsewhere float32. Weights, optimiser state, loss and
-    validation stay float32 either way.
+    it natively (AMX or AVX512-BF16: the tiny model's training step at 416x352 is 1.7-2.2x
+    faster on the 2-core Sapphire Rapids VM, benchmarks/bench_train_step.py), with no
+    scaler (bfloat16 has float32's exponent range). Elsewhere float32. Weights, optimiser
+    state, loss and validation stay float32 either way. The choice is made per run, so a
+    run resumed on another machine continues in that machine's precision.
     """
     if not cfg.amp:
         return None
     if device.type == "cuda":
         return torch.float16
-    if torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported():
-        return torch.bfloat16
-    return None
+    return torch.bfloat16 if cpu_runs_bfloat16() else None
+
+
+def cpu_runs_bfloat16() -> bool:
+    """Whether oneDNN has native bfloat16 here (torch's private probes; False if they go)."""
+    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
 
 
 def lr_factor(it: int, warmup_iters: int, total_iters: int, final: float) -> float:

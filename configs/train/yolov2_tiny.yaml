@@ -1,6 +1,6 @@
 # vlink train: tiny YOLOv2 (yolov2-tiny.cfg layers) at output stride 16, the shipped default model.
 # Sized to train in <= 30 minutes on a 2-core CPU from `vlink synth --frames 4000` (26.5 min with
-# bfloat16 autocast on an AMX CPU; a CPU without bfloat16 trains in float32, about 1.75x longer).
+# bfloat16 autocast on an AMX CPU; a CPU without bfloat16 trains in float32: 1.7-2.2x longer here).
 # Every key may be overridden on the command line: `vlink train ... epochs=10 optim.lr=1e-3`.
 
 data: null            # dataset root holding train/ and val/ (usually given by --data)
@@ -13,7 +13,7 @@ multiscale: 0         # +-k steps of 32 px around model.input_size, drawn per ba
 ema_decay: 0.998      # exponential moving average of the weights (0: off); EMA weights ship
 device: auto          # auto (CUDA when present, else CPU) | cpu | cuda
 amp: true             # mixed precision: float16 on CUDA, bfloat16 on a CPU with AMX or
-                      # AVX512-BF16 (2x faster steps here), float32 elsewhere
+                      # AVX512-BF16 (1.7-2.2x faster steps on the 2-core VM), float32 elsewhere
 threads: null         # torch CPU threads (null: torch's default, all cores); 2 threads train
                       # 1.9x faster than 1 on a quiet 2-core machine, 1 is faster on a busy one
 workers: 0            # DataLoader worker processes (0: load in the training process)
