@@ -1,7 +1,8 @@
 """One training step of the default detector: float32 vs bfloat16 autocast.
 
-A step is what ``vlink train`` does per batch: forward (under autocast where the variant
-says), region loss, backward, gradient clip, AdamW step. The batch is BATCH random images at
+A step is what ``vlink train`` does per batch (``vlink.training.loop.optimise_step``):
+forward (under autocast where the variant says), region loss, backward, gradient clip, AdamW
+step. The batch is BATCH random images at
 the config's input size with three random boxes each (the loss then does its full work);
 timings are per batch, median over STEPS after two warm-up steps. With --data, the data
 side of a step (augmentation of cached images, letterbox to the input) is timed too.
@@ -26,7 +27,7 @@ import torch
 from vlink.config import load_config
 from vlink.detector import build_model
 from vlink.training.config import TrainConfig
-from vlink.training.loop import autocast_dtype, make_optimizer
+from vlink.training.loop import cpu_runs_bfloat16, make_optimizer, optimise_step
 from vlink.training.loss import RegionLoss
 
 
@@ -49,17 +50,12 @@ def step_times(cfg: TrainConfig, dtype, batch, steps: int) -> np.ndarray:
     model = build_model(cfg.model, 4, anchors[: cfg.model.num_anchors]).train()
     opt = make_optimizer(model, cfg)
     loss_fn = RegionLoss(cfg.loss, model.coder)
+    scaler = torch.amp.GradScaler("cuda", enabled=False)  # as vlink train on a CPU
     x, targets = batch
     out = []
     for k in range(steps + 2):
         t = time.perf_counter()
-        with torch.autocast("cpu", dtype=dtype, enabled=dtype is not None):
-            raw = model(x)
-        loss, _ = loss_fn(raw.float(), targets, 10**6)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
-        opt.step()
+        optimise_step(model, loss_fn, opt, scaler, dtype, cfg.optim.grad_clip, x, targets, 10**6)
         if k >= 2:
             out.append(time.perf_counter() - t)
     return np.asarray(out) * 1e3
@@ -93,7 +89,7 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     overrides = [f"model.input_size=[{args.input_size}]"] if args.input_size else []
     cfg = load_config(TrainConfig, args.config, overrides)
-    bf16 = autocast_dtype(cfg.model_copy(update={"amp": True}), torch.device("cpu"))
+    bf16 = torch.bfloat16 if cpu_runs_bfloat16() else None
     batch = random_batch(cfg, cfg.batch_size, 4, np.random.default_rng(0))
     w, h = cfg.model.input_size
     threads = torch.get_num_threads()

@@ -83,6 +83,32 @@ def cpu_runs_bfloat16() -> bool:
     return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
 
 
+def optimise_step(
+    net: torch.nn.Module,
+    loss_fn: RegionLoss,
+    optimizer: torch.optim.Optimizer,
+    scaler: torch.amp.GradScaler,
+    amp_dtype: torch.dtype | None,
+    grad_clip: float,
+    x: torch.Tensor,
+    targets: list[torch.Tensor],
+    seen: int,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """One batch: forward under autocast (``amp_dtype``), region loss in float32, backward,
+    gradient clip, optimiser step. Returns the loss and its parts (``RegionLoss``)."""
+    device_type = x.device.type
+    with torch.autocast(device_type, dtype=amp_dtype, enabled=amp_dtype is not None):
+        raw = net(x)
+    loss, parts = loss_fn(raw.float(), targets, seen)
+    optimizer.zero_grad(set_to_none=True)
+    scaler.scale(loss).backward()
+    scaler.unscale_(optimizer)
+    torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+    scaler.step(optimizer)
+    scaler.update()
+    return loss, parts
+
+
 def lr_factor(it: int, warmup_iters: int, total_iters: int, final: float) -> float:
     """Linear warm-up over ``warmup_iters``, then cosine from 1 to ``final``."""
     if it < warmup_iters:
@@ -220,15 +246,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             x, ts = to_network(images, targets, size)
             x = x.to(device, non_blocking=True)
             seen = (epoch * steps_per_epoch + step) * cfg.batch_size
-            with torch.autocast(device.type, dtype=amp_dtype, enabled=amp_dtype is not None):
-                raw = net(x)
-            loss, parts = loss_fn(raw.float(), ts, seen)
-            optimizer.zero_grad(set_to_none=True)
-            scaler.scale(loss).backward()
-            scaler.unscale_(optimizer)
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
-            scaler.step(optimizer)
-            scaler.update()
+            loss, parts = optimise_step(
+                net, loss_fn, optimizer, scaler, amp_dtype, cfg.optim.grad_clip, x, ts, seen
+            )
             scheduler.step()
             if ema is not None:
                 ema.update(model)
