@@ -1,11 +1,12 @@
-"""One training step of the default detector: float32 vs bfloat16 autocast.
+"""One training step of the default detector: float32, bfloat16 autocast, and compiled.
 
 A step is what ``vlink train`` does per batch (``vlink.training.loop.optimise_step``):
-forward (under autocast where the variant says), region loss, backward, gradient clip, AdamW
-step. The batch is BATCH random images at
-the config's input size with three random boxes each (the loss then does its full work);
-timings are per batch, median over STEPS after two warm-up steps. With --data, the data
-side of a step (augmentation of cached images, letterbox to the input) is timed too.
+forward (under autocast where the variant says; through torch.compile in the compiled
+variant, as ``compile: true``), region loss, backward, gradient clip, AdamW step. The batch
+is BATCH random images at the config's input size with three random boxes each (the loss
+then does its full work); timings are per batch, median over STEPS taken in turns with the
+other variants after two warm-up steps. With --data, the data side of a step (augmentation
+of cached images, letterbox to the input) is timed too.
 
     .venv/bin/python benchmarks/bench_train_step.py
     .venv/bin/python benchmarks/bench_train_step.py --data /tmp/balls4k --steps 20
@@ -27,7 +28,7 @@ import torch
 from vlink.config import load_config
 from vlink.detector import build_model
 from vlink.training.config import TrainConfig
-from vlink.training.loop import cpu_runs_bfloat16, make_optimizer, optimise_step
+from vlink.training.loop import compile_net, cpu_runs_bfloat16, make_optimizer, optimise_step
 from vlink.training.loss import RegionLoss
 
 
@@ -44,21 +45,47 @@ def random_batch(cfg: TrainConfig, batch: int, num_classes: int, rng: np.random.
     return x, targets
 
 
-def step_times(cfg: TrainConfig, dtype, batch, steps: int) -> np.ndarray:
-    anchors = torch.tensor([[22, 7], [14, 14], [19, 19], [27, 27], [36, 37]], dtype=torch.float32)
-    torch.manual_seed(0)
-    model = build_model(cfg.model, 4, anchors[: cfg.model.num_anchors]).train()
-    opt = make_optimizer(model, cfg)
-    loss_fn = RegionLoss(cfg.loss, model.coder)
-    scaler = torch.amp.GradScaler("cuda", enabled=False)  # as vlink train on a CPU
-    x, targets = batch
-    out = []
-    for k in range(steps + 2):
+class Variant:
+    """One way of running the step: a model of its own, float32 or bfloat16, eager or compiled."""
+
+    def __init__(self, name: str, cfg: TrainConfig, dtype, compiled: bool):
+        anchors = torch.tensor([[22, 7], [14, 14], [19, 19], [27, 27], [36, 37]]).float()
+        torch.manual_seed(0)
+        self.name, self.dtype = name, dtype
+        self.model = build_model(cfg.model, 4, anchors[: cfg.model.num_anchors]).train()
+        self.net = self.model
+        if compiled:  # as vlink train does with compile: true
+            on = cfg.model_copy(update={"compile": True})
+            self.net, mode = compile_net(self.model, on, torch.device("cpu"))
+            if self.net is self.model:
+                raise SystemExit(f"cannot time the compiled step: {mode}; use --no-compile")
+        self.opt = make_optimizer(self.model, cfg)
+        self.loss_fn = RegionLoss(cfg.loss, self.model.coder)
+        self.scaler = torch.amp.GradScaler("cuda", enabled=False)  # as vlink train on a CPU
+        self.clip = cfg.optim.grad_clip
+        self.times: list[float] = []
+
+    def step(self, batch) -> float:
+        x, targets = batch
         t = time.perf_counter()
-        optimise_step(model, loss_fn, opt, scaler, dtype, cfg.optim.grad_clip, x, targets, 10**6)
-        if k >= 2:
-            out.append(time.perf_counter() - t)
-    return np.asarray(out) * 1e3
+        optimise_step(
+            self.net, self.loss_fn, self.opt, self.scaler, self.dtype, self.clip, x, targets, 10**6
+        )
+        return (time.perf_counter() - t) * 1e3
+
+
+def interleaved_times(variants: list[Variant], batch, steps: int, rounds: int = 4) -> None:
+    """Steps of each variant in turns (``rounds`` turns of ``steps / rounds`` each), so a
+    drift of the machine's speed moves every variant alike; two warm-up steps (the compile)
+    are not timed."""
+    for v in variants:
+        t = sum(v.step(batch) for _ in range(2))
+        if v.net is not v.model:
+            print(f"{v.name}: compiled in the first steps, {t / 1e3:.0f} s")
+    per = max(1, steps // rounds)
+    for _ in range(rounds):
+        for v in variants:
+            v.times += [v.step(batch) for _ in range(per)]
 
 
 def data_times(cfg: TrainConfig, data: Path, batch: int, steps: int) -> np.ndarray:
@@ -80,10 +107,11 @@ def data_times(cfg: TrainConfig, data: Path, batch: int, steps: int) -> np.ndarr
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--config", type=Path, default=Path("configs/train/yolov2_tiny.yaml"))
-    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--steps", type=int, default=12)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--data", type=Path, default=None, help="dataset root (times the data side)")
     ap.add_argument("--input-size", default=None, help="W,H instead of the config's input size")
+    ap.add_argument("--no-compile", action="store_true", help="skip the torch.compile variant")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -94,14 +122,21 @@ def main() -> None:
     w, h = cfg.model.input_size
     threads = torch.get_num_threads()
     print(f"batch {cfg.batch_size} at {w}x{h}, {threads} threads, torch {torch.__version__}")
-    rows = {}
-    for dtype in (None, bf16) if bf16 is not None else (None,):
-        name = "bfloat16 autocast" if dtype else "float32"
-        t = step_times(cfg, dtype, batch, args.steps)
-        rows[name] = float(np.median(t))
-        print(f"{name:18s} median {np.median(t):7.1f} ms  p90 {np.percentile(t, 90):7.1f} ms")
-    if "bfloat16 autocast" in rows:
-        print(f"bfloat16 over float32: {rows['float32'] / rows['bfloat16 autocast']:.2f}x")
+    low = "bfloat16 autocast" if bf16 is not None else "float32"
+    variants = [Variant("float32", cfg, None, False)]
+    if bf16 is not None:
+        variants.append(Variant(low, cfg, bf16, False))
+    if not args.no_compile:
+        variants.append(Variant(f"{low} + compile", cfg, bf16, True))
+    interleaved_times(variants, batch, args.steps)
+    med = {v.name: float(np.median(v.times)) for v in variants}
+    for v in variants:
+        t = np.asarray(v.times)
+        print(f"{v.name:28s} median {np.median(t):7.1f} ms  p90 {np.percentile(t, 90):7.1f} ms")
+    if bf16 is not None:
+        print(f"bfloat16 over float32: {med['float32'] / med[low]:.2f}x")
+    if not args.no_compile:
+        print(f"compiled over eager ({low}): {med[low] / med[low + ' + compile']:.2f}x")
     if args.data is not None:
         t = data_times(cfg, args.data, cfg.batch_size, args.steps)
         print(f"data (augment + letterbox) median {np.median(t):.1f} ms per batch")

@@ -5,7 +5,9 @@ process = one replica), rank r takes every other sample of each global batch, an
 augmentation is off. DDP averages the ranks' gradients of their per-image-normalised losses,
 which is the gradient of the one-process loss. What differs is batch norm: each process
 normalises with the statistics of its own half batch (2 images instead of 4), which moves
-the loss by a few percent; hence the tolerance.
+the loss by a few percent; hence the tolerance. Both runs compile their step as the default
+config does (``compile: true``: torch.compile of the DistributedDataParallel module), where
+torch.compile can run here.
 """
 
 from __future__ import annotations
@@ -73,6 +75,12 @@ def test_torchrun_two_processes_match_one(tmp_path):
         timeout=300,
     )
     assert two.returncode == 0, two.stderr[-2000:]
+    import torch
+
+    from vlink.training.loop import compile_blocker
+
+    if compile_blocker(torch.device("cpu")) is None:
+        assert "torch.compile ->" in one.stdout and "torch.compile ->" in two.stdout
     l1, l2 = _loss(tmp_path / "one"), _loss(tmp_path / "two")
     assert (tmp_path / "two" / "best.pt").is_file()
     rel = abs(l2 - l1) / l1

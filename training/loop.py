@@ -10,7 +10,9 @@ batches as one), augmentation seeded per (seed, epoch, sample), the multi-scale 
 
 from __future__ import annotations
 
+import logging
 import math
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -75,6 +77,45 @@ def autocast_dtype(cfg: TrainConfig, device: torch.device) -> torch.dtype | None
     if device.type == "cuda":
         return torch.float16
     return torch.bfloat16 if cpu_runs_bfloat16() else None
+
+
+def compile_blocker(device: torch.device) -> str | None:
+    """Why torch.compile cannot run here, or None where it can.
+
+    Inductor writes C++ kernels for the CPU (it needs a C++ compiler: ``g++`` or the one
+    named by torch's inductor config) and Triton kernels for CUDA.
+    """
+    if device.type == "cuda":
+        import importlib.util
+
+        return None if importlib.util.find_spec("triton") else "triton is not installed"
+    try:
+        from torch._inductor.cpp_builder import get_cpp_compiler
+
+        get_cpp_compiler()
+    except ImportError:
+        return None if shutil.which("g++") else "no C++ compiler (g++) on PATH"
+    except Exception:
+        return "no C++ compiler (g++) on PATH"
+    return None
+
+
+def compile_net(net: torch.nn.Module, cfg: TrainConfig, device: torch.device):
+    """``net`` under torch.compile where ``cfg.compile`` asks and it can run, else ``net``.
+
+    Returns (module to step with, note for the log). Compiling fuses the memory-bound
+    batch-norm / leaky-ReLU / max-pool chain at full resolution that dominates the tiny
+    model's step on a CPU (benchmarks/bench_train_step.py); parameters stay shared with
+    ``net``, so checkpoints, the EMA and validation see the plain module.
+    """
+    if not cfg.compile:
+        return net, "eager"
+    why = compile_blocker(device)
+    if why is not None:
+        return net, f"eager ({why}, so compile=true is skipped)"
+    if device.type == "cpu":  # inductor's C++ build warns that it found no CUDA runtime
+        logging.getLogger("torch.utils.cpp_extension").setLevel(logging.ERROR)
+    return torch.compile(net), "torch.compile"
 
 
 def cpu_runs_bfloat16() -> bool:
@@ -209,7 +250,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         if ema is not None and ckpt.get("ema") is not None:
             ema.load_state_dict(ckpt["ema"])
         start_epoch, best = int(ckpt["epoch"]) + 1, float(ckpt["best_map"])
-    net = DistributedDataParallel(model) if dinfo.enabled else model
+    eager_net = DistributedDataParallel(model) if dinfo.enabled else model
+    net, step_mode = compile_net(eager_net, cfg, device)
     loss_fn = RegionLoss(cfg.loss, model.coder)
     sampler = DistributedSampler(
         ds, num_replicas=dinfo.world_size, rank=dinfo.rank, shuffle=True, seed=cfg.seed
@@ -222,8 +264,10 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         tqdm.write(
             f"training {cfg.model.arch} YOLOv2 on {len(ds)} images ({len(val_split)} val) "
             f"for {cfg.epochs} epochs: {device}, {torch.get_num_threads()} threads x "
-            f"{dinfo.world_size} process(es), {precision} -> {out}"
+            f"{dinfo.world_size} process(es), {precision}, {step_mode} -> {out}"
         )
+        if net is not eager_net:
+            tqdm.write("compiling the training step (once per run; about a minute on 2 cores)")
     ev: EvalResult | None = None
     first_loss = last_loss = float("nan")
     for epoch in range(start_epoch, cfg.epochs):
@@ -246,9 +290,21 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             x, ts = to_network(images, targets, size)
             x = x.to(device, non_blocking=True)
             seen = (epoch * steps_per_epoch + step) * cfg.batch_size
-            loss, parts = optimise_step(
-                net, loss_fn, optimizer, scaler, amp_dtype, cfg.optim.grad_clip, x, ts, seen
-            )
+            step_args = (loss_fn, optimizer, scaler, amp_dtype, cfg.optim.grad_clip, x, ts, seen)
+            try:
+                loss, parts = optimise_step(net, *step_args)
+            except Exception as e:
+                if net is eager_net or n_steps or epoch > start_epoch:
+                    raise
+                # The first compiled step failed (a compiler or backend problem) before the
+                # optimiser stepped, so redo it eagerly (batch-norm statistics may have seen
+                # this batch twice); a fault of the data or the model fails again there and
+                # is raised as it is.
+                loss, parts = optimise_step(eager_net, *step_args)
+                net = eager_net
+                if dinfo.is_main:
+                    reason = str(e).strip().splitlines()[0][:160] if str(e).strip() else type(e)
+                    tqdm.write(f"torch.compile failed ({reason}); training eagerly")
             scheduler.step()
             if ema is not None:
                 ema.update(model)

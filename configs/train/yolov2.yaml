@@ -13,6 +13,7 @@ ema_decay: 0.999      # exponential moving average of the weights (0: off); EMA 
 device: auto          # auto (CUDA when present, else CPU) | cpu | cuda
 amp: true             # mixed precision: float16 on CUDA, bfloat16 on a CPU with AMX or
                       # AVX512-BF16 (measured for the tiny model only), float32 elsewhere
+compile: false        # torch.compile the training step (measured for the tiny model only)
 threads: null         # torch CPU threads (null: torch's default, all cores)
 workers: 0            # DataLoader worker processes (0: load in the training process)
 cache_images: true    # keep decoded training images in memory (~0.65 MB each)

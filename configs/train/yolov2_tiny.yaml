@@ -1,12 +1,13 @@
 # vlink train: tiny YOLOv2 (yolov2-tiny.cfg layers) at output stride 16, the shipped default model.
-# Sized to train in <= 30 minutes on a 2-core CPU from `vlink synth --frames 4000` (26.5 min with
-# bfloat16 autocast on an AMX CPU; a CPU without bfloat16 trains in float32: 1.7-2.2x longer here).
+# Sized to train in <= 30 minutes on a 2-core CPU from `vlink synth --frames 4000` (26 min 50 s
+# with bfloat16 autocast on an AMX CPU and the compiled step; a CPU without bfloat16 trains in
+# float32: 1.7-2.2x longer here; 13 epochs took 26.5 min without compiling).
 # Every key may be overridden on the command line: `vlink train ... epochs=10 optim.lr=1e-3`.
 
 data: null            # dataset root holding train/ and val/ (usually given by --data)
 out: runs/train       # output folder: best.pt, last.pt, results.csv, curves.png, config.yaml
 seed: 0               # fixes model init, sample order, augmentation, multi-scale sizes
-epochs: 13            # passes over the training split (3200 frames of `vlink synth --frames 4000`)
+epochs: 15            # passes over the training split (3200 frames of `vlink synth --frames 4000`)
 batch_size: 8         # global batch; under torchrun it is split evenly over the processes
 multiscale: 0         # +-k steps of 32 px around model.input_size, drawn per batch (0: off;
                       # the deployed camera and input size are fixed, so off by default)
@@ -14,6 +15,9 @@ ema_decay: 0.998      # exponential moving average of the weights (0: off); EMA 
 device: auto          # auto (CUDA when present, else CPU) | cpu | cuda
 amp: true             # mixed precision: float16 on CUDA, bfloat16 on a CPU with AMX or
                       # AVX512-BF16 (1.7-2.2x faster steps on the 2-core VM), float32 elsewhere
+compile: true         # torch.compile the training step (inductor: needs g++ on a CPU, triton on
+                      # CUDA; eager with a note where it cannot); steps 1.18-1.27x faster here,
+                      # 20-60 s to compile once per run
 threads: null         # torch CPU threads (null: torch's default, all cores); 2 threads train
                       # 1.9x faster than 1 on a quiet 2-core machine, 1 is faster on a busy one
 workers: 0            # DataLoader worker processes (0: load in the training process)
@@ -33,7 +37,8 @@ model:
   channels: [8, 16, 32, 64, 128, 128, 256]  # the seven 3x3 convs: width 0.5 up to stride 16,
                       # then 128/256 instead of 256/512 to pay for the 4x finer grid
   input_size: [448, 384]  # network input (W, H), multiples of 32; 512x424 letterboxes at 0.875
-                      # (416x352 for 15 epochs in the same time: val mAP50-95 0.789, not 0.807)
+                      # (416x352, 15 epochs, eager: val mAP50-95 0.789; 448x384, 13 epochs,
+                      # eager: 0.807; 448x384, 15 epochs, compiled: 0.8075, shipped)
   num_anchors: 5      # anchors found by k-means, stored in the checkpoint and ONNX metadata
 
 post:                 # the deployed operating point (recorded in the ONNX metadata)
