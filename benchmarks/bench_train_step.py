@@ -4,9 +4,10 @@ A step is what ``vlink train`` does per batch (``vlink.training.loop.optimise_st
 forward (under autocast where the variant says; through torch.compile in the compiled
 variant, as ``compile: true``), region loss, backward, gradient clip, AdamW step. The batch
 is BATCH random images at the config's input size with three random boxes each (the loss
-then does its full work); timings are per batch, median over STEPS taken in turns with the
-other variants after two warm-up steps. With --data, the data side of a step (augmentation
-of cached images, letterbox to the input) is timed too.
+then does its full work); timings are per batch, median over STEPS (rounded up to a
+multiple of 4) taken in 4 turns with the other variants after two warm-up steps. With
+--data, the data side of a step (augmentation of cached images, letterbox to the input)
+is timed too.
 
     .venv/bin/python benchmarks/bench_train_step.py
     .venv/bin/python benchmarks/bench_train_step.py --data /tmp/balls4k --steps 20
@@ -82,7 +83,7 @@ def interleaved_times(variants: list[Variant], batch, steps: int, rounds: int = 
         t = sum(v.step(batch) for _ in range(2))
         if v.net is not v.model:
             print(f"{v.name}: compiled in the first steps, {t / 1e3:.0f} s")
-    per = max(1, steps // rounds)
+    per = -(-steps // rounds)  # steps rounded up to a multiple of the rounds
     for _ in range(rounds):
         for v in variants:
             v.times += [v.step(batch) for _ in range(per)]

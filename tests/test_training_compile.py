@@ -18,7 +18,7 @@ from vlink.training import loop
 from vlink.training.config import TrainConfig
 from vlink.training.loss import RegionLoss
 
-pytestmark = pytest.mark.skipif(
+needs_compile = pytest.mark.skipif(
     loop.compile_blocker(torch.device("cpu")) is not None, reason="torch.compile cannot run here"
 )
 
@@ -26,51 +26,92 @@ SMALL = ["model.input_size=[160,128]", "model.width=0.25", "amp=false", "threads
 
 
 def _cfg(*extra: str) -> TrainConfig:
-    return load_config(
-        TrainConfig, default_path("configs/train/yolov2_tiny.yaml"), [*SMALL, *extra]
-    )
+    path = default_path("configs/train/yolov2_tiny.yaml")
+    return load_config(TrainConfig, path, [*SMALL, *extra])
 
 
 @pytest.fixture(scope="module")
 def toy(tmp_path_factory):
     from vlink.training.toy_data import write_toy_dataset
 
-    return write_toy_dataset(tmp_path_factory.mktemp("toy"), {"train": 8, "val": 2}, seed=3)
+    # 10 frames at batch 4: steps of 4, 4 and 2 images, so the last batch compiles again
+    return write_toy_dataset(tmp_path_factory.mktemp("toy"), {"train": 10, "val": 2}, seed=3)
 
 
-def test_compiled_forward_and_backward_equal_eager():
+def _loss_and_grads(model, nets_amps) -> list[tuple[float, list[torch.Tensor]]]:
+    """Loss and parameter gradients of one fixed batch through each (net, bfloat16?)."""
     cfg = _cfg()
-    anchors = torch.tensor([[22, 7], [14, 14], [19, 19], [27, 27], [36, 37]], dtype=torch.float32)
-    torch.manual_seed(0)
-    model = build_model(cfg.model, 4, anchors).train()
     w, h = cfg.model.input_size
     x = torch.rand(4, 3, h, w, generator=torch.Generator().manual_seed(1))
     boxes = torch.tensor([[0, 20.0, 30.0, 50.0, 62.0, 0.0], [2, 90.0, 40.0, 110.0, 61.0, 0.0]])
     targets = [boxes, boxes[:1], boxes[1:], boxes[:0]]
     loss_fn = RegionLoss(cfg.loss, model.coder)
-    compiled, mode = loop.compile_net(model, cfg, torch.device("cpu"))
-    assert mode == "torch.compile" and compiled is not model
-
-    grads = []
-    for net in (model, compiled):
+    out = []
+    for net, amp in nets_amps:
         model.zero_grad(set_to_none=True)
-        loss, _ = loss_fn(net(x), targets, 10**6)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+            raw = net(x)
+        loss, _ = loss_fn(raw.float(), targets, 10**6)
         loss.backward()
-        grads.append((float(loss.detach()), [p.grad.clone() for p in model.parameters()]))
-    (l_eager, g_eager), (l_comp, g_comp) = grads
+        out.append((float(loss.detach()), [p.grad.clone() for p in model.parameters()]))
+    return out
+
+
+def _grad_error(ref: list[torch.Tensor], other: list[torch.Tensor]) -> float:
+    """Worst, over parameter tensors, of |other - ref| / |ref| (Frobenius norms)."""
+    pairs = zip(ref, other, strict=True)
+    return max(float((b - a).norm() / a.norm().clamp_min(1e-12)) for a, b in pairs)
+
+
+def _model_and_compiled():
+    anchors = torch.tensor([[22, 7], [14, 14], [19, 19], [27, 27], [36, 37]], dtype=torch.float32)
+    torch.manual_seed(0)
+    model = build_model(_cfg().model, 4, anchors).train()
+    compiled, mode = loop.compile_net(model, _cfg("compile=true"), torch.device("cpu"))
+    assert mode == "torch.compile" and compiled is not model
+    return model, compiled
+
+
+@needs_compile
+@pytest.mark.slow
+def test_compiled_forward_and_backward_equal_eager_in_float32():
+    """float32 sums in another order differ by ~1e-5 of a gradient's norm (7.6e-6
+    measured); a wrong gradient (a missed term, a wrong sign) by order 1."""
+    model, compiled = _model_and_compiled()
+    (l_eager, g_eager), (l_comp, g_comp) = _loss_and_grads(
+        model, [(model, False), (compiled, False)]
+    )
     assert l_comp == pytest.approx(l_eager, rel=1e-5)
-    # per parameter tensor, relative to its norm: float32 sums in another order differ by
-    # ~1e-5 of the norm (7.6e-6 measured); a wrong gradient (a missed term, a wrong sign) by order 1
-    pairs = zip(g_eager, g_comp, strict=True)
-    errs = [float((b - a).norm() / a.norm().clamp_min(1e-12)) for a, b in pairs]
-    print(f"\nworst relative gradient difference {max(errs):.2e}")
-    assert max(errs) < 1e-4, errs
+    err = _grad_error(g_eager, g_comp)
+    print(f"\nworst relative gradient difference {err:.2e}")
+    assert err < 1e-4
 
 
+@needs_compile
+@pytest.mark.slow
+@pytest.mark.skipif(not loop.cpu_runs_bfloat16(), reason="neither AMX nor AVX512-BF16 here")
+def test_compiled_bfloat16_is_as_close_to_float32_as_eager_bfloat16():
+    """bfloat16 rounds each layer's output to 8 bits of mantissa, and the fused kernels
+    round at other points than eager: the compiled bfloat16 gradients need not equal the
+    eager ones (0.23 of a tensor's norm apart, measured), but must approximate the float32
+    gradients as well (0.44 and 0.47 of the norm at worst, measured)."""
+    model, compiled = _model_and_compiled()
+    (l32, g32), (l_eager, g_eager), (l_comp, g_comp) = _loss_and_grads(
+        model, [(model, False), (model, True), (compiled, True)]
+    )
+    e_eager, e_comp = _grad_error(g32, g_eager), _grad_error(g32, g_comp)
+    print(f"\nfrom float32: eager bfloat16 {e_eager:.3f}, compiled bfloat16 {e_comp:.3f}")
+    assert l_comp == pytest.approx(l32, rel=2e-3) and l_eager == pytest.approx(l32, rel=2e-3)
+    assert e_comp < 1.5 * e_eager
+
+
+@needs_compile
+@pytest.mark.slow
 def test_compiled_run_trains_like_eager_and_writes_plain_checkpoints(toy, tmp_path):
     common = [f"data={toy}", "epochs=1", "batch_size=4", "limit_val=2", "augment.enabled=false"]
     comp = loop.train(_cfg(*common, f"out={tmp_path / 'c'}", "compile=true"), progress=False)
     eager = loop.train(_cfg(*common, f"out={tmp_path / 'e'}", "compile=false"), progress=False)
+    assert comp.step_mode == "torch.compile" and eager.step_mode == "eager"
     assert comp.first_loss == pytest.approx(eager.first_loss, rel=1e-4)
     assert comp.last_loss == pytest.approx(eager.last_loss, rel=1e-3)
     ck_c = torch.load(comp.last, weights_only=True)
@@ -79,19 +120,22 @@ def test_compiled_run_trains_like_eager_and_writes_plain_checkpoints(toy, tmp_pa
         assert list(ck_c[key]) == list(ck_e[key])  # no torch.compile prefixes in the keys
 
 
-def test_a_failing_compiler_falls_back_to_eager_at_the_first_step(
-    toy, tmp_path, monkeypatch, capsys
-):
+@needs_compile
+def test_a_failing_compile_falls_back_to_eager(toy, tmp_path, monkeypatch, capsys):
     def broken_backend(gm, example_inputs):
         raise RuntimeError("this backend always fails")
 
     monkeypatch.setattr(
-        loop, "compile_net", lambda net, cfg, dev: (torch.compile(net, backend=broken_backend), "x")
+        loop,
+        "compile_net",
+        lambda net, cfg, dev: (torch.compile(net, backend=broken_backend), "torch.compile"),
     )
     common = [f"data={toy}", "epochs=1", "batch_size=4", "limit_val=2", "augment.enabled=false"]
     fell_back = loop.train(_cfg(*common, f"out={tmp_path / 'f'}", "compile=true"), progress=True)
     printed = capsys.readouterr()
     assert "torch.compile failed (" in printed.out + printed.err
+    assert fell_back.step_mode.startswith("eager (torch.compile failed: ")
+    assert "this backend always fails" in fell_back.step_mode
     monkeypatch.undo()
     eager = loop.train(_cfg(*common, f"out={tmp_path / 'e'}", "compile=false"), progress=False)
     # the backend failed before the compiled graph ran, so the eager redo is the whole step
@@ -99,18 +143,17 @@ def test_a_failing_compiler_falls_back_to_eager_at_the_first_step(
     assert fell_back.last_loss == eager.last_loss
 
 
-def test_no_cxx_compiler_means_eager_with_a_note(monkeypatch):
+def test_no_cxx_compiler_means_eager_with_a_note():
     from torch._inductor import config as inductor_config
     from torch._inductor.cpp_builder import cpp_compiler_search
 
-    monkeypatch.setattr(inductor_config.cpp, "cxx", (None, "no-such-c++-compiler"))
     cpp_compiler_search.cache_clear()
     try:
-        why = loop.compile_blocker(torch.device("cpu"))
-        net = torch.nn.Linear(2, 2)
-        same, mode = loop.compile_net(net, _cfg("compile=true"), torch.device("cpu"))
+        with inductor_config.patch({"cpp.cxx": (None, "no-such-c++-compiler")}):
+            why = loop.compile_blocker(torch.device("cpu"))
+            net = torch.nn.Linear(2, 2)
+            same, mode = loop.compile_net(net, _cfg("compile=true"), torch.device("cpu"))
     finally:
-        monkeypatch.undo()
         cpp_compiler_search.cache_clear()
-    assert why is not None and "C++ compiler" in why
+    assert why is not None and "no-such-c++-compiler" in why
     assert same is net and mode.startswith("eager (") and "compile=true is skipped" in mode

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -79,8 +80,9 @@ def test_torchrun_two_processes_match_one(tmp_path):
 
     from vlink.training.loop import compile_blocker
 
-    if compile_blocker(torch.device("cpu")) is None:
-        assert "torch.compile ->" in one.stdout and "torch.compile ->" in two.stdout
+    if compile_blocker(torch.device("cpu")) is None:  # compiled, and stayed compiled
+        for run in (one, two):
+            assert re.search(r"^\s*steps\s+torch\.compile$", run.stdout, re.M), run.stdout[-800:]
     l1, l2 = _loss(tmp_path / "one"), _loss(tmp_path / "two")
     assert (tmp_path / "two" / "best.pt").is_file()
     rel = abs(l2 - l1) / l1

@@ -41,7 +41,7 @@ def _cfg(data, out, *extra):
             "model.input_size=[256,224]",
             "model.width=0.25",
             "threads=2",
-            "compile=false",  # the compiled step has its own test (test_training_loop.py)
+            "compile=false",  # the compiled step has its own tests (test_training_compile.py)
             *extra,
         ],
     )

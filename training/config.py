@@ -37,7 +37,9 @@ class TrainConfig(Config):
     ema_decay: float = Field(0.999, ge=0, lt=1)  #: 0 switches the EMA off
     device: Literal["auto", "cpu", "cuda"] = "auto"
     amp: bool = True  #: mixed precision: float16 on CUDA, bfloat16 on a CPU with AMX/AVX512-BF16
-    compile: bool = False  #: torch.compile the training step (eager where it cannot compile)
+    #: torch.compile the network's forward and backward (eager where it cannot compile); off
+    #: unless a config asks, as configs/train/yolov2_tiny.yaml does
+    compile: bool = False
     threads: int | None = Field(None, ge=1)  #: torch CPU threads (None: torch's default)
     workers: int = Field(0, ge=0)  #: DataLoader worker processes
     cache_images: bool = True  #: keep decoded training images in memory

@@ -52,6 +52,7 @@ class TrainResult:
     wall_s: float
     first_loss: float
     last_loss: float
+    step_mode: str = "eager"  #: how the steps ran: "torch.compile", or "eager (why)"
 
 
 def select_device(cfg: TrainConfig, dinfo: DistInfo) -> torch.device:
@@ -80,42 +81,87 @@ def autocast_dtype(cfg: TrainConfig, device: torch.device) -> torch.dtype | None
 
 
 def compile_blocker(device: torch.device) -> str | None:
-    """Why torch.compile cannot run here, or None where it can.
+    """Why torch.compile cannot run here, or None where it may.
 
-    Inductor writes C++ kernels for the CPU (it needs a C++ compiler: ``g++`` or the one
-    named by torch's inductor config) and Triton kernels for CUDA.
+    Checks only that inductor's toolchain is present: a C++ compiler for the CPU (``g++``,
+    or what torch's inductor config names) and Triton for CUDA. A broken toolchain (no
+    Python headers, say) shows at the first compiled step, which ``train`` redoes eagerly.
     """
     if device.type == "cuda":
         import importlib.util
 
         return None if importlib.util.find_spec("triton") else "triton is not installed"
     try:
+        from torch._inductor import config as inductor_config
         from torch._inductor.cpp_builder import get_cpp_compiler
-
-        get_cpp_compiler()
     except ImportError:
         return None if shutil.which("g++") else "no C++ compiler (g++) on PATH"
-    except Exception:
-        return "no C++ compiler (g++) on PATH"
+    try:
+        get_cpp_compiler()
+    except Exception as e:
+        names = [c for c in np.atleast_1d(inductor_config.cpp.cxx).tolist() if c]
+        return f"no C++ compiler found (looked for {', '.join(names)}: {type(e).__name__})"
     return None
 
 
-def compile_net(net: torch.nn.Module, cfg: TrainConfig, device: torch.device):
+class _DropNoCudaNote(logging.Filter):
+    """Inductor's C++ build logs that it found no CUDA runtime: true, and of no use here."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "No CUDA runtime is found" not in record.getMessage()
+
+
+def compile_net(
+    net: torch.nn.Module, cfg: TrainConfig, device: torch.device
+) -> tuple[torch.nn.Module, str]:
     """``net`` under torch.compile where ``cfg.compile`` asks and it can run, else ``net``.
 
-    Returns (module to step with, note for the log). Compiling fuses the memory-bound
-    batch-norm / leaky-ReLU / max-pool chain at full resolution that dominates the tiny
-    model's step on a CPU (benchmarks/bench_train_step.py); parameters stay shared with
-    ``net``, so checkpoints, the EMA and validation see the plain module.
+    Returns (module to step with, note for the log). The network's forward and backward
+    are compiled (the loss, gradient clip and optimiser step stay eager): that fuses the
+    memory-bound batch-norm / leaky-ReLU / max-pool chain at full resolution that
+    dominates the tiny model's step on a CPU (benchmarks/bench_train_step.py). Shapes are
+    static: each new input shape (a multi-scale size, a smaller last batch) compiles once
+    more, up to torch._dynamo's cache limit (8), past which that shape runs eagerly.
+    Parameters stay shared with ``net``, so checkpoints, the EMA and validation see the
+    plain module.
     """
     if not cfg.compile:
         return net, "eager"
     why = compile_blocker(device)
     if why is not None:
         return net, f"eager ({why}, so compile=true is skipped)"
-    if device.type == "cpu":  # inductor's C++ build warns that it found no CUDA runtime
-        logging.getLogger("torch.utils.cpp_extension").setLevel(logging.ERROR)
-    return torch.compile(net), "torch.compile"
+    log = logging.getLogger("torch.utils.cpp_extension")
+    if not any(isinstance(f, _DropNoCudaNote) for f in log.filters):
+        log.addFilter(_DropNoCudaNote())
+    return torch.compile(net, dynamic=False), "torch.compile"
+
+
+def first_step(
+    net: torch.nn.Module,
+    eager_net: torch.nn.Module,
+    distributed: bool,
+    step_args: tuple,
+) -> tuple[torch.nn.Module, torch.Tensor, dict[str, float], str | None]:
+    """The run's first ``optimise_step``; if the compiled step fails, redo it eagerly.
+
+    Returns (module for the following steps, loss, parts, why compiling failed or None).
+    A compiler or backend failure raises before the optimiser steps, so the eager redo is
+    the whole step (where the forward ran compiled and the backward's compile failed,
+    batch-norm statistics have seen this batch twice); a fault of the data or the model
+    fails again eagerly and is raised as it is. Under DDP the failure is raised: one rank
+    redoing a step alone would leave the ranks' collectives out of step.
+    """
+    if net is eager_net:
+        return net, *optimise_step(net, *step_args), None
+    try:
+        return net, *optimise_step(net, *step_args), None
+    except Exception as e:
+        if distributed:
+            raise
+        cause = getattr(e, "inner_exception", None) or e  # what the backend raised
+        msg = str(cause).strip().splitlines()
+        why = f"{type(cause).__name__}: {msg[0][:160]}" if msg else type(cause).__name__
+    return eager_net, *optimise_step(eager_net, *step_args), why
 
 
 def cpu_runs_bfloat16() -> bool:
@@ -267,7 +313,10 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             f"{dinfo.world_size} process(es), {precision}, {step_mode} -> {out}"
         )
         if net is not eager_net:
-            tqdm.write("compiling the training step (once per run; about a minute on 2 cores)")
+            tqdm.write(
+                "compiling the network's forward and backward at the first step "
+                "(20-60 s on 2 cores, again for each new input shape)"
+            )
     ev: EvalResult | None = None
     first_loss = last_loss = float("nan")
     for epoch in range(start_epoch, cfg.epochs):
@@ -291,20 +340,14 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             x = x.to(device, non_blocking=True)
             seen = (epoch * steps_per_epoch + step) * cfg.batch_size
             step_args = (loss_fn, optimizer, scaler, amp_dtype, cfg.optim.grad_clip, x, ts, seen)
-            try:
+            if step_mode == "torch.compile" and n_steps == 0 and epoch == start_epoch:
+                net, loss, parts, why = first_step(net, eager_net, dinfo.enabled, step_args)
+                if why is not None:
+                    step_mode = f"eager (torch.compile failed: {why})"
+                    if dinfo.is_main:
+                        tqdm.write(f"torch.compile failed ({why}); training eagerly")
+            else:
                 loss, parts = optimise_step(net, *step_args)
-            except Exception as e:
-                if net is eager_net or n_steps or epoch > start_epoch:
-                    raise
-                # The first compiled step failed (a compiler or backend problem) before the
-                # optimiser stepped, so redo it eagerly (batch-norm statistics may have seen
-                # this batch twice); a fault of the data or the model fails again there and
-                # is raised as it is.
-                loss, parts = optimise_step(eager_net, *step_args)
-                net = eager_net
-                if dinfo.is_main:
-                    reason = str(e).strip().splitlines()[0][:160] if str(e).strip() else type(e)
-                    tqdm.write(f"torch.compile failed ({reason}); training eagerly")
             scheduler.step()
             if ema is not None:
                 ema.update(model)
@@ -373,4 +416,5 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         time.perf_counter() - t_start,
         first_loss,
         last_loss,
+        step_mode,
     )

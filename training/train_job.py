@@ -47,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
         headline: dict[str, object] = {
             "epochs run": r.epochs_run,
             "wall time [s]": round(r.wall_s, 1),
+            "steps": r.step_mode,
             "final train loss": r.last_loss,
             "best val mAP50-95": r.best_map50_95,
         }

@@ -15,9 +15,11 @@ ema_decay: 0.998      # exponential moving average of the weights (0: off); EMA 
 device: auto          # auto (CUDA when present, else CPU) | cpu | cuda
 amp: true             # mixed precision: float16 on CUDA, bfloat16 on a CPU with AMX or
                       # AVX512-BF16 (1.7-2.2x faster steps on the 2-core VM), float32 elsewhere
-compile: true         # torch.compile the training step (inductor: needs g++ on a CPU, triton on
-                      # CUDA; eager with a note where it cannot); steps 1.18-1.27x faster here,
-                      # 20-60 s to compile once per run
+compile: true         # torch.compile the network's forward + backward (inductor: g++ on a
+                      # CPU, triton on CUDA; eager with a note where it cannot); steps
+                      # 1.18-1.27x faster here,
+                      # 20-60 s to compile, again for each new input shape; without it
+                      # these 15 epochs would take ~31 min here
 threads: null         # torch CPU threads (null: torch's default, all cores); 2 threads train
                       # 1.9x faster than 1 on a quiet 2-core machine, 1 is faster on a busy one
 workers: 0            # DataLoader worker processes (0: load in the training process)
