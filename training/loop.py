@@ -142,7 +142,8 @@ def first_step(
     distributed: bool,
     step_args: tuple,
 ) -> tuple[torch.nn.Module, torch.Tensor, dict[str, float], str | None]:
-    """The run's first ``optimise_step``; if the compiled step fails, redo it eagerly.
+    """The run's first ``optimise_step`` through the compiled ``net``; if it fails, redo it
+    eagerly through ``eager_net``.
 
     Returns (module for the following steps, loss, parts, why compiling failed or None).
     A compiler or backend failure raises before the optimiser steps, so the eager redo is
@@ -151,8 +152,6 @@ def first_step(
     fails again eagerly and is raised as it is. Under DDP the failure is raised: one rank
     redoing a step alone would leave the ranks' collectives out of step.
     """
-    if net is eager_net:
-        return net, *optimise_step(net, *step_args), None
     try:
         return net, *optimise_step(net, *step_args), None
     except Exception as e:
