@@ -339,7 +339,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             x = x.to(device, non_blocking=True)
             seen = (epoch * steps_per_epoch + step) * cfg.batch_size
             step_args = (loss_fn, optimizer, scaler, amp_dtype, cfg.optim.grad_clip, x, ts, seen)
-            if step_mode == "torch.compile" and n_steps == 0 and epoch == start_epoch:
+            if net is not eager_net and n_steps == 0 and epoch == start_epoch:
                 net, loss, parts, why = first_step(net, eager_net, dinfo.enabled, step_args)
                 if why is not None:
                     step_mode = f"eager (torch.compile failed: {why})"
