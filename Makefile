@@ -12,11 +12,15 @@ PYTEST_ARGS ?= -n 2 --dist loadfile
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml constraints.txt scripts/system_deps.sh
+# torch and torchvision go first: pip keeps every wheel it downloaded until the command
+# ends, so installing all in one step peaks ~4 GB higher (15.5 GB against 11.5 GB).
+$(STAMP): pyproject.toml constraints.txt scripts/system_deps.sh scripts/check_disk.sh
 	@bash scripts/system_deps.sh
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "vlink needs Python 3.11, found " + sys.version.split()[0]'
+	@bash scripts/check_disk.sh $(VENV)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade "pip>=24" "setuptools>=71,<81" wheel
+	$(BIN)/python -m pip install --quiet -c constraints.txt torch torchvision
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'
 	@touch $(STAMP)
 

@@ -1,12 +1,15 @@
 """``compile: true``: the torch.compile'd training step computes what the eager one does.
 
-The identities: the compiled forward and backward give the eager loss and gradients (float32,
-so only the order of floating-point sums differs); a compiled run writes the same plain
-checkpoints as an eager one; where compiling fails at the first step, the run goes on
-eagerly with the eager numbers; where no C++ compiler is found, compile is skipped.
+The identities: the compiled forward and backward give the eager loss, and gradients as
+close to float64's as eager's (float32: only the order of floating-point sums differs); a
+compiled run writes the same plain checkpoints as an eager one; where compiling fails at
+the first step, the run goes on eagerly with the eager numbers; where no C++ compiler is
+found, compile is skipped.
 """
 
 from __future__ import annotations
+
+import copy
 
 import pytest
 import torch
@@ -39,7 +42,9 @@ def toy(tmp_path_factory):
 
 
 def _loss_and_grads(model, nets_amps) -> list[tuple[float, list[torch.Tensor]]]:
-    """Loss and parameter gradients of one fixed batch through each (net, bfloat16?)."""
+    """Loss and parameter gradients of one fixed batch through each (net, bfloat16?).
+
+    A net of float64 parameters (a double copy of ``model``) is run in float64."""
     cfg = _cfg()
     w, h = cfg.model.input_size
     x = torch.rand(4, 3, h, w, generator=torch.Generator().manual_seed(1))
@@ -48,19 +53,25 @@ def _loss_and_grads(model, nets_amps) -> list[tuple[float, list[torch.Tensor]]]:
     loss_fn = RegionLoss(cfg.loss, model.coder)
     out = []
     for net, amp in nets_amps:
-        model.zero_grad(set_to_none=True)
+        params = list(net.parameters())
+        net.zero_grad(set_to_none=True)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
-            raw = net(x)
-        loss, _ = loss_fn(raw.float(), targets, 10**6)
+            raw = net(x.to(params[0].dtype))
+        loss, _ = loss_fn(raw.float() if amp else raw, targets, 10**6)
         loss.backward()
-        out.append((float(loss.detach()), [p.grad.clone() for p in model.parameters()]))
+        out.append((float(loss.detach()), [p.grad.clone() for p in params]))
     return out
 
 
-def _grad_error(ref: list[torch.Tensor], other: list[torch.Tensor]) -> float:
-    """Worst, over parameter tensors, of |other - ref| / |ref| (Frobenius norms)."""
+def _grad_errors(ref: list[torch.Tensor], other: list[torch.Tensor]) -> list[float]:
+    """|other - ref| / |ref| (Frobenius norms) of each parameter tensor."""
     pairs = zip(ref, other, strict=True)
-    return max(float((b - a).norm() / a.norm().clamp_min(1e-12)) for a, b in pairs)
+    return [float((b.double() - a.double()).norm() / a.norm().clamp_min(1e-12)) for a, b in pairs]
+
+
+def _grad_error(ref: list[torch.Tensor], other: list[torch.Tensor]) -> float:
+    """Worst, over parameter tensors, of |other - ref| / |ref|."""
+    return max(_grad_errors(ref, other))
 
 
 def _model_and_compiled():
@@ -75,16 +86,22 @@ def _model_and_compiled():
 @needs_compile
 @pytest.mark.slow
 def test_compiled_forward_and_backward_equal_eager_in_float32():
-    """float32 sums in another order differ by ~1e-5 of a gradient's norm (7.6e-6
-    measured); a wrong gradient (a missed term, a wrong sign) by order 1."""
+    """Both float32 steps are scored against float64: float32 sums in another order differ
+    by ~1e-5 of a gradient's norm, but where two inputs of a max-pool window nearly tie the
+    rounding can pick the other one, and the gradient of the layers before it moves by
+    1e-3 to 3e-2 of its norm: against eager, 7.6e-6 on a Sapphire Rapids CPU, 2.3e-3 on an
+    AVX2 EPYC; against float64, eager and compiled alike to 1e-2 in the first layers,
+    4e-6 after them. A wrong gradient (a missed term, a wrong sign) is off by order 1."""
     model, compiled = _model_and_compiled()
-    (l_eager, g_eager), (l_comp, g_comp) = _loss_and_grads(
-        model, [(model, False), (compiled, False)]
+    model64 = copy.deepcopy(model).double()
+    (l_eager, g_eager), (l_comp, g_comp), (_, g64) = _loss_and_grads(
+        model, [(model, False), (compiled, False), (model64, False)]
     )
     assert l_comp == pytest.approx(l_eager, rel=1e-5)
-    err = _grad_error(g_eager, g_comp)
-    print(f"\nworst relative gradient difference {err:.2e}")
-    assert err < 1e-4
+    e_eager, e_comp = _grad_errors(g64, g_eager), _grad_errors(g64, g_comp)
+    print(f"\nfrom float64, worst tensor: eager {max(e_eager):.2e}, compiled {max(e_comp):.2e}")
+    for name, a, b in zip(dict(model.named_parameters()), e_eager, e_comp, strict=True):
+        assert b < 1.5 * a + 1e-4, name
 
 
 @needs_compile

@@ -140,3 +140,44 @@ def test_evaluator_scores_oracle_one_and_counts_crowd_as_neither(tmp_path):
     shifted = evaluate(_Oracle(split, shift=4.0), split, 0.25)
     assert shifted.map50_95 < 0.9 and shifted.map50 > 0.5
     assert "blue_ball" in r.table()
+
+
+def _random_batch(g: torch.Generator, n: int = 6, h: int = 6, w: int = 7):
+    """Raw grid (n, A*(5+C), h, w) and per-image targets: some empty, some crowd."""
+    raw = torch.randn(n, 5 * (5 + C), h, w, generator=g, dtype=torch.float64)
+    targets = []
+    for b in range(n):
+        m = 0 if b == 2 else int(torch.randint(1, 6, (1,), generator=g))
+        xy = torch.rand(m, 2, generator=g) * torch.tensor([w * STRIDE, h * STRIDE])
+        wh = 6 + torch.rand(m, 2, generator=g) * 50
+        cls = torch.randint(0, C, (m, 1), generator=g).float()
+        crowd = (torch.rand(m, 1, generator=g) < 0.2).float()
+        targets.append(torch.cat([cls, xy - wh / 2, xy + wh / 2, crowd], 1))
+    return raw, targets
+
+
+@pytest.mark.parametrize("seen", [0, 10**6])  # with and without the prior term
+def test_batch_loss_is_the_sum_of_the_images_losses(seen):
+    """The loss handles the batch at once; image b must see only its own boxes."""
+    loss = RegionLoss(LossConfig(coord_scale=4.0, prior_images=12800), BoxCoder(ANCHORS, C))
+    raw, targets = _random_batch(torch.Generator().manual_seed(seen))
+    total, parts = loss(raw, targets, seen)
+    singles = [loss(raw[b : b + 1], [t], seen) for b, t in enumerate(targets)]
+    n = len(targets)
+    assert total.item() * n == pytest.approx(sum(s[0].item() for s in singles), rel=1e-9)
+    for k in parts:
+        assert parts[k] * n == pytest.approx(sum(s[1][k] for s in singles), rel=1e-6, abs=1e-9)
+
+
+def test_two_boxes_on_one_cell_and_anchor_the_later_one_wins():
+    coder = BoxCoder(ANCHORS, C)
+    loss = RegionLoss(LossConfig(prior_images=0), coder)
+    raw = torch.randn(1, 5 * (5 + C), 4, 5, generator=torch.Generator().manual_seed(4))
+    first = torch.tensor([[0.0, 40.0, 30.0, 62.0, 54.0, 0.0]])
+    later = torch.tensor([[2.0, 42.0, 31.0, 63.0, 53.0, 0.0]])  # same cell, same anchor
+    _, both = loss(raw, [torch.cat([first, later])])
+    _, alone = loss(raw, [later])
+    _, other = loss(raw, [first])
+    for k in ("coord", "obj", "cls"):
+        assert both[k] == pytest.approx(alone[k], rel=1e-6)
+    assert both["cls"] != pytest.approx(other["cls"], rel=1e-3)
