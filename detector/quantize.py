@@ -4,6 +4,12 @@ Calibration runs real frames through THE :func:`~vlink.detector.preprocess.prepr
 activations (UINT8) are calibrated by MinMax, weights are INT8 per channel. Only the
 convolutions are quantised; the decode (sigmoid, exp, softmax) stays in float. The float
 model's metadata is copied over, so an INT8 file is an ordinary OnnxDetector model.
+
+Weights use 7 of their 8 bits by default (``reduce_range``): onnxruntime's u8 x s8 kernels on
+x86 CPUs without VNNI (AVX2, AVX-512 before VNNI) add pairs of products in 16 bits, which
+saturate at full range. On a 2-core AVX2 EPYC the shipped model's test mAP50-95 was 0.693
+at 8 bits and 0.721 at 7 (mAP50 0.949 and 0.971); 8 bits on a Sapphire Rapids (VNNI)
+gave 0.719.
 """
 
 from __future__ import annotations
@@ -24,8 +30,12 @@ def quantize_int8(
     float_path: str | os.PathLike[str],
     out_path: str | os.PathLike[str],
     calibration_frames: list[np.ndarray],
+    reduce_range: bool = True,
 ) -> Path:
-    """Write the INT8 (QDQ) version of ``float_path`` calibrated on ``calibration_frames``."""
+    """Write the INT8 (QDQ) version of ``float_path`` calibrated on ``calibration_frames``.
+
+    ``reduce_range``: 7-bit weights, safe on CPUs without VNNI (see the module docstring).
+    """
     from onnxruntime.quantization import (
         CalibrationDataReader,
         QuantFormat,
@@ -57,12 +67,16 @@ def quantize_int8(
             activation_type=QuantType.QUInt8,
             weight_type=QuantType.QInt8,
             per_channel=True,
+            reduce_range=reduce_range,
             op_types_to_quantize=["Conv"],
         )
         qp = onnx.load(str(q))
     del qp.metadata_props[:]
     for k, v in props.items():
         qp.metadata_props.add(key=k, value=v)
-    qp.metadata_props.add(key="quantization", value="int8 static QDQ (Conv), MinMax calibration")
+    bits = "7-bit" if reduce_range else "8-bit"
+    qp.metadata_props.add(
+        key="quantization", value=f"int8 static QDQ (Conv, {bits} weights), MinMax calibration"
+    )
     write_bytes(out_path, qp.SerializeToString())
     return Path(out_path)

@@ -164,6 +164,23 @@ def test_int8_quantised_model_keeps_metadata_and_runs(exported, tmp_path):
     # INT8 is an approximation: close to float, not equal
     assert np.abs(raw_q - raw_f).max() < 0.25 * np.abs(raw_f).max() + 0.05
     assert isinstance(det_q(frames[1]), list)
+    # the weights use 7 bits by default (no saturation on CPUs without VNNI), 8 on request
+    assert _int8_weight_peak(proto) <= 64
+    full = quantize_int8(exported[1], tmp_path / "q8.onnx", frames, reduce_range=False)
+    assert _int8_weight_peak(onnx.load(str(full))) > 100
+
+
+def _int8_weight_peak(proto) -> int:
+    """Largest |q| over the model's int8 initialisers (the quantised conv weights)."""
+    from onnx import TensorProto, numpy_helper
+
+    peaks = [
+        int(np.abs(numpy_helper.to_array(t).astype(np.int32)).max())
+        for t in proto.graph.initializer
+        if t.data_type == TensorProto.INT8 and np.prod(t.dims) > 1
+    ]
+    assert peaks, "no int8 weights in the model"
+    return max(peaks)
 
 
 def preprocess_frame(rgb):

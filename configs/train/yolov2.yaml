@@ -15,7 +15,9 @@ amp: true             # mixed precision: float16 on CUDA, bfloat16 on a CPU with
                       # AVX512-BF16 (measured for the tiny model only), float32 elsewhere
 compile: false        # torch.compile the training step (measured for the tiny model only)
 threads: null         # torch CPU threads (null: torch's default, all cores)
-workers: 0            # DataLoader worker processes (0: load in the training process)
+workers: 0            # DataLoader worker processes (0: load in the training process); workers
+                      # are started afresh each epoch, so with cache_images their cache is
+                      # refilled (every image decoded again) each epoch
 cache_images: true    # keep decoded training images in memory (~0.65 MB each)
 limit_train: null     # use only the first N training images (smoke tests)
 limit_val: null       # validate on the first N images only

@@ -22,7 +22,9 @@ compile: true         # torch.compile the network's forward + backward (inductor
                       # these 15 epochs would take ~31 min here
 threads: null         # torch CPU threads (null: torch's default, all cores); 2 threads train
                       # 1.9x faster than 1 on a quiet 2-core machine, 1 is faster on a busy one
-workers: 0            # DataLoader worker processes (0: load in the training process)
+workers: 0            # DataLoader worker processes (0: load in the training process); workers
+                      # are started afresh each epoch, so with cache_images their cache is
+                      # refilled (every image decoded again) each epoch
 cache_images: true    # keep decoded training images in memory (~0.65 MB each)
 limit_train: null     # use only the first N training images (smoke tests)
 limit_val: null       # validate on the first N images only
