@@ -6,6 +6,8 @@ exactly, images without boxes are handled, the CLI reports bad input in one line
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -135,3 +137,13 @@ def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
     assert main(["val", "--model", str(tmp_path / "missing.onnx"), "--data", str(tmp_path)]) == 2
     assert main(["export", "--out", str(tmp_path / "x.onnx")]) == 2
     assert "checkpoint" in capsys.readouterr().err
+
+
+def test_default_val_reports_of_two_datasets_do_not_overwrite_each_other(tmp_path):
+    from vlink.training.val_job import default_report
+
+    model = Path("models/yolov2_balls.onnx")
+    a = default_report(model, tmp_path / "balls" / "test")
+    b = default_report(model, tmp_path / "balls_shifted" / "test")
+    assert a != b and a.name == "yolov2_balls-balls-test.json"
+    assert default_report(model, tmp_path / "balls" / "test" / ".") == a

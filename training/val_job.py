@@ -23,11 +23,18 @@ class ValConfig(Config):
 
     model: Path | None = None  #: checkpoint (.pt) or exported model (.onnx)
     data: Path | None = None  #: a dataset split folder (holding annotations.json)
-    out: Path | None = None  #: JSON report (default: runs/val/<model>-<split>.json)
+    out: Path | None = None  #: JSON report (default: runs/val/<model>-<dataset>-<split>.json)
     eval_conf: float = Field(0.001, gt=0, lt=1)  #: threshold of the mAP detections
     conf_threshold: float | None = Field(None, ge=0, le=1)  #: operating point (default: model's)
     limit: int | None = Field(None, ge=1)  #: score the first N images only
     threads: int | None = Field(None, ge=1)  #: CPU threads of the runtime
+
+
+def default_report(model: Path, data: Path) -> Path:
+    """``runs/val/<model>-<dataset>-<split>.json``: the dataset's folder is in the name, so
+    scoring one model on the test splits of two datasets writes two reports, not one twice."""
+    split = data.resolve()
+    return Path("runs/val") / f"{model.stem}-{split.parent.name}-{split.name}.json"
 
 
 def load_detector(path: Path, eval_conf: float, threads: int | None = None):
@@ -64,7 +71,7 @@ def run(cfg: ValConfig, progress: bool = True):
     if cfg.conf_threshold is not None:
         op_conf = cfg.conf_threshold
     result = evaluate(det, split, op_conf, limit=cfg.limit, progress=progress)
-    out = cfg.out or Path("runs/val") / f"{cfg.model.stem}-{cfg.data.name}.json"
+    out = cfg.out or default_report(cfg.model, cfg.data)
     write_json(out, {"model": str(cfg.model), "data": str(cfg.data), **result.to_dict()})
     return result, out
 
