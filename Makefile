@@ -14,10 +14,10 @@ venv: $(STAMP)
 
 # torch and torchvision go first: pip keeps every wheel it downloaded until the command
 # ends, so installing all in one step peaks ~4 GB higher (15.5 GB against 11.5 GB).
-$(STAMP): pyproject.toml constraints.txt scripts/system_deps.sh scripts/check_disk.sh
+$(STAMP): pyproject.toml constraints.txt scripts/system_deps.sh scripts/check_disk.py
 	@bash scripts/system_deps.sh
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "vlink needs Python 3.11, found " + sys.version.split()[0]'
-	@bash scripts/check_disk.sh $(VENV)
+	@$(PYTHON) scripts/check_disk.py $(VENV)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade "pip>=24" "setuptools>=71,<81" wheel
 	$(BIN)/python -m pip install --quiet -c constraints.txt torch torchvision

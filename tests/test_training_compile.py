@@ -1,7 +1,7 @@
 """``compile: true``: the torch.compile'd training step computes what the eager one does.
 
-The identities: the compiled forward and backward give the eager loss, and gradients as
-close to float64's as eager's (float32: only the order of floating-point sums differs); a
+The identities: the compiled forward and backward give the eager loss and gradients (in
+float64 to 1e-9; in float32 where no max-pool near-tie can route them otherwise); a
 compiled run writes the same plain checkpoints as an eager one; where compiling fails at
 the first step, the run goes on eagerly with the eager numbers; where no C++ compiler is
 found, compile is skipped.
@@ -83,25 +83,41 @@ def _model_and_compiled():
     return model, compiled
 
 
+def _after_last_pool(model) -> list[bool]:
+    """Per parameter: whether it lies after the backbone's last max-pool (no pool behind it)."""
+    feats = list(model.backbone.features)
+    last = max(k for k, m in enumerate(feats) if isinstance(m, torch.nn.MaxPool2d))
+    late = {id(p) for m in feats[last + 1 :] for p in m.parameters()}
+    late |= {id(p) for p in model.head.parameters()}
+    return [id(p) in late for p in model.parameters()]
+
+
 @needs_compile
 @pytest.mark.slow
-def test_compiled_forward_and_backward_equal_eager_in_float32():
-    """Both float32 steps are scored against float64: float32 sums in another order differ
-    by ~1e-5 of a gradient's norm, but where two inputs of a max-pool window nearly tie the
-    rounding can pick the other one, and the gradient of the layers before it moves by
-    1e-3 to 3e-2 of its norm: against eager, 7.6e-6 on a Sapphire Rapids CPU, 2.3e-3 on an
-    AVX2 EPYC; against float64, eager and compiled alike to 1e-2 in the first layers,
-    4e-6 after them. A wrong gradient (a missed term, a wrong sign) is off by order 1."""
+def test_compiled_forward_and_backward_equal_eager():
+    """In float64 the compiled gradients equal eager's to 1e-9 of each tensor's norm
+    (4e-14 measured). float32 cannot be held to that before a max-pool: where two inputs of
+    a pool window nearly tie, rounding in another order routes the gradient to the other one
+    (seen: 2.3e-3 of the first layer's gradient on an AVX2 EPYC, 7.6e-6 on a Sapphire
+    Rapids), so in float32 the loss must agree and the gradients of the layers after the last
+    pool (7e-6 measured). A wrong gradient (a missed term, a wrong sign) is off by order 1."""
     model, compiled = _model_and_compiled()
     model64 = copy.deepcopy(model).double()
-    (l_eager, g_eager), (l_comp, g_comp), (_, g64) = _loss_and_grads(
-        model, [(model, False), (compiled, False), (model64, False)]
+    compiled64, mode = loop.compile_net(model64, _cfg("compile=true"), torch.device("cpu"))
+    assert mode == "torch.compile"
+    (l64_eager, g64_eager), (l64_comp, g64_comp) = _loss_and_grads(
+        model64, [(model64, False), (compiled64, False)]
     )
+    e64 = _grad_errors(g64_eager, g64_comp)
+    (l_eager, g_eager), (l_comp, g_comp) = _loss_and_grads(
+        model, [(model, False), (compiled, False)]
+    )
+    late = _after_last_pool(model)
+    e32 = [e for e, k in zip(_grad_errors(g_eager, g_comp), late, strict=True) if k]
+    print(f"\nworst gradient difference: float64 {max(e64):.1e}, float32 late {max(e32):.1e}")
+    assert l64_comp == pytest.approx(l64_eager, rel=1e-12) and max(e64) < 1e-9
     assert l_comp == pytest.approx(l_eager, rel=1e-5)
-    e_eager, e_comp = _grad_errors(g64, g_eager), _grad_errors(g64, g_comp)
-    print(f"\nfrom float64, worst tensor: eager {max(e_eager):.2e}, compiled {max(e_comp):.2e}")
-    for name, a, b in zip(dict(model.named_parameters()), e_eager, e_comp, strict=True):
-        assert b < 1.5 * a + 1e-4, name
+    assert len(e32) >= 3 and max(e32) < 1e-4
 
 
 @needs_compile

@@ -139,11 +139,17 @@ def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
     assert "checkpoint" in capsys.readouterr().err
 
 
-def test_default_val_reports_of_two_datasets_do_not_overwrite_each_other(tmp_path):
+def test_default_val_reports_never_overwrite_each_other(tmp_path, monkeypatch):
     from vlink.training.val_job import default_report
 
+    monkeypatch.chdir(tmp_path)
     model = Path("models/yolov2_balls.onnx")
     a = default_report(model, tmp_path / "balls" / "test")
     b = default_report(model, tmp_path / "balls_shifted" / "test")
-    assert a != b and a.name == "yolov2_balls-balls-test.json"
+    assert a != b and a == Path("runs/val/yolov2_balls-balls-test.json")
     assert default_report(model, tmp_path / "balls" / "test" / ".") == a
+    a.parent.mkdir(parents=True)
+    a.write_text("{}")  # a report of an earlier run (or of another run's best.pt)
+    assert (
+        default_report(model, tmp_path / "balls" / "test").name == "yolov2_balls-balls-test-2.json"
+    )

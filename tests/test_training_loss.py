@@ -157,8 +157,13 @@ def _random_batch(g: torch.Generator, n: int = 6, h: int = 6, w: int = 7):
 
 
 @pytest.mark.parametrize("seen", [0, 10**6])  # with and without the prior term
-def test_batch_loss_is_the_sum_of_the_images_losses(seen):
+@pytest.mark.parametrize("padded", [True, False])  # one padded IoU, or image by image
+def test_batch_loss_is_the_sum_of_the_images_losses(seen, padded, monkeypatch):
     """The loss handles the batch at once; image b must see only its own boxes."""
+    from vlink.training import loss as loss_module
+
+    if not padded:
+        monkeypatch.setattr(loss_module, "PADDED_IOU_LIMIT", 0)
     loss = RegionLoss(LossConfig(coord_scale=4.0, prior_images=12800), BoxCoder(ANCHORS, C))
     raw, targets = _random_batch(torch.Generator().manual_seed(seen))
     total, parts = loss(raw, targets, seen)

@@ -18,15 +18,15 @@ The total is summed over predictions and divided by the batch size N (Darknet di
 update by the batch). The batch is handled at once: the true boxes are packed with their
 image's index, the flat key ``image * (h w A) + (i w + j) A + a`` picks the responsible
 predictions, and the no-object IoU is one (N, h w A, M) tensor over the boxes padded to the
-largest count M. A loop over the images cost 36 ms of a batch of 8 at 448x384 on a 2-core
-EPYC; this costs 12 ms (forward and backward).
+largest count M. A loop over the images took 23-36 ms, forward and backward, for a batch of
+8 at 448x384 on a 2-core EPYC; this takes 10-14 ms (runs paired in one session).
 """
 
 from __future__ import annotations
 
 import torch
 from pydantic import Field
-from torchvision.ops import box_convert
+from torchvision.ops import box_convert, box_iou
 
 from vlink.config import Config
 from vlink.detector.box_coder import BoxCoder
@@ -70,16 +70,27 @@ def paired_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return inter / (area - inter)
 
 
+#: above this many (prediction, padded box) pairs, :func:`best_iou` goes image by image
+PADDED_IOU_LIMIT = 1 << 22
+
+
 def best_iou(pred_xyxy: torch.Tensor, t: torch.Tensor, n: int) -> torch.Tensor:
     """(N, P) best IoU of each prediction with the true boxes of its own image; 0 where none.
 
     ``pred_xyxy`` (N, P, 4); ``t`` packed targets (K, 7) (:func:`pack_targets`). The images'
-    boxes are padded to the largest count M, so this is one (N, P, M) IoU.
+    boxes are padded to the largest count M, so this is one (N, P, M) IoU; where one crowded
+    image would make that large (N P M over :data:`PADDED_IOU_LIMIT`), one IoU per image.
     """
     if len(t) == 0:
         return pred_xyxy.new_zeros(pred_xyxy.shape[:2])
     img = t[:, 0].long()
     counts = torch.bincount(img, minlength=n)
+    if n * pred_xyxy.shape[1] * int(counts.max()) > PADDED_IOU_LIMIT:
+        out = pred_xyxy.new_zeros(pred_xyxy.shape[:2])
+        for b in torch.nonzero(counts).flatten().tolist():
+            boxes = t[img == b, 2:6].to(pred_xyxy.dtype)
+            out[b] = box_iou(pred_xyxy[b], boxes).amax(dim=1)
+        return out
     slot = torch.arange(len(t), device=t.device) - (torch.cumsum(counts, 0) - counts)[img]
     boxes = pred_xyxy.new_zeros(n, int(counts.max()), 4)
     valid = torch.zeros(n, boxes.shape[1], dtype=torch.bool, device=t.device)
@@ -157,13 +168,14 @@ class RegionLoss:
         )
         objl = cfg.object_scale * (obj[key] - rescore).pow(2).sum()
         clsl = cfg.class_scale * torch.nn.functional.cross_entropy(pa[:, 5:], cls, reduction="sum")
-        # masks multiply rather than index: boolean indexing costs a nonzero() and a scatter
-        noobjl = cfg.noobject_scale * (obj.pow(2) * (noobj & ~resp)).sum()
+        # masked by where(), not by indexing: boolean indexing costs a nonzero() and a scatter
+        zero = p.new_zeros(())
+        noobjl = cfg.noobject_scale * torch.where(noobj & ~resp, obj.pow(2), zero).sum()
         prior = p.new_zeros(())
         if seen_images < cfg.prior_images and cfg.prior_scale > 0:
             twh = p[..., 2:4].reshape(n * P, 2)
             dev = (sxy - 0.5).pow(2).sum(-1) + twh.pow(2).sum(-1)
-            prior = cfg.prior_scale * (dev * ~resp).sum()
+            prior = cfg.prior_scale * torch.where(resp, zero, dev).sum()
         total = (coord + objl + noobjl + clsl + prior) / n
         parts = {
             "coord": float(coord.detach()) / n,

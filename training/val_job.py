@@ -23,7 +23,7 @@ class ValConfig(Config):
 
     model: Path | None = None  #: checkpoint (.pt) or exported model (.onnx)
     data: Path | None = None  #: a dataset split folder (holding annotations.json)
-    out: Path | None = None  #: JSON report (default: runs/val/<model>-<dataset>-<split>.json)
+    out: Path | None = None  #: JSON report (default: :func:`default_report`)
     eval_conf: float = Field(0.001, gt=0, lt=1)  #: threshold of the mAP detections
     conf_threshold: float | None = Field(None, ge=0, le=1)  #: operating point (default: model's)
     limit: int | None = Field(None, ge=1)  #: score the first N images only
@@ -31,10 +31,16 @@ class ValConfig(Config):
 
 
 def default_report(model: Path, data: Path) -> Path:
-    """``runs/val/<model>-<dataset>-<split>.json``: the dataset's folder is in the name, so
-    scoring one model on the test splits of two datasets writes two reports, not one twice."""
+    """``runs/val/<model>-<dataset>-<split>.json``, or with ``-2``, ``-3``, ... where that
+    exists: a default report never replaces an earlier one (two ``best.pt`` of two runs, or
+    one model scored twice); ``--out`` names a file to write whatever is there."""
     split = data.resolve()
-    return Path("runs/val") / f"{model.stem}-{split.parent.name}-{split.name}.json"
+    path = Path("runs/val") / f"{model.stem}-{split.parent.name}-{split.name}.json"
+    k = 1
+    while path.exists():
+        k += 1
+        path = path.with_name(f"{model.stem}-{split.parent.name}-{split.name}-{k}.json")
+    return path
 
 
 def load_detector(path: Path, eval_conf: float, threads: int | None = None):
