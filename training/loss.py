@@ -61,15 +61,6 @@ def pack_targets(targets: list[torch.Tensor], device: torch.device) -> torch.Ten
     return torch.cat(rows).to(device) if rows else torch.zeros(0, 7, device=device)
 
 
-def paired_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """IoU of row k of ``a`` with row k of ``b``, (K, 4) xyxy each -> (K,)."""
-    lt = torch.maximum(a[:, :2], b[:, :2])
-    rb = torch.minimum(a[:, 2:], b[:, 2:])
-    inter = (rb - lt).clamp(min=0).prod(-1)
-    area = (a[:, 2:] - a[:, :2]).prod(-1) + (b[:, 2:] - b[:, :2]).prod(-1)
-    return inter / (area - inter)
-
-
 #: above this many (prediction, padded box) pairs, :func:`best_iou` goes image by image
 PADDED_IOU_LIMIT = 1 << 22
 
@@ -96,12 +87,7 @@ def best_iou(pred_xyxy: torch.Tensor, t: torch.Tensor, n: int) -> torch.Tensor:
     valid = torch.zeros(n, boxes.shape[1], dtype=torch.bool, device=t.device)
     boxes[img, slot] = t[:, 2:6].to(boxes.dtype)
     valid[img, slot] = True
-    lt = torch.maximum(pred_xyxy[:, :, None, :2], boxes[:, None, :, :2])
-    rb = torch.minimum(pred_xyxy[:, :, None, 2:], boxes[:, None, :, 2:])
-    inter = (rb - lt).clamp(min=0).prod(-1)  # (N, P, M)
-    area_p = (pred_xyxy[..., 2:] - pred_xyxy[..., :2]).prod(-1)
-    area_t = (boxes[..., 2:] - boxes[..., :2]).prod(-1)
-    iou = inter / (area_p[:, :, None] + area_t[:, None, :] - inter)
+    iou = box_iou(pred_xyxy, boxes)  # (N, P, M), torchvision's IoU is batched
     return iou.masked_fill(~valid[:, None, :], 0.0).amax(dim=2)
 
 
@@ -162,10 +148,9 @@ class RegionLoss:
         pa = p.reshape(n * P, -1)[key]  # (M, 5+C)
         err = (sxy[key] - tgt[:, 0:2]).pow(2).sum(-1) + (pa[:, 2:4] - tgt[:, 2:4]).pow(2).sum(-1)
         coord = (scale * err).sum()
-        rescore = paired_iou(
-            box_convert(pred.detach().reshape(n * P, 4)[key], "cxcywh", "xyxy"),
-            box_convert(cxcywh, "cxcywh", "xyxy"),
-        )
+        # IoU of each responsible prediction with its own box: a batch of 1 x 1 IoUs
+        pb = box_convert(pred.detach().reshape(n * P, 4)[key], "cxcywh", "xyxy")
+        rescore = box_iou(pb[:, None], box_convert(cxcywh, "cxcywh", "xyxy")[:, None])[:, 0, 0]
         objl = cfg.object_scale * (obj[key] - rescore).pow(2).sum()
         clsl = cfg.class_scale * torch.nn.functional.cross_entropy(pa[:, 5:], cls, reduction="sum")
         # masked by where(), not by indexing: boolean indexing costs a nonzero() and a scatter

@@ -35,11 +35,11 @@ def default_report(model: Path, data: Path) -> Path:
     exists: a default report never replaces an earlier one (two ``best.pt`` of two runs, or
     one model scored twice); ``--out`` names a file to write whatever is there."""
     split = data.resolve()
-    path = Path("runs/val") / f"{model.stem}-{split.parent.name}-{split.name}.json"
-    k = 1
+    stem = f"{model.stem}-{split.parent.name}-{split.name}"
+    path, k = Path("runs/val") / f"{stem}.json", 1
     while path.exists():
         k += 1
-        path = path.with_name(f"{model.stem}-{split.parent.name}-{split.name}-{k}.json")
+        path = path.with_name(f"{stem}-{k}.json")
     return path
 
 
