@@ -25,11 +25,18 @@ def box_iou_np(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return inter / np.maximum(area_a[:, None] + area_b[None, :] - inter, 1e-12)
 
 
-def nms_np(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
-    """Indices kept by greedy NMS of (M, 4) boxes, highest score first."""
+def nms_np(
+    boxes: np.ndarray, scores: np.ndarray, iou_threshold: float, max_keep: int | None = None
+) -> np.ndarray:
+    """Indices kept by greedy NMS of (M, 4) boxes, highest score first.
+
+    ``max_keep``: stop once that many are kept. Greedy NMS keeps boxes in score order, so
+    this is the first ``max_keep`` of the full result, in O(max_keep M) instead of O(M^2)
+    where many low-scoring boxes survive (an untrained network at a threshold of 0.001).
+    """
     order = np.argsort(-scores, kind="stable")
     keep = []
-    while order.size:
+    while order.size and (max_keep is None or len(keep) < max_keep):
         i = order[0]
         keep.append(i)
         if order.size == 1:
@@ -63,7 +70,7 @@ def postprocess(
     # per-class NMS in one pass: shift each class's boxes far apart (decoded boxes are
     # bounded by exp(MAX_LOG_SCALE) x the anchors, well under the shift)
     offset = c[:, None].astype(np.float64) * CLASS_OFFSET
-    keep = nms_np(b + offset, s, iou_threshold)[:max_det]
+    keep = nms_np(b + offset, s, iou_threshold, max_keep=max_det)
     img_boxes = info.to_image(b[keep])
     out = []
     for k, box in zip(keep, img_boxes, strict=True):

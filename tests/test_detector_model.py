@@ -168,6 +168,11 @@ def test_numpy_nms_matches_torchvision_batched_nms():
         torch.from_numpy(boxes), torch.from_numpy(scores), torch.from_numpy(cls), 0.45
     ).numpy()
     assert np.array_equal(np.sort(ours), np.sort(ref))
+    # stopping at max_keep gives the head of the full result (torchvision's is score-ordered)
+    assert np.array_equal(ours, ref)
+    for k in (1, 7, len(ours), len(ours) + 5):
+        capped = nms_np(boxes + cls[:, None] * CLASS_OFFSET, scores, 0.45, max_keep=k)
+        assert np.array_equal(capped, ours[:k])
 
 
 def test_postprocess_maps_boxes_back_and_thresholds():

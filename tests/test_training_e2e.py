@@ -1,7 +1,8 @@
 """End to end on freshly synthesised frames: train -> checkpoint -> val -> export -> onnxruntime.
 
 Also: checkpoints load with weights_only=True, runs repeat with a seed, --resume continues
-exactly, images without boxes are handled, the CLI reports bad input in one line.
+exactly, a time-limited run trains as its replay (``epochs=N time_limit=null``), images
+without boxes are handled, the CLI reports bad input in one line.
 """
 
 from __future__ import annotations
@@ -115,6 +116,65 @@ def test_seeded_runs_repeat_and_resume_continues_exactly(synth_root, tmp_path):
     wa = torch.load(a.last, weights_only=True)["raw_model"]
     wc = torch.load(c2.last, weights_only=True)["raw_model"]
     assert all(torch.allclose(wa[k].float(), wc[k].float(), atol=1e-5) for k in wa)
+
+
+@pytest.mark.slow
+def test_limited_run_trains_exactly_as_its_replay_and_resume_keeps_the_plan(synth_root, tmp_path):
+    from vlink.training.loop import train
+
+    # 0.06 s cannot hold one epoch on any machine: the plan is 1 of 3, deterministically. 4
+    # steps an epoch, the first the whole warm-up: the other 3 decay by the planned length
+    short = ("limit_train=16", "optim.warmup_epochs=0.25", "limit_val=2")
+    lim = train(
+        _cfg(synth_root, tmp_path / "lim", "epochs=3", "time_limit=0.001", *short),
+        progress=False,
+    )
+    assert lim.plan is not None and (lim.plan.epochs, lim.plan.requested) == (1, 3)
+    assert lim.epochs_run == 1 and not lim.stopped_early
+    replay = train(
+        _cfg(synth_root, tmp_path / "rep", "epochs=1", "time_limit=null", *short),
+        progress=False,
+    )
+    assert replay.plan is None
+    assert lim.first_loss == replay.first_loss and lim.last_loss == replay.last_loss
+    a = torch.load(lim.last, weights_only=True)
+    b = torch.load(replay.last, weights_only=True)
+    assert a["planned_epochs"] == 1 and b["planned_epochs"] is None
+    for k, w in b["raw_model"].items():
+        assert torch.equal(a["raw_model"][k], w), k
+    assert a["scheduler"]["last_epoch"] == b["scheduler"]["last_epoch"]
+    assert a["optimizer"]["param_groups"][0]["lr"] == b["optimizer"]["param_groups"][0]["lr"]
+
+    again = train(
+        _cfg(synth_root, tmp_path / "lim", "epochs=3", "time_limit=0.001", *short),
+        resume=True,
+        progress=False,
+    )
+    assert again.epochs_run == 0  # the plan's one epoch is done; 3 are not asked again
+    assert torch.load(again.last, weights_only=True)["epoch"] == 0
+
+
+@pytest.mark.slow
+def test_a_slow_spell_ends_the_run_at_an_epoch_boundary_with_a_final_validation(
+    synth_root, tmp_path, monkeypatch
+):
+    import vlink.training.loop as loop
+
+    # an hour holds both epochs; then the machine "slows down": the projection of the next
+    # epoch says it would end past the limit (budget.must_stop itself: test_training_budget)
+    calls = []
+    monkeypatch.setattr(loop, "must_stop", lambda *a: calls.append(a) or True)
+    args = ("epochs=2", "time_limit=60", "limit_train=16", "limit_val=2", "val_every=5")
+    res = loop.train(_cfg(synth_root, tmp_path / "run", *args), progress=False)
+    assert res.plan is not None and res.plan.epochs == 2
+    assert len(calls) == 1 and res.epochs_run == 1 and res.stopped_early
+    assert res.last_eval is not None  # the early last epoch validates though val_every=5
+    ckpt = torch.load(res.last, weights_only=True)
+    assert ckpt["epoch"] == 0 and ckpt["planned_epochs"] == 1
+    assert np.isfinite(ckpt["metrics"]["map50"])
+    monkeypatch.setattr(loop, "must_stop", lambda *a: pytest.fail("resumed run re-planned"))
+    again = loop.train(_cfg(synth_root, tmp_path / "run", *args), resume=True, progress=False)
+    assert again.epochs_run == 0  # the stop is kept: --resume does not train past it
 
 
 def test_images_without_boxes_train_and_validate(tmp_path):

@@ -32,6 +32,8 @@ class TrainConfig(Config):
     out: Path = Path("runs/train")  #: output folder (checkpoints, log, curves)
     seed: int = Field(0, ge=0)
     epochs: int = Field(30, ge=1)
+    #: wall-clock limit [min]: train as many of ``epochs`` as fit (training/budget.py); None: off
+    time_limit: float | None = Field(None, gt=0)
     batch_size: int = Field(16, ge=1)  #: global batch (split over torchrun processes)
     multiscale: int = Field(0, ge=0, le=4)  #: +-steps of 32 px around input_size per batch
     ema_decay: float = Field(0.999, ge=0, lt=1)  #: 0 switches the EMA off

@@ -7,6 +7,8 @@ letterboxes each batch onto the (possibly multi-scale) input size with THE
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import torch
 from torch.utils.data import Dataset
@@ -34,6 +36,7 @@ class BallDataset(Dataset):
         self.seed = seed
         self.epoch = 0
         self._cache: dict[int, np.ndarray] | None = {} if cache else None
+        self.decode_seconds = 0.0  #: spent decoding images into the cache (in this process)
 
     def __len__(self) -> int:
         return self.n
@@ -53,7 +56,9 @@ class BallDataset(Dataset):
         if self._cache is None:
             return self.split.read_rgb(i)
         if i not in self._cache:
+            t0 = time.perf_counter()
             self._cache[i] = self.split.read_rgb(i)
+            self.decode_seconds += time.perf_counter() - t0
         return self._cache[i]
 
     def __getitem__(self, i: int) -> tuple[np.ndarray, np.ndarray]:

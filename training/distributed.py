@@ -1,8 +1,8 @@
 """DistributedDataParallel under ``torchrun`` (env RANK, WORLD_SIZE, LOCAL_RANK).
 
 ``torchrun --nproc_per_node=N vlink train ...`` starts N processes; each reads its rank from
-the environment, joins a process group (gloo on CPU, nccl on CUDA), trains on its shard of
-every batch (DistributedSampler) and only rank 0 writes files and shows the bar.
+the environment, joins a process group (gloo on CPU; nccl and gloo on CUDA), trains on its
+shard of every batch (DistributedSampler) and only rank 0 writes files and shows the bar.
 """
 
 from __future__ import annotations
@@ -36,7 +36,9 @@ def init_distributed(device_type: str) -> DistInfo:
         return DistInfo()
     info = DistInfo(int(os.environ["RANK"]), world, int(os.environ.get("LOCAL_RANK", "0")))
     if not dist.is_initialized():
-        backend = "nccl" if device_type == "cuda" else "gloo"
+        # CUDA: nccl for the gradients, gloo for the small CPU tensors of the float
+        # reductions below (an nccl-only group rejects CPU tensors)
+        backend = "cpu:gloo,cuda:nccl" if device_type == "cuda" else "gloo"
         if device_type == "cuda":
             torch.cuda.set_device(info.local_rank)
         dist.init_process_group(backend=backend)
@@ -49,6 +51,15 @@ def all_reduce_mean(value: float, info: DistInfo) -> float:
     t = torch.tensor([value], dtype=torch.float64)
     dist.all_reduce(t)
     return float(t.item()) / info.world_size
+
+
+def broadcast_float(value: float, info: DistInfo, src: int = 0) -> float:
+    """Rank ``src``'s ``value`` on every rank (decisions that must agree, e.g. a time plan)."""
+    if not info.enabled:
+        return value
+    t = torch.tensor([value], dtype=torch.float64)
+    dist.broadcast(t, src)
+    return float(t.item())
 
 
 def barrier(info: DistInfo) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import math
 import shutil
+import statistics
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,10 +31,25 @@ from vlink.detector.torch_detector import TorchDetector
 from vlink.errors import ConfigError, DataError
 from vlink.io import ensure_writable_dir
 from vlink.training.anchors import kmeans_anchors, mean_best_iou
+from vlink.training.budget import (
+    COCOEVAL_S,
+    PLAN_STEPS,
+    EpochPlan,
+    StepClock,
+    must_stop,
+    plan_epochs,
+    projected_seconds,
+)
 from vlink.training.config import TrainConfig
 from vlink.training.curves import append_row, plot_curves
 from vlink.training.data import BallDataset, collate, to_network
-from vlink.training.distributed import DistInfo, all_reduce_mean, barrier, init_distributed
+from vlink.training.distributed import (
+    DistInfo,
+    all_reduce_mean,
+    barrier,
+    broadcast_float,
+    init_distributed,
+)
 from vlink.training.ema import ModelEMA
 from vlink.training.evaluate import EvalResult, evaluate
 from vlink.training.loss import RegionLoss
@@ -53,6 +69,8 @@ class TrainResult:
     first_loss: float
     last_loss: float
     step_mode: str = "eager"  #: how the steps ran: "torch.compile", or "eager (why)"
+    plan: EpochPlan | None = None  #: what ``time_limit`` decided (None: no limit, or resumed)
+    stopped_early: bool = False  #: ended before the planned epochs to keep the time limit
 
 
 def select_device(cfg: TrainConfig, dinfo: DistInfo) -> torch.device:
@@ -217,16 +235,42 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Opti
     return torch.optim.AdamW(groups, lr=o.lr, betas=(o.momentum, 0.999))
 
 
+def _val_detector(model: YoloV2, names: list[str], cfg: TrainConfig, device) -> TorchDetector:
+    post = PostConfig(
+        conf_threshold=cfg.eval_conf, nms_iou=cfg.post.nms_iou, max_det=cfg.post.max_det
+    )
+    return TorchDetector(model, names, cfg.model.input_size, post, device)
+
+
 def validate(
     model: YoloV2, names: list[str], cfg: TrainConfig, split: DatasetSplit, device
 ) -> EvalResult:
     was_training = model.training
-    post = PostConfig(
-        conf_threshold=cfg.eval_conf, nms_iou=cfg.post.nms_iou, max_det=cfg.post.max_det
-    )
-    det = TorchDetector(model, names, cfg.model.input_size, post, device)
     try:
+        det = _val_detector(model, names, cfg, device)
         return evaluate(det, split, cfg.post.conf_threshold, limit=cfg.limit_val)
+    finally:
+        model.train(was_training)
+
+
+def validation_seconds(
+    model: YoloV2, names: list[str], cfg: TrainConfig, split: DatasetSplit, device, probe: int = 8
+) -> float:
+    """Projected seconds of one validation, for ``time_limit``'s plan: the median seconds
+    of an image (read and detected) over ``probe`` images after a first one that warms the
+    kernels up, times the validated images, plus pycocotools' share."""
+    n_val = len(split) if cfg.limit_val is None else min(cfg.limit_val, len(split))
+    if n_val == 0:
+        return 0.0
+    was_training = model.training
+    try:
+        det = _val_detector(model, names, cfg, device)
+        seconds = []
+        for i in range(min(probe + 1, n_val)):
+            t0 = time.perf_counter()
+            det(split.read_rgb(i))
+            seconds.append(time.perf_counter() - t0)
+        return statistics.median(seconds[1:] or seconds) * n_val + COCOEVAL_S
     finally:
         model.train(was_training)
 
@@ -279,22 +323,31 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     model.to(device).train()
     optimizer = make_optimizer(model, cfg)
     steps_per_epoch = math.ceil(len(ds) / cfg.batch_size)
-    total_iters = steps_per_epoch * cfg.epochs
+    total_iters = [steps_per_epoch * cfg.epochs]  # a time limit's plan may shorten it
     warmup_iters = max(1, round(cfg.optim.warmup_epochs * steps_per_epoch))
     scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lambda it: lr_factor(it, warmup_iters, total_iters, cfg.optim.final_lr_fraction)
+        optimizer,
+        lambda it: lr_factor(it, warmup_iters, total_iters[0], cfg.optim.final_lr_fraction),
     )
     ema = ModelEMA(model, cfg.ema_decay) if cfg.ema_decay > 0 else None
     amp_dtype = autocast_dtype(cfg, device)
     scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype == torch.float16)
     start_epoch, best = 0, -1.0
+    # epochs fixed by a time limit's plan (or its early stop); kept by --resume
+    fixed_epochs: int | None = None
+    earlier_s, val_s = 0.0, 0.0
     if ckpt is not None:
+        fixed_epochs = ckpt.get("planned_epochs")
+        earlier_s = float(ckpt.get("train_seconds", 0.0))
+        val_s = float(ckpt.get("val_seconds", 0.0))
         model.load_state_dict(ckpt["raw_model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         scheduler.load_state_dict(ckpt["scheduler"])
         if ema is not None and ckpt.get("ema") is not None:
             ema.load_state_dict(ckpt["ema"])
         start_epoch, best = int(ckpt["epoch"]) + 1, float(ckpt["best_map"])
+    planned = int(fixed_epochs) if fixed_epochs is not None else cfg.epochs
+    total_iters[0] = steps_per_epoch * planned
     eager_net = DistributedDataParallel(model) if dinfo.enabled else model
     net, step_mode = compile_net(eager_net, cfg, device)
     loss_fn = RegionLoss(cfg.loss, model.coder)
@@ -304,11 +357,16 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     loader = DataLoader(
         ds, batch_size=local_bs, sampler=sampler, collate_fn=collate, num_workers=cfg.workers
     )
+    limit_s = cfg.time_limit * 60 if cfg.time_limit is not None else None
+    # the plan is made once, in the first epoch, before the warm-up ends (training/budget.py)
+    plan_at = min(PLAN_STEPS + 1, warmup_iters, steps_per_epoch) if ckpt is None else 0
+    plan: EpochPlan | None = None
+    limit_note = f" (time_limit {cfg.time_limit:g} min)" if limit_s is not None else ""
     if progress and dinfo.is_main:
         precision = {torch.float16: "float16", torch.bfloat16: "bfloat16"}.get(amp_dtype, "float32")
         tqdm.write(
             f"training {cfg.model.arch} YOLOv2 on {len(ds)} images ({len(val_split)} val) "
-            f"for {cfg.epochs} epochs: {device}, {torch.get_num_threads()} threads x "
+            f"for {planned} epochs{limit_note}: {device}, {torch.get_num_threads()} threads x "
             f"{dinfo.world_size} process(es), {precision}, {step_mode} -> {out}"
         )
         if net is not eager_net:
@@ -318,12 +376,14 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             )
     ev: EvalResult | None = None
     first_loss = last_loss = float("nan")
-    for epoch in range(start_epoch, cfg.epochs):
+    epochs_run, stopped_early = 0, False
+    for epoch in range(start_epoch, planned):
         sampler.set_epoch(epoch)
         ds.set_epoch(epoch)
+        clock = StepClock(time.perf_counter(), ds.decode_seconds)
         bar = tqdm(
             loader,
-            desc=f"epoch {epoch + 1}/{cfg.epochs}",
+            desc=f"epoch {epoch + 1}/{planned}",
             disable=not (progress and dinfo.is_main),
             leave=False,
         )
@@ -357,21 +417,59 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                 sums[k2] = sums.get(k2, 0.0) + v
             n_steps += 1
             bar.set_postfix(loss=f"{lv:.3f}", lr=f"{scheduler.get_last_lr()[0]:.2e}")
+            clock.tick(time.perf_counter(), ds.decode_seconds)
+            if limit_s is not None and epoch * steps_per_epoch + n_steps == plan_at:
+                plan = _plan(
+                    cfg,
+                    limit_s,
+                    clock,
+                    val_split,
+                    names,
+                    model,
+                    device,
+                    dinfo,
+                    t_start - earlier_s,
+                    epoch * steps_per_epoch + n_steps,
+                    steps_per_epoch,
+                )
+                planned = plan.epochs
+                if planned < cfg.epochs:  # a resumed run keeps the shortened schedule
+                    fixed_epochs = planned
+                val_s = plan.val_s
+                total_iters[0] = steps_per_epoch * planned
+                bar.set_description(f"epoch {epoch + 1}/{planned}")
+                if progress and dinfo.is_main:
+                    tqdm.write(plan.message())
+        epochs_run += 1
         last_loss = sums.get("loss", float("nan")) / max(n_steps, 1)
         row = {"epoch": epoch + 1, **{k2: v / max(n_steps, 1) for k2, v in sums.items()}}
         row["loss"] = last_loss
         deploy = ema.ema if ema is not None else model
-        is_last = epoch + 1 == cfg.epochs
+        is_last = epoch + 1 == planned
+        if limit_s is not None and not is_last:
+            now_s = time.perf_counter() - t_start + earlier_s
+            stop = float(must_stop(now_s, steps_per_epoch * clock.step_s(), val_s, limit_s))
+            if broadcast_float(stop, dinfo):
+                is_last = stopped_early = True
+                fixed_epochs = epoch + 1
+                if progress and dinfo.is_main:
+                    tqdm.write(
+                        f"time_limit {cfg.time_limit:g} min: another epoch would end past it; "
+                        f"stopping after epoch {epoch + 1} of {planned} (learning rate "
+                        "not fully decayed)"
+                    )
         if dinfo.is_main:
             if (epoch + 1) % cfg.val_every == 0 or is_last:
+                t_val = time.perf_counter()
                 ev = validate(deploy, names, cfg, val_split, device)
+                val_s = time.perf_counter() - t_val
                 row.update(map50=ev.map50, map50_95=ev.map50_95, P=ev.precision, R=ev.recall)
             else:
                 row.update(
                     map50=float("nan"), map50_95=float("nan"), P=float("nan"), R=float("nan")
                 )
             row["lr"] = scheduler.get_last_lr()[0]
-            row["seconds"] = time.perf_counter() - t_start
+            row["seconds"] = time.perf_counter() - t_start + earlier_s  # across resumes
             fitness = row["map50_95"]
             state = {
                 "model_config": cfg.model.model_dump(mode="json"),
@@ -386,6 +484,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                 "ema": ema.state_dict() if ema is not None else None,
                 "rng": {"torch": torch.get_rng_state()},
                 "epoch": epoch,
+                "planned_epochs": fixed_epochs,
+                "train_seconds": row["seconds"],
+                "val_seconds": val_s,
                 "best_map": max(best, fitness if not math.isnan(fitness) else -1.0),
                 "metrics": {k2: float(v) for k2, v in row.items()},
             }
@@ -401,13 +502,15 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                     if not math.isnan(row["map50"])
                     else f"(validation every {cfg.val_every} epochs)"
                 )
-                tqdm.write(f"epoch {epoch + 1}/{cfg.epochs}: loss {last_loss:.3f}  {val}")
+                tqdm.write(f"epoch {epoch + 1}/{planned}: loss {last_loss:.3f}  {val}")
         barrier(dinfo)
+        if is_last:
+            break
     return TrainResult(
         out,
         best_path,
         last_path,
-        cfg.epochs - start_epoch,
+        epochs_run,
         best,
         ev,
         [[float(a), float(b)] for a, b in np.asarray(anchors)],
@@ -416,4 +519,33 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         first_loss,
         last_loss,
         step_mode,
+        plan,
+        stopped_early,
     )
+
+
+def _plan(
+    cfg: TrainConfig,
+    limit_s: float,
+    clock: StepClock,
+    val_split: DatasetSplit,
+    names: list[str],
+    model: YoloV2,
+    device: torch.device,
+    dinfo: DistInfo,
+    t_run0: float,
+    steps_done: int,
+    steps_per_epoch: int,
+) -> EpochPlan:
+    """``time_limit``'s plan (training/budget.py), made on rank 0 and shared with the others.
+
+    ``t_run0``: ``time.perf_counter()`` at the run's start, earlier processes included.
+    """
+    step_s, val_s, epochs, projected = clock.step_s(), 0.0, cfg.epochs, 0.0
+    if dinfo.is_main:
+        val_s = validation_seconds(model, names, cfg, val_split, device)
+        args = (time.perf_counter() - t_run0, steps_done, steps_per_epoch, step_s, val_s)
+        epochs = plan_epochs(limit_s, cfg.epochs, *args, cfg.val_every)
+        projected = projected_seconds(epochs, *args, cfg.val_every)
+    shared = [broadcast_float(v, dinfo) for v in (epochs, step_s, val_s, projected)]
+    return EpochPlan(int(shared[0]), cfg.epochs, limit_s, *shared[1:])

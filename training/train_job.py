@@ -51,6 +51,12 @@ def main(argv: list[str] | None = None) -> int:
             "final train loss": r.last_loss,
             "best val mAP50-95": r.best_map50_95,
         }
+        if r.plan is not None:
+            headline["time limit"] = (
+                f"{r.plan.limit_s / 60:g} min: {r.plan.epochs} of {r.plan.requested} epochs fit"
+            )
+        if r.stopped_early:
+            headline["stopped early"] = "to keep the time limit (the epochs: results.csv)"
         if ev is not None:
             headline["last val mAP50"] = ev.map50
             headline["last val mAP50-95"] = ev.map50_95

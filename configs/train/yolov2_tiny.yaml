@@ -8,6 +8,13 @@ data: null            # dataset root holding train/ and val/ (usually given by -
 out: runs/train       # output folder: best.pt, last.pt, results.csv, curves.png, config.yaml
 seed: 0               # fixes model init, sample order, augmentation, multi-scale sizes
 epochs: 15            # passes over the training split (3200 frames of `vlink synth --frames 4000`)
+time_limit: 30        # minutes: train as many of the epochs as fit (null: all of them). The
+                      # plan is made in the first epoch from timed steps, before the warm-up
+                      # ends, and printed with its replay (`epochs=N time_limit=null`, the
+                      # same run bit for bit); a slower spell later ends the run early at an
+                      # epoch boundary (training/budget.py). The shipped model: all 15
+                      # (time_limit=null, 26.8 min in bfloat16); a 2-core AVX2 CPU in
+                      # float32 fits about 8
 batch_size: 8         # global batch; under torchrun it is split evenly over the processes
 multiscale: 0         # +-k steps of 32 px around model.input_size, drawn per batch (0: off;
                       # the deployed camera and input size are fixed, so off by default)
