@@ -11,6 +11,8 @@ with ``torch.load(path, weights_only=True)``:
     optimizer, scheduler, ema (state dicts or None), rng (dict of tensors)
     epoch         int (last finished)        best_map      float
     train_config  dict                       metrics       dict
+    planned_epochs  int or None (epochs fixed by time_limit's plan or early stop)
+    train_seconds   float (wall time so far, across resumes)   val_seconds  float (the last)
 """
 
 from __future__ import annotations

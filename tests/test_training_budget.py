@@ -11,6 +11,7 @@ import itertools
 import pytest
 
 from vlink.training.budget import (
+    EPOCH_OVERHEAD_S,
     MARGIN,
     StepClock,
     must_stop,
@@ -31,14 +32,18 @@ def test_validations_are_every_nth_epoch_and_the_last():
 def test_plan_is_the_largest_epoch_count_that_fits(step_s, limit_min):
     limit_s, requested, spe, every = limit_min * 60, 15, 400, 5
     args = (12.0, 31, spe, step_s, 15.0, every)  # now, steps done, S, t_step, t_val, val_every
-    e = plan_epochs(limit_s, requested, *args)
+
+    def projected(k):
+        return projected_seconds(k, *args)
+
+    e = plan_epochs(limit_s, requested, projected)
     assert 1 <= e <= requested
     fits = [k for k in range(1, requested + 1) if projected_seconds(k, *args) <= MARGIN * limit_s]
     assert e == (max(fits) if fits else 1)
     if e < requested:  # one more would overrun
         assert projected_seconds(e + 1, *args) > MARGIN * limit_s
     # a longer limit never plans fewer epochs
-    assert plan_epochs(2 * limit_s, requested, *args) >= e
+    assert plan_epochs(2 * limit_s, requested, projected) >= e
 
 
 def test_projection_adds_steps_validations_and_epoch_overheads():
@@ -46,6 +51,14 @@ def test_projection_adds_steps_validations_and_epoch_overheads():
     assert projected_seconds(4, 5.0, 10, 10, 0.5, 3.0, 2) == pytest.approx(
         5.0 + 30 * 0.5 + 2 * 3.0 + 4 * base
     )
+    # one-off seconds still to come (the rest of the first epoch's image decoding)
+    assert projected_seconds(4, 5.0, 10, 10, 0.5, 3.0, 2, once_s=40.0) == pytest.approx(
+        projected_seconds(4, 5.0, 10, 10, 0.5, 3.0, 2) + 40.0
+    )
+    run = (0.0, 0, 100, 1.0, 10.0, 5)  # 100 steps of 1 s an epoch, validation 10 s
+    decoded = plan_epochs(1000, 15, lambda k: projected_seconds(k, *run))
+    to_decode = plan_epochs(1000, 15, lambda k: projected_seconds(k, *run, once_s=200.0))
+    assert (decoded, to_decode) == (9, 7)
 
 
 def test_step_clock_leaves_out_decoding_and_the_compiling_first_step():
@@ -61,5 +74,29 @@ def test_step_clock_leaves_out_decoding_and_the_compiling_first_step():
 
 
 def test_stop_when_one_more_epoch_would_end_past_the_limit():
-    assert not must_stop(now_s=1000, next_epoch_s=200, val_s=20, limit_s=1800)
-    assert must_stop(now_s=1600, next_epoch_s=200, val_s=20, limit_s=1800)
+    assert not must_stop(1000, False, next_epoch_s=200, val_s=20, limit_s=1800)
+    assert must_stop(1600, False, next_epoch_s=200, val_s=20, limit_s=1800)
+    # the epoch that has just ended still validates: going on costs that validation too
+    assert not must_stop(1540, False, next_epoch_s=200, val_s=30, limit_s=1800)
+    assert must_stop(1540, True, next_epoch_s=200, val_s=30, limit_s=1800)
+
+
+@pytest.mark.parametrize("every", [1, 2, 5])
+def test_runs_that_keep_their_pace_never_end_past_the_limit(every):
+    """Simulated timelines: epochs of the length the stop rule assumes, validations every
+    ``every`` epochs and at the end; whatever the lengths, the run ends within the limit
+    unless its first epoch alone overruns it."""
+    limit = 1800.0
+    for epoch_s, val_s in itertools.product([37.0, 150.0, 199.0, 410.0, 900.0], [0.0, 13.0, 31.0]):
+        t, epochs = 0.0, 40
+        for e in range(1, epochs + 1):
+            t += epoch_s
+            validates = e % every == 0
+            last = e == epochs or must_stop(t, validates, epoch_s, val_s, limit)
+            t += (val_s if validates or last else 0.0) + EPOCH_OVERHEAD_S
+            if last:
+                break
+        first_alone = epoch_s + val_s + EPOCH_OVERHEAD_S
+        assert t <= limit or (e == 1 and first_alone > limit), (epoch_s, val_s, e, t)
+        # and it stops only when another epoch, validated, would not have fitted
+        assert e == epochs or t + epoch_s + val_s + EPOCH_OVERHEAD_S > limit

@@ -123,7 +123,8 @@ def test_limited_run_trains_exactly_as_its_replay_and_resume_keeps_the_plan(synt
     from vlink.training.loop import train
 
     # 0.06 s cannot hold one epoch on any machine: the plan is 1 of 3, deterministically. 4
-    # steps an epoch, the first the whole warm-up: the other 3 decay by the planned length
+    # steps an epoch, the first the whole warm-up; the plan comes after the second, whose
+    # rate is the cosine's start, so the third's must be set again from the planned length
     short = ("limit_train=16", "optim.warmup_epochs=0.25", "limit_val=2")
     lim = train(
         _cfg(synth_root, tmp_path / "lim", "epochs=3", "time_limit=0.001", *short),

@@ -3,25 +3,30 @@
 A run with a limit times its first steps and, before its learning-rate warm-up ends, fixes
 the number of epochs E it trains, the largest that fits:
 
-    E* = max{ E <= epochs :  t + (E S - s) t_step + V(E) t_val + E t_epoch <= MARGIN * limit }
+    E* = max{ E <= epochs :
+              t + t_once + (E S - s) t_step + V(E) t_val + E t_epoch <= MARGIN * limit }
 
-t: seconds since the run started (earlier processes of a resumed run included); S steps per
-epoch, s steps done; t_step the median seconds of a step once the network is compiled,
-without the one-off decoding of images into the cache; V(E) the validations of an E-epoch
-run (every ``val_every`` epochs and after the last); t_val one validation, from a few
-validation images timed when the plan is made; t_epoch the checkpoints and curves of an
-epoch. E* >= 1: a limit too short for one epoch still trains one (and says so).
+t: seconds since the run started (earlier processes of a resumed run included); t_once the
+one-off seconds still to come (decoding the images of the first epoch not yet in the
+cache); S steps per epoch, s steps done; t_step the median seconds of a step once the
+network is compiled, without image decoding; V(E) the validations of an E-epoch run (every
+``val_every`` epochs and after the last); t_val one validation, from a few validation
+images timed when the plan is made; t_epoch the checkpoints and curves of an epoch.
+E* >= 1: a limit too short for one epoch still trains one (and says so).
 
-The warm-up is linear in the step and does not depend on the number of epochs, and the
-plan is made before the cosine decay begins, so a run that planned E* epochs trains
-exactly as ``epochs=E* time_limit=null`` would: its result can be repeated on any machine.
-If the machine slows down afterwards, the run ends early at an epoch boundary rather than
+The learning rate's warm-up is linear in the step and does not depend on the number of
+epochs, and the plan is made at the latest one step after the warm-up's last (the
+learning rate of the next step is then set again from the planned length), so a run that
+planned E* epochs trains exactly as ``epochs=E* time_limit=null`` would: on the same
+machine bit for bit, on another (its precision may differ) with the same schedule. If
+the machine slows down afterwards, the run ends early at an epoch boundary rather than
 overrun the limit, with the final validation and checkpoints of a last epoch.
 """
 
 from __future__ import annotations
 
 import statistics
+from collections.abc import Callable
 from dataclasses import dataclass
 
 MARGIN = 0.98  #: plan to finish at this fraction of the limit (the process start, imports)
@@ -43,38 +48,42 @@ def projected_seconds(
     step_s: float,
     val_s: float,
     val_every: int,
+    once_s: float = 0.0,
 ) -> float:
     """Seconds from the run's start to the end of an ``epochs``-epoch run (the sum above)."""
     remaining = max(0, epochs * steps_per_epoch - steps_done)
     return (
         now_s
+        + once_s
         + remaining * step_s
         + n_validations(epochs, val_every) * val_s
         + epochs * EPOCH_OVERHEAD_S
     )
 
 
-def plan_epochs(
-    limit_s: float,
-    requested: int,
-    now_s: float,
-    steps_done: int,
-    steps_per_epoch: int,
-    step_s: float,
-    val_s: float,
-    val_every: int,
-) -> int:
-    """E*: the most epochs, at most ``requested`` and at least 1, that end within the limit."""
+def plan_epochs(limit_s: float, requested: int, projected: Callable[[int], float]) -> int:
+    """E*: the most epochs, at most ``requested`` and at least 1, that end within the limit.
+
+    ``projected(E)``: seconds from the run's start to the end of an E-epoch run (e.g.
+    ``projected_seconds`` with all but its first argument bound).
+    """
     for e in range(requested, 0, -1):
-        t = projected_seconds(e, now_s, steps_done, steps_per_epoch, step_s, val_s, val_every)
-        if t <= MARGIN * limit_s:
+        if projected(e) <= MARGIN * limit_s:
             return e
     return 1
 
 
-def must_stop(now_s: float, next_epoch_s: float, val_s: float, limit_s: float) -> bool:
-    """Whether one more epoch (with its final validation) would end past the limit."""
-    return now_s + next_epoch_s + val_s + EPOCH_OVERHEAD_S > limit_s
+def must_stop(
+    now_s: float, validates_now: bool, next_epoch_s: float, val_s: float, limit_s: float
+) -> bool:
+    """Whether one more epoch would end past the limit.
+
+    Asked when an epoch's steps are done, before its own validation (``validates_now``) and
+    checkpoints: going on costs those, the next epoch's steps, and its final validation and
+    checkpoints.
+    """
+    pending = (val_s if validates_now else 0.0) + EPOCH_OVERHEAD_S
+    return now_s + pending + next_epoch_s + val_s + EPOCH_OVERHEAD_S > limit_s
 
 
 class StepClock:

@@ -41,6 +41,11 @@ class BallDataset(Dataset):
     def __len__(self) -> int:
         return self.n
 
+    @property
+    def n_cached(self) -> int:
+        """Images decoded into this process's cache so far."""
+        return len(self._cache) if self._cache is not None else 0
+
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 

@@ -358,10 +358,14 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         ds, batch_size=local_bs, sampler=sampler, collate_fn=collate, num_workers=cfg.workers
     )
     limit_s = cfg.time_limit * 60 if cfg.time_limit is not None else None
-    # the plan is made once, in the first epoch, before the warm-up ends (training/budget.py)
-    plan_at = min(PLAN_STEPS + 1, warmup_iters, steps_per_epoch) if ckpt is None else 0
+    # the plan is made once, in the first epoch, at the latest one step after the warm-up's
+    # last: the learning rates used so far do not depend on the run's length
+    # (training/budget.py)
+    plan_at = min(PLAN_STEPS + 1, warmup_iters + 1, steps_per_epoch) if ckpt is None else 0
     plan: EpochPlan | None = None
     limit_note = f" (time_limit {cfg.time_limit:g} min)" if limit_s is not None else ""
+    if fixed_epochs is not None and fixed_epochs != cfg.epochs:
+        limit_note += f" (fixed by the run's time limit; the config asks {cfg.epochs})"
     if progress and dinfo.is_main:
         precision = {torch.float16: "float16", torch.bfloat16: "bfloat16"}.get(amp_dtype, "float32")
         tqdm.write(
@@ -431,12 +435,16 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                     t_start - earlier_s,
                     epoch * steps_per_epoch + n_steps,
                     steps_per_epoch,
+                    _pending_decode_seconds(ds, len(sampler)),
                 )
                 planned = plan.epochs
                 if planned < cfg.epochs:  # a resumed run keeps the shortened schedule
                     fixed_epochs = planned
                 val_s = plan.val_s
                 total_iters[0] = steps_per_epoch * planned
+                # the next step's learning rate, from the planned length (as its replay)
+                scheduler.last_epoch -= 1
+                scheduler.step()
                 bar.set_description(f"epoch {epoch + 1}/{planned}")
                 if progress and dinfo.is_main:
                     tqdm.write(plan.message())
@@ -448,7 +456,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         is_last = epoch + 1 == planned
         if limit_s is not None and not is_last:
             now_s = time.perf_counter() - t_start + earlier_s
-            stop = float(must_stop(now_s, steps_per_epoch * clock.step_s(), val_s, limit_s))
+            validates_now = (epoch + 1) % cfg.val_every == 0
+            epoch_s = steps_per_epoch * clock.step_s()
+            stop = float(must_stop(now_s, validates_now, epoch_s, val_s, limit_s))
             if broadcast_float(stop, dinfo):
                 is_last = stopped_early = True
                 fixed_epochs = epoch + 1
@@ -536,16 +546,27 @@ def _plan(
     t_run0: float,
     steps_done: int,
     steps_per_epoch: int,
+    once_s: float,
 ) -> EpochPlan:
     """``time_limit``'s plan (training/budget.py), made on rank 0 and shared with the others.
 
-    ``t_run0``: ``time.perf_counter()`` at the run's start, earlier processes included.
+    ``t_run0``: ``time.perf_counter()`` at the run's start, earlier processes included;
+    ``once_s``: one-off seconds still to come (the first epoch's remaining decoding).
     """
     step_s, val_s, epochs, projected = clock.step_s(), 0.0, cfg.epochs, 0.0
     if dinfo.is_main:
         val_s = validation_seconds(model, names, cfg, val_split, device)
-        args = (time.perf_counter() - t_run0, steps_done, steps_per_epoch, step_s, val_s)
-        epochs = plan_epochs(limit_s, cfg.epochs, *args, cfg.val_every)
-        projected = projected_seconds(epochs, *args, cfg.val_every)
+        now_s = time.perf_counter() - t_run0
+        args = (now_s, steps_done, steps_per_epoch, step_s, val_s, cfg.val_every, once_s)
+        epochs = plan_epochs(limit_s, cfg.epochs, lambda e: projected_seconds(e, *args))
+        projected = projected_seconds(epochs, *args)
     shared = [broadcast_float(v, dinfo) for v in (epochs, step_s, val_s, projected)]
     return EpochPlan(int(shared[0]), cfg.epochs, limit_s, *shared[1:])
+
+
+def _pending_decode_seconds(ds: BallDataset, share: int) -> float:
+    """Seconds this process will still spend decoding images into the cache in the first
+    epoch: the mean decode so far times the images of its ``share`` not cached yet. Zero
+    without a cache, or when loader workers decode (their time is in the steps)."""
+    n = ds.n_cached
+    return ds.decode_seconds / n * max(0, share - n) if n else 0.0

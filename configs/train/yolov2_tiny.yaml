@@ -14,7 +14,7 @@ time_limit: 30        # minutes: train as many of the epochs as fit (null: all o
                       # same run bit for bit); a slower spell later ends the run early at an
                       # epoch boundary (training/budget.py). The shipped model: all 15
                       # (time_limit=null, 26.8 min in bfloat16); a 2-core AVX2 CPU in
-                      # float32 fits about 8
+                      # float32 fits 8-10
 batch_size: 8         # global batch; under torchrun it is split evenly over the processes
 multiscale: 0         # +-k steps of 32 px around model.input_size, drawn per batch (0: off;
                       # the deployed camera and input size are fixed, so off by default)
