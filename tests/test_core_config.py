@@ -50,6 +50,8 @@ def test_bad_keys_and_values_name_the_path(overrides, needle):
     with pytest.raises(ConfigError) as e:
         load_config(Job, None, overrides)
     assert needle in str(e.value)
+    if ":" in needle:  # a value the model rejected: the message says where it came from
+        assert str(e.value).startswith("invalid defaults + key=value overrides")
 
 
 def test_missing_and_malformed_files(tmp_path):

@@ -7,6 +7,7 @@ without boxes are handled, the CLI reports bad input in one line.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -77,15 +78,21 @@ def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path):
     assert figures["max |raw diff|"] <= 1e-4 and figures["checked inputs"] == 4
 
     # one validator, two backends: the same numbers
-    r_pt, _ = val(
+    v_pt = val(
         ValConfig(model=res.best, data=synth_root / "test", out=tmp_path / "a.json"), progress=False
     )
-    r_ox, _ = val(
+    v_ox = val(
         ValConfig(model=onnx_path, data=synth_root / "test", out=tmp_path / "b.json"),
         progress=False,
     )
-    assert r_ox.map50_95 == pytest.approx(r_pt.map50_95, abs=1e-3)
-    assert (tmp_path / "b.json").is_file()
+    assert v_ox.result.map50_95 == pytest.approx(v_pt.result.map50_95, abs=1e-3)
+    assert v_ox.report == tmp_path / "b.json" and v_ox.report.is_file()
+    assert json.loads(v_ox.report.read_text())["errors"]["fp_counts"].keys() == {
+        "blue_ball",
+        "red_ball",
+        "yellow_ball",
+        "white_ball",
+    }
 
     split = DatasetSplit(synth_root / "val")
     det_o = OnnxDetector(onnx_path, threads=1, conf_threshold=0.01)

@@ -80,6 +80,14 @@ def detect_split(
     return [detector(split.read_rgb(i)) for i in it]
 
 
+def check_classes(detector: Detector, split: DatasetSplit) -> None:
+    """Raise DataError unless the detector's classes are the split's, in the same order."""
+    if list(detector.class_names) != list(split.class_names):
+        raise DataError(
+            f"model classes {detector.class_names} differ from the split's {split.class_names}"
+        )
+
+
 def evaluate(
     detector: Detector,
     split: DatasetSplit,
@@ -88,12 +96,54 @@ def evaluate(
     progress: bool = False,
 ) -> EvalResult:
     """Score ``detector`` (set to a low threshold by the caller) on ``split``."""
-    if list(detector.class_names) != list(split.class_names):
-        raise DataError(
-            f"model classes {detector.class_names} differ from the split's {split.class_names}"
-        )
+    check_classes(detector, split)
     dets = detect_split(detector, split, limit, progress)
     return score(dets, split, operating_conf)
+
+
+TP, FP, CROWD = "tp", "fp", "crowd"  #: outcomes of a detection in :func:`match_class`
+
+
+def ranked(dets: list[Detection], class_id: int, conf: float) -> list[Detection]:
+    """The detections of class ``class_id`` with score >= ``conf``, best first."""
+    return sorted(
+        (d for d in dets if d.class_id == class_id and d.score >= conf), key=lambda d: -d.score
+    )
+
+
+def match_class(
+    mine: list[Detection], gts: np.ndarray, crowd: np.ndarray
+) -> tuple[list[str], np.ndarray]:
+    """Greedy matching of one image's detections of one class, best first (``ranked``).
+
+    ``gts``/``crowd``: (G, 4)/(Q, 4) xyxy true boxes of that class, non-crowd and crowd.
+    Each detection takes the unmatched non-crowd box of highest IoU if that IoU >= 0.5
+    (``TP``); otherwise it is ``CROWD`` where it overlaps a crowd box at IoU >= 0.5 (neither
+    a true nor a false positive), else ``FP``. Returns the outcomes (one per detection) and
+    the (G,) bool mask of the matched true boxes.
+    """
+    gts, crowd = gts.reshape(-1, 4), crowd.reshape(-1, 4)
+    used = np.zeros(len(gts), dtype=bool)
+    outcome = []
+    for d in mine:
+        if len(gts):
+            iou = box_iou_np(d.box_xyxy[None], gts)[0]
+            iou[used] = -1
+            j = int(np.argmax(iou))
+            if iou[j] >= 0.5:
+                used[j] = True
+                outcome.append(TP)
+                continue
+        hit_crowd = len(crowd) and box_iou_np(d.box_xyxy[None], crowd).max() >= 0.5
+        outcome.append(CROWD if hit_crowd else FP)
+    return outcome, used
+
+
+def true_boxes(labels, class_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """(G, 4) non-crowd and (Q, 4) crowd xyxy boxes of class ``class_id`` in ``labels``."""
+    gts = [lb.box_xyxy for lb in labels if lb.class_id == class_id and not lb.iscrowd]
+    crowd = [lb.box_xyxy for lb in labels if lb.class_id == class_id and lb.iscrowd]
+    return np.array(gts).reshape(-1, 4), np.array(crowd).reshape(-1, 4)
 
 
 def score(dets: list[list[Detection]], split: DatasetSplit, operating_conf: float) -> EvalResult:
@@ -141,26 +191,12 @@ def score(dets: list[list[Detection]], split: DatasetSplit, operating_conf: floa
     for i, ds in enumerate(dets):
         labels = split.labels(i)
         for k in range(C):
-            gts = np.array([lb.box_xyxy for lb in labels if lb.class_id == k and not lb.iscrowd])
-            crowd = np.array([lb.box_xyxy for lb in labels if lb.class_id == k and lb.iscrowd])
+            gts, crowd = true_boxes(labels, k)
             n_true[k] += len(gts)
-            mine = sorted(
-                (d for d in ds if d.class_id == k and d.score >= operating_conf),
-                key=lambda d: -d.score,
-            )
-            used = np.zeros(len(gts), dtype=bool)
-            for d in mine:
-                if len(gts):
-                    iou = box_iou_np(d.box_xyxy[None], gts.reshape(-1, 4))[0]
-                    iou[used] = -1
-                    j = int(np.argmax(iou))
-                    if iou[j] >= 0.5:
-                        used[j] = True
-                        tp[k] += 1
-                        continue
-                if len(crowd) and box_iou_np(d.box_xyxy[None], crowd.reshape(-1, 4)).max() >= 0.5:
-                    continue
-                fp[k] += 1
+            mine = ranked(ds, k, operating_conf)
+            outcome, _ = match_class(mine, gts, crowd)
+            tp[k] += outcome.count(TP)
+            fp[k] += outcome.count(FP)
     with np.errstate(invalid="ignore", divide="ignore"):
         prec_k = np.where(tp + fp > 0, tp / (tp + fp), np.nan)
         rec_k = np.where(n_true > 0, tp / np.maximum(n_true, 1), np.nan)

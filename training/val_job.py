@@ -10,12 +10,18 @@ Examples:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pydantic import Field
 
 from vlink.config import Config
 from vlink.jobs import job_parser, print_summary, resolve_config
+
+if TYPE_CHECKING:
+    from vlink.training.evaluate import EvalResult
+    from vlink.training.failures import ErrorReport
 
 
 class ValConfig(Config):
@@ -28,6 +34,7 @@ class ValConfig(Config):
     conf_threshold: float | None = Field(None, ge=0, le=1)  #: operating point (default: model's)
     limit: int | None = Field(None, ge=1)  #: score the first N images only
     threads: int | None = Field(None, ge=1)  #: CPU threads of the runtime
+    errors: int = Field(16, ge=0)  #: list the N worst false positives and misses (0: none)
 
 
 def default_report(model: Path, data: Path) -> Path:
@@ -63,12 +70,21 @@ def load_detector(path: Path, eval_conf: float, threads: int | None = None):
     return TorchDetector(model, names, mcfg.input_size, low), pcfg.conf_threshold
 
 
-def run(cfg: ValConfig, progress: bool = True):
+@dataclass(frozen=True)
+class ValOutcome:
+    result: EvalResult  #: the metrics
+    errors: ErrorReport  #: what costs them
+    report: Path  #: the JSON report (metrics and errors)
+    sheet: Path | None  #: the PNG of the worst errors (None: ``errors=0`` or none to show)
+
+
+def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     """Score ``cfg.model`` on ``cfg.data``; write the JSON report; return EvalResult."""
     from vlink.data.dataset import DatasetSplit
     from vlink.errors import ConfigError
     from vlink.io import write_json
-    from vlink.training.evaluate import evaluate
+    from vlink.training.evaluate import check_classes, detect_split, score
+    from vlink.training.failures import analyse, plot_errors
 
     if cfg.model is None or cfg.data is None:
         raise ConfigError("vlink val needs --model PATH and --data DIR/split")
@@ -76,10 +92,22 @@ def run(cfg: ValConfig, progress: bool = True):
     det, op_conf = load_detector(cfg.model, cfg.eval_conf, cfg.threads)
     if cfg.conf_threshold is not None:
         op_conf = cfg.conf_threshold
-    result = evaluate(det, split, op_conf, limit=cfg.limit, progress=progress)
+    check_classes(det, split)
+    dets = detect_split(det, split, cfg.limit, progress)
+    result = score(dets, split, op_conf)
+    errors = analyse(dets, split, op_conf, top=cfg.errors)
     out = cfg.out or default_report(cfg.model, cfg.data)
-    write_json(out, {"model": str(cfg.model), "data": str(cfg.data), **result.to_dict()})
-    return result, out
+    report = {"model": str(cfg.model), "data": str(cfg.data), **result.to_dict()}
+    write_json(out, {**report, "errors": errors.to_dict()})
+    sheet = errors_sheet(out)
+    if cfg.errors:
+        plot_errors(errors, split, sheet)
+    return ValOutcome(result, errors, out, sheet if sheet.is_file() and cfg.errors else None)
+
+
+def errors_sheet(report: Path) -> Path:
+    """The contact sheet of a report's errors: ``<report>-errors.png`` beside it."""
+    return report.with_name(f"{report.stem}-errors.png")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -94,11 +122,15 @@ def main(argv: list[str] | None = None) -> int:
         if v is not None
     ]
     cfg = resolve_config(ValConfig, args, extra)
-    result, out = run(cfg)
+    v = run(cfg)
+    result = v.result
     print(result.table())
+    print()
+    print(v.errors.table())
+    files = {"report": v.report} | ({"errors": v.sheet} if v.sheet else {})
     print_summary(
         "vlink val",
-        {"report": out},
+        files,
         {
             "mAP50": result.map50,
             "mAP50-95": result.map50_95,

@@ -104,7 +104,8 @@ def load_config(
     """Load ``cls`` from the YAML at ``path`` (None: defaults only) plus ``overrides``."""
     data = read_yaml(path) if path is not None else {}
     data = apply_overrides(data, list(overrides or []))
-    return validate_config(cls, data, source=str(path) if path else "defaults")
+    source = (str(path) if path else "defaults") + (" + key=value overrides" if overrides else "")
+    return validate_config(cls, data, source=source)
 
 
 def validate_config(cls: type[C], data: dict[str, Any], *, source: str = "config") -> C:
