@@ -78,15 +78,19 @@ def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path):
     assert figures["max |raw diff|"] <= 1e-4 and figures["checked inputs"] == 4
 
     # one validator, two backends: the same numbers
+    (tmp_path / "a-errors.png").write_bytes(b"an earlier report's sheet")
     v_pt = val(
-        ValConfig(model=res.best, data=synth_root / "test", out=tmp_path / "a.json"), progress=False
+        ValConfig(model=res.best, data=synth_root / "test", out=tmp_path / "a.json", errors=0),
+        progress=False,
     )
+    assert v_pt.sheet is None and not (tmp_path / "a-errors.png").exists()
     v_ox = val(
         ValConfig(model=onnx_path, data=synth_root / "test", out=tmp_path / "b.json"),
         progress=False,
     )
     assert v_ox.result.map50_95 == pytest.approx(v_pt.result.map50_95, abs=1e-3)
     assert v_ox.report == tmp_path / "b.json" and v_ox.report.is_file()
+    assert v_ox.sheet == tmp_path / "b-errors.png" and v_ox.sheet.stat().st_size > 1000
     assert json.loads(v_ox.report.read_text())["errors"]["fp_counts"].keys() == {
         "blue_ball",
         "red_ball",

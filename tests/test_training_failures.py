@@ -96,6 +96,35 @@ def test_each_kind_from_the_detection_that_makes_it(split):
     assert kinds([_det(ball.box_xyxy, k, split, 0.1)]) == ([], [("missed", None, 0.1)])
 
 
+def _two_ball_split(root, boxes_xywh: list[list[float]]) -> DatasetSplit:
+    """One image holding blue balls at ``boxes_xywh`` (no pixels: labels only)."""
+    from vlink.data.workspace import BALL_COLORS
+    from vlink.io import write_json
+
+    anns = [
+        {"id": n + 1, "image_id": 1, "category_id": 1, "bbox": b, "area": b[2] * b[3],
+         "iscrowd": 0, "center_cam": [0, 0, 1], "center_world": [0, 0, 1], "radius": 0.04}
+        for n, b in enumerate(boxes_xywh)
+    ]  # fmt: skip
+    cats = [{"id": n + 1, "name": c} for n, c in enumerate(BALL_COLORS)]
+    images = [{"id": 1, "file_name": "rgb/000000.png", "width": 64, "height": 64}]
+    write_json(
+        root / "annotations.json", {"images": images, "annotations": anns, "categories": cats}
+    )
+    return DatasetSplit(root)
+
+
+def test_one_box_over_two_balls_finds_one_and_merges_the_other(tmp_path):
+    two = _two_ball_split(tmp_path, [[10, 10, 20, 20], [12, 10, 20, 20]])  # IoU 0.82
+    over_both = _det([11, 10, 31, 30], 0, two)
+    clutter = _det([40, 40, 50, 50], 0, two, 0.5)
+    fps, misses = image_errors([over_both, clutter], two, 0, CONF)
+    assert [(e.kind, e.score) for e in fps] == [("background", 0.5)]
+    assert [(e.kind, e.best_score) for e in misses] == [("merged", 0.9)]
+    r = score([[over_both, clutter]], two, CONF).for_class("blue_ball")
+    assert (r.precision, r.recall) == (0.5, 0.5)  # one of two found, one of two boxes right
+
+
 def test_counts_add_up_to_the_evaluators_precision_and_recall(split, tmp_path):
     rng = np.random.default_rng(0)
     dets = []
@@ -124,6 +153,7 @@ def test_counts_add_up_to_the_evaluators_precision_and_recall(split, tmp_path):
     assert [f.score for f in e.false_positives] == sorted(
         (f.score for f in e.false_positives), reverse=True
     )
+    assert all(c.n_true > 0 and not np.isnan(c.precision) for c in r.per_class)
     for c in r.per_class:
         fp = sum(e.fp_counts[c.name][k] for k in FP_KINDS)
         miss = sum(e.miss_counts[c.name][k] for k in MISS_KINDS)

@@ -13,12 +13,15 @@ False positive (a detection of class k that matched no true ball of k), the firs
   ``class``         IoU >= T_FG with a ball of another class (right place, wrong colour);
   ``localisation``  T_BG <= IoU < T_FG with a ball of k (a box that is off);
   ``both``          T_BG <= IoU < T_FG with a ball of another class;
-  ``background``    IoU < T_BG with every ball (a distractor, a shadow, the table).
+  ``background``    IoU < T_BG with every ball, crowd balls of k aside (a distractor, a
+                    shadow, the table).
 
 Missed ball (a non-crowd true ball of class k that no detection of k took):
   ``class``         a detection of another class covers it at IoU >= T_FG;
+  ``merged``        a detection of k covers it at IoU >= T_FG but took another ball (one
+                    box for two balls that overlap in the image);
   ``localisation``  a detection of k overlaps it at T_BG <= IoU < T_FG;
-  ``missed``        nothing at the operating threshold.
+  ``missed``        none of these, at the operating threshold.
 Each miss carries ``best_score``, the highest score of any detection of k at IoU >= T_FG
 with it: for a ``missed`` ball that detection lies below the operating threshold (found, but
 not trusted), and 0 says the model did not find it at all, down to the low threshold the
@@ -47,7 +50,7 @@ T_FG = 0.5  #: IoU of a detection that found a ball
 T_BG = 0.1  #: IoU below which a detection lies on no ball
 
 FP_KINDS = ("duplicate", "class", "localisation", "both", "background")
-MISS_KINDS = ("class", "localisation", "missed")
+MISS_KINDS = ("class", "merged", "localisation", "missed")
 
 
 @dataclass(frozen=True)
@@ -58,8 +61,8 @@ class FalsePositive:
     score: float
     box_xyxy: tuple[float, float, float, float]  #: [px] of the image
     kind: str  #: one of FP_KINDS
-    other: str | None  #: the true ball's class it overlaps most (None: none at T_BG)
-    iou: float  #: IoU with that ball
+    other: str | None  #: the class of the true ball the kind refers to (None: background)
+    iou: float  #: IoU with that ball (background: the largest with any ball, < T_BG)
 
 
 @dataclass(frozen=True)
@@ -98,7 +101,7 @@ class ErrorReport:
         for c in self.class_names:
             f = "".join(f"{self.fp_counts[c][k]:>8}" for k in FP_KINDS)
             m = "".join(f"{self.miss_counts[c][k]:>8}" for k in MISS_KINDS)
-            rows.append(f"{c:<14}|{'':>17}{f} |{'':>8}{m}")
+            rows.append(f"{c:<14}|{'':>18}{f} |{'':>9}{m}")
         return "\n".join(rows)
 
 
@@ -161,9 +164,12 @@ def image_errors(
                 if same
                 else np.zeros(0)
             )
+            at_conf = [v for v, d in zip(ious, same, strict=True) if d.score >= conf]
             if iou >= T_FG:
                 kind, other = "class", taken[j].class_name
-            elif any(v >= T_BG and d.score >= conf for v, d in zip(ious, same, strict=True)):
+            elif any(v >= T_FG for v in at_conf):
+                kind = "merged"
+            elif any(v >= T_BG for v in at_conf):
                 kind = "localisation"
             best = max((d.score for v, d in zip(ious, same, strict=True) if v >= T_FG), default=0.0)
             misses.append(
@@ -220,9 +226,10 @@ def _crop(rgb: np.ndarray, box, pad: float = 1.0, least: int = 48):
 
 def plot_errors(
     report: ErrorReport, split: DatasetSplit, png_path: str | os.PathLike[str], cols: int = 8
-) -> None:
+) -> bool:
     """A contact sheet: a crop round each listed false positive (top rows, highest score
-    first) and each listed miss (below, largest first), the box drawn, its kind captioned."""
+    first) and each listed miss (below, largest first), the box drawn, its kind captioned.
+    Returns False, writing nothing, where the report lists no error."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -231,7 +238,7 @@ def plot_errors(
 
     items = [("FP", e) for e in report.false_positives] + [("miss", e) for e in report.misses]
     if not items:
-        return
+        return False
     rows = -(-len(report.false_positives) // cols) + -(-len(report.misses) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(1.6 * cols, 2.2 * rows), squeeze=False)
     for ax in axes.flat:
@@ -241,7 +248,9 @@ def plot_errors(
     for n, (what, e) in enumerate(items):
         m = n if what == "FP" else n - len(report.false_positives) + n_fp_rows * cols
         ax = axes.flat[m]
-        rgb = cache.setdefault(e.image_index, split.read_rgb(e.image_index))
+        if e.image_index not in cache:
+            cache[e.image_index] = split.read_rgb(e.image_index)
+        rgb = cache[e.image_index]
         crop, (a, b, c, d) = _crop(rgb, e.box_xyxy)
         ax.imshow(crop, interpolation="nearest")
         colour = "magenta" if what == "FP" else "cyan"
@@ -263,3 +272,4 @@ def plot_errors(
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
     write_bytes(png_path, buf.getvalue())
+    return True

@@ -79,7 +79,7 @@ class ValOutcome:
 
 
 def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
-    """Score ``cfg.model`` on ``cfg.data``; write the JSON report; return EvalResult."""
+    """Score ``cfg.model`` on ``cfg.data``; write the JSON report and the errors' sheet."""
     from vlink.data.dataset import DatasetSplit
     from vlink.errors import ConfigError
     from vlink.io import write_json
@@ -100,9 +100,9 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     report = {"model": str(cfg.model), "data": str(cfg.data), **result.to_dict()}
     write_json(out, {**report, "errors": errors.to_dict()})
     sheet = errors_sheet(out)
-    if cfg.errors:
-        plot_errors(errors, split, sheet)
-    return ValOutcome(result, errors, out, sheet if sheet.is_file() and cfg.errors else None)
+    sheet.unlink(missing_ok=True)  # an earlier report's sheet would not be this one's
+    wrote = cfg.errors > 0 and plot_errors(errors, split, sheet)
+    return ValOutcome(result, errors, out, sheet if wrote else None)
 
 
 def errors_sheet(report: Path) -> Path:
