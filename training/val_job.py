@@ -1,11 +1,14 @@
 """``vlink val``: COCO mAP of a checkpoint (.pt) or an ONNX model on a dataset split.
 
 Both kinds are scored through the same Detector interface and the same evaluator, so a
-checkpoint and its export can be compared number for number.
+checkpoint and its export can be compared number for number. Beside the metrics it
+reports the errors behind them by kind (``vlink.training.failures``), with a PNG of the
+worst: ``<report>-errors.png``.
 
 Examples:
     vlink val --model models/yolov2_balls.onnx --data out/balls/test
     vlink val --model runs/tiny/best.pt --data out/balls/val --out runs/tiny/val.json
+    vlink val --model runs/tiny/best.pt --data out/balls/val errors=32   # a longer list
 """
 
 from __future__ import annotations
@@ -97,8 +100,11 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     result = score(dets, split, op_conf)
     errors = analyse(dets, split, op_conf, top=cfg.errors)
     out = cfg.out or default_report(cfg.model, cfg.data)
-    report = {"model": str(cfg.model), "data": str(cfg.data), **result.to_dict()}
-    write_json(out, {**report, "errors": errors.to_dict()})
+    write_json(
+        out,
+        {"model": str(cfg.model), "data": str(cfg.data), **result.to_dict()}
+        | {"errors": errors.to_dict()},
+    )
     sheet = errors_sheet(out)
     sheet.unlink(missing_ok=True)  # an earlier report's sheet would not be this one's
     wrote = cfg.errors > 0 and plot_errors(errors, split, sheet)
