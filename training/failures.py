@@ -109,11 +109,21 @@ def _box(b: np.ndarray) -> tuple[float, float, float, float]:
     return tuple(round(float(v), 1) for v in b)  # type: ignore[return-value]
 
 
+def _boxes(dets: list[Detection]) -> np.ndarray:
+    """(N, 4) xyxy boxes of ``dets``."""
+    return np.array([d.box_xyxy for d in dets]).reshape(-1, 4)
+
+
+def _ious(box: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """(N,) IoU of ``box`` with each of the (N, 4) ``others``."""
+    return box_iou_np(box[None], others)[0] if len(others) else np.zeros(0)
+
+
 def _best(box: np.ndarray, others: np.ndarray) -> tuple[int, float]:
     """(index, IoU) of the box in (N, 4) ``others`` that overlaps ``box`` most; (-1, 0)."""
-    if not len(others):
+    iou = _ious(box, others.reshape(-1, 4))
+    if not len(iou):
         return -1, 0.0
-    iou = box_iou_np(box[None], others.reshape(-1, 4))[0]
     j = int(np.argmax(iou))
     return j, float(iou[j])
 
@@ -152,26 +162,25 @@ def image_errors(
                 FalsePositive(i, name, cname, float(d.score), _box(d.box_xyxy), kind, other, iou)
             )
         ball_labels = [lb for lb in labels if lb.class_id == k and not lb.iscrowd]
+        taken = [d for d in dets if d.class_id != k and d.score >= conf]
+        same = [d for d in dets if d.class_id == k]
+        same_scores = np.array([d.score for d in same])
         for lb, found in zip(ball_labels, used, strict=True):
             if found:
                 continue
-            kind, other, best = "missed", None, 0.0
-            taken = [d for d in dets if d.class_id != k and d.score >= conf]
-            j, iou = _best(lb.box_xyxy, np.array([d.box_xyxy for d in taken]))
-            same = [d for d in dets if d.class_id == k]
-            ious = (
-                box_iou_np(lb.box_xyxy[None], np.array([d.box_xyxy for d in same]))[0]
-                if same
-                else np.zeros(0)
-            )
-            at_conf = [v for v, d in zip(ious, same, strict=True) if d.score >= conf]
+            j, iou = _best(lb.box_xyxy, _boxes(taken))
+            ious = _ious(lb.box_xyxy, _boxes(same))
+            at_conf = ious[same_scores >= conf]
+            other = None
             if iou >= T_FG:
                 kind, other = "class", taken[j].class_name
-            elif any(v >= T_FG for v in at_conf):
+            elif (at_conf >= T_FG).any():
                 kind = "merged"
-            elif any(v >= T_BG for v in at_conf):
+            elif (at_conf >= T_BG).any():
                 kind = "localisation"
-            best = max((d.score for v, d in zip(ious, same, strict=True) if v >= T_FG), default=0.0)
+            else:
+                kind = "missed"
+            best = same_scores[ious >= T_FG].max(initial=0.0)
             misses.append(
                 Miss(
                     i,
