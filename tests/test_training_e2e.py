@@ -199,6 +199,24 @@ def test_images_without_boxes_train_and_validate(tmp_path):
     assert res.last_eval.n_images == 5
 
 
+def test_extra_training_splits_join_and_held_out_scenes_are_refused(synth_root, tmp_path, capsys):
+    from vlink.cli import main
+    from vlink.training.loop import train
+    from vlink.training.toy_data import write_toy_split
+
+    extra = write_toy_split(tmp_path / "extra" / "train", 4, np.random.default_rng(2))
+    cfg = _cfg(synth_root, tmp_path / "run", "limit_train=18", f"extra_train=[{extra}]")
+    res = train(cfg, progress=True)
+    assert "on 18 images from 2 splits" in capsys.readouterr().out  # 16 synth + 2 toy frames
+    assert np.isfinite(res.last_loss)
+    saved = torch.load(res.last, weights_only=True)["train_config"]
+    assert saved["extra_train"] == [str(extra)]
+    args = ["train", "--data", str(synth_root), "--out", str(tmp_path / "o")]
+    assert main([*args, f"extra_train=[{synth_root / 'val'}]"]) == 2
+    err = capsys.readouterr().err
+    assert "both a training and a held-out split" in err and len(err.strip().splitlines()) == 1
+
+
 def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
     from vlink.cli import main
 

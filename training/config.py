@@ -29,6 +29,9 @@ class TrainConfig(Config):
     """Everything that decides a training run."""
 
     data: Path | None = None  #: dataset root (holds train/ and val/)
+    #: more training splits (folders holding annotations.json, e.g. another seed's DIR/train),
+    #: joined after data/train; none may share a scene with another or with data's val/test
+    extra_train: tuple[Path, ...] = ()
     out: Path = Path("runs/train")  #: output folder (checkpoints, log, curves)
     seed: int = Field(0, ge=0)
     epochs: int = Field(30, ge=1)

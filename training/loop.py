@@ -42,7 +42,13 @@ from vlink.training.budget import (
 )
 from vlink.training.config import TrainConfig
 from vlink.training.curves import append_row, plot_curves
-from vlink.training.data import BallDataset, collate, to_network
+from vlink.training.data import (
+    BallDataset,
+    check_disjoint,
+    collate,
+    held_out_splits,
+    to_network,
+)
 from vlink.training.distributed import (
     DistInfo,
     all_reduce_mean,
@@ -290,14 +296,19 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             f"batch_size={cfg.batch_size} must divide over {dinfo.world_size} processes"
         )
     local_bs = cfg.batch_size // dinfo.world_size
-    train_split = DatasetSplit(Path(cfg.data) / "train")
+    train_splits = [DatasetSplit(p) for p in (Path(cfg.data) / "train", *cfg.extra_train)]
     val_split = DatasetSplit(Path(cfg.data) / "val")
-    names = list(train_split.class_names)
-    if names != list(val_split.class_names):
-        raise DataError(f"train classes {names} differ from val's {val_split.class_names}")
-    ds = BallDataset(train_split, cfg.augment, cfg.seed, cfg.cache_images, cfg.limit_train)
+    names = list(train_splits[0].class_names)
+    for split in (*train_splits[1:], val_split):
+        if list(split.class_names) != names:
+            raise DataError(
+                f"{str(split.root)!r} has classes {split.class_names}, "
+                f"{str(train_splits[0].root)!r} has {names}"
+            )
+    check_disjoint(train_splits, held_out_splits(Path(cfg.data)))
+    ds = BallDataset(train_splits, cfg.augment, cfg.seed, cfg.cache_images, cfg.limit_train)
     if len(ds) == 0:
-        raise DataError(f"training split {str(train_split.root)!r} has no images")
+        raise DataError(f"training split {str(train_splits[0].root)!r} has no images")
     out = Path(cfg.out)
     last_path, best_path = out / "last.pt", out / "best.pt"
     csv_path, png_path = out / "results.csv", out / "curves.png"
@@ -367,9 +378,10 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     if fixed_epochs is not None and fixed_epochs != cfg.epochs:
         limit_note += f" (fixed by the run's time limit; the config asks {cfg.epochs})"
     if progress and dinfo.is_main:
+        joined = f" from {len(ds.splits)} splits" if len(ds.splits) > 1 else ""
         precision = {torch.float16: "float16", torch.bfloat16: "bfloat16"}.get(amp_dtype, "float32")
         tqdm.write(
-            f"training {cfg.model.arch} YOLOv2 on {len(ds)} images ({len(val_split)} val) "
+            f"training {cfg.model.arch} YOLOv2 on {len(ds)} images{joined} ({len(val_split)} val) "
             f"for {planned} epochs{limit_note}: {device}, {torch.get_num_threads()} threads x "
             f"{dinfo.world_size} process(es), {precision}, {step_mode} -> {out}"
         )

@@ -3,6 +3,9 @@
 # Every key may be overridden on the command line: `vlink train ... epochs=10 optim.lr=1e-3`.
 
 data: null            # dataset root holding train/ and val/ (usually given by --data)
+extra_train: []       # more training splits joined after data/train, e.g. another seed's
+                      # [/data/balls_s2/train]; a split sharing a scene (same seed and frame)
+                      # with another or with data's val/test is refused
 out: runs/train       # output folder: best.pt, last.pt, results.csv, curves.png, config.yaml
 seed: 0               # fixes model init, sample order, augmentation, multi-scale sizes
 epochs: 60            # passes over the training split

@@ -1,0 +1,69 @@
+"""Training splits joined end to end (``extra_train``), and the scene-overlap guard."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from vlink.data.dataset import DatasetSplit
+from vlink.errors import DataError
+from vlink.training.augment import AugmentConfig
+from vlink.training.data import BallDataset, check_disjoint, held_out_splits
+from vlink.training.toy_data import write_toy_split
+
+
+def _split(root, n, seed, frame0=None, dataset_seed=None):
+    """A toy split; with ``frame0`` its images carry frame indices frame0.. like synth's."""
+    write_toy_split(root, n, np.random.default_rng(seed), size=(96, 80), empty_every=3)
+    if frame0 is not None:
+        ann = root / "annotations.json"
+        coco = json.loads(ann.read_text())
+        for k, im in enumerate(coco["images"]):
+            im["frame_index"] = frame0 + k
+        ann.write_text(json.dumps(coco))
+    if dataset_seed is not None:
+        (root.parent / "dataset.yaml").write_text(f"seed: {dataset_seed}\n")
+    return DatasetSplit(root)
+
+
+def _same(a, b):
+    (ia, ta), (ib, tb) = a, b
+    return np.array_equal(ia, ib) and np.array_equal(ta, tb)
+
+
+def test_a_join_serves_each_split_in_turn_and_one_split_is_unchanged(tmp_path):
+    a = _split(tmp_path / "a" / "train", 5, 1)
+    b = _split(tmp_path / "b" / "train", 4, 2)
+    aug = AugmentConfig()
+    joined = BallDataset([a, b], aug, seed=7)
+    only_a, only_b = BallDataset(a, aug, seed=7), BallDataset([b], None)
+    plain = BallDataset([a, b], None)
+    assert len(joined) == 9 and len(BallDataset([a, b], limit=7)) == 7
+    for i in range(5):  # a's samples, augmentation seeds included, as without the join
+        assert _same(joined[i], only_a[i])
+    for j in range(4):  # b's samples follow, unaugmented equal to b's own
+        assert _same(plain[5 + j], only_b[j])
+        assert joined.locate(5 + j) == (b, j)
+    sizes = np.concatenate([BallDataset(s).box_sizes((96, 96)) for s in (a, b)])
+    assert np.array_equal(plain.box_sizes((96, 96)), sizes)
+    with pytest.raises(IndexError):
+        joined.locate(9)
+
+
+def test_a_shared_scene_between_training_and_held_out_splits_is_refused(tmp_path):
+    train = _split(tmp_path / "s0" / "train", 4, 1, frame0=0, dataset_seed=0)
+    val = _split(tmp_path / "s0" / "val", 2, 2, frame0=4, dataset_seed=0)
+    other_seed = _split(tmp_path / "s1" / "train", 6, 3, frame0=0, dataset_seed=1)
+    check_disjoint([train, other_seed], [val])  # same frame indices, another seed: fine
+    # the same seed's frames 3-5, made by another run into another folder: frame 3 is in
+    # train, frames 4 and 5 are val's
+    again = _split(tmp_path / "s0b" / "train", 3, 4, frame0=3, dataset_seed=0)
+    with pytest.raises(DataError, match=r"held-out split .*val.* shares 2 scenes .*frame 4"):
+        check_disjoint([other_seed, again], [val])
+    with pytest.raises(DataError, match=r"training split .*s0b.* shares 1 scenes .*frame 3"):
+        check_disjoint([train, again], [])
+    with pytest.raises(DataError, match="twice a training split"):
+        check_disjoint([other_seed, DatasetSplit(tmp_path / "s1" / "train")], [])
+    assert [s.root.name for s in held_out_splits(tmp_path / "s0")] == ["val"]
