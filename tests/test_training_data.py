@@ -60,10 +60,43 @@ def test_a_shared_scene_between_training_and_held_out_splits_is_refused(tmp_path
     # the same seed's frames 3-5, made by another run into another folder: frame 3 is in
     # train, frames 4 and 5 are val's
     again = _split(tmp_path / "s0b" / "train", 3, 4, frame0=3, dataset_seed=0)
-    with pytest.raises(DataError, match=r"held-out split .*val.* shares 2 scenes .*frame 4"):
+    with pytest.raises(DataError, match=r"held-out split .*val.* shares 2 frame.*frame 4"):
         check_disjoint([other_seed, again], [val])
-    with pytest.raises(DataError, match=r"training split .*s0b.* shares 1 scenes .*frame 3"):
+    with pytest.raises(DataError, match=r"training split .*s0b.* shares 1 frame.*frame 3"):
         check_disjoint([train, again], [])
     with pytest.raises(DataError, match="twice a training split"):
         check_disjoint([other_seed, DatasetSplit(tmp_path / "s1" / "train")], [])
     assert [s.root.name for s in held_out_splits(tmp_path / "s0")] == ["val"]
+
+
+def test_the_seed_comes_from_config_yaml_of_an_unfinished_run_and_is_never_guessed(tmp_path):
+    val = _split(tmp_path / "s0" / "val", 2, 2, frame0=4, dataset_seed=0)
+    # an unfinished vlink synth run: config.yaml (written first), no dataset.yaml yet
+    part = _split(tmp_path / "part" / "train", 3, 4, frame0=3)
+    (tmp_path / "part" / "config.yaml").write_text("seed: 0\nframes: 6\n")
+    with pytest.raises(DataError, match="shares 2 frame"):
+        check_disjoint([part], [val])
+    (tmp_path / "part" / "config.yaml").unlink()  # frame indices of an unknown seed
+    with pytest.raises(DataError, match=r"frame indices but no dataset.yaml or config.yaml"):
+        check_disjoint([part], [val])
+    (tmp_path / "part" / "dataset.yaml").write_bytes(b"seed: \xff\xfe\n")
+    with pytest.raises(DataError, match=r"cannot read the dataset seed from .*dataset.yaml"):
+        check_disjoint([part], [val])
+
+
+def test_held_out_splits_skip_a_damaged_test_split_but_not_a_damaged_val(tmp_path):
+    _split(tmp_path / "d" / "val", 2, 1)
+    (tmp_path / "d" / "test").mkdir(parents=True)
+    (tmp_path / "d" / "test" / "annotations.json").write_text("{not json")
+    assert [s.root.name for s in held_out_splits(tmp_path / "d")] == ["val"]
+    (tmp_path / "d" / "val" / "annotations.json").write_text("{not json")
+    with pytest.raises(DataError, match="not valid JSON"):
+        held_out_splits(tmp_path / "d")
+
+
+def test_only_splits_that_hold_samples_of_the_join_count_as_used(tmp_path):
+    a = _split(tmp_path / "a" / "train", 5, 1)
+    b = _split(tmp_path / "b" / "train", 4, 2)
+    assert BallDataset([a, b]).n_splits_used == 2
+    assert BallDataset([a, b], limit=5).n_splits_used == 1  # limit_train cut b off
+    assert BallDataset([a], limit=3).n_splits_used == 1

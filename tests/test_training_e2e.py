@@ -211,10 +211,18 @@ def test_extra_training_splits_join_and_held_out_scenes_are_refused(synth_root, 
     assert np.isfinite(res.last_loss)
     saved = torch.load(res.last, weights_only=True)["train_config"]
     assert saved["extra_train"] == [str(extra)]
+    from vlink.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"--resume: extra_train=\[\] but the run .* made with"):
+        train(_cfg(synth_root, tmp_path / "run", "limit_train=18"), resume=True, progress=False)
     args = ["train", "--data", str(synth_root), "--out", str(tmp_path / "o")]
-    assert main([*args, f"extra_train=[{synth_root / 'val'}]"]) == 2
-    err = capsys.readouterr().err
-    assert "both a training and a held-out split" in err and len(err.strip().splitlines()) == 1
+    for bad, says in [
+        (synth_root / "val", "both a training and a held-out split"),
+        (tmp_path / "extra", "extra_train: '"),  # the dataset folder, not its split
+    ]:
+        assert main([*args, f"extra_train={bad}"]) == 2  # one path needs no brackets
+        err = capsys.readouterr().err
+        assert says in err and len(err.strip().splitlines()) == 1
 
 
 def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
 from vlink.detector.model import ModelConfig, PostConfig
@@ -58,6 +58,11 @@ class TrainConfig(Config):
     augment: AugmentConfig = AugmentConfig()
     optim: OptimConfig = OptimConfig()
     loss: LossConfig = LossConfig()
+
+    @field_validator("extra_train", mode="before")
+    @classmethod
+    def _one_path_is_a_list(cls, v):
+        return (v,) if isinstance(v, str | Path) else v
 
     @model_validator(mode="after")
     def _multiscale_fits(self) -> TrainConfig:

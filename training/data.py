@@ -7,6 +7,10 @@ letterboxes each batch onto the (possibly multi-scale) input size with THE
 Several splits are joined end to end (``extra_train`` in the training config): sample ``i``
 of the join is sample ``i - start_k`` of split ``k``. A single split gives the same samples,
 augmentation seeds included, as before the join existed.
+
+Also the checks on what a run may train on: no frame shared between training splits or with
+a held-out split (:func:`check_disjoint`), and a ``--resume`` fed the samples of the run it
+continues (:func:`check_resumable`).
 """
 
 from __future__ import annotations
@@ -22,8 +26,9 @@ from torch.utils.data import Dataset
 
 from vlink.data.dataset import DatasetSplit
 from vlink.detector.preprocess import letterbox_info, preprocess
-from vlink.errors import DataError
+from vlink.errors import ConfigError, DataError
 from vlink.training.augment import AugmentConfig, augment, build_augment
+from vlink.training.config import TrainConfig
 
 
 class BallDataset(Dataset):
@@ -59,6 +64,11 @@ class BallDataset(Dataset):
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
+
+    @property
+    def n_splits_used(self) -> int:
+        """How many splits hold samples of the (``limit``-cut) join."""
+        return sum(1 for k, s in enumerate(self.splits) if len(s) and self.starts[k] < self.n)
 
     def locate(self, i: int) -> tuple[DatasetSplit, int]:
         """The split that holds sample ``i`` of the join, and its index there."""
@@ -112,41 +122,54 @@ class BallDataset(Dataset):
 
 
 def dataset_seed(split: DatasetSplit) -> int | None:
-    """The ``seed`` in the ``dataset.yaml`` beside ``split`` (None where there is none)."""
-    meta = split.root.parent / "dataset.yaml"
-    try:
-        seed = yaml.safe_load(meta.read_text(encoding="utf-8")).get("seed")
-    except (OSError, yaml.YAMLError, AttributeError):
-        return None
-    return seed if isinstance(seed, int) else None
+    """The seed of the ``vlink synth`` run that made ``split`` (None where none is recorded).
+
+    Read from the ``dataset.yaml`` beside the split, else from the run's ``config.yaml``
+    (written when the run starts, so an unfinished or sharded run has it too).
+    """
+    for name in ("dataset.yaml", "config.yaml"):
+        meta = split.root.parent / name
+        if not meta.is_file():
+            continue
+        try:
+            seed = yaml.safe_load(meta.read_text(encoding="utf-8")).get("seed")
+        except (OSError, UnicodeDecodeError, yaml.YAMLError, AttributeError) as e:
+            raise DataError(f"cannot read the dataset seed from {str(meta)!r}: {e}") from None
+        if isinstance(seed, int):
+            return seed
+    return None
+
+
+def _scenes(split: DatasetSplit) -> set[tuple[object, int]]:
+    """``{(seed, frame_index)}`` of a ``vlink synth`` split, else ``{(folder, image id)}``."""
+    seed = dataset_seed(split)
+    if not any("frame_index" in im for im in split.images):
+        folder = str(split.root.resolve())
+        return {(folder, int(im["id"])) for im in split.images}
+    if seed is None:
+        raise DataError(
+            f"split {str(split.root)!r} has frame indices but no dataset.yaml or config.yaml "
+            "beside it to say their seed: keep the split in its vlink synth folder"
+        )
+    return {(seed, int(im.get("frame_index", -1 - im["id"]))) for im in split.images}
 
 
 def check_disjoint(train: Sequence[DatasetSplit], held_out: Sequence[DatasetSplit]) -> None:
     """Raise :class:`DataError` where two training splits, or a training and a held-out split,
     share a scene.
 
-    ``vlink synth`` makes frame ``i`` from the dataset's seed and ``i`` alone, so a scene is
-    identified by ``(seed, frame_index)``: two splits of one seed share scenes wherever their
-    frame indices meet, even in folders made by separate runs. Images whose seed or frame
-    index is unknown (no ``dataset.yaml`` beside the split, no ``frame_index``) are identified
-    by resolved folder and image id: only the same folder given twice is caught for them.
+    ``vlink synth`` draws frame ``i`` from ``default_rng([seed, i])``, so two splits of one
+    seed hold the same random draws (the same scene where their configs agree, a correlated
+    one where they differ) wherever their frame indices meet, even in folders made by
+    separate runs: an image is identified by ``(seed, frame_index)``. Splits without frame
+    indices (not made by ``vlink synth``) are identified by folder and image id, so for them
+    only the same folder given twice is caught.
     """
-
-    def scenes(split: DatasetSplit) -> set[tuple[object, int]]:
-        seed, folder = dataset_seed(split), str(split.root.resolve())
-        return {
-            (seed, int(im["frame_index"]))
-            if seed is not None and "frame_index" in im
-            else (folder, int(im["id"]))
-            for im in split.images
-        }
-
     seen: list[tuple[DatasetSplit, set[tuple[object, int]]]] = []
     for role, splits in (("training", train), ("held-out", held_out)):
         for split in splits:
-            mine = scenes(split)
+            mine = _scenes(split)
             for other, theirs in seen:
-                shared = mine & theirs
                 if split.root.resolve() == other.root.resolve():
                     twice = (
                         "both a training and a held-out"
@@ -154,10 +177,11 @@ def check_disjoint(train: Sequence[DatasetSplit], held_out: Sequence[DatasetSpli
                         else "twice a training"
                     )
                     raise DataError(f"split {str(split.root)!r} is {twice} split")
+                shared = mine & theirs
                 if shared:
                     first = min(f for _, f in shared)
                     raise DataError(
-                        f"{role} split {str(split.root)!r} shares {len(shared)} scenes with "
+                        f"{role} split {str(split.root)!r} shares {len(shared)} frame(s) with "
                         f"training split {str(other.root)!r} (the same seed and frame index, "
                         f"e.g. frame {first}): extra training data needs its own --seed"
                     )
@@ -165,10 +189,66 @@ def check_disjoint(train: Sequence[DatasetSplit], held_out: Sequence[DatasetSpli
                 seen.append((split, mine))
 
 
-def held_out_splits(root: Path) -> list[DatasetSplit]:
-    """The ``val`` and ``test`` splits under ``root`` that exist."""
-    found = [root / s for s in ("val", "test") if (root / s / "annotations.json").is_file()]
-    return [DatasetSplit(p) for p in found]
+def held_out_splits(root: Path, val: DatasetSplit | None = None) -> list[DatasetSplit]:
+    """The ``val`` (``val`` where given, already read) and ``test`` splits under ``root`` that
+    exist; ``test`` only where readable: training never reads it otherwise, so a damaged test
+    split is left to ``vlink val`` to report."""
+    out = [val] if val is not None else []
+    for name in ("val", "test")[val is not None :]:
+        if (root / name / "annotations.json").is_file():
+            try:
+                out.append(DatasetSplit(root / name))
+            except DataError:
+                if name == "val":
+                    raise
+    return out
+
+
+def training_splits(
+    data: Path, extra_train: Sequence[Path] = ()
+) -> tuple[list[DatasetSplit], DatasetSplit, list[str]]:
+    """Read ``data/train`` and the ``extra_train`` splits, ``data/val`` and the class names;
+    check that the classes agree and that no frame is shared (:func:`check_disjoint`)."""
+    train = [DatasetSplit(data / "train")]
+    for path in extra_train:
+        try:
+            train.append(DatasetSplit(path))
+        except DataError as e:
+            raise DataError(f"extra_train: {e}") from None
+        if not len(train[-1]):
+            raise DataError(f"extra_train: split {str(path)!r} has no images")
+    val = DatasetSplit(data / "val")
+    names = list(train[0].class_names)
+    for split in (*train[1:], val):
+        if list(split.class_names) != names:
+            raise DataError(
+                f"{str(split.root)!r} has classes {split.class_names}, "
+                f"{str(train[0].root)!r} has {names}"
+            )
+    check_disjoint(train, held_out_splits(data, val))
+    return train, val, names
+
+
+#: the keys that decide which samples each step sees: --resume must be given the run's values
+SAMPLE_STREAM_KEYS = ("seed", "batch_size", "limit_train", "extra_train")
+
+
+def check_resumable(cfg: TrainConfig, saved: dict, where: Path) -> None:
+    """Raise :class:`ConfigError` where ``cfg`` would feed a resumed run other samples than
+    the checkpoint's run saw (``saved``: its ``train_config``); paths compare resolved."""
+
+    def norm(key: str, value):
+        if key == "extra_train":
+            return [str(Path(p).resolve()) for p in value or ()]
+        return value
+
+    now = cfg.model_dump(mode="json")
+    for key in SAMPLE_STREAM_KEYS:
+        if key in saved and norm(key, saved[key]) != norm(key, now[key]):
+            raise ConfigError(
+                f"--resume: {key}={now[key]} but the run in {str(where)!r} was made with "
+                f"{key}={saved[key]}: give its value (it decides the samples of each step)"
+            )
 
 
 def collate(batch: list[tuple[np.ndarray, np.ndarray]]):

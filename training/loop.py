@@ -44,10 +44,10 @@ from vlink.training.config import TrainConfig
 from vlink.training.curves import append_row, plot_curves
 from vlink.training.data import (
     BallDataset,
-    check_disjoint,
+    check_resumable,
     collate,
-    held_out_splits,
     to_network,
+    training_splits,
 )
 from vlink.training.distributed import (
     DistInfo,
@@ -296,16 +296,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             f"batch_size={cfg.batch_size} must divide over {dinfo.world_size} processes"
         )
     local_bs = cfg.batch_size // dinfo.world_size
-    train_splits = [DatasetSplit(p) for p in (Path(cfg.data) / "train", *cfg.extra_train)]
-    val_split = DatasetSplit(Path(cfg.data) / "val")
-    names = list(train_splits[0].class_names)
-    for split in (*train_splits[1:], val_split):
-        if list(split.class_names) != names:
-            raise DataError(
-                f"{str(split.root)!r} has classes {split.class_names}, "
-                f"{str(train_splits[0].root)!r} has {names}"
-            )
-    check_disjoint(train_splits, held_out_splits(Path(cfg.data)))
+    train_splits, val_split, names = training_splits(Path(cfg.data), cfg.extra_train)
     ds = BallDataset(train_splits, cfg.augment, cfg.seed, cfg.cache_images, cfg.limit_train)
     if len(ds) == 0:
         raise DataError(f"training split {str(train_splits[0].root)!r} has no images")
@@ -320,6 +311,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         if not last_path.is_file():
             raise DataError(f"nothing to resume: {str(last_path)!r} does not exist")
         ckpt = load_checkpoint(last_path)
+        check_resumable(cfg, ckpt.get("train_config", {}), last_path)
         anchors = np.asarray(ckpt["anchors"].tolist())
     else:
         wh = ds.box_sizes(cfg.model.input_size)
@@ -378,7 +370,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     if fixed_epochs is not None and fixed_epochs != cfg.epochs:
         limit_note += f" (fixed by the run's time limit; the config asks {cfg.epochs})"
     if progress and dinfo.is_main:
-        joined = f" from {len(ds.splits)} splits" if len(ds.splits) > 1 else ""
+        joined = f" from {ds.n_splits_used} splits" if ds.n_splits_used > 1 else ""
         precision = {torch.float16: "float16", torch.bfloat16: "bfloat16"}.get(amp_dtype, "float32")
         tqdm.write(
             f"training {cfg.model.arch} YOLOv2 on {len(ds)} images{joined} ({len(val_split)} val) "

@@ -36,7 +36,7 @@ workers: 0            # DataLoader worker processes (0: load in the training pro
                       # are started afresh each epoch, so with cache_images their cache is
                       # refilled (every image decoded again) each epoch
 cache_images: true    # keep decoded training images in memory (~0.65 MB each)
-limit_train: null     # use only the first N training images (smoke tests)
+limit_train: null     # use only the first N training images, extra_train after data/train (smoke tests)
 limit_val: null       # validate on the first N images only
 val_every: 5          # validation mAP every N epochs (and always after the last); 400 val frames
                       # cost ~15 s, an eighth of an epoch
