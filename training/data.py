@@ -193,8 +193,8 @@ def held_out_splits(root: Path, val: DatasetSplit | None = None) -> list[Dataset
     """The ``val`` (``val`` where given, already read) and ``test`` splits under ``root`` that
     exist; ``test`` only where readable: training never reads it otherwise, so a damaged test
     split is left to ``vlink val`` to report."""
-    out = [val] if val is not None else []
-    for name in ("val", "test")[val is not None :]:
+    out, names = ([val], ("test",)) if val is not None else ([], ("val", "test"))
+    for name in names:
         if (root / name / "annotations.json").is_file():
             try:
                 out.append(DatasetSplit(root / name))

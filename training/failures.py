@@ -121,7 +121,7 @@ def _ious(box: np.ndarray, others: np.ndarray) -> np.ndarray:
 
 def _best(box: np.ndarray, others: np.ndarray) -> tuple[int, float]:
     """(index, IoU) of the box in (N, 4) ``others`` that overlaps ``box`` most; (-1, 0)."""
-    iou = _ious(box, others.reshape(-1, 4))
+    iou = _ious(box, others)
     if not len(iou):
         return -1, 0.0
     j = int(np.argmax(iou))
