@@ -3,6 +3,15 @@
 Pure numpy (no torch, no torchvision), so the onnxruntime path needs nothing else and the
 torch path is scored by exactly the same code. Greedy NMS per class: the highest-scoring
 box is kept, boxes of the same class overlapping it by IoU > ``iou_threshold`` are dropped.
+
+Two ways to label a predicted box (P boxes, C class scores each):
+
+- **best class** (the deployed detector, and vlink's mAP by default): each box is a
+  candidate of its argmax class only, so a ball is reported once, under one name;
+- **every class** (mAP as Darknet's ``detector map`` and Ultralytics' ``val`` rank it):
+  each (box, class) pair with a score over the threshold is a candidate. A ball whose best
+  class is wrong still ranks in its true class, at its lower score, instead of leaving that
+  class's recall curve short (vlink.training.evaluate).
 """
 
 from __future__ import annotations
@@ -54,19 +63,27 @@ def postprocess(
     conf_threshold: float,
     iou_threshold: float,
     max_det: int,
+    every_class: bool = False,
 ) -> list[Detection]:
     """Decoded predictions of one image -> its detections, best first.
 
     Args:
         boxes: (P, 4) xyxy network-input pixels; scores: (P, C) per-class scores.
         info: the letterbox of the image, to map boxes back to its pixels.
+        every_class: candidates are every (box, class) pair with a score over
+            ``conf_threshold`` instead of each box's best class (module docstring).
     """
-    cls = np.argmax(scores, axis=1)
-    best = scores[np.arange(len(cls)), cls]
-    sel = np.nonzero(best >= conf_threshold)[0]
+    if every_class:
+        sel, cls = np.nonzero(scores >= conf_threshold)
+        best = scores[sel, cls]
+    else:
+        cls = np.argmax(scores, axis=1)
+        best = scores[np.arange(len(cls)), cls]
+        sel = np.nonzero(best >= conf_threshold)[0]
+        best, cls = best[sel], cls[sel]
     if sel.size == 0:
         return []
-    b, s, c = boxes[sel].astype(np.float64), best[sel].astype(np.float64), cls[sel]
+    b, s, c = boxes[sel].astype(np.float64), best.astype(np.float64), cls
     # per-class NMS in one pass: shift each class's boxes far apart (decoded boxes are
     # bounded by exp(MAX_LOG_SCALE) x the anchors, well under the shift)
     offset = c[:, None].astype(np.float64) * CLASS_OFFSET
@@ -99,14 +116,21 @@ class RawDetector:
 
     def __call__(self, rgb: np.ndarray) -> list[Detection]:
         """Detections in ``rgb`` (H, W, 3) uint8 RGB; boxes in its edge-coordinate pixels."""
+        return self.detect_both(rgb, every_class=False)[0]
+
+    def detect_both(
+        self, rgb: np.ndarray, every_class: bool = True
+    ) -> tuple[list[Detection], list[Detection]]:
+        """(best-class, every-class) detections of ``rgb`` from one forward pass.
+
+        The first is what ``__call__`` returns; the second, with ``every_class``, labels
+        each box with every class over the threshold (module docstring), else it is the
+        first again.
+        """
         x, info = preprocess(rgb, self.input_size)
         _, boxes, scores = self.raw(x)
-        return postprocess(
-            boxes[0],
-            scores[0],
-            info,
-            self.class_names,
-            self.conf_threshold,
-            self.nms_iou,
-            self.max_det,
-        )
+        args = (info, self.class_names, self.conf_threshold, self.nms_iou, self.max_det)
+        best = postprocess(boxes[0], scores[0], *args)
+        if not every_class:
+            return best, best
+        return best, postprocess(boxes[0], scores[0], *args, every_class=True)

@@ -185,3 +185,41 @@ def test_postprocess_maps_boxes_back_and_thresholds():
     assert dets[0].class_name == "b" and dets[0].score == pytest.approx(0.9)
     assert np.allclose(dets[0].box_xyxy, img_box[0], atol=1e-9)
     assert postprocess(boxes, scores, info, ["a", "b"], 0.95, 0.45, 100) == []
+
+
+def test_every_class_candidates_are_each_box_class_pair_over_the_threshold():
+    info = letterbox_info(424, 512, (416, 352))
+    img_box = np.array([[100.0, 50.0, 140.0, 90.0]])
+    boxes = info.to_input(img_box)
+    scores = np.array([[0.3, 0.6]])  # best class b; a is over the threshold too
+    best = postprocess(boxes, scores, info, ["a", "b"], 0.25, 0.45, 100)
+    every = postprocess(boxes, scores, info, ["a", "b"], 0.25, 0.45, 100, every_class=True)
+    assert [(d.class_name, d.score) for d in best] == [("b", pytest.approx(0.6))]
+    assert [(d.class_name, d.score) for d in every] == [
+        ("b", pytest.approx(0.6)),
+        ("a", pytest.approx(0.3)),
+    ]
+    assert np.allclose(every[1].box_xyxy, img_box[0], atol=1e-9)
+
+
+def test_every_class_postprocess_is_per_class_nms_of_all_pairs():
+    """Against torchvision's batched_nms over the flattened (box, class) pairs; with one
+    class scoring per box it is the best-class result itself."""
+    info = letterbox_info(352, 416, (416, 352))  # identity letterbox
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(0, 300, (200, 2))
+    boxes = np.concatenate([xy, xy + rng.uniform(5, 60, (200, 2))], 1)
+    scores = rng.uniform(0, 0.5, (200, 3))
+    names = ["a", "b", "c"]
+    got = postprocess(boxes, scores, info, names, 0.2, 0.45, 1000, every_class=True)
+    p, c = np.nonzero(scores >= 0.2)
+    keep = batched_nms(
+        torch.from_numpy(boxes[p]), torch.from_numpy(scores[p, c]), torch.from_numpy(c), 0.45
+    ).numpy()
+    assert [(d.class_id, d.score) for d in got] == [(int(c[k]), scores[p[k], c[k]]) for k in keep]
+    assert np.allclose([d.box_xyxy for d in got], boxes[p[keep]])
+    one_hot = np.zeros_like(scores)
+    one_hot[np.arange(200), rng.integers(0, 3, 200)] = rng.uniform(0, 1, 200)
+    best = postprocess(boxes, one_hot, info, names, 0.2, 0.45, 1000)
+    every = postprocess(boxes, one_hot, info, names, 0.2, 0.45, 1000, every_class=True)
+    assert [(d.class_id, d.score) for d in every] == [(d.class_id, d.score) for d in best]

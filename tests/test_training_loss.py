@@ -10,6 +10,8 @@ import torch
 
 from vlink.detector.box_coder import STRIDE, BoxCoder
 from vlink.detector.detection import Detection
+from vlink.detector.postprocess import RawDetector
+from vlink.detector.preprocess import letterbox_info
 from vlink.training.anchors import kmeans_anchors, mean_best_iou
 from vlink.training.loss import LossConfig, RegionLoss
 
@@ -140,6 +142,53 @@ def test_evaluator_scores_oracle_one_and_counts_crowd_as_neither(tmp_path):
     shifted = evaluate(_Oracle(split, shift=4.0), split, 0.25)
     assert shifted.map50_95 < 0.9 and shifted.map50 > 0.5
     assert "blue_ball" in r.table()
+
+
+class _RawOracle(RawDetector):
+    """A backend whose class scores put every other true ball's class second (0.3, under a
+    wrong first at 0.6): its boxes are right, its best class is not always."""
+
+    def __init__(self, split):
+        self.split = split
+        self.class_names = split.class_names
+        self.input_size = (256, 224)
+        self.conf_threshold, self.nms_iou, self.max_det = 0.001, 0.45, 100
+        self._i = 0
+
+    def raw(self, x):
+        labels = self.split.labels(self._i)
+        h, w = self.split.images[self._i]["height"], self.split.images[self._i]["width"]
+        self._i += 1
+        info = letterbox_info(h, w, self.input_size)
+        boxes = info.to_input(np.array([lb.box_xyxy for lb in labels]).reshape(-1, 4))
+        scores = np.zeros((len(labels), len(self.class_names)), np.float32)
+        for j, lb in enumerate(labels):
+            if j % 2:
+                scores[j, (lb.class_id + 1) % len(self.class_names)] = 0.6
+                scores[j, lb.class_id] = 0.3
+            else:
+                scores[j, lb.class_id] = 0.9
+        return None, boxes[None].astype(np.float32), scores[None]
+
+
+def test_every_class_map_ranks_the_second_class_and_leaves_p_r_to_the_deployed(tmp_path):
+    from vlink.data.dataset import DatasetSplit
+    from vlink.training.evaluate import evaluate
+    from vlink.training.toy_data import write_toy_split
+
+    split = DatasetSplit(write_toy_split(tmp_path / "val", 30, np.random.default_rng(2)))
+    every = evaluate(_RawOracle(split), split, 0.25, every_class=True)
+    best = evaluate(_RawOracle(split), split, 0.25)
+    assert every.every_class and not best.every_class
+    assert "every class of each box" in every.table()
+    for e, b in zip(every.per_class, best.per_class, strict=True):
+        # the swapped balls rank in their class at 0.3, under the wrong-class 0.6 boxes of
+        # other images, so every-class AP is higher but short of 1; best-class never finds them
+        assert b.ap50 < e.ap50 < 1.0
+        assert (e.precision, e.recall) == (b.precision, b.recall)  # deployed: best class
+    assert best.recall == pytest.approx(every.recall) and 0.4 < best.recall < 0.8
+    plain = evaluate(_Oracle(split), split, 0.25, every_class=True)  # no class scores to rank
+    assert not plain.every_class and plain.map50 == pytest.approx(1.0)
 
 
 def _random_batch(g: torch.Generator, n: int = 6, h: int = 6, w: int = 7):

@@ -52,6 +52,8 @@ class TrainConfig(Config):
     limit_val: int | None = Field(None, ge=1)  #: validate on the first N images only
     val_every: int = Field(1, ge=1)  #: validate every N epochs (and after the last)
     eval_conf: float = Field(0.001, gt=0, lt=1)  #: threshold of the mAP detections
+    #: validation mAP ranks every class of each box (Darknet's map), not only its best class
+    eval_every_class: bool = False
     anchor_seed: int = 0  #: seed of the anchor k-means
     model: ModelConfig = ModelConfig()
     post: PostConfig = PostConfig()

@@ -7,6 +7,15 @@ detector's *operating* threshold are computed beside them: per image and class, 
 at or above the threshold, best first, are matched greedily to the unmatched non-crowd true
 box of highest IoU >= 0.5; a detection matching nothing but a crowd box is neither a true
 nor a false positive.
+
+By default mAP ranks each predicted box under its *best class*, the one label per box that
+the deployed detector reports (``det(rgb)``): a blue ball the model calls white is a miss,
+as it is for the controller. ``every_class=True`` ranks *every class* of each box instead:
+each (box, class) pair over ``eval_conf`` is a candidate, as Darknet's ``detector map`` and
+Ultralytics-style YOLO evaluation count them (vlink.detector.postprocess), for figures
+comparable with theirs. Precision, recall and the error report count the deployed
+detections either way; both lists come from one forward pass. models/README.md gives the
+shipped model's figures both ways.
 """
 
 from __future__ import annotations
@@ -21,7 +30,7 @@ from tqdm import tqdm
 
 from vlink.data.dataset import DatasetSplit
 from vlink.detector.detection import Detection, Detector
-from vlink.detector.postprocess import box_iou_np
+from vlink.detector.postprocess import RawDetector, box_iou_np
 from vlink.errors import DataError
 
 
@@ -44,6 +53,7 @@ class EvalResult:
     conf_threshold: float
     n_images: int
     per_class: list[ClassMetrics] = field(default_factory=list)
+    every_class: bool = False  #: mAP ranked every class of each box (module docstring)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -65,6 +75,8 @@ class EvalResult:
             f"{'all':<14}{sum(c.n_true for c in self.per_class):>7}{_f(self.map50):>8}"
             f"{_f(self.map50_95):>9}{_f(self.precision):>7}{_f(self.recall):>7}"
         )
+        ranked = "every class of each box" if self.every_class else "each box's best class"
+        rows.append(f"AP ranks {ranked}; P, R: detections at score >= {self.conf_threshold:g}")
         return "\n".join(rows)
 
 
@@ -72,12 +84,39 @@ def _f(x: float) -> str:
     return "  n/a" if x is None or math.isnan(x) else f"{x:.3f}"
 
 
+@dataclass(frozen=True)
+class SplitDetections:
+    """Per-image detections of a split (split order), from one forward pass per image."""
+
+    deployed: list[list[Detection]]  #: what ``det(rgb)`` returns: P, R and the error report
+    ranked: list[list[Detection]]  #: mAP's candidates (every class of each box, or as above)
+    every_class: bool  #: ``ranked`` holds every class of each box
+
+    def __len__(self) -> int:
+        return len(self.deployed)
+
+
 def detect_split(
-    detector: Detector, split: DatasetSplit, limit: int | None = None, progress: bool = False
-) -> list[list[Detection]]:
+    detector: Detector,
+    split: DatasetSplit,
+    limit: int | None = None,
+    progress: bool = False,
+    every_class: bool = False,
+) -> SplitDetections:
+    """Run ``detector`` on the first ``limit`` images of ``split``.
+
+    ``every_class`` needs a backend that exposes the class scores of each box (a
+    :class:`~vlink.detector.postprocess.RawDetector`: torch or onnxruntime); any other
+    :class:`Detector` is ranked on what it returns.
+    """
     n = len(split) if limit is None else min(limit, len(split))
     it = tqdm(range(n), desc="val", leave=False, disable=not progress)
-    return [detector(split.read_rgb(i)) for i in it]
+    every_class = every_class and isinstance(detector, RawDetector)
+    if not every_class:
+        dets = [detector(split.read_rgb(i)) for i in it]
+        return SplitDetections(dets, dets, False)
+    pairs = [detector.detect_both(split.read_rgb(i)) for i in it]
+    return SplitDetections([p[0] for p in pairs], [p[1] for p in pairs], True)
 
 
 def check_classes(detector: Detector, split: DatasetSplit) -> None:
@@ -94,10 +133,11 @@ def evaluate(
     operating_conf: float,
     limit: int | None = None,
     progress: bool = False,
+    every_class: bool = False,
 ) -> EvalResult:
     """Score ``detector`` (set to a low threshold by the caller) on ``split``."""
     check_classes(detector, split)
-    dets = detect_split(detector, split, limit, progress)
+    dets = detect_split(detector, split, limit, progress, every_class)
     return score(dets, split, operating_conf)
 
 
@@ -146,15 +186,22 @@ def true_boxes(labels, class_id: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(gts).reshape(-1, 4), np.array(crowd).reshape(-1, 4)
 
 
-def score(dets: list[list[Detection]], split: DatasetSplit, operating_conf: float) -> EvalResult:
-    """COCOeval + operating-point precision/recall of per-image detections (split order)."""
+def score(
+    dets: SplitDetections | list[list[Detection]], split: DatasetSplit, operating_conf: float
+) -> EvalResult:
+    """COCOeval + operating-point precision/recall of per-image detections (split order).
+
+    A plain list is both mAP's candidates and the deployed detections.
+    """
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 
+    if not isinstance(dets, SplitDetections):
+        dets = SplitDetections(dets, dets, False)
     n = len(dets)
     img_ids = [split.images[i]["id"] for i in range(n)]
     results = []
-    for i, ds in enumerate(dets):
+    for i, ds in enumerate(dets.ranked):
         for d in ds:
             x1, y1, x2, y2 = (float(v) for v in d.box_xyxy)
             results.append(
@@ -188,7 +235,7 @@ def score(dets: list[list[Detection]], split: DatasetSplit, operating_conf: floa
     tp = np.zeros(C)
     fp = np.zeros(C)
     n_true = np.zeros(C, dtype=int)
-    for i, ds in enumerate(dets):
+    for i, ds in enumerate(dets.deployed):
         labels = split.labels(i)
         for k in range(C):
             gts, crowd = true_boxes(labels, k)
@@ -213,4 +260,6 @@ def score(dets: list[list[Detection]], split: DatasetSplit, operating_conf: floa
     ]
     P = float(tp.sum() / (tp.sum() + fp.sum())) if tp.sum() + fp.sum() else float("nan")
     R = float(tp.sum() / n_true.sum()) if n_true.sum() else float("nan")
-    return EvalResult(max(map50, 0.0), max(map5095, 0.0), P, R, operating_conf, n, per)
+    return EvalResult(
+        max(map50, 0.0), max(map5095, 0.0), P, R, operating_conf, n, per, dets.every_class
+    )

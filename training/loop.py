@@ -254,7 +254,13 @@ def validate(
     was_training = model.training
     try:
         det = _val_detector(model, names, cfg, device)
-        return evaluate(det, split, cfg.post.conf_threshold, limit=cfg.limit_val)
+        return evaluate(
+            det,
+            split,
+            cfg.post.conf_threshold,
+            limit=cfg.limit_val,
+            every_class=cfg.eval_every_class,
+        )
     finally:
         model.train(was_training)
 

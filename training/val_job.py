@@ -9,6 +9,11 @@ Examples:
     vlink val --model models/yolov2_balls.onnx --data out/balls/test
     vlink val --model runs/tiny/best.pt --data out/balls/val --out runs/tiny/val.json
     vlink val --model runs/tiny/best.pt --data out/balls/val errors=32   # a longer list
+    vlink val --model models/yolov2_balls.onnx --data out/balls/test every_class=true
+
+mAP ranks each predicted box under its best class, the one label the deployed detector
+reports; ``every_class=true`` ranks every class of each box, as Darknet's ``detector map``
+does. Precision, recall and the error report count the deployed detections either way.
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ class ValConfig(Config):
     limit: int | None = Field(None, ge=1)  #: score the first N images only
     threads: int | None = Field(None, ge=1)  #: CPU threads of the runtime
     errors: int = Field(16, ge=0)  #: list the N worst false positives and misses (0: none)
+    #: mAP ranks every class of each box (Darknet's map), not only its best (deployed) class
+    every_class: bool = False
 
 
 def default_report(model: Path, data: Path) -> Path:
@@ -96,9 +103,9 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     if cfg.conf_threshold is not None:
         op_conf = cfg.conf_threshold
     check_classes(det, split)
-    dets = detect_split(det, split, cfg.limit, progress)
+    dets = detect_split(det, split, cfg.limit, progress, cfg.every_class)
     result = score(dets, split, op_conf)
-    errors = analyse(dets, split, op_conf, top=cfg.errors)
+    errors = analyse(dets.deployed, split, op_conf, top=cfg.errors)
     out = cfg.out or default_report(cfg.model, cfg.data)
     write_json(
         out,

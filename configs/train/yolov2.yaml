@@ -26,6 +26,7 @@ limit_train: null     # use only the first N training images (smoke tests)
 limit_val: null       # validate on the first N images only
 val_every: 1          # validation mAP every N epochs (and always after the last)
 eval_conf: 0.001      # score threshold of the detections that mAP is computed from
+eval_every_class: false  # true: mAP ranks every class of each box (Darknet's map), not only its best
 anchor_seed: 0        # seed of the k-means (1 - IoU) anchor search over the training boxes
 
 model:
