@@ -72,6 +72,9 @@ def postprocess(
         info: the letterbox of the image, to map boxes back to its pixels.
         every_class: candidates are every (box, class) pair with a score over
             ``conf_threshold`` instead of each box's best class (module docstring).
+        max_det: detections kept in all; with ``every_class``, kept per class (COCOeval's
+            ``maxDets`` counts per image and class), so no class's candidates are cut for
+            another's.
     """
     if every_class:
         sel, cls = np.nonzero(scores >= conf_threshold)
@@ -84,10 +87,16 @@ def postprocess(
     if sel.size == 0:
         return []
     b, s, c = boxes[sel].astype(np.float64), best.astype(np.float64), cls
-    # per-class NMS in one pass: shift each class's boxes far apart (decoded boxes are
-    # bounded by exp(MAX_LOG_SCALE) x the anchors, well under the shift)
-    offset = c[:, None].astype(np.float64) * CLASS_OFFSET
-    keep = nms_np(b + offset, s, iou_threshold, max_keep=max_det)
+    if every_class:  # NMS class by class, each capped at max_det, then best first
+        per_class = [np.nonzero(c == k)[0] for k in np.unique(c)]
+        keep = np.concatenate(
+            [i[nms_np(b[i], s[i], iou_threshold, max_keep=max_det)] for i in per_class]
+        )
+        keep = keep[np.argsort(-s[keep], kind="stable")]
+    else:  # per-class NMS in one pass: shift each class's boxes far apart (decoded boxes
+        # are bounded by exp(MAX_LOG_SCALE) x the anchors, well under the shift)
+        offset = c[:, None].astype(np.float64) * CLASS_OFFSET
+        keep = nms_np(b + offset, s, iou_threshold, max_keep=max_det)
     img_boxes = info.to_image(b[keep])
     out = []
     for k, box in zip(keep, img_boxes, strict=True):
@@ -116,21 +125,21 @@ class RawDetector:
 
     def __call__(self, rgb: np.ndarray) -> list[Detection]:
         """Detections in ``rgb`` (H, W, 3) uint8 RGB; boxes in its edge-coordinate pixels."""
-        return self.detect_both(rgb, every_class=False)[0]
+        x, info = preprocess(rgb, self.input_size)
+        _, boxes, scores = self.raw(x)
+        return postprocess(boxes[0], scores[0], info, *self._post_args())
 
-    def detect_both(
-        self, rgb: np.ndarray, every_class: bool = True
-    ) -> tuple[list[Detection], list[Detection]]:
+    def detect_both(self, rgb: np.ndarray) -> tuple[list[Detection], list[Detection]]:
         """(best-class, every-class) detections of ``rgb`` from one forward pass.
 
-        The first is what ``__call__`` returns; the second, with ``every_class``, labels
-        each box with every class over the threshold (module docstring), else it is the
-        first again.
+        The first is what ``__call__`` returns; the second labels each box with every class
+        over the threshold, up to ``max_det`` per class (module docstring).
         """
         x, info = preprocess(rgb, self.input_size)
         _, boxes, scores = self.raw(x)
-        args = (info, self.class_names, self.conf_threshold, self.nms_iou, self.max_det)
+        args = (info, *self._post_args())
         best = postprocess(boxes[0], scores[0], *args)
-        if not every_class:
-            return best, best
         return best, postprocess(boxes[0], scores[0], *args, every_class=True)
+
+    def _post_args(self) -> tuple[list[str], float, float, int]:
+        return self.class_names, self.conf_threshold, self.nms_iou, self.max_det

@@ -218,6 +218,13 @@ def test_every_class_postprocess_is_per_class_nms_of_all_pairs():
     ).numpy()
     assert [(d.class_id, d.score) for d in got] == [(int(c[k]), scores[p[k], c[k]]) for k in keep]
     assert np.allclose([d.box_xyxy for d in got], boxes[p[keep]])
+    # max_det caps each class (COCOeval's maxDets counts per image and class)
+    capped = postprocess(boxes, scores, info, names, 0.2, 0.45, 5, every_class=True)
+    for k in range(3):
+        assert [d.score for d in capped if d.class_id == k] == [
+            d.score for d in got if d.class_id == k
+        ][:5]
+    assert [d.score for d in capped] == sorted((d.score for d in capped), reverse=True)
     one_hot = np.zeros_like(scores)
     one_hot[np.arange(200), rng.integers(0, 3, 200)] = rng.uniform(0, 1, 200)
     best = postprocess(boxes, one_hot, info, names, 0.2, 0.45, 1000)

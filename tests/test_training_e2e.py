@@ -98,8 +98,6 @@ def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path):
         "white_ball",
     }
 
-    # Darknet's ranking (every class of each box) changes mAP's candidates only: the
-    # operating point and the error report are the deployed detector's either way
     v_every = val(
         ValConfig(
             model=onnx_path,
@@ -109,17 +107,9 @@ def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path):
             every_class=True,
         ),
         progress=False,
-    )
-    report = json.loads(v_every.report.read_text())
-    assert report["every_class"] and not json.loads(v_ox.report.read_text())["every_class"]
-    np.testing.assert_equal(  # NaN precision (nothing over the threshold) equals NaN
-        (v_every.result.precision, v_every.result.recall),
-        (v_ox.result.precision, v_ox.result.recall),
-    )
-    assert (
-        report["errors"]["miss_counts"]
-        == json.loads(v_ox.report.read_text())["errors"]["miss_counts"]
-    )
+    )  # Darknet's ranking through the CLI's config: the report says which ranking it used
+    assert json.loads(v_every.report.read_text())["every_class"]
+    assert not json.loads(v_ox.report.read_text())["every_class"]
 
     split = DatasetSplit(synth_root / "val")
     det_o = OnnxDetector(onnx_path, threads=1, conf_threshold=0.01)

@@ -187,8 +187,37 @@ def test_every_class_map_ranks_the_second_class_and_leaves_p_r_to_the_deployed(t
         assert b.ap50 < e.ap50 < 1.0
         assert (e.precision, e.recall) == (b.precision, b.recall)  # deployed: best class
     assert best.recall == pytest.approx(every.recall) and 0.4 < best.recall < 0.8
-    plain = evaluate(_Oracle(split), split, 0.25, every_class=True)  # no class scores to rank
+    with pytest.warns(UserWarning, match="no class scores"):  # a Detector, not a RawDetector
+        plain = evaluate(_Oracle(split), split, 0.25, every_class=True)
     assert not plain.every_class and plain.map50 == pytest.approx(1.0)
+
+
+def test_vlink_val_reports_the_deployed_errors_under_either_ranking(tmp_path, monkeypatch):
+    from vlink.data.dataset import DatasetSplit
+    from vlink.training import val_job
+    from vlink.training.toy_data import write_toy_split
+
+    split = DatasetSplit(write_toy_split(tmp_path / "val", 30, np.random.default_rng(2)))
+    outcomes = {}
+    for every in (False, True):
+        monkeypatch.setattr(val_job, "load_detector", lambda *a: (_RawOracle(split), 0.25))
+        cfg = val_job.ValConfig(
+            model=tmp_path / "m.onnx",
+            data=split.root,
+            out=tmp_path / f"{every}.json",
+            every_class=every,
+        )
+        outcomes[every] = val_job.run(cfg, progress=False)
+    best, every = outcomes[False], outcomes[True]
+    assert every.result.every_class and every.result.map50 > best.result.map50
+    # the swapped balls are class errors at 0.25 whichever list mAP ranks
+    assert best.errors.miss_counts == every.errors.miss_counts
+    assert best.errors.fp_counts == every.errors.fp_counts
+    assert sum(best.errors.miss_counts["blue_ball"].values()) > 0
+    assert (best.result.precision, best.result.recall) == (
+        every.result.precision,
+        every.result.recall,
+    )
 
 
 def _random_batch(g: torch.Generator, n: int = 6, h: int = 6, w: int = 7):

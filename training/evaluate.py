@@ -12,10 +12,10 @@ By default mAP ranks each predicted box under its *best class*, the one label pe
 the deployed detector reports (``det(rgb)``): a blue ball the model calls white is a miss,
 as it is for the controller. ``every_class=True`` ranks *every class* of each box instead:
 each (box, class) pair over ``eval_conf`` is a candidate, as Darknet's ``detector map`` and
-Ultralytics-style YOLO evaluation count them (vlink.detector.postprocess), for figures
-comparable with theirs. Precision, recall and the error report count the deployed
-detections either way; both lists come from one forward pass. models/README.md gives the
-shipped model's figures both ways.
+Ultralytics-style YOLO evaluation choose them (vlink.detector.postprocess); AP itself stays
+COCOeval's (101 recall points, ``eval_conf`` 0.001), not Darknet's own. Precision, recall
+and the error report count the deployed detections either way; both lists come from one
+forward pass. models/README.md gives the shipped model's figures both ways.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import warnings
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -89,7 +90,7 @@ class SplitDetections:
     """Per-image detections of a split (split order), from one forward pass per image."""
 
     deployed: list[list[Detection]]  #: what ``det(rgb)`` returns: P, R and the error report
-    ranked: list[list[Detection]]  #: mAP's candidates (every class of each box, or as above)
+    ranked: list[list[Detection]]  #: mAP's candidates: every class of each box, else deployed
     every_class: bool  #: ``ranked`` holds every class of each box
 
     def __len__(self) -> int:
@@ -107,11 +108,18 @@ def detect_split(
 
     ``every_class`` needs a backend that exposes the class scores of each box (a
     :class:`~vlink.detector.postprocess.RawDetector`: torch or onnxruntime); any other
-    :class:`Detector` is ranked on what it returns.
+    :class:`Detector` is ranked on what it returns, with a warning, and the result says so
+    (``every_class`` False).
     """
     n = len(split) if limit is None else min(limit, len(split))
     it = tqdm(range(n), desc="val", leave=False, disable=not progress)
-    every_class = every_class and isinstance(detector, RawDetector)
+    if every_class and not isinstance(detector, RawDetector):
+        warnings.warn(
+            f"{type(detector).__name__} gives no class scores per box: mAP ranks its "
+            "detections as they are (each box's best class)",
+            stacklevel=2,
+        )
+        every_class = False
     if not every_class:
         dets = [detector(split.read_rgb(i)) for i in it]
         return SplitDetections(dets, dets, False)
