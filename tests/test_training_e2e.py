@@ -189,11 +189,14 @@ def test_a_slow_spell_ends_the_run_at_an_epoch_boundary_with_a_final_validation(
     # epoch says it would end past the limit (budget.must_stop itself: test_training_budget)
     calls = []
     monkeypatch.setattr(loop, "must_stop", lambda *a: calls.append(a) or True)
+    # (validated, and timed for the plan, with Darknet's every-class ranking)
     args = ("epochs=2", "time_limit=60", "limit_train=16", "limit_val=2", "val_every=5")
+    args += ("eval_every_class=true",)
     res = loop.train(_cfg(synth_root, tmp_path / "run", *args), progress=False)
     assert res.plan is not None and res.plan.epochs == 2
     assert len(calls) == 1 and res.epochs_run == 1 and res.stopped_early
     assert res.last_eval is not None  # the early last epoch validates though val_every=5
+    assert res.last_eval.every_class
     ckpt = torch.load(res.last, weights_only=True)
     assert ckpt["epoch"] == 0 and ckpt["planned_epochs"] == 1
     assert np.isfinite(ckpt["metrics"]["map50"])

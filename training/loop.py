@@ -277,10 +277,11 @@ def validation_seconds(
     was_training = model.training
     try:
         det = _val_detector(model, names, cfg, device)
+        detect = det.detect_both if cfg.eval_every_class else det  # what validate() runs
         seconds = []
         for i in range(min(probe + 1, n_val)):
             t0 = time.perf_counter()
-            det(split.read_rgb(i))
+            detect(split.read_rgb(i))
             seconds.append(time.perf_counter() - t0)
         return statistics.median(seconds[1:] or seconds) * n_val + COCOEVAL_S
     finally:
