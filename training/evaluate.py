@@ -33,6 +33,7 @@ from vlink.data.dataset import DatasetSplit
 from vlink.detector.detection import Detection, Detector
 from vlink.detector.postprocess import RawDetector, box_iou_np
 from vlink.errors import DataError
+from vlink.training.ap_bootstrap import ap_from_precision, bootstrap_ap
 
 
 @dataclass
@@ -55,6 +56,8 @@ class EvalResult:
     n_images: int
     per_class: list[ClassMetrics] = field(default_factory=list)
     every_class: bool = False  #: mAP ranked every class of each box (module docstring)
+    #: bootstrap intervals of AP (``APIntervals.to_dict``), None where not asked for
+    intervals: dict | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -78,11 +81,31 @@ class EvalResult:
         )
         ranked = "every class of each box" if self.every_class else "each box's best class"
         rows.append(f"AP ranks {ranked}; P, R: detections at score >= {self.conf_threshold:g}")
+        if self.intervals:
+            rows.append(self.intervals_table())
+        return "\n".join(rows)
+
+    def intervals_table(self) -> str:
+        """The bootstrap intervals of AP, a row per class (needs ``intervals``)."""
+        iv = self.intervals or {}
+        pct = round(100 * iv["level"])
+        rows = [
+            f"{pct} % intervals over {iv['resamples']} resamples of the {self.n_images} images",
+            f"{'class':<14}{'AP50':>17}{'AP50-95':>17}",
+        ]
+        for name, c in [*iv["per_class"].items(), ("all", iv["all"])]:
+            a, b = (c["ap50"], c["ap50_95"]) if name != "all" else (c["map50"], c["map50_95"])
+            rows.append(f"{name:<14}{_band(a):>17}{_band(b):>17}")
         return "\n".join(rows)
 
 
 def _f(x: float) -> str:
     return "  n/a" if x is None or math.isnan(x) else f"{x:.3f}"
+
+
+def _band(lo_hi: list[float | None]) -> str:
+    lo, hi = lo_hi
+    return "n/a" if lo is None or hi is None else f"{lo:.3f} - {hi:.3f}"
 
 
 @dataclass(frozen=True)
@@ -194,22 +217,15 @@ def true_boxes(labels, class_id: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(gts).reshape(-1, 4), np.array(crowd).reshape(-1, 4)
 
 
-def score(
-    dets: SplitDetections | list[list[Detection]], split: DatasetSplit, operating_conf: float
-) -> EvalResult:
-    """COCOeval + operating-point precision/recall of per-image detections (split order).
-
-    A plain list is both mAP's candidates and the deployed detections.
-    """
+def coco_eval(ranked: list[list[Detection]], split: DatasetSplit):
+    """pycocotools' COCOeval of per-image detections (split order: the first ``len(ranked)``
+    images), evaluated, accumulated and summarised; None where there is no detection."""
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 
-    if not isinstance(dets, SplitDetections):
-        dets = SplitDetections(dets, dets, False)
-    n = len(dets)
-    img_ids = [split.images[i]["id"] for i in range(n)]
+    img_ids = [split.images[i]["id"] for i in range(len(ranked))]
     results = []
-    for i, ds in enumerate(dets.ranked):
+    for i, ds in enumerate(ranked):
         for d in ds:
             x1, y1, x2, y2 = (float(v) for v in d.box_xyxy)
             results.append(
@@ -220,26 +236,44 @@ def score(
                     "score": float(d.score),
                 }
             )
+    if not results:
+        return None
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt = COCO(str(split.annotation_file))
+        ev = COCOeval(gt, gt.loadRes(results), "bbox")
+        ev.params.imgIds = img_ids
+        ev.evaluate()
+        ev.accumulate()
+        ev.summarize()
+    return ev
+
+
+def score(
+    dets: SplitDetections | list[list[Detection]],
+    split: DatasetSplit,
+    operating_conf: float,
+    bootstrap: int = 0,
+    bootstrap_seed: int = 0,
+) -> EvalResult:
+    """COCOeval + operating-point precision/recall of per-image detections (split order).
+
+    A plain list is both mAP's candidates and the deployed detections. ``bootstrap``: that
+    many resamples of the images for 95 % intervals of AP (vlink.training.ap_bootstrap).
+    """
+    if not isinstance(dets, SplitDetections):
+        dets = SplitDetections(dets, dets, False)
+    n = len(dets)
     C = len(split.class_names)
     ap50 = np.full(C, np.nan)
     ap = np.full(C, np.nan)
     map50 = map5095 = 0.0
-    with contextlib.redirect_stdout(io.StringIO()):
-        gt = COCO(str(split.annotation_file))
-        if results:
-            ev = COCOeval(gt, gt.loadRes(results), "bbox")
-            ev.params.imgIds = img_ids
-            ev.evaluate()
-            ev.accumulate()
-            ev.summarize()
-            map5095, map50 = float(ev.stats[0]), float(ev.stats[1])
-            prec = ev.eval["precision"]  # (T, R, K, area, maxDets)
-            for k in range(C):
-                pk = prec[:, :, k, 0, -1]
-                if (pk > -1).any():
-                    ap[k] = float(pk[pk > -1].mean())
-                    p50 = pk[0]
-                    ap50[k] = float(p50[p50 > -1].mean()) if (p50 > -1).any() else np.nan
+    intervals = None
+    ev = coco_eval(dets.ranked, split)
+    if ev is not None:
+        map5095, map50 = float(ev.stats[0]), float(ev.stats[1])
+        ap50, ap, _, _ = ap_from_precision(ev.eval["precision"])
+        if bootstrap:
+            intervals = bootstrap_ap(ev, bootstrap, bootstrap_seed).to_dict(split.class_names)
     tp = np.zeros(C)
     fp = np.zeros(C)
     n_true = np.zeros(C, dtype=int)
@@ -269,5 +303,13 @@ def score(
     P = float(tp.sum() / (tp.sum() + fp.sum())) if tp.sum() + fp.sum() else float("nan")
     R = float(tp.sum() / n_true.sum()) if n_true.sum() else float("nan")
     return EvalResult(
-        max(map50, 0.0), max(map5095, 0.0), P, R, operating_conf, n, per, dets.every_class
+        max(map50, 0.0),
+        max(map5095, 0.0),
+        P,
+        R,
+        operating_conf,
+        n,
+        per,
+        dets.every_class,
+        intervals,
     )

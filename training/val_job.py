@@ -10,10 +10,13 @@ Examples:
     vlink val --model runs/tiny/best.pt --data out/balls/val --out runs/tiny/val.json
     vlink val --model runs/tiny/best.pt --data out/balls/val errors=32   # a longer list
     vlink val --model models/yolov2_balls.onnx --data out/balls/test every_class=true
+    vlink val --model models/yolov2_balls.onnx --data out/balls/test bootstrap=1000
 
 mAP ranks each predicted box under its best class, the one label the deployed detector
 reports; ``every_class=true`` ranks every class of each box, as Darknet's ``detector map``
 does. Precision, recall and the error report count the deployed detections either way.
+``bootstrap=B`` adds 95 % intervals of each AP over B resamples of the images: how far the
+split's AP could move with other frames of the same kind.
 """
 
 from __future__ import annotations
@@ -45,6 +48,9 @@ class ValConfig(Config):
     errors: int = Field(16, ge=0)  #: list the N worst false positives and misses (0: none)
     #: mAP ranks every class of each box (Darknet's map), not only its best (deployed) class
     every_class: bool = False
+    #: resamples of the images for 95 % bootstrap intervals of AP (0: none; 1000 is usual)
+    bootstrap: int = Field(0, ge=0)
+    bootstrap_seed: int = 0  #: seed of the resampling (same seed, same intervals)
 
 
 def default_report(model: Path, data: Path) -> Path:
@@ -104,7 +110,7 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
         op_conf = cfg.conf_threshold
     check_classes(det, split)
     dets = detect_split(det, split, cfg.limit, progress, cfg.every_class)
-    result = score(dets, split, op_conf)
+    result = score(dets, split, op_conf, cfg.bootstrap, cfg.bootstrap_seed)
     errors = analyse(dets.deployed, split, op_conf, top=cfg.errors)
     out = cfg.out or default_report(cfg.model, cfg.data)
     write_json(
