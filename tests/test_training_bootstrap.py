@@ -3,12 +3,20 @@ against pycocotools itself, then the intervals as ``vlink val`` reports them."""
 
 from __future__ import annotations
 
+import contextlib
+import io
+
 import numpy as np
 import pytest
 
 from vlink.data.dataset import DatasetSplit
 from vlink.detector.detection import Detection
-from vlink.training.ap_bootstrap import ap_from_precision, bootstrap_ap, resampled_precision
+from vlink.training.ap_bootstrap import (
+    ap_from_precision,
+    bc_band,
+    bootstrap_ap,
+    resampled_precision,
+)
 from vlink.training.evaluate import coco_eval, score
 from vlink.training.toy_data import write_toy_split
 
@@ -40,19 +48,84 @@ def _noisy(split: DatasetSplit, seed: int = 0) -> list[list[Detection]]:
     return out
 
 
-def test_the_identity_resample_and_every_image_twice_give_cocoevals_own_ap(split):
-    ev = coco_eval(_noisy(split), split)
+def _reference_precision(ev, split: DatasetSplit, dets, idx: np.ndarray) -> np.ndarray:
+    """COCOeval's own precision (T, R, K) on a dataset that holds the images at positions
+    ``idx`` of ``ev``'s image list as new images, in that order, repeats included."""
+    import json
+
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    data = json.loads(split.annotation_file.read_text())
+    pos_of = {img["id"]: i for i, img in enumerate(split.images)}
+    by_img: dict[int, list] = {}
+    for a in data["annotations"]:
+        by_img.setdefault(a["image_id"], []).append(a)
+    images, anns, results = [], [], []
+    for j, pos in enumerate(idx):
+        old_id = ev._paramsEval.imgIds[pos]
+        src = next(img for img in data["images"] if img["id"] == old_id)
+        images.append({**src, "id": j + 1})
+        anns += [
+            {**a, "id": len(anns) + n + 1, "image_id": j + 1}
+            for n, a in enumerate(by_img.get(old_id, []))
+        ]
+        for d in dets[pos_of[old_id]]:
+            x1, y1, x2, y2 = (float(v) for v in d.box_xyxy)
+            results.append(
+                {
+                    "image_id": j + 1,
+                    "category_id": split.category_ids[d.class_id],
+                    "bbox": [x1, y1, x2 - x1, y2 - y1],
+                    "score": float(d.score),
+                }
+            )
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt = COCO()
+        gt.dataset = {"images": images, "annotations": anns, "categories": data["categories"]}
+        gt.createIndex()
+        ref = COCOeval(gt, gt.loadRes(results), "bbox")
+        ref.params.imgIds = [img["id"] for img in images]
+        ref.evaluate()
+        ref.accumulate()
+    return ref.eval["precision"][:, :, :, 0, -1]
+
+
+@pytest.mark.parametrize("limit", [None, 25])
+def test_a_resample_is_cocoevals_own_precision_on_the_resampled_images(split, limit):
+    dets = _noisy(split)[:limit]
+    ev = coco_eval(dets, split)
+    n = len(dets)
+    rng = np.random.default_rng(limit or 0)
+    for idx in (
+        np.arange(n),
+        np.repeat(np.arange(n), 2),
+        rng.integers(0, n, n),
+        rng.integers(0, n, n),
+    ):
+        got = resampled_precision(ev, idx)[:, :, :, 0, 0]
+        assert np.array_equal(got, _reference_precision(ev, split, dets, idx))
+    # the identity resample and every image twice: COCOeval's own AP, to the last digit
     ap50, ap, m50, m = ap_from_precision(ev.eval["precision"])
-    assert (m, m50) == pytest.approx((ev.stats[0], ev.stats[1]))
-    n = len(split)
+    assert (m, m50) == (ev.stats[0], ev.stats[1])
     for idx in (np.arange(n), np.repeat(np.arange(n), 2)):
         r50, r, rm50, rm = ap_from_precision(resampled_precision(ev, idx))
-        assert r50 == pytest.approx(ap50) and r == pytest.approx(ap)
-        assert (rm50, rm) == pytest.approx((m50, m))
-    # a real resample moves AP, and leaves ev as it was
-    other = ap_from_precision(resampled_precision(ev, np.random.default_rng(1).integers(0, n, n)))
-    assert not np.allclose(other[1], ap)
-    assert ap_from_precision(ev.eval["precision"])[1] == pytest.approx(ap)
+        assert np.array_equal(r50, ap50) and np.array_equal(r, ap) and (rm50, rm) == (m50, m)
+    assert ap_from_precision(ev.eval["precision"])[1] == pytest.approx(ap)  # ev untouched
+
+
+def test_the_bias_correction_and_the_rare_class_rule():
+    rng = np.random.default_rng(0)
+    sym = np.concatenate([0.5 + (d := rng.normal(0, 0.02, 500)), 0.5 - d])  # symmetric
+    assert bc_band(sym, 0.5, 0.95) == pytest.approx(np.quantile(sym, [0.025, 0.975]))
+    # resampled values mostly above the estimate (AP's envelope bias): the band moves down
+    high = 0.51 + rng.normal(0, 0.02, 1000)
+    assert np.all(bc_band(high, 0.5, 0.95) < np.quantile(high, [0.025, 0.975]))
+    absent = high.copy()
+    absent[:60] = np.nan  # the class drawn in 94 % of the resamples: no band
+    assert np.isnan(bc_band(absent, 0.5, 0.95)).all()
+    assert np.isfinite(bc_band(absent[20:], 0.5, 0.95)).all()  # in 96 %: a band
+    assert np.isnan(bc_band(high, float("nan"), 0.95)).all()  # no true box: no band
 
 
 def test_intervals_hold_the_estimate_are_seeded_and_collapse_for_an_oracle(split):
@@ -67,7 +140,9 @@ def test_intervals_hold_the_estimate_are_seeded_and_collapse_for_an_oracle(split
     assert lo < r.map50_95 < hi
     assert score(dets, split, 0.25, bootstrap=300, bootstrap_seed=3).intervals == iv
     assert score(dets, split, 0.25, bootstrap=300, bootstrap_seed=4).intervals != iv
-    assert "95 % intervals over 300 resamples of the 40 images" in r.table()
+    assert (
+        "95 % intervals (bias-corrected bootstrap) over 300 resamples of the 40 images" in r.table()
+    )
     assert score(dets, split, 0.25).intervals is None
 
     oracle = [
@@ -78,7 +153,11 @@ def test_intervals_hold_the_estimate_are_seeded_and_collapse_for_an_oracle(split
     assert perfect["all"]["map50_95"] == pytest.approx([1.0, 1.0])
 
 
-def test_bootstrap_refuses_no_resample(split):
+def test_bootstrap_refuses_bad_arguments_and_says_why_it_has_no_band(split):
     ev = coco_eval(_noisy(split), split)
     with pytest.raises(ValueError, match="at least one resample"):
         bootstrap_ap(ev, 0)
+    with pytest.raises(ValueError, match="seed must be >= 0"):
+        bootstrap_ap(ev, 10, seed=-1)
+    nothing = score([[] for _ in range(len(split))], split, 0.25, bootstrap=100)
+    assert "no bootstrap intervals: no detection" in nothing.table()

@@ -105,12 +105,12 @@ def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path):
             out=tmp_path / "c.json",
             errors=0,
             every_class=True,
-            bootstrap=20,
+            bootstrap=100,
         ),
         progress=False,
     )  # Darknet's ranking through the CLI's config: the report says which ranking it used
     assert json.loads(v_every.report.read_text())["every_class"]
-    assert json.loads(v_every.report.read_text())["intervals"]["resamples"] == 20
+    assert json.loads(v_every.report.read_text())["intervals"]["resamples"] == 100
     assert not json.loads(v_ox.report.read_text())["every_class"]
 
     split = DatasetSplit(synth_root / "val")

@@ -25,6 +25,7 @@ import io
 import math
 import warnings
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from tqdm import tqdm
@@ -34,6 +35,9 @@ from vlink.detector.detection import Detection, Detector
 from vlink.detector.postprocess import RawDetector, box_iou_np
 from vlink.errors import DataError
 from vlink.training.ap_bootstrap import ap_from_precision, bootstrap_ap
+
+if TYPE_CHECKING:
+    from pycocotools.cocoeval import COCOeval
 
 
 @dataclass
@@ -86,11 +90,16 @@ class EvalResult:
         return "\n".join(rows)
 
     def intervals_table(self) -> str:
-        """The bootstrap intervals of AP, a row per class (needs ``intervals``)."""
-        iv = self.intervals or {}
+        """The bootstrap intervals of AP, a row per class ("" where none were asked for)."""
+        iv = self.intervals
+        if not iv:
+            return ""
+        if "skipped" in iv:
+            return f"no bootstrap intervals: {iv['skipped']}"
         pct = round(100 * iv["level"])
         rows = [
-            f"{pct} % intervals over {iv['resamples']} resamples of the {self.n_images} images",
+            f"{pct} % intervals (bias-corrected bootstrap) over {iv['resamples']} resamples "
+            f"of the {self.n_images} images",
             f"{'class':<14}{'AP50':>17}{'AP50-95':>17}",
         ]
         for name, c in [*iv["per_class"].items(), ("all", iv["all"])]:
@@ -217,7 +226,7 @@ def true_boxes(labels, class_id: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(gts).reshape(-1, 4), np.array(crowd).reshape(-1, 4)
 
 
-def coco_eval(ranked: list[list[Detection]], split: DatasetSplit):
+def coco_eval(ranked: list[list[Detection]], split: DatasetSplit) -> COCOeval | None:
     """pycocotools' COCOeval of per-image detections (split order: the first ``len(ranked)``
     images), evaluated, accumulated and summarised; None where there is no detection."""
     from pycocotools.coco import COCO
@@ -274,6 +283,8 @@ def score(
         ap50, ap, _, _ = ap_from_precision(ev.eval["precision"])
         if bootstrap:
             intervals = bootstrap_ap(ev, bootstrap, bootstrap_seed).to_dict(split.class_names)
+    elif bootstrap:
+        intervals = {"resamples": bootstrap, "skipped": "no detection: AP is 0 in any resample"}
     tp = np.zeros(C)
     fp = np.zeros(C)
     n_true = np.zeros(C, dtype=int)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from vlink.config import Config
 from vlink.jobs import job_parser, print_summary, resolve_config
@@ -33,6 +33,9 @@ from vlink.jobs import job_parser, print_summary, resolve_config
 if TYPE_CHECKING:
     from vlink.training.evaluate import EvalResult
     from vlink.training.failures import ErrorReport
+
+
+MIN_RESAMPLES = 100  #: fewer bootstrap resamples than this give bands too rough to read
 
 
 class ValConfig(Config):
@@ -48,9 +51,17 @@ class ValConfig(Config):
     errors: int = Field(16, ge=0)  #: list the N worst false positives and misses (0: none)
     #: mAP ranks every class of each box (Darknet's map), not only its best (deployed) class
     every_class: bool = False
-    #: resamples of the images for 95 % bootstrap intervals of AP (0: none; 1000 is usual)
+    #: resamples of the images for 95 % bootstrap intervals of AP (0: none; else >= 100,
+    #: 1000 is usual)
     bootstrap: int = Field(0, ge=0)
-    bootstrap_seed: int = 0  #: seed of the resampling (same seed, same intervals)
+    bootstrap_seed: int = Field(0, ge=0)  #: seed of the resampling (same seed, same intervals)
+
+    @field_validator("bootstrap")
+    @classmethod
+    def _enough_resamples(cls, v: int) -> int:
+        if 0 < v < MIN_RESAMPLES:
+            raise ValueError(f"use 0 (no intervals) or at least {MIN_RESAMPLES} resamples")
+        return v
 
 
 def default_report(model: Path, data: Path) -> Path:
