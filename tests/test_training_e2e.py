@@ -243,6 +243,55 @@ def test_extra_training_splits_join_and_held_out_scenes_are_refused(synth_root, 
         assert says in err and len(err.strip().splitlines()) == 1
 
 
+def test_resume_follows_the_data_not_its_folder(tmp_path, capsys):
+    """--resume goes on from a moved copy of the run's dataset and refuses another one,
+    whether its training or its validation split differs; a checkpoint written before
+    fingerprints resumes unchecked."""
+    import shutil
+
+    from vlink.cli import main
+    from vlink.detector.checkpoint import save_checkpoint
+    from vlink.training.loop import train
+    from vlink.training.toy_data import write_toy_dataset
+
+    a = write_toy_dataset(tmp_path / "a", {"train": 8, "val": 4}, seed=1)
+    b = write_toy_dataset(tmp_path / "b", {"train": 8, "val": 4}, seed=2)
+    out = tmp_path / "run"
+    first = train(_cfg(a, out), progress=False)
+    saved = torch.load(first.last, weights_only=True)["data"]
+    assert len(saved["train"]) == 1 and len(saved["val"]) == 64  # sha256 hex digests
+    mixed = tmp_path / "mixed"
+    shutil.copytree(a / "train", mixed / "train")
+    shutil.copytree(b / "val", mixed / "val")
+    args = [
+        "train",
+        "--out",
+        str(out),
+        "--resume",
+        "epochs=2",
+        "batch_size=4",
+        "limit_train=8",
+        "model.input_size=[256,224]",
+        "model.width=0.25",
+        "compile=false",
+    ]
+    for data, says in [
+        (b, f"training split '{b / 'train'}'"),
+        (mixed, f"validation split '{mixed / 'val'}'"),
+    ]:
+        assert main([*args[:1], "--data", str(data), *args[1:]]) == 2
+        err = capsys.readouterr().err.strip()
+        assert says in err and "annotations.json differs" in err and len(err.splitlines()) == 1
+    moved = tmp_path / "moved"
+    shutil.copytree(a, moved)
+    again = train(_cfg(moved, out, "epochs=2"), resume=True, progress=False)
+    assert again.epochs_run == 1
+    ckpt = torch.load(again.last, weights_only=True)
+    ckpt.pop("data")  # as a checkpoint from before fingerprints
+    save_checkpoint(again.last, ckpt)
+    assert train(_cfg(b, out, "epochs=3"), resume=True, progress=False).epochs_run == 1
+
+
 def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
     from vlink.cli import main
 

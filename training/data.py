@@ -10,11 +10,13 @@ augmentation seeds included, as before the join existed.
 
 Also the checks on what a run may train on: no frame shared between training splits or with
 a held-out split (:func:`check_disjoint`), and a ``--resume`` fed the samples of the run it
-continues (:func:`check_resumable`).
+continues (:func:`check_resumable`) from the data it was trained and validated on
+(:func:`data_fingerprint`, :func:`check_same_data`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -248,6 +250,55 @@ def check_resumable(cfg: TrainConfig, saved: dict, where: Path) -> None:
             raise ConfigError(
                 f"--resume: {key}={now[key]} but the run in {str(where)!r} was made with "
                 f"{key}={saved[key]}: give its value (it decides the samples of each step)"
+            )
+
+
+def split_fingerprint(split: DatasetSplit) -> str:
+    """SHA-256 of the split's ``annotations.json``, as hex.
+
+    The file lists every image (its file name, frame index, camera, light and renderer)
+    and every label, and ``vlink synth`` writes it byte for byte the same for the same seed
+    and config; so a moved or copied dataset keeps its fingerprint, and one made with
+    another seed, frame count or config does not. Pixels are not read: a split whose images
+    were rewritten under unchanged annotations keeps it.
+    """
+    return hashlib.sha256(split.annotation_file.read_bytes()).hexdigest()
+
+
+def data_fingerprint(train: Sequence[DatasetSplit], val: DatasetSplit) -> dict[str, object]:
+    """``{"train": [sha256 per training split, in order], "val": sha256}``: what a
+    checkpoint records of the data that trained and selected it."""
+    return {"train": [split_fingerprint(s) for s in train], "val": split_fingerprint(val)}
+
+
+def check_same_data(
+    now: dict[str, object],
+    saved: dict[str, object] | None,
+    train: Sequence[DatasetSplit],
+    val: DatasetSplit,
+    where: Path,
+) -> None:
+    """Raise :class:`ConfigError` where ``--resume`` was given other training or validation
+    data than the run in ``where`` (``saved``: its :func:`data_fingerprint`; None for a
+    checkpoint written before fingerprints, which is not checked).
+
+    A resumed run on other frames would go on from weights, an optimiser state and a
+    ``best_map`` that belong to the first data, and its ``best.pt`` would be chosen on two
+    validation sets: a model that no single dataset made.
+    """
+    if not saved:
+        return
+    # the number of training splits is extra_train's, which check_resumable compares
+    pairs = [
+        (s, "training", a, b) for s, a, b in zip(train, now["train"], saved["train"], strict=True)
+    ]
+    pairs.append((val, "validation", now["val"], saved["val"]))
+    for split, role, mine, theirs in pairs:
+        if mine != theirs:
+            raise ConfigError(
+                f"--resume: the {role} split {str(split.root)!r} is not the one the run in "
+                f"{str(where)!r} was made with (its annotations.json differs, sha256 "
+                f"{mine[:12]} vs {theirs[:12]}): give the run's --data"
             )
 
 

@@ -45,7 +45,9 @@ from vlink.training.curves import append_row, plot_curves
 from vlink.training.data import (
     BallDataset,
     check_resumable,
+    check_same_data,
     collate,
+    data_fingerprint,
     to_network,
     training_splits,
 )
@@ -313,12 +315,14 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     if dinfo.is_main:
         ensure_writable_dir(out)
 
+    fingerprint = data_fingerprint(train_splits, val_split)
     ckpt = None
     if resume:
         if not last_path.is_file():
             raise DataError(f"nothing to resume: {str(last_path)!r} does not exist")
         ckpt = load_checkpoint(last_path)
         check_resumable(cfg, ckpt.get("train_config", {}), last_path)
+        check_same_data(fingerprint, ckpt.get("data"), train_splits, val_split, last_path)
         anchors = np.asarray(ckpt["anchors"].tolist())
     else:
         wh = ds.box_sizes(cfg.model.input_size)
@@ -496,6 +500,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                 "model_config": cfg.model.model_dump(mode="json"),
                 "post_config": cfg.post.model_dump(mode="json"),
                 "train_config": cfg.model_dump(mode="json"),
+                "data": fingerprint,
                 "class_names": names,
                 "anchors": torch.tensor(anchors, dtype=torch.float32),
                 "model": deploy.state_dict(),
