@@ -58,9 +58,11 @@ def model_from_checkpoint(
     try:
         mcfg = ModelConfig.model_validate(ckpt["model_config"])
         pcfg = PostConfig.model_validate(ckpt.get("post_config", {}))
-        names = [str(n) for n in ckpt["class_names"]]
+        names = ckpt["class_names"]
+        if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
+            raise ValueError(f"class_names must be a list of strings, got {names!r}")
         model = build_model(mcfg, len(names), ckpt["anchors"])
         model.load_state_dict(ckpt[key])
-    except (KeyError, ValueError, RuntimeError) as e:
+    except (KeyError, ValueError, TypeError, RuntimeError) as e:
         raise ModelError(f"checkpoint is inconsistent: {e}") from None
     return model.eval(), mcfg, pcfg, names

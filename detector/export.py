@@ -2,14 +2,16 @@
 
 The graph takes ``images`` (N, 3, H_in, W_in) float32 (the output of
 :func:`~vlink.detector.preprocess.preprocess`, dynamic batch axis N) and returns ``raw``
-(N, A*(5+C), H_in/32, W_in/32), ``boxes`` (N, P, 4) xyxy input pixels and ``scores``
-(N, P, C). NMS runs in the runtime (numpy, :mod:`vlink.detector.postprocess`), so the torch
-and onnxruntime detectors share it. The metadata (:mod:`vlink.detector.metadata`) records
-class names, input size, anchors, preprocessing and thresholds.
+(N, A*(5+C), H_in/s, W_in/s) for the output stride s, ``boxes`` (N, P, 4) xyxy input
+pixels and ``scores`` (N, P, C). NMS runs in the runtime (numpy,
+:mod:`vlink.detector.postprocess`), so the torch and onnxruntime detectors share it. The
+metadata (:mod:`vlink.detector.metadata`) records class names, input size, anchors,
+preprocessing and thresholds.
 """
 
 from __future__ import annotations
 
+import copy
 import io
 import os
 import warnings
@@ -30,21 +32,26 @@ OPSET = 17
 
 @dataclass(frozen=True)
 class ExportCheck:
-    """Largest |onnxruntime - torch| over the checked inputs, per output."""
+    """Largest |onnxruntime - torch| over the checked inputs, per output, and the outputs
+    that held NaN or inf in either runtime (a difference with NaN compares as no drift, so
+    these are kept apart and fail the check)."""
 
     max_abs_raw: float
     max_abs_scores: float
     max_rel_boxes: float
     n_inputs: int
+    not_finite: tuple[str, ...] = ()  #: e.g. ("torch raw", "onnxruntime scores")
 
     @property
     def ok(self) -> bool:
-        return max(self.max_abs_raw, self.max_abs_scores, self.max_rel_boxes) <= 1e-4
+        worst = max(self.max_abs_raw, self.max_abs_scores, self.max_rel_boxes)
+        return not self.not_finite and worst <= 1e-4
 
 
 def to_onnx_bytes(model: YoloV2, input_size: tuple[int, int], meta: ModelMeta) -> bytes:
-    """Serialise ``model`` (eval mode) with decode to ONNX (opset 17) plus metadata."""
-    wrapped = DecodedYolo(model.eval().cpu())
+    """Serialise ``model`` (a copy, in eval mode) with decode to ONNX (opset 17) plus
+    metadata; ``model`` itself is left as it was."""
+    wrapped = DecodedYolo(copy.deepcopy(model).eval().cpu())
     w, h = input_size
     dummy = torch.zeros(1, 3, h, w)
     buf = io.BytesIO()
@@ -81,6 +88,7 @@ def check_export(
 
     Real frames go through the same :func:`preprocess` as the runtime; random inputs are
     uniform in [0, 1] (batch of ``n_random``, which also exercises the dynamic batch axis).
+    Torch runs a copy of ``model`` in eval mode; ``model`` itself is left as it was.
     """
     import onnxruntime as ort
 
@@ -89,18 +97,25 @@ def check_export(
     batches = [rng.random((n_random, 3, h, w), dtype=np.float32)]
     batches += [preprocess(f, input_size)[0] for f in frames]
     worst = [0.0, 0.0, 0.0]
-    model = model.eval().cpu()
+    not_finite: list[str] = []
+    model = copy.deepcopy(model).eval().cpu()
     for x in batches:
         with torch.no_grad():
             raw_t = model(torch.from_numpy(x))
             boxes_t, scores_t = model.decode(raw_t)
         raw_o, boxes_o, scores_o = sess.run(None, {"images": x})
+        named = {"raw": (raw_t, raw_o), "boxes": (boxes_t, boxes_o), "scores": (scores_t, scores_o)}
+        for name, (t, o) in named.items():
+            for side, v in (("torch", t.numpy()), ("onnxruntime", o)):
+                if f"{side} {name}" not in not_finite and not np.isfinite(v).all():
+                    not_finite.append(f"{side} {name}")
         worst[0] = max(worst[0], float(np.abs(raw_o - raw_t.numpy()).max()))
         worst[1] = max(worst[1], float(np.abs(scores_o - scores_t.numpy()).max()))
         bt = boxes_t.numpy()
         rel = np.abs(boxes_o - bt) / np.maximum(np.abs(bt), 1.0)
         worst[2] = max(worst[2], float(rel.max()))
-    return ExportCheck(worst[0], worst[1], worst[2], sum(len(b) for b in batches))
+    n = sum(len(b) for b in batches)
+    return ExportCheck(worst[0], worst[1], worst[2], n, tuple(not_finite))
 
 
 def export_model(
@@ -130,6 +145,11 @@ def export_model(
     )
     data = to_onnx_bytes(model, meta.input_size, meta)
     check = check_export(model, data, meta.input_size, frames or [], np.random.default_rng(seed))
+    if check.not_finite:
+        raise ModelError(
+            f"ONNX export check: NaN or inf in {', '.join(check.not_finite)} "
+            "(a checkpoint whose weights diverged, or a runtime fault); nothing written"
+        )
     if not check.ok:
         raise ModelError(f"ONNX export drifts from torch beyond 1e-4: {check}")
     write_bytes(out, data)

@@ -54,31 +54,76 @@ class ModelMeta:
 
     @classmethod
     def from_props(cls, props: dict[str, str], source: str) -> ModelMeta:
+        """Parse and check the metadata: ModelError (one line, naming the key) where a key
+        is missing, not JSON, of the wrong type or out of range, so that a bad file fails
+        at load and never as a wrong class name or an empty detection list later."""
         missing = [k for k in REQUIRED if k not in props]
         if missing:
             raise ModelError(f"{source}: not a vlink detector, metadata lacks {missing}")
         if props["vlink_format"] != FORMAT:
             raise ModelError(f"{source}: metadata format {props['vlink_format']!r} != {FORMAT}")
-        if json.loads(props["preprocess"]) != PREPROCESS_SPEC:
-            raise ModelError(f"{source}: was exported with another preprocessing")
+        key = "preprocess"
         try:
-            size = json.loads(props["input_size"])
-            return cls(
-                class_names=[str(n) for n in json.loads(props["class_names"])],
-                input_size=(int(size[0]), int(size[1])),
-                anchors=[[float(a), float(b)] for a, b in json.loads(props["anchors"])],
-                conf_threshold=float(props.get("conf_threshold", 0.25)),
-                nms_iou=float(props.get("nms_iou", 0.45)),
-                max_det=int(props.get("max_det", 100)),
-                arch=props.get("arch", ""),
-                width=float(props.get("width", 0.0)),
-                stride=int(props.get("stride", STRIDE)),
-                channels=_channels(props.get("channels", "null")),
-            )
-        except (ValueError, TypeError, IndexError) as e:
-            raise ModelError(f"{source}: malformed metadata: {e}") from None
+            if json.loads(props[key]) != PREPROCESS_SPEC:
+                raise ModelError(f"{source}: was exported with another preprocessing")
+            key = "class_names"
+            names = json.loads(props[key])
+            if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
+                raise ValueError(f"expected a JSON list of class names, got {props[key]!r}")
+            key = "input_size"
+            w, h = _positive(json.loads(props[key]), 2, int)
+            key = "anchors"
+            anchors = json.loads(props[key])
+            if not (isinstance(anchors, list) and anchors):
+                raise ValueError(f"expected a JSON list of [w, h] pairs, got {props[key]!r}")
+            anchors = [list(_positive(a, 2, float)) for a in anchors]
+            key = "conf_threshold"
+            conf = float(props.get(key, 0.25))
+            if not 0.0 <= conf <= 1.0:
+                raise ValueError(f"expected a score in [0, 1], got {conf}")
+            key = "nms_iou"
+            nms_iou = float(props.get(key, 0.45))
+            if not 0.0 < nms_iou <= 1.0:
+                raise ValueError(f"expected an IoU in (0, 1], got {nms_iou}")
+            key = "max_det"
+            max_det = _whole(props.get(key, "100"))
+            key = "stride"
+            stride = _whole(props.get(key, str(STRIDE)))
+            key = "width"
+            width = float(props.get(key, 0.0))
+            key = "channels"
+            channels = json.loads(props.get(key, "null"))
+            channels = None if channels is None else _positive(channels, 7, int)
+        except (ValueError, TypeError) as e:  # json.JSONDecodeError is a ValueError
+            raise ModelError(f"{source}: malformed metadata {key!r}: {e}") from None
+        return cls(
+            class_names=names,
+            input_size=(w, h),
+            anchors=anchors,
+            conf_threshold=conf,
+            nms_iou=nms_iou,
+            max_det=max_det,
+            arch=props.get("arch", ""),
+            width=width,
+            stride=stride,
+            channels=channels,
+        )
 
 
-def _channels(text: str) -> tuple[int, ...] | None:
-    v = json.loads(text)
-    return None if v is None else tuple(int(c) for c in v)
+def _whole(text: str) -> int:
+    """``text`` as a positive integer."""
+    v = int(text)
+    if v < 1:
+        raise ValueError(f"expected a positive integer, got {v}")
+    return v
+
+
+def _positive(values: object, n: int, kind: type) -> tuple:
+    """``values`` as a tuple of ``n`` positive ``kind`` (int: whole numbers only)."""
+    ok = isinstance(values, list) and len(values) == n
+    ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    ok = ok and all(v > 0 and (kind is float or float(v).is_integer()) for v in values)
+    if not ok:  # NaN fails v > 0
+        what = "integers" if kind is int else "numbers"
+        raise ValueError(f"expected {n} positive {what}, got {values!r}")
+    return tuple(kind(v) for v in values)

@@ -42,7 +42,8 @@ class OnnxDetector(RawDetector):
 
         p = Path(path)
         if not p.is_file():
-            raise ModelError(f"model file {str(p)!r} not found")
+            why = "is a folder, not a file" if p.is_dir() else "not found"
+            raise ModelError(f"model file {str(p)!r} {why}")
         opts = ort.SessionOptions()
         if threads is not None:
             if threads < 1:
@@ -64,6 +65,8 @@ class OnnxDetector(RawDetector):
         self.path = p
         self.class_names = list(self.meta.class_names)
         self.input_size = self.meta.input_size
+        if conf_threshold is not None and not 0.0 <= float(conf_threshold) <= 1.0:
+            raise ValueError(f"conf_threshold must be in [0, 1], got {conf_threshold}")
         self.conf_threshold = (
             self.meta.conf_threshold if conf_threshold is None else float(conf_threshold)
         )
@@ -73,8 +76,36 @@ class OnnxDetector(RawDetector):
         names = [o.name for o in self.session.get_outputs()]
         if names[:3] != ["raw", "boxes", "scores"]:
             raise ModelError(f"{str(p)!r}: outputs {names}, expected raw, boxes, scores")
+        self._check_graph(str(p))
+
+    def _check_graph(self, source: str) -> None:
+        """ModelError where the metadata disagrees with the graph's static shapes: the
+        input's (H, W) with ``input_size``, and raw's channels, A (5 + C), with the anchors
+        and class names (a short class list would fail only on the first frame that
+        detects a class past its end; a long one would name the classes wrongly)."""
+        w_in, h_in = self.input_size
+        shape = list(self.session.get_inputs()[0].shape)
+        if len(shape) != 4 or _fixed(shape[1:]) not in (None, [3, h_in, w_in]):
+            raise ModelError(
+                f"{source}: the graph's input is {shape}, the metadata's input_size "
+                f"[{w_in}, {h_in}] needs (N, 3, {h_in}, {w_in})"
+            )
+        raw = self.session.get_outputs()[0].shape
+        want = len(self.meta.anchors) * (5 + len(self.class_names))
+        have = _fixed(raw[1:2]) if len(raw) == 4 else None
+        if have is not None and have != [want]:
+            raise ModelError(
+                f"{source}: raw has {have[0]} channels, but the metadata's "
+                f"{len(self.meta.anchors)} anchors x (5 + {len(self.class_names)} classes) "
+                f"make {want}"
+            )
 
     def raw(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Network outputs (raw, boxes, scores) for a preprocessed batch (N, 3, H_in, W_in)."""
         raw, boxes, scores = self.session.run(None, {self._input: x})
         return raw, boxes, scores
+
+
+def _fixed(dims: list) -> list[int] | None:
+    """``dims`` as ints where all are fixed in the graph, else None (a named axis)."""
+    return [int(d) for d in dims] if all(isinstance(d, int) for d in dims) else None

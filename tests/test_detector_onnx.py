@@ -135,6 +135,69 @@ def test_missing_corrupt_and_metadata_less_models_raise_model_error(exported, tm
         OnnxDetector(other)
 
 
+def _with_metadata(src, dst, **props):
+    proto = onnx.load(str(src))
+    for p in proto.metadata_props:
+        if p.key in props:
+            p.value = props[p.key]
+    onnx.save(proto, str(dst))
+    return dst
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "says"),
+    [
+        ("preprocess", "{not json", "'preprocess': Expecting property name"),
+        ("class_names", '"blue_ball"', "'class_names': expected a JSON list of class names"),
+        ("class_names", "[]", "'class_names': expected a JSON list"),
+        ("input_size", '{"w": 160, "h": 128}', "'input_size': expected 2 positive integers"),
+        ("input_size", "[0, 0]", "'input_size': expected 2 positive integers"),
+        ("input_size", "[160.5, 128]", "'input_size': expected 2 positive integers"),
+        ("anchors", "[[12, 12, 3]]", "'anchors': expected 2 positive numbers"),
+        ("conf_threshold", "2.0", "'conf_threshold': expected a score in [0, 1]"),
+        ("conf_threshold", "nan", "'conf_threshold': expected a score in [0, 1]"),
+        ("nms_iou", "nan", "'nms_iou': expected an IoU in (0, 1]"),
+        ("max_det", "0", "'max_det': expected a positive integer"),
+        ("channels", "[8, 16]", "'channels': expected 7 positive integers"),
+        # well-formed, but not this graph's
+        ("input_size", "[128, 160]", "input is ['batch', 3, 128, 160], the metadata's input_size"),
+        (
+            "class_names",
+            '["blue_ball"]',
+            "raw has 35 channels, but the metadata's 5 anchors x (5 + 1",
+        ),
+        ("class_names", '["a", "b", "c"]', "raw has 35 channels"),
+    ],
+)
+def test_malformed_or_mismatched_metadata_fails_at_load_in_one_line(
+    exported, tmp_path, key, value, says
+):
+    path = _with_metadata(exported[1], tmp_path / "m.onnx", **{key: value})
+    with pytest.raises(ModelError) as err:
+        OnnxDetector(path, threads=1)
+    assert says in str(err.value) and "\n" not in str(err.value)
+
+
+def test_out_of_range_threshold_override_is_refused(exported):
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="conf_threshold must be in"):
+            OnnxDetector(exported[1], threads=1, conf_threshold=bad)
+
+
+def test_export_of_a_diverged_model_fails_and_leaves_the_model_as_it_was(exported, tmp_path):
+    model = exported[0]
+    broken = build_model(ModelConfig(width=0.125, input_size=SIZE), 2, ANCHORS)
+    broken.load_state_dict(model.state_dict())
+    broken.train()
+    with torch.no_grad():
+        broken.head.conv.weight[0, 0, 0, 0] = float("nan")
+    out = tmp_path / "nan.onnx"
+    with pytest.raises(ModelError, match="NaN or inf in torch raw, onnxruntime raw"):
+        export_model(broken, NAMES, SIZE, PostConfig(), out)
+    assert not out.exists()  # nothing written
+    assert broken.training  # the caller's model keeps its mode
+
+
 def test_missing_and_corrupt_checkpoints_raise_model_error(tmp_path):
     from vlink.detector import load_checkpoint
 
@@ -146,6 +209,27 @@ def test_missing_and_corrupt_checkpoints_raise_model_error(tmp_path):
     torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pt")
     with pytest.raises(ModelError, match="not a vlink checkpoint"):
         load_checkpoint(tmp_path / "other.pt")
+
+
+def test_checkpoint_with_wrongly_typed_fields_raises_model_error(exported):
+    from vlink.detector.checkpoint import model_from_checkpoint
+
+    model = exported[0]
+    good = {
+        "model_config": ModelConfig(width=0.125, input_size=SIZE).model_dump(mode="json"),
+        "class_names": NAMES,
+        "anchors": torch.tensor(ANCHORS),
+        "model": model.state_dict(),
+    }
+    assert model_from_checkpoint(good)[3] == NAMES
+    for key, value, says in [
+        ("anchors", None, "inconsistent"),
+        ("anchors", "abc", "inconsistent"),
+        ("model", [1, 2], "inconsistent"),
+        ("class_names", "ab", "class_names must be a list of strings"),
+    ]:
+        with pytest.raises(ModelError, match=says):
+            model_from_checkpoint({**good, key: value})
 
 
 def test_int8_quantised_model_keeps_metadata_and_runs(exported, tmp_path):

@@ -304,6 +304,23 @@ def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
     assert "checkpoint" in capsys.readouterr().err
 
 
+def test_val_reads_any_case_of_onnx_and_refuses_p_r_below_the_collected_scores(tmp_path, capsys):
+    import shutil
+
+    from vlink.cli import main
+    from vlink.training.toy_data import write_toy_dataset
+
+    root = write_toy_dataset(tmp_path / "toy", {"val": 2}, seed=3)
+    model = shutil.copy(default_path("models/yolov2_balls.onnx"), tmp_path / "Model.ONNX")
+    args = ["val", "--model", str(model), "--data", str(root / "val"), "errors=0"]
+    assert main([*args, "--out", str(tmp_path / "r.json")]) == 0
+    assert json.loads((tmp_path / "r.json").read_text())["n_images"] == 2
+    capsys.readouterr()
+    assert main([*args, "conf_threshold=0.0005"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "conf_threshold=0.0005 is below eval_conf=0.001" in err and len(err.splitlines()) == 1
+
+
 def test_default_val_reports_never_overwrite_each_other(tmp_path, monkeypatch):
     from vlink.training.val_job import default_report
 

@@ -79,7 +79,7 @@ def default_report(model: Path, data: Path) -> Path:
 
 def load_detector(path: Path, eval_conf: float, threads: int | None = None):
     """(detector at ``eval_conf``, the model's operating threshold) of a .pt or .onnx file."""
-    if path.suffix == ".onnx":
+    if path.suffix.lower() == ".onnx":
         from vlink.detector.onnx_runtime import OnnxDetector
 
         det = OnnxDetector(path, threads=threads, conf_threshold=eval_conf)
@@ -119,6 +119,12 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     det, op_conf = load_detector(cfg.model, cfg.eval_conf, cfg.threads)
     if cfg.conf_threshold is not None:
         op_conf = cfg.conf_threshold
+    if op_conf < cfg.eval_conf:  # P and R would count only the detections kept for mAP
+        raise ConfigError(
+            f"conf_threshold={op_conf:g} is below eval_conf={cfg.eval_conf:g}, the lowest "
+            "score collected for mAP, so P and R there cannot be counted: lower eval_conf "
+            "(> 0) or raise conf_threshold"
+        )
     check_classes(det, split)
     dets = detect_split(det, split, cfg.limit, progress, cfg.every_class)
     result = score(dets, split, op_conf, cfg.bootstrap, cfg.bootstrap_seed)
