@@ -36,8 +36,13 @@ ARGS = [
 
 
 def _loss(out: Path) -> float:
+    """The epoch's loss in results.csv, checked to be the sum of its logged parts (each
+    averaged over the ranks as the loss is)."""
     with (out / "results.csv").open() as f:
-        return float(next(csv.DictReader(f))["loss"])
+        row = next(csv.DictReader(f))
+    parts = sum(float(row[k]) for k in ("coord", "obj", "noobj", "cls", "prior"))
+    assert parts == pytest.approx(float(row["loss"]), rel=1e-6), row
+    return float(row["loss"])
 
 
 @pytest.mark.slow

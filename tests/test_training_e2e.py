@@ -231,7 +231,9 @@ def test_extra_training_splits_join_and_held_out_scenes_are_refused(synth_root, 
     assert saved["extra_train"] == [str(extra)]
     from vlink.errors import ConfigError
 
-    with pytest.raises(ConfigError, match=r"--resume: extra_train=\[\] but the run .* made with"):
+    with pytest.raises(
+        ConfigError, match=r"--resume: extra_train has 0 split\(s\) but the run .* made with 1"
+    ):
         train(_cfg(synth_root, tmp_path / "run", "limit_train=18"), resume=True, progress=False)
     args = ["train", "--data", str(synth_root), "--out", str(tmp_path / "o")]
     for bad, says in [

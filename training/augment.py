@@ -32,7 +32,7 @@ class AugmentConfig(Config):
     flip_lr: float = Field(0.5, ge=0, le=1)  #: probability of a left-right flip
     scale: tuple[float, float] = (0.8, 1.25)  #: affine scale range
     translate: float = Field(0.1, ge=0, le=0.5)  #: affine shift, fraction of the size
-    min_box: float = Field(3.0, ge=0)  #: boxes smaller than this [px] after the crop go
+    min_box: float = Field(3.0, ge=1)  #: boxes smaller than this [px] after the crop go
 
     @field_validator("scale")
     @classmethod

@@ -33,7 +33,7 @@ class TrainConfig(Config):
     #: joined after data/train; none may share a scene with another or with data's val/test
     extra_train: tuple[Path, ...] = ()
     out: Path = Path("runs/train")  #: output folder (checkpoints, log, curves)
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, lt=2**63)  #: below 2**63, so every torch generator takes it
     epochs: int = Field(30, ge=1)
     #: wall-clock limit [min]: train as many of ``epochs`` as fit (training/budget.py); None: off
     time_limit: float | None = Field(None, gt=0)
@@ -54,7 +54,7 @@ class TrainConfig(Config):
     eval_conf: float = Field(0.001, gt=0, lt=1)  #: threshold of the mAP detections
     #: validation mAP ranks every class of each box (Darknet's map), not only its best class
     eval_every_class: bool = False
-    anchor_seed: int = 0  #: seed of the anchor k-means
+    anchor_seed: int = Field(0, ge=0)  #: seed of the anchor k-means
     model: ModelConfig = ModelConfig()
     post: PostConfig = PostConfig()
     augment: AugmentConfig = AugmentConfig()

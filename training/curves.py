@@ -11,10 +11,15 @@ from vlink.io import write_bytes, write_text
 
 
 def append_row(path: str | os.PathLike[str], row: dict[str, float]) -> None:
-    """Rewrite the CSV at ``path`` with ``row`` appended (atomic; header from the first row)."""
+    """Rewrite the CSV at ``path`` with ``row`` appended (atomic; header from the first row).
+
+    Rows of ``row``'s epoch or later are dropped first: they were logged by a run that
+    stopped before its ``last.pt`` recorded them, and the resumed run trains them again.
+    """
     p = Path(path)
-    rows = read_rows(p)
-    rows.append({k: str(v) for k, v in row.items()})
+    epoch = int(row["epoch"])
+    rows = [r for r in read_rows(p) if int(float(r["epoch"])) < epoch]
+    rows.append({k: str(int(v) if k == "epoch" else v) for k, v in row.items()})
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0]))
     w.writeheader()

@@ -231,25 +231,56 @@ def training_splits(
     return train, val, names
 
 
-#: the keys that decide which samples each step sees: --resume must be given the run's values
-SAMPLE_STREAM_KEYS = ("seed", "batch_size", "limit_train", "extra_train")
+#: what --resume must be given as the run had it: the keys that decide the samples of each
+#: step, the network the weights belong to and the optimiser the state belongs to (the
+#: data itself is compared by fingerprint, :func:`check_same_data`; extra_train by count)
+RESUME_KEYS = ("seed", "batch_size", "limit_train", "multiscale", "augment", "model", "optim.name")
+
+
+def _lookup(config: dict, key: str):
+    """``config``'s value at the dotted ``key``, or KeyError."""
+    for part in key.split("."):
+        config = config[part]
+    return config
+
+
+def _first_difference(key: str, now, saved) -> tuple[str, object, object] | None:
+    """(dotted key, now, saved) of the first leaf where two config values differ; keys the
+    saved config lacks (written by an older vlink) are not compared."""
+    if isinstance(now, dict) and isinstance(saved, dict):
+        for k in saved:
+            if k in now:
+                found = _first_difference(f"{key}.{k}", now[k], saved[k])
+                if found:
+                    return found
+        return None
+    return None if now == saved else (key, now, saved)
 
 
 def check_resumable(cfg: TrainConfig, saved: dict, where: Path) -> None:
-    """Raise :class:`ConfigError` where ``cfg`` would feed a resumed run other samples than
-    the checkpoint's run saw (``saved``: its ``train_config``); paths compare resolved."""
-
-    def norm(key: str, value):
-        if key == "extra_train":
-            return [str(Path(p).resolve()) for p in value or ()]
-        return value
-
+    """Raise :class:`ConfigError` where ``cfg`` differs from the checkpoint's run
+    (``saved``: its ``train_config``) in a key of :data:`RESUME_KEYS`: a resumed run
+    would see other samples, or load weights or an optimiser state into a network or an
+    optimiser they do not fit. Keys outside them (``epochs``, ``optim.lr``, ``workers``,
+    ...) may change."""
     now = cfg.model_dump(mode="json")
-    for key in SAMPLE_STREAM_KEYS:
-        if key in saved and norm(key, saved[key]) != norm(key, now[key]):
+    n_now, n_saved = len(now["extra_train"]), len(saved.get("extra_train", now["extra_train"]))
+    if n_now != n_saved:
+        raise ConfigError(
+            f"--resume: extra_train has {n_now} split(s) but the run in {str(where)!r} was "
+            f"made with {n_saved}: give its extra_train"
+        )
+    for key in RESUME_KEYS:
+        try:
+            found = _first_difference(key, _lookup(now, key), _lookup(saved, key))
+        except KeyError:  # a checkpoint from before the key
+            continue
+        if found:
+            leaf, mine, theirs = found
             raise ConfigError(
-                f"--resume: {key}={now[key]} but the run in {str(where)!r} was made with "
-                f"{key}={saved[key]}: give its value (it decides the samples of each step)"
+                f"--resume: {leaf}={mine} but the run in {str(where)!r} was made with "
+                f"{leaf}={theirs}: give its value (a resumed run goes on with the run's "
+                "samples, network and optimiser)"
             )
 
 

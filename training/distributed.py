@@ -45,12 +45,14 @@ def init_distributed(device_type: str) -> DistInfo:
     return info
 
 
-def all_reduce_mean(value: float, info: DistInfo) -> float:
+def all_reduce_mean(values: dict[str, float], info: DistInfo) -> dict[str, float]:
+    """The mean over the ranks of each value, in one collective (every rank passes the
+    same keys in the same order)."""
     if not info.enabled:
-        return value
-    t = torch.tensor([value], dtype=torch.float64)
+        return dict(values)
+    t = torch.tensor(list(values.values()), dtype=torch.float64)
     dist.all_reduce(t)
-    return float(t.item()) / info.world_size
+    return {k: float(v) / info.world_size for k, v in zip(values, t.tolist(), strict=True)}
 
 
 def broadcast_float(value: float, info: DistInfo, src: int = 0) -> float:

@@ -4,8 +4,9 @@ and DistributedDataParallel when started by torchrun.
 
 Determinism: model init under ``torch.manual_seed(seed)`` (forked RNG), the sample order
 from DistributedSampler's seed (also with one process, so N processes see the same global
-batches as one), augmentation seeded per (seed, epoch, sample), the multi-scale size per
-(seed, epoch, step).
+batches as one where the image count divides over them; else the sampler repeats a few
+images each epoch to even the shares, and the run says so), augmentation seeded per
+(seed, epoch, sample), the multi-scale size per (seed, epoch, step).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from vlink.data.dataset import DatasetSplit
 from vlink.detector.checkpoint import load_checkpoint, save_checkpoint
 from vlink.detector.model import PostConfig, YoloV2, build_model
 from vlink.detector.torch_detector import TorchDetector
-from vlink.errors import ConfigError, DataError
+from vlink.errors import ConfigError, DataError, TrainingError
 from vlink.io import ensure_writable_dir
 from vlink.training.anchors import kmeans_anchors, mean_best_iou
 from vlink.training.budget import (
@@ -41,7 +42,7 @@ from vlink.training.budget import (
     projected_seconds,
 )
 from vlink.training.config import TrainConfig
-from vlink.training.curves import append_row, plot_curves
+from vlink.training.curves import append_row, plot_curves, read_rows
 from vlink.training.data import (
     BallDataset,
     check_resumable,
@@ -61,6 +62,10 @@ from vlink.training.distributed import (
 from vlink.training.ema import ModelEMA
 from vlink.training.evaluate import EvalResult, evaluate
 from vlink.training.loss import RegionLoss
+
+#: consecutive steps with a loss that is not finite that float16's GradScaler may skip (it
+#: halves its scale on each) before the run stops as diverged; without a scaler, none
+MAX_SKIPPED_STEPS = 20
 
 
 @dataclass
@@ -317,6 +322,11 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
 
     fingerprint = data_fingerprint(train_splits, val_split)
     ckpt = None
+    if not resume and last_path.is_file():  # a fresh run would overwrite it and its best.pt
+        raise ConfigError(
+            f"{str(out)!r} holds a run ({last_path.name}): give --resume to continue it, or "
+            "another --out for a new one"
+        )
     if resume:
         if not last_path.is_file():
             raise DataError(f"nothing to resume: {str(last_path)!r} does not exist")
@@ -359,7 +369,16 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         scheduler.load_state_dict(ckpt["scheduler"])
         if ema is not None and ckpt.get("ema") is not None:
             ema.load_state_dict(ckpt["ema"])
+        if ckpt.get("scaler"):  # float16's loss scale, where the run had one
+            scaler.load_state_dict(ckpt["scaler"])
         start_epoch, best = int(ckpt["epoch"]) + 1, float(ckpt["best_map"])
+        logged = read_rows(csv_path)
+        if (
+            dinfo.is_main
+            and ckpt.get("metrics")
+            and (not logged or int(float(logged[-1]["epoch"])) < start_epoch)
+        ):  # the run stopped between last.pt and its log: log that epoch from last.pt
+            append_row(csv_path, ckpt["metrics"])
     planned = int(fixed_epochs) if fixed_epochs is not None else cfg.epochs
     total_iters[0] = steps_per_epoch * planned
     eager_net = DistributedDataParallel(model) if dinfo.enabled else model
@@ -371,7 +390,17 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     loader = DataLoader(
         ds, batch_size=local_bs, sampler=sampler, collate_fn=collate, num_workers=cfg.workers
     )
+    if len(ds) % dinfo.world_size and dinfo.is_main:
+        tqdm.write(
+            f"note: {len(ds)} images do not divide over {dinfo.world_size} processes: "
+            f"each epoch repeats {dinfo.world_size - len(ds) % dinfo.world_size} to even the "
+            "shares, so its batches are not one process's"
+        )
     limit_s = cfg.time_limit * 60 if cfg.time_limit is not None else None
+    if limit_s is not None and ckpt is not None and val_s <= 0:
+        # resumed from a run that never validated: time one validation for the early stop
+        val_s = validation_seconds(model, names, cfg, val_split, device) if dinfo.is_main else 0
+        val_s = broadcast_float(val_s, dinfo)
     # the plan is made once, in the first epoch, at the latest one step after the warm-up's
     # last: the learning rates used so far do not depend on the run's length
     # (training/budget.py)
@@ -395,6 +424,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             )
     ev: EvalResult | None = None
     first_loss = last_loss = float("nan")
+    bad_steps = 0  # consecutive steps with a loss that is not finite
     epochs_run, stopped_early = 0, False
     for epoch in range(start_epoch, planned):
         sampler.set_epoch(epoch)
@@ -429,10 +459,18 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             scheduler.step()
             if ema is not None:
                 ema.update(model)
-            lv = all_reduce_mean(float(loss.detach()), dinfo)
+            means = all_reduce_mean({"loss": float(loss.detach()), **parts}, dinfo)
+            lv = means["loss"]
+            bad_steps = 0 if math.isfinite(lv) else bad_steps + 1
+            if bad_steps > (MAX_SKIPPED_STEPS if scaler.is_enabled() else 0):
+                raise TrainingError(
+                    f"training diverged: loss {lv} at epoch {epoch + 1}, step {step + 1} "
+                    f"(lr {scheduler.get_last_lr()[0]:.2e}); {last_path.name} holds the last "
+                    "finished epoch: lower optim.lr, or check the data"
+                )
             if math.isnan(first_loss):
                 first_loss = lv
-            for k2, v in {"loss": lv, **parts}.items():
+            for k2, v in means.items():
                 sums[k2] = sums.get(k2, 0.0) + v
             n_steps += 1
             bar.set_postfix(loss=f"{lv:.3f}", lr=f"{scheduler.get_last_lr()[0]:.2e}")
@@ -508,6 +546,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                 "optimizer": optimizer.state_dict(),
                 "scheduler": scheduler.state_dict(),
                 "ema": ema.state_dict() if ema is not None else None,
+                "scaler": scaler.state_dict(),
                 "rng": {"torch": torch.get_rng_state()},
                 "epoch": epoch,
                 "planned_epochs": fixed_epochs,
@@ -516,10 +555,12 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                 "best_map": max(best, fitness if not math.isnan(fitness) else -1.0),
                 "metrics": {k2: float(v) for k2, v in row.items()},
             }
-            save_checkpoint(last_path, state)
+            # best.pt before last.pt: last.pt's best_map then never names a model that is
+            # not on disk (a run stopped between the two redoes this epoch on --resume)
             if (not math.isnan(fitness) and fitness > best) or not best_path.exists():
                 best = max(best, fitness if not math.isnan(fitness) else -1.0)
                 save_checkpoint(best_path, state)
+            save_checkpoint(last_path, state)
             append_row(csv_path, row)
             plot_curves(csv_path, png_path)
             if progress:

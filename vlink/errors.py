@@ -21,3 +21,7 @@ class DataError(VlinkError):
 
 class ModelError(VlinkError):
     """A model file (checkpoint or ONNX) is missing, corrupt or lacks its metadata."""
+
+
+class TrainingError(VlinkError):
+    """A training run cannot go on (its loss diverged); its last checkpoint is kept."""

@@ -42,10 +42,10 @@ post:                 # the deployed operating point (recorded in the ONNX metad
 
 augment:
   enabled: true       # false switches every augmentation off
-  brightness: 0.3     # colour jitter (torchvision v2.ColorJitter factors)
-  contrast: 0.3
-  saturation: 0.4
-  hue: 0.015          # small: the ball classes differ by colour
+  hue: 0.015          # HSV jitter: hue shift, fraction of the circle (small: the classes
+                      # differ by colour)
+  saturation: 0.4     # saturation gain in 1 +- this
+  value: 0.3          # value (exposure) gain in 1 +- this
   flip_lr: 0.5        # probability of a left-right flip (boxes flip too)
   scale: [0.8, 1.25]  # random affine scale range (zoom in crops the frame)
   translate: 0.1      # random affine shift, fraction of width/height

@@ -1,0 +1,258 @@
+"""What ``vlink train --resume`` and a fresh run do with an output folder and a checkpoint.
+
+A resume continues only the run it was made by (same samples, network, optimiser, data),
+float16's loss scale resumes with it, a stop between two writes loses neither the best model
+nor a log row, a fresh run never overwrites an earlier one, a diverged loss stops the run,
+and a run resumed under a time limit times its validation before relying on it.
+"""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from vlink.config import load_config
+from vlink.errors import ConfigError, TrainingError
+from vlink.jobs import default_path
+from vlink.training import loop
+from vlink.training.config import TrainConfig
+
+torch.set_num_threads(2)
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    from vlink.training.toy_data import write_toy_dataset
+
+    return write_toy_dataset(tmp_path_factory.mktemp("toy"), {"train": 8, "val": 3}, seed=4)
+
+
+def _cfg(data, out, *extra):
+    """The shipped default config, shrunk to a smoke test."""
+    return load_config(
+        TrainConfig,
+        default_path("configs/train/yolov2_tiny.yaml"),
+        [
+            f"data={data}",
+            f"out={out}",
+            "epochs=1",
+            "batch_size=4",
+            "limit_train=8",
+            "model.input_size=[256,224]",
+            "model.width=0.25",
+            "model.channels=null",
+            "threads=2",
+            "compile=false",
+            "time_limit=null",
+            *extra,
+        ],
+    )
+
+
+def _epochs_logged(out) -> list[int]:
+    with (out / "results.csv").open() as f:
+        return [int(r["epoch"]) for r in csv.DictReader(f)]
+
+
+class Stop(Exception):
+    """The process dying at a chosen point."""
+
+
+def test_every_shipped_training_config_loads():
+    for path in sorted(default_path("configs/train").glob("*.yaml")):
+        cfg = load_config(TrainConfig, path, [])
+        assert cfg.epochs >= 1, path
+
+
+@pytest.mark.parametrize(
+    ("key", "value"), [("augment.min_box", "0.5"), ("anchor_seed", "-1"), ("seed", str(2**64))]
+)
+def test_config_values_the_libraries_refuse_are_refused_first(toy, tmp_path, key, value):
+    with pytest.raises(ConfigError, match=key.split(".")[-1]):
+        _cfg(toy, tmp_path, f"{key}={value}")
+
+
+def test_resume_refuses_another_network_optimiser_or_sample_stream(toy, tmp_path):
+    out = tmp_path / "run"
+    loop.train(_cfg(toy, out), progress=False)
+    for override, says in [
+        ("model.width=0.5", "model.width=0.5 but the run"),
+        ("model.num_anchors=3", "model.num_anchors=3"),
+        ("optim.name=sgd", "optim.name=sgd"),
+        ("model.input_size=[320,288]", "model.input_size=[320, 288]"),
+        ("augment.flip_lr=0", "augment.flip_lr=0"),
+        ("multiscale=1", "multiscale=1"),
+    ]:
+        with pytest.raises(ConfigError, match=r"^--resume: ") as err:
+            loop.train(_cfg(toy, out, "epochs=2", override), resume=True, progress=False)
+        assert says in str(err.value) and "\n" not in str(err.value), override
+    # what may change: the length, the learning rate
+    again = loop.train(_cfg(toy, out, "epochs=2", "optim.lr=0.001"), resume=True, progress=False)
+    assert again.epochs_run == 1 and _epochs_logged(out) == [1, 2]
+
+
+def test_a_moved_copy_of_an_extra_split_resumes(toy, tmp_path):
+    import shutil
+
+    from vlink.training.toy_data import write_toy_split
+
+    extra = write_toy_split(tmp_path / "extra" / "train", 4, np.random.default_rng(9))
+    out = tmp_path / "run"
+    loop.train(_cfg(toy, out, "limit_train=12", f"extra_train=[{extra}]"), progress=False)
+    moved = shutil.copytree(extra, tmp_path / "moved" / "train")
+    again = loop.train(
+        _cfg(toy, out, "limit_train=12", "epochs=2", f"extra_train=[{moved}]"),
+        resume=True,
+        progress=False,
+    )
+    assert again.epochs_run == 1
+    with pytest.raises(ConfigError, match=r"extra_train has 0 split\(s\) but the run"):
+        loop.train(_cfg(toy, out, "limit_train=12", "epochs=3"), resume=True, progress=False)
+
+
+def test_a_fresh_run_never_overwrites_an_earlier_one(toy, tmp_path, capsys):
+    from vlink.cli import main
+
+    out = tmp_path / "run"
+    first = loop.train(_cfg(toy, out), progress=False)
+    before = first.last.read_bytes()
+    with pytest.raises(ConfigError, match=r"holds a run .*give --resume to continue it"):
+        loop.train(_cfg(toy, out, "seed=1"), progress=False)
+    assert first.last.read_bytes() == before
+    args = ["train", "--data", str(toy), "--out", str(out), "compile=false", "limit_train=8"]
+    assert main(args) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_a_stop_between_checkpoint_and_log_loses_no_row(toy, tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    real = loop.append_row
+
+    def dies_at_epoch_2(path, row):
+        if row["epoch"] == 2:
+            raise Stop
+        real(path, row)
+
+    monkeypatch.setattr(loop, "append_row", dies_at_epoch_2)
+    with pytest.raises(Stop):
+        loop.train(_cfg(toy, out, "epochs=2", "val_every=1"), progress=False)
+    assert _epochs_logged(out) == [1]
+    monkeypatch.setattr(loop, "append_row", real)
+    again = loop.train(_cfg(toy, out, "epochs=2", "val_every=1"), resume=True, progress=False)
+    assert again.epochs_run == 0 and _epochs_logged(out) == [1, 2]  # row 2 from last.pt
+
+
+def test_best_pt_is_on_disk_before_last_pt_names_it(toy, tmp_path, monkeypatch):
+    """A stop between the two checkpoints of an epoch redoes that epoch on --resume; the
+    best model's file is never older than the best_map that last.pt records."""
+    out = tmp_path / "run"
+    fits = iter([0.1, 0.5, 0.5, 0.3])  # validations of epochs 1, 2, 2 (redone), 3
+
+    class Eval:
+        def __init__(self):
+            self.map50_95 = next(fits)
+            self.map50, self.precision, self.recall = self.map50_95, 1.0, 1.0
+
+    monkeypatch.setattr(loop, "validate", lambda *a, **k: Eval())
+    real = loop.save_checkpoint
+    calls = []
+
+    def dies_writing_last_of_epoch_2(path, state):
+        calls.append((path.name, state["epoch"]))
+        if path.name == "last.pt" and state["epoch"] == 1 and len(calls) < 5:
+            raise Stop
+        real(path, state)
+
+    monkeypatch.setattr(loop, "save_checkpoint", dies_writing_last_of_epoch_2)
+    cfg = _cfg(toy, out, "epochs=3", "val_every=1")
+    with pytest.raises(Stop):
+        loop.train(cfg, progress=False)
+    assert calls == [("best.pt", 0), ("last.pt", 0), ("best.pt", 1), ("last.pt", 1)]
+    again = loop.train(cfg, resume=True, progress=False)
+    assert again.epochs_run == 2 and _epochs_logged(out) == [1, 2, 3]
+    best = torch.load(out / "best.pt", weights_only=True)
+    last = torch.load(out / "last.pt", weights_only=True)
+    assert best["epoch"] == 1 and best["metrics"]["map50_95"] == last["best_map"] == 0.5
+
+
+def test_float16_loss_scale_resumes_with_the_run(toy, tmp_path, monkeypatch):
+    """float16 with a GradScaler (CUDA's path), run on the CPU: a run resumed after epoch 1
+    ends with the weights of the run that was not stopped, loss scale included."""
+    real_scaler = torch.amp.GradScaler
+    monkeypatch.setattr(loop, "autocast_dtype", lambda cfg, device: torch.float16)
+    monkeypatch.setattr(
+        torch.amp, "GradScaler", lambda device, enabled: real_scaler("cpu", enabled=enabled)
+    )
+    args = ("epochs=2", "limit_val=1", "ema_decay=0")
+    whole = loop.train(_cfg(toy, tmp_path / "whole", *args), progress=False)
+    loop.train(
+        _cfg(toy, tmp_path / "parts", "epochs=1", "limit_val=1", "ema_decay=0"), progress=False
+    )
+    first = torch.load(tmp_path / "parts" / "last.pt", weights_only=True)
+    assert first["scaler"]["scale"] < 65536.0  # the run lowered its scale: there is state
+    parts = loop.train(_cfg(toy, tmp_path / "parts", *args), resume=True, progress=False)
+    a = torch.load(whole.last, weights_only=True)["raw_model"]
+    b = torch.load(parts.last, weights_only=True)["raw_model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_diverged_loss_stops_the_run_and_keeps_the_last_epoch(toy, tmp_path, monkeypatch, capsys):
+    from vlink.cli import main
+
+    out = tmp_path / "run"
+    first = loop.train(_cfg(toy, out), progress=False)
+    kept = first.last.read_bytes()
+    real = loop.optimise_step
+
+    def nan_loss(*args):
+        loss, parts = real(*args)
+        return loss * float("nan"), parts
+
+    monkeypatch.setattr(loop, "optimise_step", nan_loss)
+    with pytest.raises(TrainingError, match=r"training diverged: loss nan at epoch 2, step 1"):
+        loop.train(_cfg(toy, out, "epochs=2"), resume=True, progress=False)
+    assert first.last.read_bytes() == kept
+    args = [
+        "train",
+        "--data",
+        str(toy),
+        "--out",
+        str(out),
+        "--resume",
+        "epochs=2",
+        "compile=false",
+        "limit_train=8",
+        "batch_size=4",
+        "model.input_size=[256,224]",
+        "model.width=0.25",
+        "model.channels=null",
+    ]
+    assert main(args) == 2
+    assert "training diverged" in capsys.readouterr().err
+
+
+def test_a_run_resumed_under_a_time_limit_times_its_validation(toy, tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    real_plot = loop.plot_curves
+
+    def dies_after_epoch_1(csv_path, png_path):
+        raise Stop
+
+    monkeypatch.setattr(loop, "plot_curves", dies_after_epoch_1)
+    with pytest.raises(Stop):
+        loop.train(_cfg(toy, out, "epochs=3", "val_every=5"), progress=False)
+    assert torch.load(out / "last.pt", weights_only=True)["val_seconds"] == 0.0
+    monkeypatch.setattr(loop, "plot_curves", real_plot)
+    timed = []
+    real_timer = loop.validation_seconds
+    monkeypatch.setattr(loop, "validation_seconds", lambda *a: timed.append(1) or real_timer(*a))
+    seen = []
+    real_stop = loop.must_stop
+    monkeypatch.setattr(loop, "must_stop", lambda *a: seen.append(a[3]) or real_stop(*a))
+    loop.train(
+        _cfg(toy, out, "epochs=3", "val_every=5", "time_limit=5"), resume=True, progress=False
+    )
+    assert timed == [1] and seen and all(v > 0 for v in seen)
