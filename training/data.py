@@ -9,14 +9,12 @@ of the join is sample ``i - start_k`` of split ``k``. A single split gives the s
 augmentation seeds included, as before the join existed.
 
 Also the checks on what a run may train on: no frame shared between training splits or with
-a held-out split (:func:`check_disjoint`), and a ``--resume`` fed the samples of the run it
-continues (:func:`check_resumable`) from the data it was trained and validated on
-(:func:`data_fingerprint`, :func:`check_same_data`).
+a held-out split (:func:`check_disjoint`). What a ``--resume`` must be given is in
+:mod:`vlink.training.resume`.
 """
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,9 +26,8 @@ from torch.utils.data import Dataset
 
 from vlink.data.dataset import DatasetSplit
 from vlink.detector.preprocess import letterbox_info, preprocess
-from vlink.errors import ConfigError, DataError
+from vlink.errors import DataError
 from vlink.training.augment import AugmentConfig, augment, build_augment
-from vlink.training.config import TrainConfig
 
 
 class BallDataset(Dataset):
@@ -229,108 +226,6 @@ def training_splits(
             )
     check_disjoint(train, held_out_splits(data, val))
     return train, val, names
-
-
-#: what --resume must be given as the run had it: the keys that decide the samples of each
-#: step, the network the weights belong to and the optimiser the state belongs to (the
-#: data itself is compared by fingerprint, :func:`check_same_data`; extra_train by count)
-RESUME_KEYS = ("seed", "batch_size", "limit_train", "multiscale", "augment", "model", "optim.name")
-
-
-def _lookup(config: dict, key: str):
-    """``config``'s value at the dotted ``key``, or KeyError."""
-    for part in key.split("."):
-        config = config[part]
-    return config
-
-
-def _first_difference(key: str, now, saved) -> tuple[str, object, object] | None:
-    """(dotted key, now, saved) of the first leaf where two config values differ; keys the
-    saved config lacks (written by an older vlink) are not compared."""
-    if isinstance(now, dict) and isinstance(saved, dict):
-        for k in saved:
-            if k in now:
-                found = _first_difference(f"{key}.{k}", now[k], saved[k])
-                if found:
-                    return found
-        return None
-    return None if now == saved else (key, now, saved)
-
-
-def check_resumable(cfg: TrainConfig, saved: dict, where: Path) -> None:
-    """Raise :class:`ConfigError` where ``cfg`` differs from the checkpoint's run
-    (``saved``: its ``train_config``) in a key of :data:`RESUME_KEYS`: a resumed run
-    would see other samples, or load weights or an optimiser state into a network or an
-    optimiser they do not fit. Keys outside them (``epochs``, ``optim.lr``, ``workers``,
-    ...) may change."""
-    now = cfg.model_dump(mode="json")
-    n_now, n_saved = len(now["extra_train"]), len(saved.get("extra_train", now["extra_train"]))
-    if n_now != n_saved:
-        raise ConfigError(
-            f"--resume: extra_train has {n_now} split(s) but the run in {str(where)!r} was "
-            f"made with {n_saved}: give its extra_train"
-        )
-    for key in RESUME_KEYS:
-        try:
-            found = _first_difference(key, _lookup(now, key), _lookup(saved, key))
-        except KeyError:  # a checkpoint from before the key
-            continue
-        if found:
-            leaf, mine, theirs = found
-            raise ConfigError(
-                f"--resume: {leaf}={mine} but the run in {str(where)!r} was made with "
-                f"{leaf}={theirs}: give its value (a resumed run goes on with the run's "
-                "samples, network and optimiser)"
-            )
-
-
-def split_fingerprint(split: DatasetSplit) -> str:
-    """SHA-256 of the split's ``annotations.json``, as hex.
-
-    The file lists every image (its file name, frame index, camera, light and renderer)
-    and every label, and ``vlink synth`` writes it byte for byte the same for the same seed
-    and config; so a moved or copied dataset keeps its fingerprint, and one made with
-    another seed, frame count or config does not. Pixels are not read: a split whose images
-    were rewritten under unchanged annotations keeps it.
-    """
-    return hashlib.sha256(split.annotation_file.read_bytes()).hexdigest()
-
-
-def data_fingerprint(train: Sequence[DatasetSplit], val: DatasetSplit) -> dict[str, object]:
-    """``{"train": [sha256 per training split, in order], "val": sha256}``: what a
-    checkpoint records of the data that trained and selected it."""
-    return {"train": [split_fingerprint(s) for s in train], "val": split_fingerprint(val)}
-
-
-def check_same_data(
-    now: dict[str, object],
-    saved: dict[str, object] | None,
-    train: Sequence[DatasetSplit],
-    val: DatasetSplit,
-    where: Path,
-) -> None:
-    """Raise :class:`ConfigError` where ``--resume`` was given other training or validation
-    data than the run in ``where`` (``saved``: its :func:`data_fingerprint`; None for a
-    checkpoint written before fingerprints, which is not checked).
-
-    A resumed run on other frames would go on from weights, an optimiser state and a
-    ``best_map`` that belong to the first data, and its ``best.pt`` would be chosen on two
-    validation sets: a model that no single dataset made.
-    """
-    if not saved:
-        return
-    # the number of training splits is extra_train's, which check_resumable compares
-    pairs = [
-        (s, "training", a, b) for s, a, b in zip(train, now["train"], saved["train"], strict=True)
-    ]
-    pairs.append((val, "validation", now["val"], saved["val"]))
-    for split, role, mine, theirs in pairs:
-        if mine != theirs:
-            raise ConfigError(
-                f"--resume: the {role} split {str(split.root)!r} is not the one the run in "
-                f"{str(where)!r} was made with (its annotations.json differs, sha256 "
-                f"{mine[:12]} vs {theirs[:12]}): give the run's --data"
-            )
 
 
 def collate(batch: list[tuple[np.ndarray, np.ndarray]]):

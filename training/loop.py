@@ -26,7 +26,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
 from vlink.data.dataset import DatasetSplit
-from vlink.detector.checkpoint import load_checkpoint, save_checkpoint
+from vlink.detector.checkpoint import save_checkpoint
 from vlink.detector.model import PostConfig, YoloV2, build_model
 from vlink.detector.torch_detector import TorchDetector
 from vlink.errors import ConfigError, DataError, TrainingError
@@ -42,16 +42,8 @@ from vlink.training.budget import (
     projected_seconds,
 )
 from vlink.training.config import TrainConfig
-from vlink.training.curves import append_row, plot_curves, read_rows
-from vlink.training.data import (
-    BallDataset,
-    check_resumable,
-    check_same_data,
-    collate,
-    data_fingerprint,
-    to_network,
-    training_splits,
-)
+from vlink.training.curves import append_row, plot_curves
+from vlink.training.data import BallDataset, collate, to_network, training_splits
 from vlink.training.distributed import (
     DistInfo,
     all_reduce_mean,
@@ -62,6 +54,7 @@ from vlink.training.distributed import (
 from vlink.training.ema import ModelEMA
 from vlink.training.evaluate import EvalResult, evaluate
 from vlink.training.loss import RegionLoss
+from vlink.training.resume import checkpoint_to_resume, data_fingerprint, log_last_epoch, restore
 
 #: consecutive steps with a loss that is not finite that float16's GradScaler may skip (it
 #: halves its scale on each) before the run stops as diverged; without a scaler, none
@@ -321,18 +314,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         ensure_writable_dir(out)
 
     fingerprint = data_fingerprint(train_splits, val_split)
-    ckpt = None
-    if not resume and last_path.is_file():  # a fresh run would overwrite it and its best.pt
-        raise ConfigError(
-            f"{str(out)!r} holds a run ({last_path.name}): give --resume to continue it, or "
-            "another --out for a new one"
-        )
-    if resume:
-        if not last_path.is_file():
-            raise DataError(f"nothing to resume: {str(last_path)!r} does not exist")
-        ckpt = load_checkpoint(last_path)
-        check_resumable(cfg, ckpt.get("train_config", {}), last_path)
-        check_same_data(fingerprint, ckpt.get("data"), train_splits, val_split, last_path)
+    ckpt = checkpoint_to_resume(cfg, last_path, resume, fingerprint, train_splits, val_split)
+    if ckpt is not None:
         anchors = np.asarray(ckpt["anchors"].tolist())
     else:
         wh = ds.box_sizes(cfg.model.input_size)
@@ -361,24 +344,11 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     fixed_epochs: int | None = None
     earlier_s, val_s = 0.0, 0.0
     if ckpt is not None:
-        fixed_epochs = ckpt.get("planned_epochs")
-        earlier_s = float(ckpt.get("train_seconds", 0.0))
-        val_s = float(ckpt.get("val_seconds", 0.0))
-        model.load_state_dict(ckpt["raw_model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        scheduler.load_state_dict(ckpt["scheduler"])
-        if ema is not None and ckpt.get("ema") is not None:
-            ema.load_state_dict(ckpt["ema"])
-        if ckpt.get("scaler"):  # float16's loss scale, where the run had one
-            scaler.load_state_dict(ckpt["scaler"])
-        start_epoch, best = int(ckpt["epoch"]) + 1, float(ckpt["best_map"])
-        logged = read_rows(csv_path)
-        if (
-            dinfo.is_main
-            and ckpt.get("metrics")
-            and (not logged or int(float(logged[-1]["epoch"])) < start_epoch)
-        ):  # the run stopped between last.pt and its log: log that epoch from last.pt
-            append_row(csv_path, ckpt["metrics"])
+        r = restore(ckpt, model, optimizer, scheduler, ema, scaler)
+        start_epoch, best, fixed_epochs = r.start_epoch, r.best, r.fixed_epochs
+        earlier_s, val_s = r.earlier_s, r.val_s
+        if dinfo.is_main:
+            log_last_epoch(csv_path, ckpt)
     planned = int(fixed_epochs) if fixed_epochs is not None else cfg.epochs
     total_iters[0] = steps_per_epoch * planned
     eager_net = DistributedDataParallel(model) if dinfo.enabled else model
