@@ -14,9 +14,8 @@ import numpy as np
 import pytest
 import torch
 
-from vlink.config import load_config
 from vlink.jobs import default_path
-from vlink.training.config import TrainConfig
+from vlink.training.toy_data import smoke_config
 
 torch.set_num_threads(2)
 
@@ -31,24 +30,7 @@ def synth_root(tmp_path_factory):
     return out
 
 
-def _cfg(data, out, *extra):
-    """The shipped default config, shrunk to a smoke test."""
-    return load_config(
-        TrainConfig,
-        default_path("configs/train/yolov2_tiny.yaml"),
-        [
-            f"data={data}",
-            f"out={out}",
-            "epochs=1",
-            "batch_size=4",
-            "limit_train=8",
-            "model.input_size=[256,224]",
-            "model.width=0.25",
-            "threads=2",
-            "compile=false",  # the compiled step has its own tests (test_training_compile.py)
-            *extra,
-        ],
-    )
+_cfg = smoke_config  # the shipped default config, shrunk to a smoke test
 
 
 def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path):

@@ -19,6 +19,7 @@ from vlink.errors import ConfigError, TrainingError
 from vlink.jobs import default_path
 from vlink.training import loop
 from vlink.training.config import TrainConfig
+from vlink.training.toy_data import smoke_config
 
 torch.set_num_threads(2)
 
@@ -31,25 +32,8 @@ def toy(tmp_path_factory):
 
 
 def _cfg(data, out, *extra):
-    """The shipped default config, shrunk to a smoke test."""
-    return load_config(
-        TrainConfig,
-        default_path("configs/train/yolov2_tiny.yaml"),
-        [
-            f"data={data}",
-            f"out={out}",
-            "epochs=1",
-            "batch_size=4",
-            "limit_train=8",
-            "model.input_size=[256,224]",
-            "model.width=0.25",
-            "model.channels=null",
-            "threads=2",
-            "compile=false",
-            "time_limit=null",
-            *extra,
-        ],
-    )
+    """The smoke-test config without a time limit (the last test adds one)."""
+    return smoke_config(data, out, "time_limit=null", *extra)
 
 
 def _epochs_logged(out) -> list[int]:
@@ -228,7 +212,6 @@ def test_a_diverged_loss_stops_the_run_and_keeps_the_last_epoch(toy, tmp_path, m
         "batch_size=4",
         "model.input_size=[256,224]",
         "model.width=0.25",
-        "model.channels=null",
     ]
     assert main(args) == 2
     assert "training diverged" in capsys.readouterr().err

@@ -10,6 +10,7 @@ an ``--out`` that holds a run (:func:`checkpoint_to_resume`).
 from __future__ import annotations
 
 import hashlib
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +48,11 @@ def _first_difference(key: str, now, saved) -> tuple[str, object, object] | None
     return None if now == saved else (key, now, saved)
 
 
+def _typed(value) -> str:
+    """``value`` as one would type it in a ``key=value`` override."""
+    return value if isinstance(value, str) else json.dumps(value)
+
+
 def check_resumable(cfg: TrainConfig, saved: dict, where: Path) -> None:
     """Raise :class:`ConfigError` where ``cfg`` differs from the checkpoint's run
     (``saved``: its ``train_config``) in a key of :data:`RESUME_KEYS`: a resumed run
@@ -66,7 +72,7 @@ def check_resumable(cfg: TrainConfig, saved: dict, where: Path) -> None:
         except KeyError:  # a checkpoint from before the key
             continue
         if found:
-            leaf, mine, theirs = found
+            leaf, mine, theirs = (found[0], *(_typed(v) for v in found[1:]))
             raise ConfigError(
                 f"--resume: {leaf}={mine} but the run in {str(where)!r} was made with "
                 f"{leaf}={theirs}: give its value (a resumed run goes on with the run's "

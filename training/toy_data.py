@@ -1,5 +1,6 @@
 """A toy COCO split of drawn, shaded discs in vlink's dataset format (for smoke tests and
-for trying the training pipeline without running ``vlink synth``).
+for trying the training pipeline without running ``vlink synth``), and the shipped training
+config shrunk to train on it in seconds (:func:`smoke_config`).
 
 Every field ``vlink.data.dataset.DatasetSplit`` reads is written (depth is a flat plane with
 the discs as hemispheres in front of it, K a pinhole of the given size). Frame ``i`` with
@@ -107,3 +108,28 @@ def write_toy_dataset(
     for j, (name, n) in enumerate(counts.items()):
         write_toy_split(root / name, n, np.random.default_rng([seed, j]), **kw)
     return root
+
+
+def smoke_config(data: str | os.PathLike[str], out: str | os.PathLike[str], *extra: str):
+    """``configs/train/yolov2_tiny.yaml`` shrunk to a smoke test (one epoch of 8 images at
+    256x224, width 0.25, eager, 2 threads) plus the ``key=value`` overrides ``extra``."""
+    from vlink.config import load_config
+    from vlink.jobs import default_path
+    from vlink.training.config import TrainConfig
+
+    return load_config(
+        TrainConfig,
+        default_path("configs/train/yolov2_tiny.yaml"),
+        [
+            f"data={data}",
+            f"out={out}",
+            "epochs=1",
+            "batch_size=4",
+            "limit_train=8",
+            "model.input_size=[256,224]",
+            "model.width=0.25",
+            "threads=2",
+            "compile=false",  # the compiled step has its own tests (test_training_compile.py)
+            *extra,
+        ],
+    )
