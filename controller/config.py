@@ -124,6 +124,13 @@ class SceneConfig(Config):
             raise ValueError(f"range must be (low, high) with low <= high, got {v}")
         return v
 
+    @field_validator("obstacle_radius_m")
+    @classmethod
+    def _positive_radius(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[0] <= 0:
+            raise ValueError(f"obstacle radii must be > 0 m, got {v}")
+        return v
+
     @field_validator("goals")
     @classmethod
     def _goals(cls, v: dict[str, Vec3]) -> dict[str, Vec3]:
@@ -150,8 +157,8 @@ class TeleopConfig(Config):
     scene: SceneConfig = SceneConfig()
     episode: EpisodeConfig = EpisodeConfig()
     perception_kind: Literal["oracle", "detector"] = "oracle"
-    operators: tuple[Literal["direct", "careful"], ...] = ("direct",)
-    avoidance: tuple[bool, ...] = (True,)
+    operators: tuple[Literal["direct", "careful"], ...] = Field(("direct",), min_length=1)
+    avoidance: tuple[bool, ...] = Field((True,), min_length=1)
     episodes: int = Field(4, ge=1, le=100000)
     seed: int = Field(0, ge=0)
     workers: int = Field(0, ge=0, le=64)

@@ -14,11 +14,12 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 import vlink
 from vlink.controller.config import TeleopConfig
-from vlink.controller.episode import EpisodeResult
+from vlink.controller.episode import R_TOOL_DOWN, EpisodeResult
 from vlink.controller.experiment import (
     Condition,
     EpisodeRunner,
@@ -27,7 +28,9 @@ from vlink.controller.experiment import (
     run_conditions,
     summarize,
 )
+from vlink.controller.kinematics import ArmModel
 from vlink.controller.plots import plot_completion_times, plot_top_view
+from vlink.errors import ConfigError
 from vlink.io import ensure_writable_dir, write_json, write_text
 
 
@@ -47,6 +50,19 @@ def default_workers() -> int:
     return max(1, min(8, os.cpu_count() or 1))
 
 
+def check_start_reachable(cfg: TeleopConfig) -> None:
+    """ConfigError, before any work, where the arm cannot hold its tool pointing down at
+    ``scene.start`` (every episode starts there, by inverse kinematics)."""
+    arm = ArmModel(cfg.arm.tool_offset)
+    try:
+        arm.solve_ik(np.asarray(cfg.scene.start, dtype=np.float64), R_TOOL_DOWN)
+    except ValueError:
+        raise ConfigError(
+            f"scene.start={list(cfg.scene.start)} is out of the arm's reach with the tool "
+            f"pointing down (arm.tool_offset={list(cfg.arm.tool_offset)})"
+        ) from None
+
+
 def run_study(
     cfg: TeleopConfig,
     conditions: list[Condition],
@@ -55,6 +71,7 @@ def run_study(
     show_progress: bool = True,
 ) -> StudyResult:
     """Run every condition on ``cfg.episodes`` scenes and write the outputs (module docstring)."""
+    check_start_reachable(cfg)
     out = ensure_writable_dir(out)
     cfg.save(out / "config.yaml")
     workers = cfg.workers or default_workers()

@@ -52,7 +52,13 @@ def test_every_shipped_training_config_loads():
 
 
 @pytest.mark.parametrize(
-    ("key", "value"), [("augment.min_box", "0.5"), ("anchor_seed", "-1"), ("seed", str(2**64))]
+    ("key", "value"),
+    [
+        ("augment.min_box", "0.5"),
+        ("anchor_seed", "-1"),
+        ("seed", str(2**64)),
+        ("post.conf_threshold", "0.0005"),  # below eval_conf: P and R could not be counted
+    ],
 )
 def test_config_values_the_libraries_refuse_are_refused_first(toy, tmp_path, key, value):
     with pytest.raises(ConfigError, match=key.split(".")[-1]):
@@ -69,12 +75,18 @@ def test_resume_refuses_another_network_optimiser_or_sample_stream(toy, tmp_path
         ("model.input_size=[320,288]", "model.input_size=[320, 288]"),
         ("augment.flip_lr=0", "augment.flip_lr=0"),
         ("multiscale=1", "multiscale=1"),
+        ("optim.lr=0.001", "optim.lr=0.001"),  # the optimiser state would overrule it
+        ("limit_val=1", "limit_val=1 but the run"),  # best_map was measured on all 3
     ]:
         with pytest.raises(ConfigError, match=r"^--resume: ") as err:
             loop.train(_cfg(toy, out, "epochs=2", override), resume=True, progress=False)
         assert says in str(err.value) and "\n" not in str(err.value), override
-    # what may change: the length, the learning rate
-    again = loop.train(_cfg(toy, out, "epochs=2", "optim.lr=0.001"), resume=True, progress=False)
+    # what may change: the length, the loss's weights, the machine's settings
+    again = loop.train(
+        _cfg(toy, out, "epochs=2", "loss.noobject_scale=2", "threads=1"),
+        resume=True,
+        progress=False,
+    )
     assert again.epochs_run == 1 and _epochs_logged(out) == [1, 2]
 
 
@@ -125,8 +137,10 @@ def test_a_stop_between_checkpoint_and_log_loses_no_row(toy, tmp_path, monkeypat
         loop.train(_cfg(toy, out, "epochs=2", "val_every=1"), progress=False)
     assert _epochs_logged(out) == [1]
     monkeypatch.setattr(loop, "append_row", real)
+    curves = (out / "curves.png").read_bytes()  # of epoch 1 alone
     again = loop.train(_cfg(toy, out, "epochs=2", "val_every=1"), resume=True, progress=False)
     assert again.epochs_run == 0 and _epochs_logged(out) == [1, 2]  # row 2 from last.pt
+    assert (out / "curves.png").read_bytes() != curves  # drawn again with it
 
 
 def test_best_pt_is_on_disk_before_last_pt_names_it(toy, tmp_path, monkeypatch):
@@ -167,8 +181,10 @@ def test_float16_loss_scale_resumes_with_the_run(toy, tmp_path, monkeypatch):
     ends with the weights of the run that was not stopped, loss scale included."""
     real_scaler = torch.amp.GradScaler
     monkeypatch.setattr(loop, "autocast_dtype", lambda cfg, device: torch.float16)
-    monkeypatch.setattr(
-        torch.amp, "GradScaler", lambda device, enabled: real_scaler("cpu", enabled=enabled)
+    monkeypatch.setattr(  # a low first scale, so that steps are taken as well as skipped
+        torch.amp,
+        "GradScaler",
+        lambda device, enabled: real_scaler("cpu", init_scale=2.0**12, enabled=enabled),
     )
     args = ("epochs=2", "limit_val=1", "ema_decay=0")
     whole = loop.train(_cfg(toy, tmp_path / "whole", *args), progress=False)
@@ -176,11 +192,13 @@ def test_float16_loss_scale_resumes_with_the_run(toy, tmp_path, monkeypatch):
         _cfg(toy, tmp_path / "parts", "epochs=1", "limit_val=1", "ema_decay=0"), progress=False
     )
     first = torch.load(tmp_path / "parts" / "last.pt", weights_only=True)
-    assert first["scaler"]["scale"] < 65536.0  # the run lowered its scale: there is state
+    assert first["scaler"]["scale"] != 2.0**12  # the run moved its scale: there is state
+    assert first["optimizer"]["state"]  # and it stepped
     parts = loop.train(_cfg(toy, tmp_path / "parts", *args), resume=True, progress=False)
-    a = torch.load(whole.last, weights_only=True)["raw_model"]
-    b = torch.load(parts.last, weights_only=True)["raw_model"]
-    assert all(torch.equal(a[k], b[k]) for k in a)
+    a = torch.load(whole.last, weights_only=True)
+    b = torch.load(parts.last, weights_only=True)
+    assert a["scaler"] == b["scaler"]
+    assert all(torch.equal(a["raw_model"][k], b["raw_model"][k]) for k in a["raw_model"])
 
 
 def test_a_diverged_loss_stops_the_run_and_keeps_the_last_epoch(toy, tmp_path, monkeypatch, capsys):
@@ -196,9 +214,12 @@ def test_a_diverged_loss_stops_the_run_and_keeps_the_last_epoch(toy, tmp_path, m
         return loss * float("nan"), parts
 
     monkeypatch.setattr(loop, "optimise_step", nan_loss)
-    with pytest.raises(TrainingError, match=r"training diverged: loss nan at epoch 2, step 1"):
+    with pytest.raises(TrainingError, match=r"diverged: loss nan at epoch 2, step 1 .* epoch 1"):
         loop.train(_cfg(toy, out, "epochs=2"), resume=True, progress=False)
     assert first.last.read_bytes() == kept
+    with pytest.raises(TrainingError, match=r"at epoch 1, step 1 .* no epoch ended"):
+        loop.train(_cfg(toy, tmp_path / "fresh"), progress=False)
+    assert not (tmp_path / "fresh" / "last.pt").exists()
     args = [
         "train",
         "--data",

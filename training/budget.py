@@ -134,6 +134,6 @@ class EpochPlan:
         return (
             f"{head}; {self.epochs} of {self.requested} epochs fit (about "
             f"{self.projected_s / 60:.1f} min), training {self.epochs} "
-            f"(the same run: epochs={self.epochs} time_limit=null; all {self.requested}: "
-            "time_limit=null)"
+            f"(the same run, into a new --out: epochs={self.epochs} time_limit=null; "
+            f"all {self.requested}: time_limit=null)"
         )

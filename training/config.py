@@ -67,6 +67,16 @@ class TrainConfig(Config):
         return (v,) if isinstance(v, str | Path) else v
 
     @model_validator(mode="after")
+    def _operating_point_is_scored(self) -> TrainConfig:
+        if self.post.conf_threshold < self.eval_conf:
+            raise ValueError(
+                f"post.conf_threshold={self.post.conf_threshold:g} is below "
+                f"eval_conf={self.eval_conf:g}, the lowest score validation collects, so P "
+                "and R there cannot be counted"
+            )
+        return self
+
+    @model_validator(mode="after")
     def _multiscale_fits(self) -> TrainConfig:
         if min(self.model.input_size) - 32 * self.multiscale < 64:
             raise ValueError(f"multiscale={self.multiscale} shrinks the input below 64 px")

@@ -56,10 +56,6 @@ from vlink.training.evaluate import EvalResult, evaluate
 from vlink.training.loss import RegionLoss
 from vlink.training.resume import checkpoint_to_resume, data_fingerprint, log_last_epoch, restore
 
-#: consecutive steps with a loss that is not finite that float16's GradScaler may skip (it
-#: halves its scale on each) before the run stops as diverged; without a scaler, none
-MAX_SKIPPED_STEPS = 20
-
 
 @dataclass
 class TrainResult:
@@ -347,8 +343,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         r = restore(ckpt, model, optimizer, scheduler, ema, scaler)
         start_epoch, best, fixed_epochs = r.start_epoch, r.best, r.fixed_epochs
         earlier_s, val_s = r.earlier_s, r.val_s
-        if dinfo.is_main:
-            log_last_epoch(csv_path, ckpt)
+        if dinfo.is_main and log_last_epoch(csv_path, ckpt):
+            plot_curves(csv_path, png_path)
     planned = int(fixed_epochs) if fixed_epochs is not None else cfg.epochs
     total_iters[0] = steps_per_epoch * planned
     eager_net = DistributedDataParallel(model) if dinfo.enabled else model
@@ -394,7 +390,6 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             )
     ev: EvalResult | None = None
     first_loss = last_loss = float("nan")
-    bad_steps = 0  # consecutive steps with a loss that is not finite
     epochs_run, stopped_early = 0, False
     for epoch in range(start_epoch, planned):
         sampler.set_epoch(epoch)
@@ -431,12 +426,18 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                 ema.update(model)
             means = all_reduce_mean({"loss": float(loss.detach()), **parts}, dinfo)
             lv = means["loss"]
-            bad_steps = 0 if math.isfinite(lv) else bad_steps + 1
-            if bad_steps > (MAX_SKIPPED_STEPS if scaler.is_enabled() else 0):
+            if not math.isfinite(lv):  # the same on every rank: the mean over them
+                # (float16's scaler skips steps whose gradients overflow; a forward that is
+                # not finite has already put it into the batch-norm statistics)
+                kept = (
+                    f"{last_path.name} holds epoch {epoch} as it ended"
+                    if epoch > 0
+                    else "no epoch ended, so nothing was written"
+                )
                 raise TrainingError(
                     f"training diverged: loss {lv} at epoch {epoch + 1}, step {step + 1} "
-                    f"(lr {scheduler.get_last_lr()[0]:.2e}); {last_path.name} holds the last "
-                    "finished epoch: lower optim.lr, or check the data"
+                    f"(lr {scheduler.get_last_lr()[0]:.2e}); {kept}: check the data, or "
+                    "train with a lower optim.lr (a new --out)"
                 )
             if math.isnan(first_loss):
                 first_loss = lv

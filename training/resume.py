@@ -23,9 +23,14 @@ from vlink.training.config import TrainConfig
 from vlink.training.curves import append_row, read_rows
 
 #: what --resume must be given as the run had it: the keys that decide the samples of each
-#: step, the network the weights belong to and the optimiser the state belongs to (the
-#: data itself is compared by fingerprint, :func:`check_same_data`; extra_train by count)
-RESUME_KEYS = ("seed", "batch_size", "limit_train", "multiscale", "augment", "model", "optim.name")
+#: step, the network the weights belong to, the optimiser the state belongs to and the
+#: validation best_map was measured by (the data itself is compared by fingerprint,
+#: :func:`check_same_data`; extra_train by count)
+RESUME_KEYS = (
+    "seed", "batch_size", "limit_train", "multiscale", "augment",  # the samples of each step
+    "model", "optim",  # the weights' network; the optimiser and schedule the state carries
+    "limit_val", "eval_conf", "eval_every_class",  # the validation that best_map compares
+)  # fmt: skip
 
 
 def _lookup(config: dict, key: str):
@@ -56,9 +61,12 @@ def _typed(value) -> str:
 def check_resumable(cfg: TrainConfig, saved: dict, where: Path) -> None:
     """Raise :class:`ConfigError` where ``cfg`` differs from the checkpoint's run
     (``saved``: its ``train_config``) in a key of :data:`RESUME_KEYS`: a resumed run
-    would see other samples, or load weights or an optimiser state into a network or an
-    optimiser they do not fit. Keys outside them (``epochs``, ``optim.lr``, ``workers``,
-    ...) may change."""
+    would see other samples, load weights or an optimiser state into a network or an
+    optimiser they do not fit (the optimiser's state also carries its learning rate,
+    weight decay and momentum, and the schedule its base rate, so another ``optim.*``
+    would be recorded but not used), or compare its validations with a ``best_map`` that
+    another validation made. Other keys (``epochs``, ``loss.*``, ``ema_decay``,
+    ``workers``, ``threads``, ``device``, ...) may change."""
     now = cfg.model_dump(mode="json")
     n_now, n_saved = len(now["extra_train"]), len(saved.get("extra_train", now["extra_train"]))
     if n_now != n_saved:
@@ -76,7 +84,7 @@ def check_resumable(cfg: TrainConfig, saved: dict, where: Path) -> None:
             raise ConfigError(
                 f"--resume: {leaf}={mine} but the run in {str(where)!r} was made with "
                 f"{leaf}={theirs}: give its value (a resumed run goes on with the run's "
-                "samples, network and optimiser)"
+                "samples, network, optimiser and validation)"
             )
 
 
@@ -188,10 +196,13 @@ def restore(ckpt: dict[str, Any], model, optimizer, scheduler, ema, scaler) -> R
     )
 
 
-def log_last_epoch(csv_path: Path, ckpt: dict[str, Any]) -> None:
+def log_last_epoch(csv_path: Path, ckpt: dict[str, Any]) -> bool:
     """Append the checkpoint's epoch to ``results.csv`` where the run stopped between
-    writing ``last.pt`` and its log row (the row is the checkpoint's ``metrics``)."""
+    writing ``last.pt`` and its log row (the row is the checkpoint's ``metrics``); True
+    where it did (the curves are then to be drawn again)."""
     logged = read_rows(csv_path)
     epoch = int(ckpt["epoch"]) + 1
     if ckpt.get("metrics") and (not logged or int(float(logged[-1]["epoch"])) < epoch):
         append_row(csv_path, ckpt["metrics"])
+        return True
+    return False

@@ -31,9 +31,12 @@ C = TypeVar("C", bound="Config")
 
 
 class Config(BaseModel):
-    """Base of every vlink config: strict keys, validated on assignment, frozen."""
+    """Base of every vlink config: strict keys, validated on assignment, frozen, finite
+    (NaN and inf are refused for every float: no vlink key means "none" by them)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False
+    )
 
     def to_yaml(self) -> str:
         """The fully resolved config as YAML (every key, defaults included)."""
