@@ -24,8 +24,9 @@ constraint. W_arm = I_m with w_v = 1 is the plain (I − J_o⁺ J_o); sliding th
 the sphere needs the virtual joints to turn ~1/d rad per metre, so with w_v = 1 the
 projection mostly cancels the motion. A small w_v makes the virtual joints cheap.
 ``arm_metric: cartesian`` (default) also sets W_arm = JᵀJ + μI (μ = ``arm_metric_reg``):
-a joint step then costs what it moves the tool, so the projection removes exactly the
-radial part of the tool's commanded velocity and keeps its tangential part, instead of
+a joint step then costs what it moves the tool, so the projection removes the radial part
+of the tool's commanded velocity and keeps its tangential part (shrunk by about
+1/(1 + w_v/d²), 3 % at the defaults, as the virtual joints still cost w_v), instead of
 the Cartesian distortion a joint-space metric gives (which let the tool sink under the
 ball in head-on approaches). ``arm_metric: joint`` keeps W_arm = I_m.
 

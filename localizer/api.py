@@ -35,6 +35,7 @@ from vlink.localizer.bias import box_half_width, radius_from_box
 from vlink.localizer.crop import check_inputs, crop_box, iou_matrix, plane_rms
 from vlink.localizer.kmeans import kmeans_centroid
 from vlink.localizer.lateral import sphere_depth
+from vlink.localizer.options import check_options
 from vlink.localizer.silhouette import SilhouettePrior, silhouette_edges
 from vlink.localizer.sphere_fit import SphereFitRefused, fit_sphere, ransac_sphere
 from vlink.localizer.types import Estimate, LocalizeResult, failure
@@ -194,7 +195,10 @@ def sphere(
             f"sphere RMS {fit.residual_rms * 1e3:.1f} mm)"
         )
     # support: the fitted ball must explain most box pixels whose rays would hit it
-    # (a sphere through a noisy patch and a few stray pixels explains few of them)
+    # (a sphere through a noisy patch and a few stray pixels explains few of them). Pixels
+    # nearer than the fitted surface count too, though they may be an occluder hiding the
+    # ball: leaving them out recovers most balls hidden by half or more, but also accepts
+    # fits locked onto the occluder, 17-33 cm off (docs/localizer.md, "Limits")
     _, hit = sphere_depth(crop.points / crop.points[:, 2:3], fit.center, fit.radius)
     if fit.n_inliers < min_disc_support * int(hit.sum()):
         return failure(
@@ -259,7 +263,8 @@ def localize_ex(
         **options: the method's keyword options (:func:`method_options`).
 
     Raises:
-        ValueError: malformed arguments, unknown method or option.
+        ValueError: malformed arguments, unknown method or option, or an option's value
+            out of its range (:mod:`.options`).
     """
     fn, preset = _resolve(method)
     accepted = _options(method)
@@ -269,6 +274,7 @@ def localize_ex(
             f"unknown option(s) {', '.join(unknown)} for method {method!r}; "
             f"accepted: {', '.join(accepted)}"
         )
+    check_options(method, options)
     depth, box, K = check_inputs(depth_m, box_xyxy, K)
     return fn(depth, box, K, **{**options, **preset})
 

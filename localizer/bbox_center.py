@@ -14,7 +14,7 @@ import numpy as np
 
 from vlink.geometry import box_center_index, deproject
 from vlink.localizer.bias import BOX_CENTER_OFFSET, naive_result, radius_from_box
-from vlink.localizer.crop import crop_box
+from vlink.localizer.crop import crop_box, pixel_range
 from vlink.localizer.types import LocalizeResult, failure
 
 
@@ -42,11 +42,14 @@ def bbox_center(
     crop = crop_box(depth, box, K)
     if isinstance(crop, str):
         return failure(crop)
-    H, W = depth.shape
     uc, vc = box_center_index(crop.box_xyxy)
     iu, iv, h = round(uc), round(vc), window // 2
+    # the window, cut to the box's pixels (a box narrower than it would take the median of
+    # what lies beside the ball); crop_box has cut the box to the image
+    u0, u1 = pixel_range(crop.box_xyxy[0], crop.box_xyxy[2])
+    v0, v1 = pixel_range(crop.box_xyxy[1], crop.box_xyxy[3])
     patch = np.asarray(
-        depth[max(iv - h, 0) : min(iv + h + 1, H), max(iu - h, 0) : min(iu + h + 1, W)],
+        depth[max(iv - h, v0) : min(iv + h + 1, v1), max(iu - h, u0) : min(iu + h + 1, u1)],
         dtype=np.float64,
     )
     with np.errstate(invalid="ignore"):

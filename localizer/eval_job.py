@@ -37,6 +37,7 @@ from vlink.io import ensure_writable_dir
 from vlink.jobs import job_parser, print_summary, resolve_config
 from vlink.localizer.api import METHODS, method_options
 from vlink.localizer.eval import Sample, evaluate_frame, summarize
+from vlink.localizer.options import check_options
 from vlink.localizer.report import write_report
 
 DEFAULT_CONFIG = "configs/loc/eval.yaml"
@@ -97,6 +98,10 @@ class EvalLocConfig(Config):
                     f"method_options.{m}: unknown option(s) {unknown}; "
                     f"accepted: {', '.join(method_options(m))}"
                 )
+            try:
+                check_options(m, opts)
+            except ValueError as e:
+                raise ValueError(f"method_options.{m}: {e}") from None
         return self
 
 

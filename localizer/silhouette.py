@@ -172,8 +172,8 @@ def silhouette_edges(
     if x2 - x1 < 2 or y2 - y1 < 2:
         return use
     strips = [  # (outside, inside) index windows of each edge
-        ((slice(y1, y2), slice(x1 - strip_px, x1)), (slice(y1, y2), slice(x1, x1 + 2))),
-        ((slice(y1 - strip_px, y1), slice(x1, x2)), (slice(y1, y1 + 2), slice(x1, x2))),
+        ((slice(y1, y2), slice(max(x1 - strip_px, 0), x1)), (slice(y1, y2), slice(x1, x1 + 2))),
+        ((slice(max(y1 - strip_px, 0), y1), slice(x1, x2)), (slice(y1, y1 + 2), slice(x1, x2))),
         ((slice(y1, y2), slice(x2, x2 + strip_px)), (slice(y1, y2), slice(x2 - 2, x2))),
         ((slice(y2, y2 + strip_px), slice(x1, x2)), (slice(y2 - 2, y2), slice(x1, x2))),
     ]

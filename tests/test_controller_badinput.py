@@ -102,6 +102,17 @@ def test_obstacle_inside_the_threshold_at_start(world, arm) -> None:
     assert r.success
 
 
+def test_a_far_second_ball_does_not_count_in_the_distance_kept_while_active(world, arm) -> None:
+    mid = 0.5 * (START + GOAL)
+    one = episode(world, arm, custom_scene(START, GOAL, [(mid, 0.06)]))
+    far = np.array([0.2, 0.5, 0.45])  # out of the tool's way, 0.6 m from it
+    two = episode(world, arm, custom_scene(START, GOAL, [(mid, 0.06), (far, 0.05)]))
+    assert one.active_time_s > 0 and two.active_time_s > 0
+    # the tool held at d from the ball it slides round; the far ball, 0.6 m off, used to
+    # count as a deviation of about 1.1 m
+    assert one.active_distance_dev_mm < 1.0 and two.active_distance_dev_mm < 1.0
+
+
 def test_obstacle_out_of_reach(world, arm) -> None:
     scene = custom_scene(START, GOAL, [(np.array([2.5, 0.0, 0.45]), 0.08)])
     r = episode(world, arm, scene)
@@ -128,6 +139,41 @@ def test_config_errors_name_the_key() -> None:
         load_config(TeleopConfig, None, ["controller.treshold_m=0.2"])
     with pytest.raises(ValueError, match="oracle needs"):
         OraclePerception(-1.0, 0.0, 30.0, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize(
+    ("override", "says"),
+    [
+        ("arm.tool_offset=[.nan, 0, 0]", r"arm\.tool_offset\.0: Input should be a finite number"),
+        ("controller.bias_direction=[.nan, 1, 0]", r"controller\.bias_direction\.0: .* finite"),
+        ("scene.goals={g: [.inf, 0, 0.45]}", r"scene\.goals\.g\.0: .* finite"),
+        ("scene.obstacle_radius_m=[0, 0]", r"scene\.obstacle_radius_m: .* must be > 0 m"),
+        ("operators=[]", r"operators: .* at least 1 item"),
+        ("avoidance=[]", r"avoidance: .* at least 1 item"),
+    ],
+)
+def test_values_that_would_fail_mid_run_are_refused_with_the_key(override, says) -> None:
+    with pytest.raises(ConfigError, match=says):
+        load_config(TeleopConfig, None, [override])
+
+
+@pytest.mark.parametrize(
+    ("override", "says"),
+    [
+        (
+            "scene.start=[2.0, 0, 0.45]",
+            r"scene\.start=\[2\.0, 0\.0, 0\.45\] is out of the arm's reach",
+        ),
+        ("arm.tool_offset=[0, 0, 1e6]", r"arm\.tool_offset=\[0\.0, 0\.0, 1000000\.0\]"),
+    ],
+)
+def test_an_unreachable_start_is_refused_before_any_work(tmp_path, override, says) -> None:
+    from vlink.controller.study import run_study
+
+    cfg = load_config(TeleopConfig, None, [override, "episodes=1", "workers=1"])
+    with pytest.raises(ConfigError, match=says):
+        run_study(cfg, [], tmp_path / "out", "test", show_progress=False)
+    assert not (tmp_path / "out").exists()  # nothing written
 
 
 def test_detector_perception_missing_is_one_line(monkeypatch) -> None:

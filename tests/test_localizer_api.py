@@ -50,6 +50,31 @@ def test_silhouette_edges_match_the_rendered_tight_box():
         assert np.all(np.abs(pred - sphere_box(K, SHAPE, np.array(c), r)) <= 0.5 + 1e-9)
 
 
+def test_box_edges_next_to_the_left_and_top_border_are_silhouette_edges():
+    """A ball whose tight box starts 1-2 px from the image's left (top) edge: that edge is
+    a silhouette edge, as its mirror 1-2 px from the right (bottom) edge always was."""
+    from vlink.localizer.silhouette import silhouette_edges
+
+    H, W = SHAPE
+    for gap in (1, 2, 3):
+        for axis in (0, 1):
+            r, z = 0.05, 1.5
+            f, cx, cy = K[0, 0], K[0, 2], K[1, 2]
+            h_px = f * r / np.sqrt(z * z - r * r)  # half-width of the silhouette [px]
+            for du in np.linspace(0.0, 4.0, 81):  # slide in until the box starts at gap
+                u = gap + h_px + du if axis == 0 else cx
+                v = gap + h_px + du if axis == 1 else cy
+                c = np.array([(u - cx) * z / f, (v - cy) * z / f, z])
+                box = sphere_box(K, SHAPE, c, r)
+                if box[axis] == gap:
+                    break
+            assert box[axis] == gap, (gap, axis, box)
+            depth = render_depth(K, SHAPE, [(c, r)], (np.array([0.0, 0.0, 1.0]), 2.5))
+            use = silhouette_edges(depth, box, c, r)
+            assert use[axis], (gap, axis, use)  # x1 (left) or y1 (top) edge
+            assert W > box[2] and H > box[3]
+
+
 def test_refine_jacobian_matches_finite_differences():
     rng = np.random.default_rng(0)
     P = np.array([0.1, 0.0, 1.4]) + 0.05 * rng.normal(size=(50, 3))

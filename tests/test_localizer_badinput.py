@@ -102,6 +102,60 @@ def test_even_window_is_malformed(ball):
         localize_ex(ball[0], ball[1], K, "bbox_center", window=4)
 
 
+@pytest.mark.parametrize(
+    "method, option, value",
+    [
+        ("sphere", "radius", 0.0),  # was None with a reason that blamed the data
+        ("sphere", "radius", float("nan")),
+        ("sphere", "radius", "0.05"),
+        ("sphere", "radius_range", (0.15, 0.02)),
+        ("sphere", "max_points", 0),
+        ("sphere", "seed", 1.5),
+        ("sphere", "min_disc_support", 1.5),
+        ("sphere", "loss", "l2"),
+        ("kmeans", "nb_neighbors", 0),  # was a multi-line Open3D RuntimeError
+        ("kmeans", "std_ratio", 0.0),
+        ("bbox_center", "window", 2.5),
+    ],
+)
+def test_option_values_out_of_range_are_named(ball, method, option, value):
+    with pytest.raises(ValueError, match=f"{method} option {option}=") as err:
+        localize_ex(ball[0], ball[1], K, method, **{option: value})
+    assert "expected" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_every_option_has_a_rule_its_default_passes():
+    import inspect
+
+    from vlink.localizer.api import _resolve, method_options
+    from vlink.localizer.options import RULES
+
+    for method in METHODS:
+        params = inspect.signature(_resolve(method)[0]).parameters
+        for name in method_options(method):
+            assert RULES[name](params[name].default) is None, (method, name)
+
+
+def test_eval_loc_refuses_a_bad_option_value_before_any_work():
+    from vlink.config import load_config
+    from vlink.errors import ConfigError
+    from vlink.localizer.eval_job import EvalLocConfig
+
+    with pytest.raises(ConfigError, match=r"method_options\.kmeans: kmeans option nb_neighbors=0"):
+        load_config(EvalLocConfig, None, ["method_options={kmeans: {nb_neighbors: 0}}"])
+
+
+def test_bbox_center_reads_its_window_inside_a_box_smaller_than_it():
+    """A 2 cm ball 4.5 m away: a box of 3x4 px, a wall 0.4 m behind. The 5x5 window used
+    to take its median over the wall (0.4 m off, reported as valid)."""
+    c, r = np.array([0.0, 0.0, 4.5]), 0.02
+    depth = render_depth(K, SHAPE, [(c, r)], (np.array([0.0, 0.0, 1.0]), 4.9))
+    box = sphere_box(K, SHAPE, c, r)
+    assert (box[2] - box[0]) * (box[3] - box[1]) <= 16  # smaller than the 5x5 window
+    est = localize(depth, box, K, "bbox_center", radius_range=(0.005, 0.15))
+    assert est is not None and abs(est.center[2] - (c[2] - r)) < 0.025  # on the ball, not the wall
+
+
 # -- property-based: random scenes and boxes on a small camera ---------------------------------
 KS = intrinsics(120.0, 120.0, 63.5, 47.5)
 SS = (96, 128)
