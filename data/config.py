@@ -111,6 +111,16 @@ class AppearanceConfig(Config):
     ambient_max: float = Field(0.8, ge=0, le=1)
     rgb_noise_std: float = Field(2.0, ge=0)
 
+    @model_validator(mode="after")
+    def _ranges(self) -> AppearanceConfig:
+        for lo, hi in (
+            ("light_strength_min", "light_strength_max"),
+            ("ambient_min", "ambient_max"),
+        ):
+            if getattr(self, hi) < getattr(self, lo):
+                raise ValueError(f"{hi} ({getattr(self, hi)}) < {lo} ({getattr(self, lo)})")
+        return self
+
 
 class AxialNoise(Config):
     enabled: bool = True
@@ -134,6 +144,15 @@ class Dropout(Config):
     max_range_m: float = Field(4.5, gt=0)
     max_incidence_deg: float = Field(80.0, gt=0, le=90)
     random_prob: float = Field(0.002, ge=0, le=1)
+
+    @model_validator(mode="after")
+    def _range(self) -> Dropout:
+        if self.max_range_m <= self.min_range_m:
+            raise ValueError(
+                f"max_range_m ({self.max_range_m}) must exceed min_range_m ({self.min_range_m}): "
+                "no depth would be valid"
+            )
+        return self
 
 
 class Quantization(Config):

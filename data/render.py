@@ -138,6 +138,11 @@ class Light:
     shadow: bool = True
 
 
+#: depth-buffer values from here up are the far plane (no surface): EGL writes 1.0,
+#: TinyRenderer the float32 below it
+FAR_PLANE = np.nextafter(np.float32(1.0), np.float32(0.0))
+
+
 class KinectCamera:
     """Pinhole RGB-D camera: ``K`` (3, 3) in pixel-index coordinates, ``width`` x ``height``.
 
@@ -189,13 +194,18 @@ class KinectCamera:
         return np.linalg.inv(T @ _CV_TO_GL)
 
     def linearize(self, depth_buffer: NDArray[np.float32]) -> NDArray[np.float32]:
-        """OpenGL depth buffer (H, W) in [0, 1] -> z [m]; background (d >= 1) -> 0."""
+        """OpenGL depth buffer (H, W) in [0, 1] -> z [m]; background -> 0.
+
+        Background is the far plane: EGL clears the buffer to 1.0, TinyRenderer to the
+        float32 just below it (0.99999994), so both count (a surface there would be within
+        half a millimetre of ``far``, far beyond the Kinect's range).
+        """
         d = np.asarray(depth_buffer, dtype=np.float32)
         n, f = np.float32(self.near), np.float32(self.far)
         # float32 throughout: the buffer is float32, and the cancellation in f - d (f - n)
         # costs ~1e-6 relative, micrometres at the Kinect's 4.5 m
         z = (f * n) / (f - d * (f - n))
-        z[d >= 1.0] = 0.0
+        z[d >= FAR_PLANE] = 0.0
         return z
 
     def render(
@@ -249,7 +259,7 @@ class KinectCamera:
         if rgb.shape != (H, W, 3):
             raise DataError(f"renderer returned an image of shape {rgb.shape}")
         if not segmentation:
-            return rgb, depth, None  # background is already 0 (depth buffer at 1)
+            return rgb, depth, None  # background is already 0 (depth buffer at the far plane)
         seg = np.asarray(seg, dtype=np.int32).reshape(H, W)
         depth[seg < 0] = 0.0
         return rgb, depth, seg

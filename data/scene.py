@@ -260,7 +260,7 @@ def randomize_scene(wsp: Workspace, rng: np.random.Generator, cfg: SynthConfig) 
     for _ in range(int(rng.integers(b.count_min, b.count_max + 1))):
         cls = int(rng.integers(len(cfg.classes)))
         r = float(rng.uniform(b.radius_min, b.radius_max))
-        r = max(b.radius_min, round(r / b.radius_step) * b.radius_step)
+        r = min(b.radius_max, max(b.radius_min, round(r / b.radius_step) * b.radius_step))
         rgb = np.clip(np.asarray(cfg.classes[cls].rgb) + rng.normal(0, b.color_jitter, 3), 0, 1)
         for _try in range(30):
             ctr = _ball_position(rng, r, cfg)

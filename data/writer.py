@@ -11,11 +11,15 @@ resumable and shardable::
 
 A frame is finished when its label file exists: the PNGs are written before it and every
 write is atomic (:mod:`vlink.io`), so a killed run leaves at worst ``.tmp-*`` files, which
-the next run removes, and frames without a label file, which it redoes. The frame files are
+a later run removes once they are :data:`STALE_TMP_S` old (a younger one may be another
+shard's, writing into the same folder now), and frames without a label file, which it
+redoes. The frame files are
 renamed into place without a per-file fsync (three fsyncs a frame cost more than the PNG
 encoding); a run flushes them all with one ``os.sync()`` when its frames are made, before it
-writes the (fsync'd) split files. A killed process loses nothing; a power cut during a run
-can lose frames the next run would not notice, so rerun the last shard after one.
+writes the (fsync'd) split files. A killed process loses nothing. A power cut during a run
+can leave a frame whose label file survived but whose PNG did not: resuming trusts the
+label file, so after one, delete the ``labels/`` files written in the run's last minutes
+(or make the dataset again) before resuming.
 
 Frame index -> split is a pure function of the config: the splits are contiguous blocks of
 ``split_counts(frames, splits)`` frames (train, then val, then test), so any worker or shard
@@ -38,6 +42,11 @@ from vlink.errors import DataError
 from vlink.io import ensure_writable_dir, remove_stale_tmp, write_json, write_text
 
 DEPTH_SCALE = 0.001
+
+
+#: seconds after which a ``.tmp-*`` file counts as a killed run's leftover (a frame's PNG is
+#: written in well under a second; shards may share the folder)
+STALE_TMP_S = 600.0
 
 
 def split_counts(cfg: SynthConfig) -> dict[str, int]:
@@ -94,7 +103,7 @@ def prepare_output(out: Path, cfg: SynthConfig) -> None:
         write_text(cfg_path, text)
     for folder in [out, *(out / s / sub for s in SPLITS for sub in ("rgb", "depth", "labels"))]:
         ensure_writable_dir(folder)
-        remove_stale_tmp(folder)
+        remove_stale_tmp(folder, STALE_TMP_S)
 
 
 def write_frame(

@@ -92,3 +92,16 @@ def test_parse_shard():
     for bad in ("4/4", "-1/2", "a/b", "1"):
         with pytest.raises(ConfigError):
             parse_shard(bad)
+
+
+@pytest.mark.parametrize(
+    "override, says",
+    [
+        ("appearance.light_strength_min=1.5", "light_strength_max (1.2) < light_strength_min"),
+        ("appearance.ambient_min=0.9", "ambient_max (0.8) < ambient_min"),
+        ("noise.dropout.min_range_m=5", "no depth would be valid"),
+    ],
+)
+def test_ranges_that_would_fail_mid_run_or_give_empty_depth_are_refused(override, says):
+    with pytest.raises(ConfigError, match=re.escape(says)):
+        load_config(SynthConfig, default_path(DEFAULT_CONFIG), [override])

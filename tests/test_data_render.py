@@ -125,3 +125,19 @@ def test_falls_back_to_tinyrenderer_when_egl_is_missing(monkeypatch):
         c.disconnect()
     with pytest.raises(DataError, match="renderer=tiny"):
         render.connect("egl")
+
+
+def test_where_nothing_is_hit_depth_is_zero_without_the_segmentation_pass(client):
+    """A ball against empty space: the background reads 0 (no return), for each renderer,
+    also when no segmentation pass runs (TinyRenderer clears its depth buffer to the
+    float32 below 1.0, not 1.0, and read as 8 m there)."""
+    cam = KinectCamera.kinect_v2()
+    body = add_ball(client, np.array([0.0, 0.0, 1.5]), 0.08, (0.8, 0.1, 0.1, 1.0))
+    try:
+        _, with_seg, seg = cam.render(client, np.eye(4))
+        _, without, none = cam.render(client, np.eye(4), segmentation=False)
+    finally:
+        p.removeBody(body, physicsClientId=client.id)
+    assert none is None and (seg < 0).sum() > 100_000
+    np.testing.assert_array_equal(without, with_seg)
+    assert np.all(without[seg < 0] == 0) and without.max() < 2.0

@@ -67,6 +67,17 @@ def test_same_rng_same_scene_and_balls_are_placed_legally(world):
     assert p.getNumBodies(physicsClientId=world.client.id) == n_bodies
 
 
+def test_radii_rounded_to_the_step_stay_within_the_range(world):
+    """A radius_max off the radius_step grid: rounding used to go up to 0.1 with max 0.095."""
+    cfg = SynthConfig(balls={"radius_max": 0.095, "radius_step": 0.02, "count_min": 6})
+    seen = []
+    for k in range(8):
+        s = randomize_scene(world, np.random.default_rng([3, k]), cfg)
+        seen += [b.radius for b in s.balls]
+        s.clear(world.client)
+    assert seen and max(seen) <= 0.095 and min(seen) >= cfg.balls.radius_min
+
+
 def test_camera_pose_jitters_round_the_mount():
     cfg = SynthConfig()
     for k in range(20):

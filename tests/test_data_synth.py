@@ -218,11 +218,17 @@ def test_resume_after_half_written_frame(clean, tmp_path):
     out = tmp_path / "resume"
     shutil.copytree(clean, out)
     (out / "train" / "labels" / "000002.json").unlink()
-    (out / "train" / "rgb" / ".tmp-000002.png.abc123").write_bytes(b"\x89PNG half")
+    leftover = out / "train" / "rgb" / ".tmp-000002.png.abc123"
+    leftover.write_bytes(b"\x89PNG half")
+    os.utime(leftover, (time.time() - 3600, time.time() - 3600))  # from a run an hour ago
+    live = out / "train" / "rgb" / ".tmp-000005.png.def456"  # another shard writing now
+    live.write_bytes(b"\x89PNG being written")
     (out / "train" / "annotations.json").unlink()
     (out / "dataset.yaml").unlink()
     res = run(cfg_of(CLEAN), out, workers=1)
     assert res.made == 1 and res.skipped == FRAMES - 1 and res.complete
+    assert live.exists() and not leftover.exists()
+    live.unlink()
     assert tree_hash(out) == tree_hash(clean)
 
 

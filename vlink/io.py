@@ -13,6 +13,7 @@ import contextlib
 import json
 import os
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -95,13 +96,17 @@ def ensure_writable_dir(path: str | os.PathLike[str]) -> Path:
     return path
 
 
-def remove_stale_tmp(folder: str | os.PathLike[str]) -> int:
-    """Delete ``.tmp-*`` leftovers of a killed run in ``folder``; return how many."""
+def remove_stale_tmp(folder: str | os.PathLike[str], min_age_s: float = 0.0) -> int:
+    """Delete ``.tmp-*`` leftovers of a killed run in ``folder`` that were last written at
+    least ``min_age_s`` seconds ago (so that a live writer's file, which another process
+    sharing the folder would otherwise take for one, is left alone); return how many."""
     n = 0
     folder = Path(folder)
     if folder.is_dir():
+        now = time.time()
         for p in folder.glob(TMP_PREFIX + "*"):
             with contextlib.suppress(FileNotFoundError):
-                p.unlink()
-                n += 1
+                if now - p.stat().st_mtime >= min_age_s:
+                    p.unlink()
+                    n += 1
     return n
