@@ -51,7 +51,6 @@ class ControllerConfig(Config):
     stale_policy: Literal["hold", "stop"] = "hold"
     joint_limit_margin_deg: float = Field(2.0, ge=0, le=20)
     reanchor_rad: float = Field(0.5, gt=0, le=1.2)
-    obstacle_classes: tuple[str, ...] = ("blue_ball",)
 
     @model_validator(mode="after")
     def _hysteresis(self) -> ControllerConfig:

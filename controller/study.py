@@ -63,6 +63,22 @@ def check_start_reachable(cfg: TeleopConfig) -> None:
         ) from None
 
 
+def study_workers(cfg: TeleopConfig) -> int:
+    """Worker processes of a study: ``cfg.workers``, 0 for one per core; one where the
+    detector runs in a ``vlink perceive`` process over TCP, which serves one controller
+    process (a second would share its scene slot, tracker and estimates), and a
+    ConfigError where more are asked for."""
+    tcp = cfg.perception_kind == "detector" and cfg.perception.detector.get("mode") == "tcp"
+    if not tcp:
+        return cfg.workers or default_workers()
+    if cfg.workers > 1:
+        raise ConfigError(
+            f"workers={cfg.workers}, but perception.detector.mode=tcp serves one controller "
+            "process: give workers=1 (or 0)"
+        )
+    return 1
+
+
 def run_study(
     cfg: TeleopConfig,
     conditions: list[Condition],
@@ -72,9 +88,9 @@ def run_study(
 ) -> StudyResult:
     """Run every condition on ``cfg.episodes`` scenes and write the outputs (module docstring)."""
     check_start_reachable(cfg)
+    workers = study_workers(cfg)
     out = ensure_writable_dir(out)
     cfg.save(out / "config.yaml")
-    workers = cfg.workers or default_workers()
     workers = min(workers, len(conditions) * cfg.episodes)
     total = len(conditions) * cfg.episodes
     with tqdm(total=total, desc="episodes", unit="ep", disable=not show_progress) as bar:

@@ -25,7 +25,7 @@ from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 from tqdm import tqdm
 
 from vlink.config import Config
@@ -47,6 +47,15 @@ class PerceiveConfig(Config):
     idle_exit_s: float | None = Field(None, gt=0)
     seed: int = Field(0, ge=0)
     progress: bool = True
+
+    @model_validator(mode="after")
+    def _one_address(self) -> PerceiveConfig:
+        if "transport" in self.perception.model_fields_set:
+            raise ValueError(
+                "perception.transport is where a controller looks for vlink perceive; "
+                "vlink perceive serves on transport (e.g. transport.port=6001)"
+            )
+        return self
 
 
 def garbage(rng: np.random.Generator) -> bytes:

@@ -23,8 +23,10 @@ is stale and the controller's ``stale_policy`` applies (``hold``: keep the last 
 :func:`make_detector_perception` is what ``make_perception("detector", cfg, rng)`` calls:
 ``cfg`` is the controller's perception section; its ``detector`` mapping is validated into
 :class:`RuntimePerceptionConfig` (errors name ``perception.detector`` and the key), and the
-section's ``rate_hz`` / ``delay_s``, where the user set them, stand for ``rate_hz`` /
-``latency_s`` unless the mapping sets those.
+section's ``rate_hz`` / ``delay_s``, where the user set them to other than the section's
+defaults, stand for ``rate_hz`` / ``latency_s`` unless the mapping sets those (the shipped
+``configs/sim/teleop.yaml`` writes the defaults out, the oracle's ``delay_s: 0.0`` among
+them, which must not make the detector's latency 0).
 """
 
 from __future__ import annotations
@@ -423,10 +425,12 @@ def runtime_config(cfg: Any) -> RuntimePerceptionConfig:
     """The runtime config from the controller's perception section (module docstring)."""
     data = dict(getattr(cfg, "detector", None) or {})
     explicit = getattr(cfg, "model_fields_set", set())
-    if "rate_hz" not in data and "rate_hz" in explicit:
-        data["rate_hz"] = cfg.rate_hz
-    if "latency_s" not in data and "delay_s" in explicit:
-        data["latency_s"] = cfg.delay_s
+    fields = getattr(type(cfg), "model_fields", {})
+    for src, dst in (("rate_hz", "rate_hz"), ("delay_s", "latency_s")):
+        value = getattr(cfg, src, None)
+        default = fields[src].default if src in fields else None
+        if dst not in data and src in explicit and value != default:
+            data[dst] = value
     return validate_config(RuntimePerceptionConfig, data, source="perception.detector")
 
 

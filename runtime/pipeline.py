@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vlink.detector import Detection, Detector
+from vlink.errors import ConfigError
 from vlink.localizer.api import localize
 from vlink.localizer.types import to_world
 from vlink.runtime.config import PerceptionConfig
@@ -79,6 +80,12 @@ class PerceptionPipeline:
     """
 
     def __init__(self, detector: Detector, cfg: PerceptionConfig, rng: np.random.Generator):
+        unknown = [c for c in cfg.obstacle_classes if c not in detector.class_names]
+        if unknown:  # a typo would switch the avoidance off, silently
+            raise ConfigError(
+                f"perception.detector.obstacle_classes: {unknown} not among the model's "
+                f"classes {list(detector.class_names)}"
+            )
         self.detector, self.cfg, self.rng = detector, cfg, rng
         self.tracker = BallTracker(cfg.tracking, cfg.obstacle_classes)
 

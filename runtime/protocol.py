@@ -61,6 +61,9 @@ class ProtocolError(VlinkError, ValueError):
     """A frame or payload on the estimate stream is malformed; says what was wrong."""
 
 
+N_JOINTS = 7  #: a scene's arm: the iiwa's joint angles, rad
+
+
 @dataclass(frozen=True)
 class ObstacleMsg:
     """One obstacle estimate: centre [m, world], radius [m], sigma [m], class, score in [0, 1]."""
@@ -170,7 +173,8 @@ def decode(payload: bytes) -> Message:
         raise ProtocolError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
     try:
         obj = json.loads(payload.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+    except (ValueError, RecursionError) as e:  # UnicodeDecodeError, JSONDecodeError, and
+        # the ValueError of an integer past Python's 4300-digit limit
         raise ProtocolError(f"payload is not UTF-8 JSON: {e}") from None
     return from_payload(obj)
 
@@ -191,8 +195,8 @@ def from_payload(obj: Any) -> Message:
         return EstimateMsg(seq, stamp, frame_stamp, obstacles, episode)
     if kind == "scene":
         q = _list(obj, "q")
-        if not all(_is_num(x) for x in q):
-            raise ProtocolError("scene.q must be a list of finite numbers")
+        if len(q) != N_JOINTS or not all(_is_num(x) for x in q):
+            raise ProtocolError(f"scene.q must be a list of {N_JOINTS} finite numbers")
         balls = tuple(_ball(b) for b in _list(obj, "balls"))
         return SceneMsg(seq, stamp, tuple(float(x) for x in q), balls, episode)
     raise ProtocolError(f"unknown message type {kind!r}; expected 'estimate' or 'scene'")
@@ -222,7 +226,12 @@ def _ball(b: Any) -> BallMsg:
 
 
 def _is_num(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+    if not isinstance(x, int | float) or isinstance(x, bool):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:  # an integer too large for a float
+        return False
 
 
 def _float(d: dict[str, Any], key: str) -> float:

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from vlink.errors import DataError
+from vlink.errors import ConfigError, DataError
 
 REPO_ID = "vlink/teleop"
 
@@ -93,6 +93,15 @@ def obstacle_rows(
     return rows
 
 
+def check_record_root(root: str | os.PathLike[str]) -> Path:
+    """``root`` as a Path, or DataError where it exists and is not an empty folder (checked
+    before a study runs, so a bad ``--record`` fails before any work)."""
+    root = Path(root)
+    if root.exists() and (not root.is_dir() or any(root.iterdir())):
+        raise DataError(f"record folder {str(root)!r} exists and is not empty")
+    return root
+
+
 class EpisodeRecorder:
     """Append frames, close episodes, finalise: a LeRobotDataset under ``root``.
 
@@ -113,9 +122,7 @@ class EpisodeRecorder:
         max_obstacles: int = 4,
         repo_id: str = REPO_ID,
     ) -> None:
-        root = Path(root)
-        if root.exists() and (not root.is_dir() or any(root.iterdir())):
-            raise DataError(f"record folder {str(root)!r} exists and is not empty")
+        root = check_record_root(root)
         if root.exists():
             root.rmdir()  # lerobot creates it itself and refuses an existing one
         root.parent.mkdir(parents=True, exist_ok=True)
@@ -182,6 +189,13 @@ class EpisodeRecorder:
         self.n_episodes += 1
         self.n_frames += self._in_episode
         self._in_episode = 0
+
+    def discard_episode(self) -> None:
+        """Drop the frames added since the last :meth:`end_episode` (an episode that failed
+        part-way is not saved as if it had ended)."""
+        if self._in_episode:
+            self._ds.clear_episode_buffer()
+            self._in_episode = 0
 
     def close(self) -> None:
         """Save a pending episode and finalise the parquet files (idempotent)."""
@@ -302,6 +316,11 @@ def record_episodes(
     from vlink.runtime.perception import DetectorPerception, runtime_config
 
     rc = runtime_config(cfg.perception)
+    if rc.rate_hz < 1 or rc.rate_hz != round(rc.rate_hz):
+        raise ConfigError(
+            f"perception rate_hz={rc.rate_hz:g}: a recording needs a whole number of frames "
+            "per second, at least 1 (LeRobotDataset's fps)"
+        )
     rec = EpisodeRecorder(root, fps=round(rc.rate_hz))
     arm = ArmModel(cfg.arm.tool_offset)
     world = SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
@@ -310,10 +329,14 @@ def record_episodes(
             scene = sample_scene(cfg.scene, episode_rng(seed, i, 0), i)
             perc = DetectorPerception(rc, episode_rng(seed, i, 2))
             step = StepRecorder(rec, perc, f"reach the {scene.goal_name.replace('_', ' ')}")
-            run_episode(
-                cfg, scene, operator, avoidance, step, "detector", episode_rng(seed, i, 1),
-                world, arm, seed, on_step=step.on_step,
-            )  # fmt: skip
+            try:
+                run_episode(
+                    cfg, scene, operator, avoidance, step, "detector", episode_rng(seed, i, 1),
+                    world, arm, seed, on_step=step.on_step,
+                )  # fmt: skip
+            except BaseException:
+                rec.discard_episode()  # the episodes before it are kept
+                raise
             step.end_episode()
     finally:
         world.close()

@@ -62,6 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     cfg = resolve_config(TeleopConfig, args, extra)
     if args.record and cfg.perception_kind != "detector":
         raise ConfigError("--record needs --perception detector (it records the Kinect frames)")
+    if args.record:
+        from vlink.runtime.recorder import check_record_root
+
+        check_record_root(args.record)  # before the study, not after it
     result = run(cfg, args.out)
     outputs = dict(result.outputs)
     if args.record:

@@ -148,7 +148,8 @@ class EstimateServer:
             for p in payloads:
                 try:
                     msg = decode(p)
-                except ProtocolError:
+                except Exception:  # ProtocolError, or anything else a peer's bytes cause:
+                    # the reader must not die with the peer still counted as connected
                     self.stats.malformed += 1
                     continue
                 if isinstance(msg, SceneMsg):
@@ -352,6 +353,8 @@ class EstimateClient:
                         bad_in_row += 1
                         if bad_in_row >= self.max_bad_in_row:
                             return
+                if payloads:  # a message ended: the stream is flowing, whatever is pending
+                    partial_since = None
             now = time.monotonic()
             if reader.pending:
                 partial_since = partial_since or now
@@ -364,7 +367,8 @@ class EstimateClient:
     def _accept(self, payload: bytes) -> bool:
         try:
             msg = decode(payload)
-        except ProtocolError:
+        except Exception:  # ProtocolError, or anything else the bytes cause: the reader
+            # thread must not end (it would never deliver an estimate again)
             self.stats.malformed += 1
             return False
         if not isinstance(msg, EstimateMsg):

@@ -59,6 +59,56 @@ def test_detector_mapping_of_the_controller_config_is_validated():
     assert isinstance(rc, RuntimePerceptionConfig) and rc.latency_s == 0.1 and rc.mode == "tcp"
 
 
+def test_the_shipped_teleop_config_keeps_the_detectors_latency():
+    """teleop.yaml writes the oracle's defaults out (delay_s: 0.0); only a value the user
+    changed stands for the detector's latency_s (0.05 by default)."""
+    from vlink.controller.config import TeleopConfig
+
+    teleop = default_path("configs/sim/teleop.yaml")
+    assert runtime_config(load_config(TeleopConfig, teleop).perception).latency_s == 0.05
+    cfg = load_config(TeleopConfig, teleop, ["perception.delay_s=0.033", "perception.rate_hz=15"])
+    rc = runtime_config(cfg.perception)
+    assert rc.latency_s == 0.033 and rc.rate_hz == 15
+
+
+def test_perceive_refuses_two_addresses():
+    with pytest.raises(ConfigError, match=r"vlink perceive serves on transport \(e\.g\."):
+        load_config(
+            PerceiveConfig, default_path("configs/runtime/perceive.yaml"),
+            ["perception.transport.port=6001"],
+        )  # fmt: skip
+
+
+def test_tcp_perception_serves_one_controller_process():
+    from vlink.controller.config import TeleopConfig
+    from vlink.controller.study import study_workers
+
+    def cfg(workers):
+        return TeleopConfig.model_validate(
+            {"perception_kind": "detector", "workers": workers,
+             "perception": {"detector": {"mode": "tcp"}}}
+        )  # fmt: skip
+
+    assert study_workers(cfg(0)) == 1 and study_workers(cfg(1)) == 1
+    with pytest.raises(ConfigError, match=r"workers=2, but perception\.detector\.mode=tcp"):
+        study_workers(cfg(2))
+    local = TeleopConfig.model_validate({"perception_kind": "detector", "workers": 2})
+    assert study_workers(local) == 2
+
+
+def test_an_obstacle_class_the_model_lacks_is_refused():
+    import numpy as np
+
+    from vlink.runtime.pipeline import PerceptionPipeline
+
+    class Named:
+        class_names = ("blue_ball", "red_ball")
+
+    rc = RuntimePerceptionConfig(obstacle_classes=("blue_bal",))
+    with pytest.raises(ConfigError, match=r"obstacle_classes: \['blue_bal'\] not among"):
+        PerceptionPipeline(Named(), rc, np.random.default_rng(0))
+
+
 def test_missing_model_is_a_one_line_error(tmp_path):
     from vlink.controller.config import TeleopConfig
     from vlink.runtime.demo_job import check_model

@@ -117,3 +117,56 @@ def test_vlink_run_record_writes_a_loadable_dataset(tmp_path, capsys):
     assert (tmp_path / "out" / "summary.json").is_file()
     assert main(["run", "--record", str(tmp_path / "r2"), "--out", str(tmp_path / "o2")]) == 2
     assert "--record needs --perception detector" in capsys.readouterr().err
+
+
+def test_an_episode_that_fails_part_way_is_not_saved_and_those_before_it_are(tmp_path, monkeypatch):
+    import vlink.controller.episode as episode_mod
+    from vlink.controller.config import TeleopConfig
+    from vlink.runtime.recorder import record_episodes
+
+    real = episode_mod.run_episode
+    calls = []
+
+    def dies_in_episode_2(*args, on_step=None, **kw):
+        calls.append(1)
+
+        def step(t, *a):
+            on_step(t, *a)
+            if len(calls) == 2 and t > 0.2:
+                raise RuntimeError("the simulation died")
+
+        return real(*args, on_step=step, **kw)
+
+    monkeypatch.setattr(episode_mod, "run_episode", dies_in_episode_2)
+    cfg = TeleopConfig.model_validate(
+        {"episode": {"time_limit_s": 0.4}, "perception": {"detector": {"detector_kind": "color"}}}
+    )
+    with pytest.raises(RuntimeError, match="simulation died"):
+        record_episodes(cfg, tmp_path / "rec", 3)
+    ds = load_dataset(tmp_path / "rec")
+    assert ds.num_episodes == 1 and 10 <= len(ds) <= 14  # episode 1 whole, nothing of 2
+
+
+def test_a_recording_needs_a_whole_frame_rate(tmp_path):
+    from vlink.controller.config import TeleopConfig
+    from vlink.errors import ConfigError
+    from vlink.runtime.recorder import record_episodes
+
+    cfg = TeleopConfig.model_validate(
+        {"perception": {"detector": {"detector_kind": "color", "rate_hz": 0.4}}}
+    )
+    with pytest.raises(ConfigError, match=r"rate_hz=0\.4: a recording needs a whole number"):
+        record_episodes(cfg, tmp_path / "rec", 1)
+    assert not (tmp_path / "rec").exists()
+
+
+def test_a_used_record_folder_is_refused_before_the_study_runs(tmp_path, capsys):
+    from vlink.cli import main
+
+    (tmp_path / "rec").mkdir()
+    (tmp_path / "rec" / "x").write_text("x")
+    argv = ["run", "--perception", "detector", "--episodes", "1", "--record",
+            str(tmp_path / "rec"), "--out", str(tmp_path / "out")]  # fmt: skip
+    assert main(argv) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # no episode was run

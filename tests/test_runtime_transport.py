@@ -116,6 +116,11 @@ def test_the_valid_payload_decodes():
         _bad(obstacles=[_GOOD["obstacles"][0]] * 65),  # too many
         b'{"v": 1, "type": "scene", "seq": 0, "episode": 0, "stamp_s": 0, "q": ["a"], "balls": []}',
         b"[" * 100000,
+        _bad().replace(b'"seq": 0', b'"seq": ' + b"9" * 5000),  # past Python's 4300-digit
+        # limit for int(str): json.loads raises a plain ValueError
+        _bad(stamp_s=10**400),  # an integer no float holds: math.isfinite overflows
+        b'{"v": 1, "type": "scene", "seq": 0, "episode": 0, "stamp_s": 0, "q": [0, 0, 0, 0, 0, 0],'
+        b' "balls": []}',  # 6 joint angles, not 7
     ],
 )
 def test_decode_rejects_malformed(payload):
@@ -189,6 +194,7 @@ def _wait(pred, timeout=3.0):
         struct.pack(">I", 2**31) + b"junk",  # huge length
         b"\x00\x00\x00\x40" + b"abc",  # truncated frame that stalls
         json.dumps({"v": 1, "type": "estimate", "seq": "x"}).encode(),  # unframed JSON
+        struct.pack(">I", len(_bad(stamp_s=10**400))) + _bad(stamp_s=10**400),  # framed, huge int
     ],
 )
 def test_garbage_on_socket_then_recovery(link, garbage):
@@ -240,3 +246,31 @@ def test_client_tolerates_a_raw_socket_server_sending_noise():
             assert client.latest() is None
         finally:
             client.close()
+
+
+def test_a_peer_sending_a_huge_integer_does_not_silence_the_server():
+    server = EstimateServer(port=0)
+    try:
+        with socket.create_connection(("127.0.0.1", server.port)) as sock:
+            assert _wait(lambda: server.n_clients == 1)
+            bad = _bad(stamp_s=10**400)
+            sock.sendall(struct.pack(">I", len(bad)) + bad)
+            sock.sendall(encode(SceneMsg(7, 0.5, (0.0,) * 7)))
+            scene = server.next_scene(2.0)
+            assert scene is not None and scene.seq == 7  # the reader lived on
+            assert server.stats.malformed == 1
+    finally:
+        server.close()
+
+
+def test_a_flowing_stream_whose_reads_end_mid_message_is_not_dropped(link):
+    """Every send ends part-way into the next message, for longer than stall_s (0.3 s):
+    data keeps coming, so the client must not take it for a stall."""
+    server, client = link
+    frames = [encode(_est(k, 1.0 + k / 30)) for k in range(25)]
+    server.send_raw(frames[0][:5])
+    for k in range(24):
+        time.sleep(1 / 30)
+        server.send_raw(frames[k][5:] + frames[k + 1][:5])  # 0.8 s in all
+    assert client.wait_for(1.0 + 23 / 30, 2.0) is not None
+    assert client.stats.disconnects == 0 and client.stats.malformed == 0

@@ -35,11 +35,8 @@ perception:
     false_per_frame: 0.0      # mean false obstacle-class boxes per frame
     misclass_frac: 0.0        # fraction of other balls relabelled as the obstacle class
     garbage_frac: 0.0         # fraction of estimates replaced by garbage bytes on the socket
-  transport:                  # (controller side, mode: tcp)
-    host: 127.0.0.1
-    port: 5555
-    frame_timeout_s: 0.5
-    reconnect_s: 0.1
+  # (perception.transport is the controller side's, for mode: tcp in the controller's
+  # config; vlink perceive serves on the top-level transport below)
 transport:
   host: 127.0.0.1             # loopback only: estimates are unauthenticated
   port: 5555

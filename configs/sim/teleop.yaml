@@ -33,7 +33,6 @@ controller:
   stale_policy: hold        # stale estimate near the tool: hold (use the last one) or stop (arm holds still)
   joint_limit_margin_deg: 2.0  # a joint this close to its range limit is locked for the step
   reanchor_rad: 0.5         # fold the virtual joint angles into the chain's anchor beyond this
-  obstacle_classes: [blue_ball]  # which detected classes are obstacles (used by the detector perception)
 
 feedback:
   damping: [30.0, 30.0, 30.0]  # K_m of eq. (6), diagonal [N s/m] (Omega.7: about 30)
