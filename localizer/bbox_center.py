@@ -48,6 +48,7 @@ def bbox_center(
     # what lies beside the ball); crop_box has cut the box to the image
     u0, u1 = pixel_range(crop.box_xyxy[0], crop.box_xyxy[2])
     v0, v1 = pixel_range(crop.box_xyxy[1], crop.box_xyxy[3])
+    iu, iv = min(max(iu, u0), u1 - 1), min(max(iv, v0), v1 - 1)  # round() halves to even
     patch = np.asarray(
         depth[max(iv - h, v0) : min(iv + h + 1, v1), max(iu - h, u0) : min(iu + h + 1, u1)],
         dtype=np.float64,

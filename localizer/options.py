@@ -9,19 +9,26 @@ data (a radius of 0 used to read "no sphere hypothesis with a radius in [0.02, 0
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable, Mapping
+
+import numpy as np
 
 from vlink.localizer.irls import LOSSES
 
 
 def _number(v: object) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    """A finite real number: Python's or numpy's (both register as numbers.Real)."""
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _whole(v: object) -> bool:
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
 
 
 def _int(lo: int) -> Callable[[object], str | None]:
     def check(v: object) -> str | None:
-        ok = isinstance(v, int) and not isinstance(v, bool) and v >= lo
-        return None if ok else f"an integer >= {lo}"
+        return None if _whole(v) and v >= lo else f"an integer >= {lo}"
 
     return check
 
@@ -41,13 +48,41 @@ def _float(
     return check
 
 
-def _range(v: object) -> str | None:
-    ok = isinstance(v, list | tuple) and len(v) == 2 and all(_number(x) for x in v)
-    return None if ok and 0 < v[0] < v[1] else "(low, high) with 0 < low < high"
+def _pair(v: object) -> list | None:
+    """``v`` as a list of two finite numbers (a list, tuple or array), else None."""
+    try:
+        items = list(np.asarray(v, dtype=object).ravel()) if np.ndim(v) == 1 else None
+    except (TypeError, ValueError):
+        return None
+    return items if items is not None and len(items) == 2 and all(map(_number, items)) else None
+
+
+def _range(strict_low: bool) -> Callable[[object], str | None]:
+    """(low, high), low < high; low > 0 (``strict_low``) or >= 0."""
+
+    def check(v: object) -> str | None:
+        pair = _pair(v)
+        ok = pair is not None and (pair[0] > 0 if strict_low else pair[0] >= 0)
+        ok = ok and pair[0] < pair[1]
+        return None if ok else f"(low, high) with 0 {'<' if strict_low else '<='} low < high"
+
+    return check
+
+
+def _seed(v: object) -> str | None:
+    """What numpy's default_rng takes: a non-negative integer or a sequence of them."""
+    if _whole(v) and v >= 0:
+        return None
+    try:
+        items = list(v) if not isinstance(v, str | bytes) else None
+    except TypeError:
+        items = None
+    ok = bool(items) and all(_whole(x) and x >= 0 for x in items)
+    return None if ok else "an integer >= 0, or a list of them"
 
 
 def _bool(v: object) -> str | None:
-    return None if isinstance(v, bool) else "true or false"
+    return None if isinstance(v, bool | np.bool_) else "true or false"
 
 
 def _radius(v: object) -> str | None:
@@ -55,12 +90,19 @@ def _radius(v: object) -> str | None:
 
 
 def _window(v: object) -> str | None:
-    ok = isinstance(v, int) and not isinstance(v, bool) and v >= 1 and v % 2 == 1
-    return None if ok else "a positive odd number of pixels"
+    return None if _whole(v) and v >= 1 and v % 2 == 1 else "a positive odd number of pixels"
 
 
 def _one_of(*names: str) -> Callable[[object], str | None]:
     return lambda v: None if v in names else f"one of {', '.join(names)}"
+
+
+def _random_state(v: object) -> str | None:
+    return None if v is None or (_whole(v) and v >= 0) else "null or an integer >= 0"
+
+
+def _n_init(v: object) -> str | None:
+    return None if v == "auto" or (_whole(v) and v >= 1) else "auto or an integer >= 1"
 
 
 _SHARE = _float(0.0, 1.0)
@@ -70,15 +112,15 @@ _NON_NEGATIVE = _float(0.0)
 #: option name -> its check (None where the value is fine, else what it must be)
 RULES: dict[str, Callable[[object], str | None]] = {
     # sphere
-    "seed": _int(0),
+    "seed": _seed,
     "radius": _radius,
-    "radius_range": _range,
-    "box_ratio_range": _range,
+    "radius_range": _range(strict_low=True),
+    "box_ratio_range": _range(strict_low=False),
     "depth_window": _POSITIVE,
     "inlier_tol": _POSITIVE,
     "n_hypotheses": _int(1),
     "max_points": _int(4),
-    "min_inliers": _int(4),
+    "min_inliers": _int(0),
     "min_inlier_fraction": _SHARE,
     "max_residual": _POSITIVE,
     "max_center_sigma": _POSITIVE,
@@ -95,8 +137,8 @@ RULES: dict[str, Callable[[object], str | None]] = {
     "box_sigma_px": _NON_NEGATIVE,
     # kmeans
     "bias_correction": _bool,
-    "random_state": _int(0),
-    "n_init": _int(1),
+    "random_state": _random_state,
+    "n_init": _n_init,
     "outlier_removal": _bool,
     "nb_neighbors": _int(1),
     "std_ratio": _POSITIVE,

@@ -83,7 +83,7 @@ class PerceptionPipeline:
         unknown = [c for c in cfg.obstacle_classes if c not in detector.class_names]
         if unknown:  # a typo would switch the avoidance off, silently
             raise ConfigError(
-                f"perception.detector.obstacle_classes: {unknown} not among the model's "
+                f"obstacle_classes: {unknown} not among the model's "
                 f"classes {list(detector.class_names)}"
             )
         self.detector, self.cfg, self.rng = detector, cfg, rng

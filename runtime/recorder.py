@@ -94,12 +94,27 @@ def obstacle_rows(
 
 
 def check_record_root(root: str | os.PathLike[str]) -> Path:
-    """``root`` as a Path, or DataError where it exists and is not an empty folder (checked
-    before a study runs, so a bad ``--record`` fails before any work)."""
+    """``root`` as a Path, or DataError where it exists and is not an empty folder."""
     root = Path(root)
     if root.exists() and (not root.is_dir() or any(root.iterdir())):
         raise DataError(f"record folder {str(root)!r} exists and is not empty")
     return root
+
+
+def check_recording(cfg, root: str | os.PathLike[str]) -> int:
+    """The recording's fps, after checking ``root`` (:func:`check_record_root`) and that
+    the perception rate is a whole number of frames per second, at least 1 (LeRobotDataset's
+    ``fps``); called before a study runs, so a bad ``--record`` fails before any work."""
+    from vlink.runtime.perception import runtime_config
+
+    check_record_root(root)
+    rate = runtime_config(cfg.perception).rate_hz
+    if rate < 1 or rate != round(rate):
+        raise ConfigError(
+            f"perception rate_hz={rate:g}: a recording needs a whole number of frames per "
+            "second, at least 1 (LeRobotDataset's fps)"
+        )
+    return round(rate)
 
 
 class EpisodeRecorder:
@@ -316,12 +331,7 @@ def record_episodes(
     from vlink.runtime.perception import DetectorPerception, runtime_config
 
     rc = runtime_config(cfg.perception)
-    if rc.rate_hz < 1 or rc.rate_hz != round(rc.rate_hz):
-        raise ConfigError(
-            f"perception rate_hz={rc.rate_hz:g}: a recording needs a whole number of frames "
-            "per second, at least 1 (LeRobotDataset's fps)"
-        )
-    rec = EpisodeRecorder(root, fps=round(rc.rate_hz))
+    rec = EpisodeRecorder(root, fps=check_recording(cfg, root))
     arm = ArmModel(cfg.arm.tool_offset)
     world = SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
     try:

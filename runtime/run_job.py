@@ -63,9 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.record and cfg.perception_kind != "detector":
         raise ConfigError("--record needs --perception detector (it records the Kinect frames)")
     if args.record:
-        from vlink.runtime.recorder import check_record_root
+        from vlink.runtime.recorder import check_recording
 
-        check_record_root(args.record)  # before the study, not after it
+        check_recording(cfg, args.record)  # before the study, not after it
     result = run(cfg, args.out)
     outputs = dict(result.outputs)
     if args.record:

@@ -136,6 +136,27 @@ def test_every_option_has_a_rule_its_default_passes():
             assert RULES[name](params[name].default) is None, (method, name)
 
 
+@pytest.mark.parametrize(
+    "method, options",
+    [
+        ("sphere", {"seed": np.int64(3)}),
+        ("sphere", {"seed": [3, 1]}),  # what numpy's default_rng takes
+        ("sphere", {"radius": np.float32(0.05), "lateral_sigma_px": np.float32(1.6)}),
+        ("sphere", {"radius_range": np.array([0.02, 0.15]), "box_ratio_range": (0.0, 3.0)}),
+        ("sphere", {"min_inliers": 3}),
+        ("kmeans", {"random_state": None, "n_init": "auto"}),
+    ],
+)
+def test_option_values_the_methods_take_are_accepted(ball, method, options):
+    assert localize_ex(ball[0], ball[1], K, method, **options).estimate is not None
+
+
+def test_a_one_pixel_window_on_a_half_pixel_box_centre_reads_the_box(ball):
+    depth = np.full(SHAPE, 2.0, np.float32)
+    res = localize_ex(depth, [11.5, 100.5, 12.5, 101.5], K, "bbox_center", window=1)
+    assert "no valid depth" not in res.reason  # round() would step out of the 1-px box
+
+
 def test_eval_loc_refuses_a_bad_option_value_before_any_work():
     from vlink.config import load_config
     from vlink.errors import ConfigError

@@ -170,3 +170,7 @@ def test_a_used_record_folder_is_refused_before_the_study_runs(tmp_path, capsys)
     assert main(argv) == 2
     assert "not empty" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()  # no episode was run
+    argv[argv.index(str(tmp_path / "rec"))] = str(tmp_path / "new")
+    assert main([*argv, "perception.detector={rate_hz: 12.5}"]) == 2
+    assert "a recording needs a whole number" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
