@@ -10,10 +10,10 @@ resumable and shardable::
     OUT/<split>/annotations.json     assembled from labels/ when all its frames exist
 
 A frame is finished when its label file exists: the PNGs are written before it and every
-write is atomic (:mod:`vlink.io`), so a killed run leaves at worst ``.tmp-*`` files, which
-a later run removes once they are :data:`STALE_TMP_S` old (a younger one may be another
-shard's, writing into the same folder now), and frames without a label file, which it
-redoes. The frame files are
+write is atomic (:mod:`vlink.io`), so a killed run leaves at worst ``.tmp-*`` files and
+frames without a label file. The next run redoes those frames, removing their ``.tmp-*``
+files first (:func:`write_frame`), and removes any other once it is :data:`STALE_TMP_S`
+old (a younger one may be another shard's, writing into the same folder now). The frame files are
 renamed into place without a per-file fsync (three fsyncs a frame cost more than the PNG
 encoding); a run flushes them all with one ``os.sync()`` when its frames are made, before it
 writes the (fsync'd) split files. A killed process loses nothing. A power cut during a run
@@ -39,7 +39,7 @@ import vlink
 from vlink.data.config import SPLITS, SynthConfig
 from vlink.data.dataset import write_depth_png, write_rgb_png
 from vlink.errors import DataError
-from vlink.io import ensure_writable_dir, remove_stale_tmp, write_json, write_text
+from vlink.io import TMP_PREFIX, ensure_writable_dir, remove_stale_tmp, write_json, write_text
 
 DEPTH_SCALE = 0.001
 
@@ -115,8 +115,18 @@ def write_frame(
     image: dict[str, Any],
     annotations: list[dict[str, Any]],
 ) -> None:
-    """Write one frame: colour, depth, then (last) its label file; atomic, not fsync'd."""
+    """Write one frame: colour, depth, then (last) its label file; atomic, not fsync'd.
+
+    A killed run's ``.tmp-*`` files of this frame go first, whatever their age: only the
+    shard that owns frame ``local`` writes it, so none of them is another process's."""
     name = frame_name(local)
+    for sub, fname in (
+        ("rgb", f"{name}.png"),
+        ("depth", f"{name}.png"),
+        ("labels", f"{name}.json"),
+    ):
+        for tmp in (out / split / sub).glob(f"{TMP_PREFIX}{fname}.*"):
+            tmp.unlink(missing_ok=True)
     write_rgb_png(out / split / "rgb" / f"{name}.png", rgb, durable=False)
     write_depth_png(out / split / "depth" / f"{name}.png", depth_m, DEPTH_SCALE, durable=False)
     labels = {"image": image, "annotations": annotations}

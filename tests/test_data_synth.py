@@ -218,16 +218,18 @@ def test_resume_after_half_written_frame(clean, tmp_path):
     out = tmp_path / "resume"
     shutil.copytree(clean, out)
     (out / "train" / "labels" / "000002.json").unlink()
-    leftover = out / "train" / "rgb" / ".tmp-000002.png.abc123"
-    leftover.write_bytes(b"\x89PNG half")
-    os.utime(leftover, (time.time() - 3600, time.time() - 3600))  # from a run an hour ago
-    live = out / "train" / "rgb" / ".tmp-000005.png.def456"  # another shard writing now
+    leftover = out / "train" / "rgb" / ".tmp-000002.png.abc123"  # of the frame to redo,
+    leftover.write_bytes(b"\x89PNG half")  # killed a moment ago: removed as it is redone
+    old = out / "train" / "depth" / ".tmp-000001.png.xyz789"  # of a finished frame,
+    old.write_bytes(b"\x89PNG half")
+    os.utime(old, (time.time() - 3600, time.time() - 3600))  # from a run an hour ago
+    live = out / "train" / "rgb" / ".tmp-000005.png.def456"  # young: maybe a live shard's
     live.write_bytes(b"\x89PNG being written")
     (out / "train" / "annotations.json").unlink()
     (out / "dataset.yaml").unlink()
     res = run(cfg_of(CLEAN), out, workers=1)
     assert res.made == 1 and res.skipped == FRAMES - 1 and res.complete
-    assert live.exists() and not leftover.exists()
+    assert live.exists() and not leftover.exists() and not old.exists()
     live.unlink()
     assert tree_hash(out) == tree_hash(clean)
 
