@@ -37,6 +37,7 @@ from vlink.data.writer import (
     missing_frames,
     prepare_output,
     read_dataset_config,
+    remove_tmp_of,
     split_of,
     write_dataset_yaml,
 )
@@ -107,6 +108,7 @@ def run(
     todo = [] if merge_only else [
         k for k in range(i_shard, cfg.frames, n_shard) if not is_finished(out, *split_of(k, cfg))
     ]  # fmt: skip
+    remove_tmp_of(out, cfg, todo)
     skipped = 0 if merge_only else len(range(i_shard, cfg.frames, n_shard)) - len(todo)
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
     t0 = time.perf_counter()

@@ -12,7 +12,7 @@ resumable and shardable::
 A frame is finished when its label file exists: the PNGs are written before it and every
 write is atomic (:mod:`vlink.io`), so a killed run leaves at worst ``.tmp-*`` files and
 frames without a label file. The next run redoes those frames, removing their ``.tmp-*``
-files first (:func:`write_frame`), and removes any other once it is :data:`STALE_TMP_S`
+files first (:func:`remove_tmp_of`), and removes any other once it is :data:`STALE_TMP_S`
 old (a younger one may be another shard's, writing into the same folder now). The frame files are
 renamed into place without a per-file fsync (three fsyncs a frame cost more than the PNG
 encoding); a run flushes them all with one ``os.sync()`` when its frames are made, before it
@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +107,22 @@ def prepare_output(out: Path, cfg: SynthConfig) -> None:
         remove_stale_tmp(folder, STALE_TMP_S)
 
 
+def remove_tmp_of(out: Path, cfg: SynthConfig, frames: Sequence[int]) -> None:
+    """Delete the ``.tmp-*`` files of ``frames`` (global indices this run is about to make),
+    whatever their age: only the shard that owns a frame writes it, so none of them is
+    another process's. One listing per folder."""
+    names: dict[str, set[str]] = {s: set() for s in SPLITS}
+    for k in frames:
+        split, local = split_of(k, cfg)
+        names[split].add(frame_name(local))
+    for split, mine in names.items():
+        for sub in ("rgb", "depth", "labels") if mine else ():
+            for tmp in (out / split / sub).glob(TMP_PREFIX + "*"):
+                # .tmp-<frame>.<ext>.<random>
+                if tmp.name[len(TMP_PREFIX) :].split(".", 1)[0] in mine:
+                    tmp.unlink(missing_ok=True)
+
+
 def write_frame(
     out: Path,
     split: str,
@@ -115,18 +132,8 @@ def write_frame(
     image: dict[str, Any],
     annotations: list[dict[str, Any]],
 ) -> None:
-    """Write one frame: colour, depth, then (last) its label file; atomic, not fsync'd.
-
-    A killed run's ``.tmp-*`` files of this frame go first, whatever their age: only the
-    shard that owns frame ``local`` writes it, so none of them is another process's."""
+    """Write one frame: colour, depth, then (last) its label file; atomic, not fsync'd."""
     name = frame_name(local)
-    for sub, fname in (
-        ("rgb", f"{name}.png"),
-        ("depth", f"{name}.png"),
-        ("labels", f"{name}.json"),
-    ):
-        for tmp in (out / split / sub).glob(f"{TMP_PREFIX}{fname}.*"):
-            tmp.unlink(missing_ok=True)
     write_rgb_png(out / split / "rgb" / f"{name}.png", rgb, durable=False)
     write_depth_png(out / split / "depth" / f"{name}.png", depth_m, DEPTH_SCALE, durable=False)
     labels = {"image": image, "annotations": annotations}
