@@ -43,8 +43,11 @@ def test_dls_stays_bounded_at_a_singularity() -> None:
 def test_adaptive_damping_schedule() -> None:
     assert adaptive_damping(0.02, 0.01, 0.05, 0.001) == 0.001
     assert adaptive_damping(0.0, 0.01, 0.05) == pytest.approx(0.05)
-    mid = adaptive_damping(0.005, 0.01, 0.05)
-    assert 0 < mid < 0.05
+    # λ² = λ_min² + λ_max² (1 − w/w₀)²: halfway to the singularity, half of λ_max
+    assert adaptive_damping(0.005, 0.01, 0.05) == pytest.approx(0.025)
+    for w in np.linspace(0.0, 0.01, 11):
+        expected = np.sqrt(0.002**2 + 0.05**2 * (1 - w / 0.01) ** 2)
+        assert adaptive_damping(w, 0.01, 0.05, 0.002) == pytest.approx(expected)
 
 
 def test_orientation_error_is_the_rotation_vector() -> None:

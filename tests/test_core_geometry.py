@@ -31,6 +31,19 @@ def test_project_deproject_round_trip(x, y, z):
     assert np.allclose(deproject(uv[0], uv[1], z, K), p, atol=1e-12)
 
 
+def test_skewed_intrinsics_are_the_matrix_product():
+    """With skew s = K[0, 1]: (u, v, 1) z = K p, and deproject inverts it."""
+    Ks = K.copy()
+    Ks[0, 1] = 2.5
+    rng = np.random.default_rng(0)
+    p = rng.uniform([-0.8, -0.6, 0.5], [0.8, 0.6, 4.0], (20, 3))
+    uv = project(p, Ks)
+    hom = p @ Ks.T
+    np.testing.assert_allclose(uv, hom[:, :2] / hom[:, 2:], atol=1e-12)
+    np.testing.assert_allclose(deproject(uv[:, 0], uv[:, 1], p[:, 2], Ks), p, atol=1e-12)
+    assert not np.allclose(uv, project(p, K))  # the skew moved the pixels
+
+
 def test_principal_point_looks_down_the_axis():
     assert np.allclose(deproject(255.5, 211.5, 2.0, K), [0, 0, 2.0])
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -43,6 +44,23 @@ def test_unwritable_folder_is_refused_as_non_root(tmp_path):
     d.mkdir(mode=0o500)
     with pytest.raises(DataError, match="not writable"):
         ensure_writable_dir(d)
+
+
+def test_unwritable_folder_is_refused_even_as_root(tmp_path, monkeypatch, capsys):
+    """The permission branch, run here where the suite may be root (who writes through the
+    bits): os.access answers as it would for a user without write permission."""
+    import vlink.io
+
+    d = tmp_path / "ro"
+    d.mkdir()
+    real = os.access
+    monkeypatch.setattr(vlink.io.os, "access", lambda p, m: False if Path(p) == d else real(p, m))
+    with pytest.raises(DataError, match=r"output folder .*ro' is not writable"):
+        ensure_writable_dir(d)
+    assert cli.main(["synth", "--out", str(d), "--quiet", "frames=2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "not writable" in err and str(d) in err and len(err.splitlines()) == 1, err
+    assert list(d.iterdir()) == []  # nothing written
 
 
 def test_output_path_that_is_a_file_is_refused(tmp_path):

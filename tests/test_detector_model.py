@@ -117,6 +117,25 @@ def test_box_coder_encode_decode_round_trip(cx_cells, cy_cells, w, h, a, stride)
     assert torch.allclose(dec, box[0], atol=1e-6)
 
 
+def test_decoded_score_is_objectness_times_class_softmax():
+    """score = sigmoid(t_o) * softmax(class logits)[c], at the prediction's own index
+    (the flattening is h, w, anchor): the formula the ONNX file's metadata states."""
+    coder = BoxCoder(ANCHORS, 3, 16)
+    raw = torch.zeros(1, 5 * 8, 4, 6, dtype=torch.float64)
+    p = coder.split(raw)  # a view: writing p writes raw
+    i, j, a = 2, 5, 3
+    t_o, logits = 0.7, torch.tensor([2.0, -1.0, 0.5], dtype=torch.float64)
+    p[0, i, j, a, 4] = t_o
+    p[0, i, j, a, 5:] = logits
+    _, scores = coder.decode(raw)
+    k = (i * 6 + j) * 5 + a
+    expected = torch.sigmoid(torch.tensor(t_o)) * torch.softmax(logits, 0)
+    assert torch.allclose(scores[0, k], expected.to(scores.dtype))
+    assert torch.allclose(scores[0, k].sum(), torch.sigmoid(torch.tensor(t_o)).double())
+    # equal logits elsewhere: sigmoid(0) / C for every class
+    assert torch.allclose(scores[0, k - 1], torch.full((3,), 0.5 / 3, dtype=scores.dtype))
+
+
 @settings(max_examples=50, deadline=None)
 @given(st.integers(1, 900), st.integers(1, 900), st.floats(0, 1), st.floats(0, 1))
 def test_letterbox_box_mapping_round_trip(h, w, fx, fy):

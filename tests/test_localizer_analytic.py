@@ -59,16 +59,25 @@ def test_radius_from_box_recovers_the_radius():
 
 
 def test_sphere_with_kinect_noise_and_calibrated_sigma():
-    """σ_z 1.5 mm: error < 1.5 mm, and the reported covariance explains the errors."""
-    z2 = []
-    for seed in range(8):
+    """σ_z 1.5 mm: error < 1.5 mm, and the reported covariance explains the errors.
+
+    Over 60 noise draws the errors' variance is 0.44 - 0.55 of the reported one on each
+    axis (mean Mahalanobis² 1.87 where a 3-D Gaussian gives 3): s² (JᵀJ)⁻¹ of the robust fit
+    is conservative. The bands refuse an overconfident σ (variance under 0.8 of the errors')
+    and one inflated past 3x.
+    """
+    z2, errs, covs = [], [], []
+    for seed in range(60):
         depth, box = scene(sigma=0.0015, seed=seed)
         est = localize(depth, box, K, method="sphere", seed=seed, **NOLAT)
         d = est.center - C
         assert np.linalg.norm(d) < 0.0015
         z2.append(float(d @ np.linalg.solve(est.cov, d)))
-    # mean Mahalanobis² of a 3-D Gaussian is 3; accept a factor ~3 either way
-    assert 0.8 < np.mean(z2) < 10.0
+        errs.append(d)
+        covs.append(est.cov)
+    ratio = np.diag(np.cov(np.array(errs).T)) / np.diag(np.mean(covs, axis=0))
+    assert np.all((ratio > 0.33) & (ratio < 1.25)), ratio
+    assert 1.0 < np.mean(z2) < 3.75  # χ²₃ mean 3, standard error of 60 draws 0.32
 
 
 def test_sphere_ignores_outliers():

@@ -64,6 +64,38 @@ def test_confirmation_and_single_frame_false_detections():
     assert 0 < sigma < 0.005
 
 
+def test_the_track_is_the_kalman_filter_of_its_hits():
+    """Without process noise a static track is the mean of its hits and P = R / n; with it,
+    P follows the scalar recursion P <- P + q dt, P <- P R / (P + R). The radius is the
+    running mean of the hits' radii."""
+    rng = np.random.default_rng(3)
+    sigma, n = 0.004, 12
+    hits = BLUE + rng.normal(0, sigma, (n, 3))
+    radii = np.where(np.arange(n) % 2 == 0, 0.04, 0.06)
+    tr = BallTracker(CFG.model_copy(update={"process_noise_m2ps": 0.0}), ("blue_ball",))
+    for k in range(n):
+        tr.update(k / 30, [_c(hits[k], r=radii[k], sigma=sigma)])
+    (t,) = tr.tracks
+    np.testing.assert_allclose(t.center, hits.mean(axis=0), atol=1e-12)
+    assert t.P == pytest.approx(sigma**2 / n, rel=1e-12)
+    assert t.radius == pytest.approx(0.05, rel=1e-12)
+    (obs,) = tr.obstacles((n - 1) / 30)
+    assert obs[1] == pytest.approx(sigma / np.sqrt(n), rel=1e-12)  # fresh: no growth yet
+
+    q, dt, R = 2e-4, 1 / 30, sigma**2
+    tr = BallTracker(CFG.model_copy(update={"process_noise_m2ps": q}), ("blue_ball",))
+    P = R
+    for k in range(n):
+        tr.update(k * dt, [_c(hits[k], sigma=sigma)])
+        if k:
+            P += q * dt
+            P = P * R / (P + R)
+    assert tr.tracks[0].P == pytest.approx(P, rel=1e-12)
+    # held without hits, its sigma grows by sigma_growth_mps per second of age
+    (obs,) = tr.obstacles((n - 1) * dt + 0.5)
+    assert obs[1] == pytest.approx(np.sqrt(P) + 0.5 * CFG.sigma_growth_mps, rel=1e-12)
+
+
 def test_misclassified_red_ball_is_voted_red():
     tr = BallTracker(CFG, ("blue_ball",))
     for k in range(20):

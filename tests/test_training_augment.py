@@ -67,3 +67,26 @@ def test_hsv_jitter_keeps_blue_blue():
         r, g, bl = out[cy, cx].astype(int)
         assert bl > r and bl > g
         assert np.allclose(b, box)
+
+
+def test_hsv_jitter_scales_value_and_saturation_by_its_gains():
+    """V = max(R, G, B) scales by 1 + g_v and S by 1 + g_s, the gains drawn from the seed's
+    generator as hsv_jitter draws them (uint8 rounding of the HSV round trip aside); gains
+    of 0 give the image back."""
+    img, box = _disc_image()
+    cfg = AugmentConfig(flip_lr=0.0, scale=(1, 1), translate=0)
+    vs = []
+    for seed in range(6):
+        out, _, _ = augment(build_augment(cfg), img, box, np.zeros((1, 2)), seed, cfg)
+        gains = (cfg.hue, cfg.saturation, cfg.value)
+        _, gs, gv = np.random.default_rng(seed).uniform(-1, 1, 3) * gains
+        px = out[50, 60].astype(float)  # the disc's centre, (20, 40, 230) before
+        assert px.max() == pytest.approx(min(230 * (1 + gv), 255), abs=2)
+        s_in = 1 - 20 / 230
+        assert (px.max() - px.min()) / px.max() == pytest.approx(min(s_in * (1 + gs), 1), abs=0.02)
+        assert out[5, 150].max() == pytest.approx(60 * (1 + gv), abs=2)  # the grey background
+        vs.append(px.max())
+    assert np.ptp(vs) > 20  # the seeds draw different exposures
+    off = cfg.model_copy(update={"hue": 0.0, "saturation": 0.0, "value": 0.0})
+    out, _, _ = augment(build_augment(off), img, box, np.zeros((1, 2)), 0, off)
+    assert np.abs(out.astype(int) - img).max() <= 2  # HSV round trip of uint8
