@@ -76,7 +76,7 @@ def bench_episodes(n: int) -> dict[str, tuple[float, float]]:
 
 
 def bench_projection(T: float = 12.0) -> dict[str, tuple[float, float, float]]:
-    """DESIGN.md's prototype: 15 cm/s, 3 cm off the ball's centre, 12 s, per weighting.
+    """docs/design.md's prototype: 15 cm/s, 3 cm off the ball's centre, 12 s, per weighting.
 
     Returns label -> (distance to the goal at the end [m], max orientation error [deg],
     min tool-centre distance [m]).
@@ -132,7 +132,7 @@ def main() -> None:
     if "free" in res and "shared" in res:
         ratio = np.median(res["shared"]["cpu"]) / np.median(res["free"]["cpu"])
         print(f"  shared / free median cpu ratio: {ratio:.2f}")
-    print("projection (DESIGN.md prototype: 15 cm/s, 3 cm off centre, 12 s)")
+    print("projection (docs/design.md prototype: 15 cm/s, 3 cm off centre, 12 s)")
     for label, (miss, ori, dmin) in bench_projection().items():
         print(f"  {label:<46} {miss:.3f} m from the goal, max orientation error "
               f"{ori:.2f} deg, min tool-centre {dmin:.4f} m")  # fmt: skip

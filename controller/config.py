@@ -24,7 +24,7 @@ class ArmConfig(Config):
 
 
 class ControllerConfig(Config):
-    """Eq. (1), (5), (6) and everything the paper leaves open (DESIGN.md)."""
+    """Eq. (1), (5), (6) and everything the paper leaves open (docs/design.md)."""
 
     threshold_m: float = Field(0.175, gt=0.02, le=1.0)
     k_lin: float = Field(1.0, gt=0, le=10)

@@ -3,7 +3,7 @@
 The model is the URDF that pybullet_data ships (``kuka_iiwa/model.urdf``), loaded with
 ``pin.buildModelFromUrdf`` (kinematics only; its meshes are not read). Its joint-speed
 limits say 10 rad/s for every joint, which is not the robot: the ranges and speeds used
-here are KUKA's data sheet for the LBR iiwa 7 R800/R820 (DESIGN.md, "Limits").
+here are KUKA's data sheet for the LBR iiwa 7 R800/R820 (docs/design.md, "Limits").
 
 The tool point is a fixed offset from the flange link's frame (``lbr_iiwa_link_7``), in
 that frame [m]. The flange face sits 0.045 m along the link frame's z, so the default
@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 F64 = NDArray[np.float64]
 
-#: KUKA LBR iiwa R820 joint ranges [deg] and speed limits [deg/s] (data sheet, DESIGN.md).
+#: KUKA LBR iiwa R820 joint ranges [deg] and speed limits [deg/s] (data sheet, docs/design.md).
 IIWA_Q_LIMIT_DEG = (170.0, 120.0, 170.0, 120.0, 170.0, 120.0, 175.0)
 IIWA_QD_LIMIT_DEG = (85.0, 85.0, 100.0, 75.0, 130.0, 135.0, 135.0)
 

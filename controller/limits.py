@@ -1,6 +1,6 @@
 """Joint limits: speed scaling that keeps the command's direction, and range locking.
 
-Speed (DESIGN.md, "Limits"): a command over any joint's speed limit is scaled *as a
+Speed (docs/design.md, "Limits"): a command over any joint's speed limit is scaled *as a
 whole*, q̇ ← q̇ / s with s = max_i |q̇_i| / q̇_max,i, so its direction (and with it the
 Cartesian direction of the tool and every constraint J q̇ = 0) is kept.
 

@@ -15,7 +15,7 @@ stacks, per chain, the tip's position (rows of J_o, target ẋ_v = k (p_obs − 
 the drift correction) and, once, the tool's orientation (rows [J_ω, 0], target the
 orientation-hold ω of eq. 1). Orientation is part of the *projected* task, not of q̇_d
 only: projecting the tip constraint alone lets the null-space motion turn the tool
-(DESIGN.md's prototype drifted 14 deg; here 3.4 deg with a joint-space metric); stacking
+(docs/design.md's prototype drifted 14 deg; here 3.4 deg with a joint-space metric); stacking
 holds it to 0.001 deg (``hold_orientation``).
 
 Weighting: W = diag(W_arm, w_v·I_3k), ``virtual_weight`` w_v. The projection is the

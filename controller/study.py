@@ -90,7 +90,11 @@ def run_study(
     check_start_reachable(cfg)
     workers = study_workers(cfg)
     out = ensure_writable_dir(out)
-    cfg.save(out / "config.yaml")
+    ran = {  # the saved config says which conditions ran, whatever the job was given
+        "operators": tuple(dict.fromkeys(c.operator for c in conditions)),
+        "avoidance": tuple(dict.fromkeys(c.avoidance for c in conditions)),
+    }
+    cfg.model_copy(update=ran).save(out / "config.yaml")
     workers = min(workers, len(conditions) * cfg.episodes)
     total = len(conditions) * cfg.episodes
     with tqdm(total=total, desc="episodes", unit="ep", disable=not show_progress) as bar:

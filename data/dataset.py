@@ -1,4 +1,4 @@
-"""Reading a synthesised dataset split (DESIGN.md, "Dataset on disk").
+"""Reading a synthesised dataset split (docs/design.md, "Dataset on disk").
 
 A split folder holds ``annotations.json`` (COCO detection, with vlink's extra fields),
 ``rgb/NNNNNN.png`` (8-bit RGB) and ``depth/NNNNNN.png`` (uint16 millimetres, 0 = invalid).
@@ -97,6 +97,16 @@ class DatasetSplit:
 
     def __len__(self) -> int:
         return len(self.images)
+
+    def require_images(self, what: str = "dataset split") -> DatasetSplit:
+        """This split, or DataError naming it if it holds no frame (a dataset of a few frames
+        can leave a split empty: ``splits`` gives each split a share of ``frames``)."""
+        if not self.images:
+            raise DataError(
+                f"{what} {str(self.root)!r} has no images (a split of a --frames N dataset "
+                "holds its share of N: make more frames)"
+            )
+        return self
 
     def __iter__(self) -> Iterator[Frame]:
         for i in range(len(self)):

@@ -1,7 +1,7 @@
 """The synthetic Kinect v2: a pinhole camera rendered through pybullet.
 
 :class:`KinectCamera` renders colour, metric depth and the segmentation mask of a pybullet
-world from a camera pose ``T_world_cam`` (OpenCV optical frame, DESIGN.md). The OpenGL
+world from a camera pose ``T_world_cam`` (OpenCV optical frame, docs/design.md). The OpenGL
 projection is built from ``K`` (not from a field of view), so ``K`` is the camera's model:
 
     u = fx x/z + cx,  v = fy y/z + cy        (pixel indices, centre at integer coords)

@@ -16,7 +16,7 @@ import numpy as np
 
 from vlink.data.dataset import DatasetSplit
 from vlink.errors import ConfigError, DataError
-from vlink.io import write_bytes
+from vlink.io import check_file_target, write_bytes
 from vlink.jobs import print_summary
 
 #: Box colours per class index (RGB), cycling.
@@ -49,14 +49,39 @@ def draw_tile(split: DatasetSplit, i: int) -> np.ndarray:
     return np.concatenate([rgb, depth_colormap(f.depth_m)], axis=1)
 
 
-def run(dataset: str | Path, out: str | Path, n: int = 16, split: str = "val") -> Path:
-    """Write the contact sheet of the first ``n`` frames of ``dataset/split`` to ``out`` (PNG)."""
+def find_split(dataset: str | Path, split: str | None) -> DatasetSplit:
+    """``dataset/split`` (``split`` None: ``val``), or ``dataset`` itself where it is a split
+    folder (then ``split`` must be None); DataError naming what is missing."""
+    root = Path(dataset)
+    if (root / "annotations.json").is_file():
+        if split is not None:
+            raise ConfigError(
+                f"{str(root)!r} is a split folder: --split picks a split of a dataset folder"
+            )
+        return DatasetSplit(root)
+    name = split or "val"
+    if not (root / name).is_dir():
+        have = []
+        if root.is_dir():
+            have = sorted(p.name for p in root.iterdir() if (p / "annotations.json").is_file())
+        raise DataError(
+            f"no split {name!r} in {str(root)!r}"
+            + (f" (it has {', '.join(have)})" if have else ": not a dataset made by vlink synth")
+        )
+    return DatasetSplit(root / name)
+
+
+def run(
+    dataset: str | Path, out: str | Path, n: int = 16, split: str | None = None
+) -> tuple[Path, DatasetSplit, int]:
+    """Write the contact sheet of the first ``n`` frames of ``dataset/split`` to ``out`` (PNG);
+    return the file, the split and how many frames it shows."""
     if n < 1:
         raise ConfigError(f"--n must be at least 1, got {n}")
-    root = Path(dataset)
-    sp = DatasetSplit(root / split if (root / split).is_dir() else root)
-    if len(sp) == 0:
-        raise DataError(f"{str(sp.root)!r} has no images")
+    check_file_target(out)
+    if Path(out).suffix.lower() != ".png":
+        raise ConfigError(f"--out {str(out)!r}: the contact sheet is a PNG, name it *.png")
+    sp = find_split(dataset, split).require_images()
     tiles = [draw_tile(sp, i) for i in range(min(n, len(sp)))]
     cols = 2 if len(tiles) > 1 else 1
     rows = -(-len(tiles) // cols)
@@ -69,7 +94,7 @@ def run(dataset: str | Path, out: str | Path, n: int = 16, split: str = "val") -
     if not ok:
         raise DataError("PNG encoding of the contact sheet failed")
     write_bytes(out, buf.tobytes())
-    return Path(out)
+    return Path(out), sp, len(tiles)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,8 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("dataset", help="dataset folder (made by vlink synth) or one split folder")
     p.add_argument("--out", required=True, help="contact sheet PNG to write")
     p.add_argument("--n", type=int, default=16, help="frames to show (default 16)")
-    p.add_argument("--split", default="val", help="split to show (default val)")
+    p.add_argument("--split", help="split of a dataset folder to show (default val)")
     args = p.parse_args(argv)
-    path = run(args.dataset, args.out, args.n, args.split)
-    print_summary("vlink show", {"contact sheet": path}, {"frames": args.n, "split": args.split})
+    path, sp, shown = run(args.dataset, args.out, args.n, args.split)
+    print_summary("vlink show", {"contact sheet": path}, {"frames": shown, "split": str(sp.root)})
     return 0

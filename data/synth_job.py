@@ -178,7 +178,10 @@ def main(argv: list[str] | None = None) -> int:
     extra += [f"seed={args.seed}"] if args.seed is not None else []
     if args.merge:
         if args.rest or extra:
-            raise ConfigError("--merge takes the config from OUT/config.yaml; give no CONFIG")
+            raise ConfigError(
+                "--merge takes the config from OUT/config.yaml: give no CONFIG, key=value, "
+                "--frames or --seed"
+            )
         cfg = read_dataset_config(args.out)
     else:
         cfg = resolve_config(SynthConfig, args, extra)

@@ -1,6 +1,6 @@
 """Dataset files on disk: per-frame files, resume, and assembly of each split's COCO file.
 
-Layout (DESIGN.md, "Dataset on disk"), plus the per-frame label files that make runs
+Layout (docs/design.md, "Dataset on disk"), plus the per-frame label files that make runs
 resumable and shardable::
 
     OUT/config.yaml              the resolved SynthConfig (a run into OUT must match it)
@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from pydantic import ValidationError
 
 import vlink
 from vlink.data.config import SPLITS, SynthConfig
@@ -96,15 +97,43 @@ def prepare_output(out: Path, cfg: SynthConfig) -> None:
     text = cfg.to_yaml()
     if cfg_path.is_file():
         if cfg_path.read_text(encoding="utf-8") != text:
-            raise DataError(
-                f"{str(out)!r} holds a dataset made with another config (see its config.yaml); "
-                "use a new --out folder or the same config and seed"
-            )
+            raise DataError(f"{str(out)!r} {config_mismatch(cfg_path, cfg)}")
     else:
         write_text(cfg_path, text)
     for folder in [out, *(out / s / sub for s in SPLITS for sub in ("rgb", "depth", "labels"))]:
         ensure_writable_dir(folder)
         remove_stale_tmp(folder, STALE_TMP_S)
+
+
+def config_mismatch(cfg_path: Path, cfg: SynthConfig) -> str:
+    """Why the dataset config at ``cfg_path`` is not ``cfg``: the keys that differ (up to
+    three, with both values), or that it is no dataset config at all."""
+    try:
+        there = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
+        SynthConfig.model_validate(there)
+    except (yaml.YAMLError, UnicodeDecodeError, ValidationError):
+        return (
+            "holds a config.yaml that is not a vlink synth dataset's (another job's output "
+            "folder?): use a new --out folder"
+        )
+    here = cfg.model_dump(mode="json")
+
+    def flat(d: object, prefix: str = "") -> dict[str, object]:
+        if not isinstance(d, dict):
+            return {prefix: d}
+        out: dict[str, object] = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+
+    a, b = flat(there), flat(here)
+    diff = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    shown = "; ".join(f"{k}: {a.get(k)!r} there, {b.get(k)!r} now" for k in diff[:3])
+    more = f" and {len(diff) - 3} more" if len(diff) > 3 else ""
+    return (
+        f"holds a dataset made with another config ({shown or 'its formatting'}{more}; see its "
+        "config.yaml): use a new --out folder or the same config and seed"
+    )
 
 
 def remove_tmp_of(out: Path, cfg: SynthConfig, frames: Sequence[int]) -> None:

@@ -45,7 +45,10 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many types for a corrupt file
-        raise ModelError(f"checkpoint {str(p)!r} cannot be read: {type(e).__name__}") from None
+        raise ModelError(
+            f"{str(p)!r} cannot be read as a checkpoint (a .pt file of vlink train; an exported "
+            f"model ends in .onnx): {type(e).__name__}"
+        ) from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise ModelError(f"{str(p)!r} is not a vlink checkpoint (expected format {FORMAT})")
     return ckpt

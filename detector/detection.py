@@ -12,7 +12,7 @@ import numpy as np
 class Detection:
     """One detected ball.
 
-    ``box_xyxy``: (4,) float64 edge-coordinate pixels of the *input image* (DESIGN.md:
+    ``box_xyxy``: (4,) float64 edge-coordinate pixels of the *input image* (docs/design.md:
     ``0 <= x1 < x2 <= W``); ``score`` in [0, 1] (objectness x class probability);
     ``class_id`` 0-based into the detector's ``class_names``.
     """

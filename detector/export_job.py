@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from vlink.config import Config
 from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
@@ -28,6 +28,13 @@ class ExportConfig(Config):
     check_frames: int = Field(4, ge=0)  #: how many of its frames to check
     seed: int = 0  #: seed of the random check inputs
 
+    @field_validator("out")
+    @classmethod
+    def _onnx_suffix(cls, v: Path) -> Path:
+        if v.suffix.lower() != ".onnx":  # vlink val and OnnxDetector know a model by it
+            raise ValueError("the exported model's file name must end in .onnx")
+        return v
+
 
 def run(cfg: ExportConfig) -> dict[str, object]:
     """Export ``cfg.checkpoint`` to ``cfg.out``; return the check's figures."""
@@ -35,13 +42,16 @@ def run(cfg: ExportConfig) -> dict[str, object]:
 
     if cfg.checkpoint is None:
         raise ConfigError("no checkpoint given: use --checkpoint PATH")
+    from vlink.io import check_file_target
+
+    check_file_target(cfg.out)
     t0 = time.perf_counter()
     model, mcfg, pcfg, names = model_from_checkpoint(load_checkpoint(cfg.checkpoint))
     frames = []
     if cfg.frames_from is not None and cfg.check_frames:
         from vlink.data.dataset import DatasetSplit
 
-        split = DatasetSplit(cfg.frames_from)
+        split = DatasetSplit(cfg.frames_from).require_images("frames_from: split")
         frames = [split.read_rgb(i) for i in range(min(cfg.check_frames, len(split)))]
     check = export_model(
         model,
@@ -68,8 +78,8 @@ def run(cfg: ExportConfig) -> dict[str, object]:
 
 def main(argv: list[str] | None = None) -> int:
     p = job_parser("export", __doc__, None)
-    p.add_argument("--checkpoint", type=Path)
-    p.add_argument("--out", type=Path)
+    p.add_argument("--checkpoint", type=Path, help="checkpoint to export (best.pt or last.pt)")
+    p.add_argument("--out", type=Path, help="the .onnx file to write (default: model.onnx)")
     p.add_argument("--frames-from", type=Path, help="dataset split whose frames check the export")
     args = p.parse_args(argv)
     extra = [

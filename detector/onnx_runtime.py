@@ -1,4 +1,4 @@
-"""onnxruntime-backed detector of an exported model (DESIGN.md, "Python API").
+"""onnxruntime-backed detector of an exported model (docs/design.md, "Python API").
 
 >>> det = OnnxDetector("models/yolov2_balls.onnx")     # doctest: +SKIP
 >>> [(d.class_name, round(d.score, 2)) for d in det(rgb)]  # doctest: +SKIP

@@ -1,6 +1,6 @@
 """Analytic depth maps of spheres (ray-sphere intersection) for tests and benchmarks.
 
-The pixel at index ``(u, v)`` looks along ``d = ((u - cx)/fx, (v - cy)/fy, 1)`` (DESIGN.md),
+The pixel at index ``(u, v)`` looks along ``d = ((u - cx)/fx, (v - cy)/fy, 1)`` (docs/design.md),
 so a ray point ``t d`` has depth ``z = t``. A sphere ``||p - c|| = r`` is hit at the smaller
 root of ``(d·d) t² - 2 (d·c) t + (c·c - r²) = 0``; a plane ``n·p = o`` at ``t = o/(n·d)``.
 The nearer positive hit wins.

@@ -1,6 +1,6 @@
 """``localize(depth_m, box_xyxy, K, method=...)``: one box + depth -> the ball's 3-D centre.
 
-Methods (camera frame, metres; DESIGN.md, "Python API"):
+Methods (camera frame, metres; docs/design.md, "Python API"):
 
 - ``"sphere"`` (default, the one to deploy): robust sphere fit (:mod:`.sphere_fit`) to the
   box's near points; unbiased, with a covariance.

@@ -3,7 +3,7 @@
 Boxes are edge-coordinate ``xyxy`` pixels (``vlink.geometry``): pixel ``(u, v)`` covers
 ``[u, u+1) x [v, v+1)`` and belongs to a box when its centre ``(u + 0.5, v + 0.5)`` lies in
 ``[x1, x2) x [y1, y2)``. A box reaching past the image is clipped to it; depth 0 or NaN is
-an invalid pixel (DESIGN.md, "Frames, units, conventions").
+an invalid pixel (docs/design.md, "Frames, units, conventions").
 """
 
 from __future__ import annotations

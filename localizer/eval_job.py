@@ -138,7 +138,7 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
         raise ConfigError("eval-loc needs data (--data DIR/test) and out (--out REPORT)")
     if not Path(cfg.data).is_dir():
         raise DataError(f"dataset split {cfg.data!r} not found")
-    split = DatasetSplit(cfg.data)
+    split = DatasetSplit(cfg.data).require_images()
     if cfg.classes is not None:
         unknown = sorted(set(cfg.classes) - set(split.class_names))
         if unknown:

@@ -105,7 +105,8 @@ def kinect_sigma(
     """(N,) standard deviation [m] of each point's residual about the sphere ``(c, r)``.
 
     ``σ_i² = σ_z(z, θ)² + (σ_px z / f)² sin²θ + q²/12``: the Kinect v2 axial noise
-    (Fankhauser et al. 2015, DESIGN.md: ``σ_z[mm] = 1.5 − 0.5z + 0.3z² + 0.1 z^1.5 θ²/(π/2 − θ)²``),
+    (Fankhauser et al. 2015, docs/design.md:
+    ``σ_z[mm] = 1.5 − 0.5z + 0.3z² + 0.1 z^1.5 θ²/(π/2 − θ)²``),
     the lateral displacement seen along the surface normal (a point moved sideways by ``s``
     leaves a sphere by ``s sin θ``), and 1 mm quantisation (q = 1 mm). θ: incidence angle at
     the point for the current sphere, clipped to 85 deg.

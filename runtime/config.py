@@ -7,11 +7,11 @@ camera rate and latency, staleness, gating and tracking, injected faults).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import Field, field_validator
 
-from vlink.config import Config
+from vlink.config import Config, validate_config
 from vlink.runtime.tracking import TrackingConfig
 from vlink.runtime.transport import LOOPBACK_HOSTS
 
@@ -86,12 +86,16 @@ class PerceptionConfig(Config):
 class TransportConfig(Config):
     """``host`` (loopback only) and ``port`` of ``vlink perceive``; ``frame_timeout_s``: how
     long the controller waits for the estimate of a frame before counting it as dropped;
-    ``reconnect_s``: retry period when the perception process is down."""
+    ``reconnect_s``: retry period when the perception process is down; ``connect_wait_s``:
+    how long a study (``vlink run`` / ``experiment`` / ``demo``) waits at its start for
+    ``vlink perceive`` to answer before it stops with an error (a study without its
+    perception server would run every episode blind)."""
 
     host: str = "127.0.0.1"
     port: int = Field(5555, ge=1, le=65535)
     frame_timeout_s: float = Field(0.5, gt=0.0, le=30.0)
     reconnect_s: float = Field(0.1, gt=0.0, le=10.0)
+    connect_wait_s: float = Field(15.0, ge=0.0, le=600.0)
 
     @field_validator("host")
     @classmethod
@@ -99,3 +103,26 @@ class TransportConfig(Config):
         if v not in LOOPBACK_HOSTS:
             raise ValueError(f"must be a loopback address ({', '.join(LOOPBACK_HOSTS)})")
         return v
+
+
+class RuntimePerceptionConfig(PerceptionConfig):
+    """:class:`PerceptionConfig` plus where the pipeline runs (``inprocess`` or ``tcp``)."""
+
+    mode: Literal["inprocess", "tcp"] = "inprocess"
+    detector_kind: Literal["onnx", "color"] = "onnx"
+    transport: TransportConfig = TransportConfig()
+
+
+def runtime_config(cfg: Any) -> RuntimePerceptionConfig:
+    """The runtime config from the controller's perception section: its ``detector`` keys,
+    and its ``rate_hz`` / ``delay_s`` where set to other than their defaults
+    (:mod:`vlink.runtime.perception`'s docstring)."""
+    data = dict(getattr(cfg, "detector", None) or {})
+    explicit = getattr(cfg, "model_fields_set", set())
+    fields = getattr(type(cfg), "model_fields", {})
+    for src, dst in (("rate_hz", "rate_hz"), ("delay_s", "latency_s")):
+        value = getattr(cfg, src, None)
+        default = fields[src].default if src in fields else None
+        if dst not in data and src in explicit and value != default:
+            data[dst] = value
+    return validate_config(RuntimePerceptionConfig, data, source="perception.detector")

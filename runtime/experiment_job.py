@@ -19,7 +19,9 @@ from pathlib import Path
 from vlink.controller.config import TeleopConfig
 from vlink.controller.experiment import Condition
 from vlink.controller.study import StudyResult, headline, run_study
-from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.errors import ConfigError
+from vlink.jobs import job_parser, override_keys, print_summary, resolve_config
+from vlink.runtime.preflight import check_study_perception
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
 CONDITIONS = [Condition(o, a) for o in ("direct", "careful") for a in (True, False)]
@@ -27,6 +29,7 @@ CONDITIONS = [Condition(o, a) for o in ("direct", "careful") for a in (True, Fal
 
 def run(cfg: TeleopConfig, out: str | Path, show_progress: bool = True) -> StudyResult:
     """All four conditions on ``cfg.episodes`` scenes."""
+    check_study_perception(cfg)
     return run_study(cfg, CONDITIONS, out, "vlink experiment", show_progress)
 
 
@@ -43,6 +46,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.perception:
         extra.append(f"perception_kind={args.perception}")
     cfg = resolve_config(TeleopConfig, args, extra)
+    fixed = sorted(override_keys(args) & {"operators", "avoidance"})
+    if fixed:
+        raise ConfigError(
+            f"{', '.join(fixed)}: vlink experiment runs both operators with and without the "
+            "avoidance; vlink run takes these keys to run fewer conditions"
+        )
     result = run(cfg, args.out)
     print(result.report)
     print_summary("vlink experiment", result.outputs, headline(result))

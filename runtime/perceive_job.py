@@ -12,7 +12,7 @@ Examples::
     vlink perceive transport.port=6000 perception.faults.drop_frac=0.3
     vlink perceive perception.model=models/yolov2_balls.onnx max_frames=300
     # in another shell, the controller with the detector over TCP:
-    vlink run perception_kind=detector perception.detector={mode: tcp}
+    vlink run --perception detector --out runs/tcp perception.detector.mode=tcp
 
 It serves until Ctrl-C, ``max_frames`` frames, or ``idle_exit_s`` seconds without a frame.
 """

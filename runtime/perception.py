@@ -37,11 +37,10 @@ import time
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from vlink.config import validate_config
 from vlink.controller.perception import (
     ObstacleEstimate,
     PerceptionFigures,
@@ -49,8 +48,14 @@ from vlink.controller.perception import (
     truth_errors,
 )
 from vlink.detector import Detector
+from vlink.errors import ConfigError
 from vlink.jobs import default_path
-from vlink.runtime.config import PerceptionConfig, TransportConfig
+from vlink.runtime.config import (
+    PerceptionConfig,
+    RuntimePerceptionConfig,
+    TransportConfig,
+    runtime_config,
+)
 from vlink.runtime.pipeline import PerceptionPipeline
 from vlink.runtime.protocol import BallMsg, EstimateMsg, ObstacleMsg, SceneMsg
 from vlink.runtime.tracking import sees_through
@@ -58,14 +63,6 @@ from vlink.runtime.transport import EstimateClient
 
 if TYPE_CHECKING:  # pybullet loads (and prints its banner) only when a view is built
     from vlink.runtime.scene_view import SceneView
-
-
-class RuntimePerceptionConfig(PerceptionConfig):
-    """:class:`PerceptionConfig` plus where the pipeline runs (``inprocess`` or ``tcp``)."""
-
-    mode: Literal["inprocess", "tcp"] = "inprocess"
-    detector_kind: Literal["onnx", "color"] = "onnx"
-    transport: TransportConfig = TransportConfig()
 
 
 @dataclass
@@ -421,17 +418,17 @@ class RemotePerception:
                 del _CLIENTS[k]
 
 
-def runtime_config(cfg: Any) -> RuntimePerceptionConfig:
-    """The runtime config from the controller's perception section (module docstring)."""
-    data = dict(getattr(cfg, "detector", None) or {})
-    explicit = getattr(cfg, "model_fields_set", set())
-    fields = getattr(type(cfg), "model_fields", {})
-    for src, dst in (("rate_hz", "rate_hz"), ("delay_s", "latency_s")):
-        value = getattr(cfg, src, None)
-        default = fields[src].default if src in fields else None
-        if dst not in data and src in explicit and value != default:
-            data[dst] = value
-    return validate_config(RuntimePerceptionConfig, data, source="perception.detector")
+def wait_for_server(rc: RuntimePerceptionConfig) -> None:
+    """Before a study with a ``mode: tcp`` detector: its ``vlink perceive`` answers within
+    ``transport.connect_wait_s``, or a ConfigError says where none did (a study without
+    its perception server would run every episode blind)."""
+    tc = rc.transport
+    if not shared_client(tc).wait_connected(tc.connect_wait_s):
+        raise ConfigError(
+            f"no vlink perceive answered at {tc.host}:{tc.port} within {tc.connect_wait_s:g} s: "
+            f"start `vlink perceive transport.port={tc.port}` first (or raise "
+            "perception.detector.transport.connect_wait_s)"
+        )
 
 
 def make_detector_perception(

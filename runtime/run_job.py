@@ -16,6 +16,8 @@ Each episode: a randomised Fig. 7 scene, a simulated operator on the master, the
 perception (oracle: the true obstacle, optionally noisy and late), the shared controller
 at 500 Hz and exact link-to-ball distances. Writes DIR/summary.json, report.md,
 config.yaml, top_view.png (Fig. 9a) and completion_times.png (vlink.controller.study).
+With one condition, the top view runs one more episode of the other on the first scene,
+for the comparison (not counted; plot=false skips it).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from vlink.controller.experiment import Condition
 from vlink.controller.study import StudyResult, headline, run_study
 from vlink.errors import ConfigError
 from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.runtime.preflight import check_study_perception
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
 
@@ -35,6 +38,7 @@ DEFAULT_CONFIG = "configs/sim/teleop.yaml"
 def run(cfg: TeleopConfig, out: str | Path, show_progress: bool = True) -> StudyResult:
     """Every (operator, avoidance) pair of ``cfg`` on ``cfg.episodes`` scenes."""
     conds = [Condition(o, a) for o, a in itertools.product(cfg.operators, cfg.avoidance)]
+    check_study_perception(cfg)
     return run_study(cfg, conds, out, "vlink run", show_progress)
 
 

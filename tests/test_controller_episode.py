@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 
 import vlink.controller as ctl_pkg
 from vlink.controller.config import TeleopConfig
@@ -108,6 +109,25 @@ def test_experiment_job_table(tmp_path, capsys) -> None:
     assert "direct/with avoidance" in report and "completion time change" in report
     assert "completion time change" in capsys.readouterr().out
     assert (out / "completion_times.png").is_file()
+    # the saved config replays what ran: both operators, with and without the avoidance
+    saved = TeleopConfig.model_validate(yaml.safe_load((out / "config.yaml").read_text()))
+    assert saved.operators == ("direct", "careful") and saved.avoidance == (True, False)
+
+
+def test_experiment_refuses_keys_it_would_ignore_and_flags_against_overrides(
+    tmp_path, capsys
+) -> None:
+    from vlink.cli import main
+
+    out = tmp_path / "exp"
+    for args, message in (
+        (["experiment", "--out", str(out), "operators=[careful]"], "operators: vlink experiment"),
+        (["run", "--out", str(out), "--episodes", "2", "episodes=1"], "'episodes=1' and the flag"),
+    ):
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1, err
+    assert not out.exists()
 
 
 def test_public_surface_imports() -> None:

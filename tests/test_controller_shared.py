@@ -127,7 +127,7 @@ def test_speed_limits_scale_the_command_as_a_whole() -> None:
 
 @pytest.mark.parametrize("weighted", [True, False])
 def test_weighted_projection_slides_plain_one_sticks(weighted: bool) -> None:
-    """DESIGN.md's prototype: 15 cm/s, 3 cm off the centre, 12 s (plain: 0.45 m short)."""
+    """docs/design.md's prototype: 15 cm/s, 3 cm off the centre, 12 s (plain: 0.45 m short)."""
     if weighted:
         cfg = ControllerConfig()
     else:

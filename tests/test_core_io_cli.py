@@ -63,6 +63,17 @@ def test_unwritable_folder_is_refused_even_as_root(tmp_path, monkeypatch, capsys
     assert list(d.iterdir()) == []  # nothing written
 
 
+def test_json_is_strict_nan_becomes_null(tmp_path):
+    import json
+    import math
+
+    p = tmp_path / "r.json"
+    write_json(p, {"p": math.nan, "r": [1.0, math.inf, (2, -math.inf)], "n": 3, "s": "nan"})
+    text = p.read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    assert json.loads(text) == {"p": None, "r": [1.0, None, [2, None]], "n": 3, "s": "nan"}
+
+
 def test_output_path_that_is_a_file_is_refused(tmp_path):
     f = tmp_path / "file"
     f.write_text("x")
@@ -76,6 +87,22 @@ def test_cli_help_and_unknown_job(capsys):
     assert cli.main(["nosuchjob"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("vlink: error: unknown job 'nosuchjob'") and "\n" not in err
+    assert cli.main([]) == 2  # no job: the usage on stderr
+    assert "synth" in capsys.readouterr().err
+
+
+def test_a_config_that_is_not_yaml_text_is_one_line(tmp_path, capsys):
+    """A model given as the positional CONFIG (forgetting --model) and a broken YAML file."""
+    binary = tmp_path / "m.onnx"
+    binary.write_bytes(bytes(range(256)) * 4)
+    broken = tmp_path / "c.yaml"
+    broken.write_text("a: [1, 2\nb: {x: 1\n  - y\n")
+    for path, message in ((binary, "is not a text file"), (broken, "is not valid YAML at line")):
+        for job in ("val", "synth", "train", "eval-loc", "run"):
+            out = ["--out", str(tmp_path / "o")] if job in ("synth", "run") else []
+            assert cli.main([job, str(path), *out]) == 2
+            err = capsys.readouterr().err.strip()
+            assert message in err and str(path) in err and len(err.splitlines()) == 1, (job, err)
 
 
 def test_cli_entry_point_runs():

@@ -1,4 +1,4 @@
-"""The stages import one way (DESIGN.md, "The flow"): no package imports one after it."""
+"""The stages import one way (docs/design.md, "The flow"): no package imports one after it."""
 
 from __future__ import annotations
 

@@ -29,7 +29,35 @@ def test_contact_sheet(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "no images" in err and len(err.splitlines()) == 1
     assert cli_main(["show", str(tmp_path / "nope"), "--out", str(sheet)]) == 2
-    assert "not a dataset split" in capsys.readouterr().err
+    assert "not a dataset made by vlink synth" in capsys.readouterr().err
+    # the summary says what was drawn: 3 frames of train, not the --n asked for
+    assert cli_main(["show", str(data / "train"), "--out", str(sheet), "--n", "50"]) == 0
+    out = capsys.readouterr().out
+    assert "frames" in out and " 3\n" in out and str(data / "train") in out
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--split", "tst"], "no split 'tst' in"),
+        (["--split", "tst"], "(it has test, train, val)"),
+        (["--out", "{tmp}"], "is a folder"),
+        (["--out", "{tmp}/s.jpg"], "name it *.png"),
+    ],
+)
+def test_show_refuses_what_it_cannot_do(tmp_path, capsys, args, message):
+    data = tmp_path / "d"
+    run(load_config(SynthConfig, None, ["frames=3", "splits={train: 1, val: 1, test: 1}"]), data,
+        workers=1)  # fmt: skip
+    args = [a.format(tmp=tmp_path) for a in args]
+    base = ["show", str(data)] + ([] if "--out" in args else ["--out", str(tmp_path / "s.png")])
+    assert cli_main(base + args) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1, err
+    # a split folder with --split: which one was meant is unclear
+    assert cli_main(["show", str(data / "val"), "--out", str(tmp_path / "s.png"),
+                     "--split", "train"]) == 2  # fmt: skip
+    assert "is a split folder" in capsys.readouterr().err
 
 
 def test_depth_colormap_invalid_is_black():

@@ -258,6 +258,16 @@ def test_another_config_into_the_same_folder_is_refused(clean, capsys):
     assert rc == 2
     err = capsys.readouterr().err.strip()
     assert "another config" in err and len(err.splitlines()) == 1
+    assert "noise.enabled: False there, True now" in err  # it names the key that differs
+
+
+def test_another_jobs_folder_is_not_taken_for_a_dataset(tmp_path, capsys):
+    out = tmp_path / "report"
+    out.mkdir()
+    (out / "config.yaml").write_text("methods: [sphere]\nmax_frames: 3\n")
+    assert cli_main(["synth", "--out", str(out), "--quiet", "frames=2", *CLEAN]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "not a vlink synth dataset's" in err and len(err.splitlines()) == 1, err
 
 
 @pytest.mark.parametrize(

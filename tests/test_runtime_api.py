@@ -96,6 +96,31 @@ def test_tcp_perception_serves_one_controller_process():
     assert study_workers(local) == 2
 
 
+def test_a_study_checks_its_perception_before_the_first_episode(tmp_path, capsys):
+    """A misspelt perception.detector key is refused with the oracle too (it used to be saved
+    with the run), and a tcp detector without its vlink perceive stops the study at once
+    (it used to run every episode blind and report them as usual)."""
+    import socket
+
+    from vlink.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "--episodes", "1", "--out", str(out),
+                 "perception.detector.modle=x.onnx"]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert "perception.detector" in err and "modle" in err and len(err.splitlines()) == 1, err
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    assert main(["run", "--perception", "detector", "--episodes", "1", "--out", str(out),
+                 "perception.detector.mode=tcp", f"perception.detector.transport.port={port}",
+                 "perception.detector.transport.connect_wait_s=0.3"]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert f"no vlink perceive answered at 127.0.0.1:{port} within 0.3 s" in err, err
+    assert len(err.splitlines()) == 1
+    assert not (out / "summary.json").exists()
+
+
 def test_an_obstacle_class_the_model_lacks_is_refused():
     import numpy as np
 

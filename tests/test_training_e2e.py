@@ -305,6 +305,38 @@ def test_val_reads_any_case_of_onnx_and_refuses_p_r_below_the_collected_scores(t
     assert "conf_threshold=0.0005 is below eval_conf=0.001" in err and len(err.splitlines()) == 1
 
 
+def test_empty_splits_and_folder_outputs_are_refused_before_any_work(tmp_path, capsys):
+    """A split left empty by a small --frames, and an --out that is a folder: one line each,
+    before the work (an evaluation's report used to be lost to a traceback at the end)."""
+    import shutil
+
+    from vlink.cli import main
+    from vlink.training.toy_data import write_toy_dataset
+
+    root = write_toy_dataset(tmp_path / "toy", {"train": 2, "val": 2, "test": 0}, seed=3)
+    model = shutil.copy(default_path("models/yolov2_balls.onnx"), tmp_path / "m.onnx")
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    cases = [
+        (["val", "--model", str(model), "--data", str(root / "test")], "has no images"),
+        (["eval-loc", "--data", str(root / "test"), "--out", str(tmp_path / "l")],
+         "has no images"),
+        (["val", "--model", str(model), "--data", str(root / "val"), "--out", str(folder)],
+         "is a folder"),
+        (["export", "--checkpoint", str(tmp_path / "x.pt"), "--out", str(tmp_path / "m.pt")],
+         "must end in .onnx"),
+    ]  # fmt: skip
+    for args, message in cases:
+        assert main(args) == 2, args
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1, err
+    assert list(folder.iterdir()) == []
+    empty_val = write_toy_dataset(tmp_path / "toy2", {"train": 2, "val": 0, "test": 0}, seed=3)
+    assert main(["train", "--data", str(empty_val), "--out", str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "validation split" in err and "has no images" in err, err
+
+
 def test_default_val_reports_never_overwrite_each_other(tmp_path, monkeypatch):
     from vlink.training.val_job import default_report
 

@@ -216,7 +216,7 @@ def training_splits(
             raise DataError(f"extra_train: {e}") from None
         if not len(train[-1]):
             raise DataError(f"extra_train: split {str(path)!r} has no images")
-    val = DatasetSplit(data / "val")
+    val = DatasetSplit(data / "val").require_images("validation split")
     names = list(train[0].class_names)
     for split in (*train[1:], val):
         if list(split.class_names) != names:

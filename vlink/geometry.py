@@ -1,6 +1,6 @@
 """Camera and rigid-transform geometry shared by every stage.
 
-Conventions (DESIGN.md, "Frames, units, conventions"), written once here:
+Conventions (docs/design.md, "Frames, units, conventions"), written once here:
 
 - Camera frame: OpenCV optical frame, x right, y down, z forward, metres.
 - Pixel *indices*: the pixel at column ``u``, row ``v`` (integers, ``depth[v, u]``)

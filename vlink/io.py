@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import tempfile
 import time
@@ -46,6 +47,7 @@ def atomic_write(path: str | os.PathLike[str], *, durable: bool = True) -> Itera
     """
     path = Path(path)
     ensure_writable_dir(path.parent)
+    check_file_target(path)
     fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
     try:
         os.fchmod(fd, _FILE_MODE)
@@ -59,6 +61,15 @@ def atomic_write(path: str | os.PathLike[str], *, durable: bool = True) -> Itera
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def check_file_target(path: str | os.PathLike[str]) -> Path:
+    """``path`` as a file to write: DataError naming it where a folder stands there (call it
+    before a long job, so that the job's result is not lost at the end)."""
+    path = Path(path)
+    if path.is_dir():
+        raise DataError(f"output file {str(path)!r} is a folder: give a file name")
+    return path
 
 
 def write_bytes(path: str | os.PathLike[str], data: bytes, *, durable: bool = True) -> None:
@@ -75,8 +86,25 @@ def write_text(path: str | os.PathLike[str], text: str, *, durable: bool = True)
 def write_json(
     path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2, durable: bool = True
 ) -> None:
-    """Atomically write ``obj`` as JSON (keys in insertion order, UTF-8)."""
-    write_text(path, json.dumps(obj, indent=indent, ensure_ascii=False) + "\n", durable=durable)
+    """Atomically write ``obj`` as strict JSON (keys in insertion order, UTF-8); a NaN or
+    infinite float (an undefined figure, e.g. the precision of no detections) is ``null``, as
+    JSON has no NaN."""
+    try:
+        text = json.dumps(obj, indent=indent, ensure_ascii=False, allow_nan=False)
+    except ValueError:
+        text = json.dumps(_finite_or_none(obj), indent=indent, ensure_ascii=False, allow_nan=False)
+    write_text(path, text + "\n", durable=durable)
+
+
+def _finite_or_none(obj: Any) -> Any:
+    """``obj`` with every non-finite float replaced by None (dicts, lists, tuples walked)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite_or_none(v) for v in obj]
+    return obj
 
 
 def ensure_writable_dir(path: str | os.PathLike[str]) -> Path:

@@ -11,7 +11,7 @@ import argparse
 from pathlib import Path
 from typing import TypeVar
 
-from vlink.config import Config, load_config
+from vlink.config import Config, load_config, parse_override
 from vlink.errors import ConfigError
 
 C = TypeVar("C", bound=Config)
@@ -64,9 +64,29 @@ def split_rest(rest: list[str], default_config: str | None) -> tuple[Path | None
 
 
 def resolve_config(cls: type[C], args: argparse.Namespace, extra: list[str] | None = None) -> C:
-    """Load the job's config from ``args.rest``, then apply ``extra`` overrides (from flags)."""
+    """Load the job's config from ``args.rest``, then apply ``extra`` overrides (from flags).
+
+    A key set both by a flag and by a ``key=value`` override to different values is a
+    ConfigError (which one the user meant is unknown; the flag used to win silently).
+    """
     path, overrides = split_rest(args.rest, args._default_config)
-    return load_config(cls, path, overrides + list(extra or []))
+    extra = list(extra or [])
+    given = {".".join(k): (item, v) for item in overrides for k, v in [parse_override(item)]}
+    for item in extra:
+        key, value = parse_override(item)
+        dotted = ".".join(key)
+        if dotted in given and given[dotted][1] != value:
+            raise ConfigError(
+                f"{given[dotted][0]!r} and the flag that sets {dotted} ({value!r}) disagree: "
+                "give one"
+            )
+    return load_config(cls, path, overrides + extra)
+
+
+def override_keys(args: argparse.Namespace) -> set[str]:
+    """The dotted keys the user set with ``key=value`` overrides."""
+    _, overrides = split_rest(args.rest, args._default_config)
+    return {".".join(parse_override(item)[0]) for item in overrides}
 
 
 def print_summary(title: str, outputs: dict[str, str | Path], headline: dict[str, object]) -> None:

@@ -1,0 +1,30 @@
+"""Checks of a study's perception before its first episode (``vlink run`` / ``experiment`` /
+``demo``).
+
+- The ``perception.detector`` section is validated even where the study runs the oracle: a
+  misspelt key would otherwise be saved silently with the run's config.
+- A ``mode: tcp`` detector serves one controller process (``workers`` 0 or 1:
+  :func:`vlink.controller.study.study_workers`) and needs its ``vlink perceive``
+  answering: the study waits up to ``transport.connect_wait_s`` and stops with a
+  ConfigError naming the address otherwise (it would run every episode blind: no frame
+  arrives, every estimate is a dropout).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from vlink.controller.study import study_workers
+from vlink.runtime.config import runtime_config
+
+
+def check_study_perception(cfg: Any) -> None:
+    """Run the checks above on a :class:`~vlink.controller.config.TeleopConfig`."""
+    if not cfg.perception.detector and cfg.perception_kind != "detector":
+        return
+    rc = runtime_config(cfg.perception)
+    if cfg.perception_kind == "detector" and rc.mode == "tcp":
+        study_workers(cfg)
+        from vlink.runtime.perception import wait_for_server  # onnxruntime, pybullet: lazily
+
+        wait_for_server(rc)
