@@ -51,7 +51,39 @@ def test_bad_keys_and_values_name_the_path(overrides, needle):
         load_config(Job, None, overrides)
     assert needle in str(e.value)
     if ":" in needle:  # a value the model rejected: the message says where it came from
-        assert str(e.value).startswith("invalid defaults + key=value overrides")
+        assert str(e.value).startswith("invalid key=value overrides")
+
+
+def test_validation_messages_are_not_repeated_or_cascaded() -> None:
+    """A bad item of a list is one line (not also "too short"); a validator's message is not
+    prefixed with pydantic's "Value error," or "<root>", nor followed by the value it names."""
+    from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+    from vlink.config import format_validation_error
+
+    class M(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        items: tuple[int, ...] = Field((1,), min_length=1)
+        lo: float = 0.0
+        hi: float = 1.0
+
+        @model_validator(mode="after")
+        def _order(self):
+            if self.lo > self.hi:
+                raise ValueError(f"lo must be <= hi, got {[self.lo, self.hi]}")
+            return self
+
+    with pytest.raises(ValidationError) as e:
+        M.model_validate({"items": ["x"]})
+    msg = format_validation_error(e.value, "src")
+    assert msg.startswith("invalid src: items.0: ") and "\n" not in msg and "too_short" not in msg
+    with pytest.raises(ValidationError) as e:
+        M.model_validate({"items": []})  # too short on its own: kept
+    assert "at least 1 item" in format_validation_error(e.value, "src")
+    with pytest.raises(ValidationError) as e:
+        M.model_validate({"lo": 2.0})
+    msg = format_validation_error(e.value, "src")
+    assert msg == "invalid src: lo must be <= hi, got [2.0, 1.0]", msg
 
 
 def test_missing_and_malformed_files(tmp_path):

@@ -114,7 +114,10 @@ def load_config(
     """Load ``cls`` from the YAML at ``path`` (None: defaults only) plus ``overrides``."""
     data = read_yaml(path) if path is not None else {}
     data = apply_overrides(data, list(overrides or []))
-    source = (str(path) if path else "defaults") + (" + key=value overrides" if overrides else "")
+    if path:
+        source = str(path) + (" + key=value overrides" if overrides else "")
+    else:
+        source = "key=value overrides" if overrides else "defaults"
     return validate_config(cls, data, source=source)
 
 
@@ -134,16 +137,22 @@ def format_validation_error(
     An unknown key lists the keys its section accepts.
     """
     lines = []
-    for err in e.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "<root>"
+    errors = e.errors()
+    for err in errors:
+        n = len(err["loc"])
+        inner = [o for o in errors if len(o["loc"]) > n and o["loc"][:n] == err["loc"]]
+        if err["type"] == "too_short" and inner:  # a consequence of its items' own errors
+            continue
+        loc = ".".join(str(p) for p in err["loc"])
         if err["type"] == "extra_forbidden":
             known = _fields_at(cls, err["loc"][:-1]) if cls is not None else None
             msg = "unknown key" + (f"; accepted: {', '.join(known)}" if known else "")
         else:
-            msg = err["msg"]
+            msg = err["msg"].removeprefix("Value error, ")
         got = err.get("input")
-        shown = "" if isinstance(got, dict) or err["type"] == "missing" else f" (got {got!r})"
-        lines.append(f"{loc}: {msg}{shown}")
+        quiet = isinstance(got, dict) or err["type"] == "missing" or "got " in msg
+        shown = "" if quiet else f" (got {got!r})"
+        lines.append(f"{loc}: {msg}{shown}" if loc else f"{msg}{shown}")
     head = f"invalid {source}: " if len(lines) == 1 else f"invalid {source}:\n  "
     return head + "\n  ".join(lines)
 
