@@ -54,7 +54,7 @@ def find_split(dataset: str | Path, split: str | None) -> DatasetSplit:
     folder (then ``split`` must be None); DataError naming what is missing."""
     root = Path(dataset)
     if (root / "annotations.json").is_file():
-        if split is not None:
+        if split not in (None, root.name):
             raise ConfigError(
                 f"{str(root)!r} is a split folder: --split picks a split of a dataset folder"
             )
@@ -81,7 +81,17 @@ def run(
     check_file_target(out)
     if Path(out).suffix.lower() != ".png":
         raise ConfigError(f"--out {str(out)!r}: the contact sheet is a PNG, name it *.png")
-    sp = find_split(dataset, split).require_images()
+    sp = find_split(dataset, split)
+    if not len(sp):
+        others = [
+            p.name
+            for p in sorted(sp.root.parent.iterdir())
+            if (p / "annotations.json").is_file() and p != sp.root and len(DatasetSplit(p))
+        ]
+        raise DataError(
+            f"{str(sp.root)!r} has no images"
+            + (f": show another split (--split {' or '.join(others)})" if others else "")
+        )
     tiles = [draw_tile(sp, i) for i in range(min(n, len(sp)))]
     cols = 2 if len(tiles) > 1 else 1
     rows = -(-len(tiles) // cols)

@@ -97,7 +97,9 @@ def prepare_output(out: Path, cfg: SynthConfig) -> None:
     text = cfg.to_yaml()
     if cfg_path.is_file():
         if cfg_path.read_text(encoding="utf-8") != text:
-            raise DataError(f"{str(out)!r} {config_mismatch(cfg_path, cfg)}")
+            why = config_mismatch(cfg_path, cfg)
+            if why:
+                raise DataError(f"{str(out)!r} {why}")
     else:
         write_text(cfg_path, text)
     for folder in [out, *(out / s / sub for s in SPLITS for sub in ("rgb", "depth", "labels"))]:
@@ -106,17 +108,18 @@ def prepare_output(out: Path, cfg: SynthConfig) -> None:
 
 
 def config_mismatch(cfg_path: Path, cfg: SynthConfig) -> str:
-    """Why the dataset config at ``cfg_path`` is not ``cfg``: the keys that differ (up to
-    three, with both values), or that it is no dataset config at all."""
+    """Why the dataset config at ``cfg_path`` is not ``cfg`` ("" where it is, written another
+    way: comments, key order, a key left to its default): the keys whose validated values
+    differ (up to three, with both values), or that it is no dataset config at all."""
     try:
-        there = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
-        SynthConfig.model_validate(there)
+        there = SynthConfig.model_validate(yaml.safe_load(cfg_path.read_text(encoding="utf-8")))
     except (yaml.YAMLError, UnicodeDecodeError, ValidationError):
         return (
             "holds a config.yaml that is not a vlink synth dataset's (another job's output "
             "folder?): use a new --out folder"
         )
-    here = cfg.model_dump(mode="json")
+    if there == cfg:
+        return ""
 
     def flat(d: object, prefix: str = "") -> dict[str, object]:
         if not isinstance(d, dict):
@@ -126,13 +129,13 @@ def config_mismatch(cfg_path: Path, cfg: SynthConfig) -> str:
             out.update(flat(v, f"{prefix}.{k}" if prefix else str(k)))
         return out
 
-    a, b = flat(there), flat(here)
+    a, b = flat(there.model_dump(mode="json")), flat(cfg.model_dump(mode="json"))
     diff = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
-    shown = "; ".join(f"{k}: {a.get(k)!r} there, {b.get(k)!r} now" for k in diff[:3])
+    shown = "; ".join(f"{k}: {a[k]!r} there, {b[k]!r} now" for k in diff[:3])
     more = f" and {len(diff) - 3} more" if len(diff) > 3 else ""
     return (
-        f"holds a dataset made with another config ({shown or 'its formatting'}{more}; see its "
-        "config.yaml): use a new --out folder or the same config and seed"
+        f"holds a dataset made with another config ({shown}{more}; see its config.yaml): "
+        "use a new --out folder or the same config and seed"
     )
 
 

@@ -89,7 +89,9 @@ class TransportConfig(Config):
     ``reconnect_s``: retry period when the perception process is down; ``connect_wait_s``:
     how long a study (``vlink run`` / ``experiment`` / ``demo``) waits at its start for
     ``vlink perceive`` to answer before it stops with an error (a study without its
-    perception server would run every episode blind)."""
+    perception server would run every episode blind; 0: no check, the study starts anyway
+    and counts the frames of a missing server as dropouts). The server itself ignores
+    ``reconnect_s`` and ``connect_wait_s``."""
 
     host: str = "127.0.0.1"
     port: int = Field(5555, ge=1, le=65535)

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 from vlink.controller.config import TeleopConfig
 from vlink.errors import ModelError
-from vlink.jobs import default_path, job_parser, print_summary, resolve_config
+from vlink.jobs import default_path, job_parser, print_summary, refuse_overrides, resolve_config
 from vlink.runtime.perception import resolve_model, runtime_config
 
 if TYPE_CHECKING:
@@ -61,6 +61,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     args = p.parse_args(argv)
     cfg = resolve_config(TeleopConfig, args)
+    refuse_overrides(
+        args,
+        {"operators", "avoidance", "perception_kind"},
+        "vlink demo runs both operators, with the detector and the oracle, and without the "
+        "avoidance; vlink run takes these keys to run fewer conditions",
+    )
     res = run(cfg, args.out)
     print(res.report)
     head: dict[str, object] = {}

@@ -19,8 +19,7 @@ from pathlib import Path
 from vlink.controller.config import TeleopConfig
 from vlink.controller.experiment import Condition
 from vlink.controller.study import StudyResult, headline, run_study
-from vlink.errors import ConfigError
-from vlink.jobs import job_parser, override_keys, print_summary, resolve_config
+from vlink.jobs import job_parser, print_summary, refuse_overrides, resolve_config
 from vlink.runtime.preflight import check_study_perception
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
@@ -46,12 +45,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.perception:
         extra.append(f"perception_kind={args.perception}")
     cfg = resolve_config(TeleopConfig, args, extra)
-    fixed = sorted(override_keys(args) & {"operators", "avoidance"})
-    if fixed:
-        raise ConfigError(
-            f"{', '.join(fixed)}: vlink experiment runs both operators with and without the "
-            "avoidance; vlink run takes these keys to run fewer conditions"
-        )
+    refuse_overrides(
+        args,
+        {"operators", "avoidance"},
+        "vlink experiment runs both operators with and without the avoidance; vlink run "
+        "takes these keys to run fewer conditions",
+    )
     result = run(cfg, args.out)
     print(result.report)
     print_summary("vlink experiment", result.outputs, headline(result))

@@ -423,6 +423,8 @@ def wait_for_server(rc: RuntimePerceptionConfig) -> None:
     ``transport.connect_wait_s``, or a ConfigError says where none did (a study without
     its perception server would run every episode blind)."""
     tc = rc.transport
+    if tc.connect_wait_s == 0:  # asked not to wait: a study may start before its server
+        return
     if not shared_client(tc).wait_connected(tc.connect_wait_s):
         raise ConfigError(
             f"no vlink perceive answered at {tc.host}:{tc.port} within {tc.connect_wait_s:g} s: "

@@ -14,16 +14,21 @@ from __future__ import annotations
 
 from typing import Any
 
+from vlink.config import validate_config
 from vlink.controller.study import study_workers
-from vlink.runtime.config import runtime_config
+from vlink.runtime.config import RuntimePerceptionConfig, runtime_config
 
 
 def check_study_perception(cfg: Any) -> None:
     """Run the checks above on a :class:`~vlink.controller.config.TeleopConfig`."""
-    if not cfg.perception.detector and cfg.perception_kind != "detector":
+    if cfg.perception_kind != "detector":
+        if cfg.perception.detector:  # its own keys only: the oracle's rate and delay are not its
+            validate_config(
+                RuntimePerceptionConfig, dict(cfg.perception.detector), source="perception.detector"
+            )
         return
     rc = runtime_config(cfg.perception)
-    if cfg.perception_kind == "detector" and rc.mode == "tcp":
+    if rc.mode == "tcp":
         study_workers(cfg)
         from vlink.runtime.perception import wait_for_server  # onnxruntime, pybullet: lazily
 

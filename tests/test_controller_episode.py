@@ -17,6 +17,7 @@ from vlink.controller.config import TeleopConfig
 from vlink.controller.experiment import Condition, run_conditions
 from vlink.controller.perception import OraclePerception, WorldState
 from vlink.controller.scene import sample_scene
+from vlink.errors import ConfigError
 from vlink.runtime import experiment_job, run_job
 
 CFG = TeleopConfig(plot=False)
@@ -128,6 +129,29 @@ def test_experiment_refuses_keys_it_would_ignore_and_flags_against_overrides(
         err = capsys.readouterr().err.strip()
         assert message in err and len(err.splitlines()) == 1, err
     assert not out.exists()
+
+
+def test_a_flag_and_an_override_that_agree_are_one_setting() -> None:
+    """The same value given twice is no conflict: a number either way, or a path written
+    with ./ or a trailing / (argparse's Path flags drop both)."""
+    from pathlib import Path
+
+    from vlink.jobs import job_parser, resolve_config
+    from vlink.training.val_job import ValConfig
+
+    p = job_parser("val", None, None)
+    p.add_argument("--data", type=Path)
+    for flag, override in (("./d/test", "data=./d/test"), ("d/test/", "data=d/test/"),
+                           ("d/test", "data=d//test")):  # fmt: skip
+        args = p.parse_args(["--data", flag, override])
+        cfg = resolve_config(ValConfig, args, [f"data={args.data}"])
+        assert cfg.data == Path("d/test")
+    args = p.parse_args(["--data", "d/test", "data=d/other"])
+    with pytest.raises(ConfigError, match="disagree"):
+        resolve_config(ValConfig, args, [f"data={args.data}"])
+    rp = job_parser("run", None, "configs/sim/teleop.yaml")
+    args = rp.parse_args(["episodes=2"])
+    assert resolve_config(TeleopConfig, args, ["episodes=2"]).episodes == 2
 
 
 def test_public_surface_imports() -> None:

@@ -27,7 +27,9 @@ def test_contact_sheet(tmp_path, capsys):
     assert img[:424, :512].std() > 10  # colour drawn
     assert cli_main(["show", str(data), "--out", str(sheet), "--split", "val"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "no images" in err and len(err.splitlines()) == 1
+    assert "no images" in err and "--split train" in err and len(err.splitlines()) == 1, err
+    # a split folder with its own name as --split is the same split
+    assert cli_main(["show", str(data / "train"), "--out", str(sheet), "--split", "train"]) == 0
     assert cli_main(["show", str(tmp_path / "nope"), "--out", str(sheet)]) == 2
     assert "not a dataset made by vlink synth" in capsys.readouterr().err
     # the summary says what was drawn: 3 frames of train, not the --n asked for

@@ -261,6 +261,24 @@ def test_another_config_into_the_same_folder_is_refused(clean, capsys):
     assert "noise.enabled: False there, True now" in err  # it names the key that differs
 
 
+def test_the_same_config_written_another_way_resumes(tmp_path):
+    """A comment, or a key left out that the default fills, is the same config: the run goes
+    on (nothing to make) rather than calling it another dataset's."""
+    import shutil
+
+    from vlink.data.writer import config_mismatch
+
+    out = tmp_path / "d"
+    run(cfg_of(CLEAN), out, workers=1, frames=2)
+    cfg_path = out / "config.yaml"
+    text = cfg_path.read_text()
+    cfg_path.write_text("# made for the walkthrough\n" + text.replace("  test: 0.1\n", ""))
+    assert "test: 0.1" in text and config_mismatch(cfg_path, cfg_of([*CLEAN, "frames=2"])) == ""
+    res = run(cfg_of(CLEAN), out, workers=1, frames=2)
+    assert res.complete and res.made == 0
+    shutil.rmtree(out)
+
+
 def test_another_jobs_folder_is_not_taken_for_a_dataset(tmp_path, capsys):
     out = tmp_path / "report"
     out.mkdir()

@@ -121,6 +121,24 @@ def test_a_study_checks_its_perception_before_the_first_episode(tmp_path, capsys
     assert not (out / "summary.json").exists()
 
 
+def test_the_oracle_checks_only_the_detector_sections_own_keys() -> None:
+    """perception.rate_hz may be 200 for the oracle (the detector's own limit is 120): a
+    detector section beside it is checked for its keys only. connect_wait_s=0 skips the
+    wait for vlink perceive."""
+    from vlink.controller.config import TeleopConfig
+    from vlink.runtime.preflight import check_study_perception
+
+    cfg = TeleopConfig.model_validate(
+        {"perception": {"rate_hz": 200.0, "detector": {"method": "sphere"}}}
+    )
+    check_study_perception(cfg)  # no error
+    tcp = TeleopConfig.model_validate(
+        {"perception_kind": "detector", "workers": 1, "perception": {"detector": {
+            "mode": "tcp", "transport": {"port": 1, "connect_wait_s": 0}}}}
+    )  # fmt: skip
+    check_study_perception(tcp)  # returns at once, nothing listens on port 1
+
+
 def test_an_obstacle_class_the_model_lacks_is_refused():
     import numpy as np
 

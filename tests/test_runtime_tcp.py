@@ -91,10 +91,17 @@ def _stop(proc: subprocess.Popen) -> str:
 
 
 def test_garbage_on_the_socket(sim):
+    from vlink.runtime.preflight import check_study_perception
+
     proc, port = _spawn("perception.faults.garbage_frac=0.15")
     remote = _remote(port)
     try:
-        assert remote.client.wait_connected(60), "vlink perceive did not start"
+        study = TeleopConfig.model_validate(
+            {"perception_kind": "detector", "workers": 1, "perception": {"detector": {
+                "mode": "tcp", "transport": {"port": port, "connect_wait_s": 60}}}}
+        )  # fmt: skip
+        check_study_perception(study)  # waits for the server as a study does, then passes
+        assert remote.client.connected, "vlink perceive did not start"
         _, res = _episode(sim, _cfg(12.0), remote)
     finally:
         remote.close()

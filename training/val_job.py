@@ -116,7 +116,8 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     if cfg.model is None or cfg.data is None:
         raise ConfigError("vlink val needs --model PATH and --data DIR/split")
     split = DatasetSplit(cfg.data).require_images()
-    out = check_file_target(cfg.out or default_report(cfg.model, cfg.data))
+    if cfg.out is not None:  # refused before the work; the default name is found at the end
+        check_file_target(cfg.out)
     det, op_conf = load_detector(cfg.model, cfg.eval_conf, cfg.threads)
     if cfg.conf_threshold is not None:
         op_conf = cfg.conf_threshold
@@ -130,6 +131,7 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     dets = detect_split(det, split, cfg.limit, progress, cfg.every_class)
     result = score(dets, split, op_conf, cfg.bootstrap, cfg.bootstrap_seed)
     errors = analyse(dets.deployed, split, op_conf, top=cfg.errors)
+    out = cfg.out or default_report(cfg.model, cfg.data)
     write_json(
         out,
         {"model": str(cfg.model), "data": str(cfg.data), **result.to_dict()}

@@ -110,14 +110,17 @@ def load_config(
     cls: type[C],
     path: str | os.PathLike[str] | None,
     overrides: list[str] | None = None,
+    *,
+    overrides_are: str = "key=value overrides",
 ) -> C:
-    """Load ``cls`` from the YAML at ``path`` (None: defaults only) plus ``overrides``."""
+    """Load ``cls`` from the YAML at ``path`` (None: defaults only) plus ``overrides``;
+    ``overrides_are`` names them in errors (a job's flags become overrides too)."""
     data = read_yaml(path) if path is not None else {}
     data = apply_overrides(data, list(overrides or []))
     if path:
-        source = str(path) + (" + key=value overrides" if overrides else "")
+        source = str(path) + (f" + {overrides_are}" if overrides else "")
     else:
-        source = "key=value overrides" if overrides else "defaults"
+        source = overrides_are if overrides else "defaults"
     return validate_config(cls, data, source=source)
 
 

@@ -45,9 +45,7 @@ def atomic_write(path: str | os.PathLike[str], *, durable: bool = True) -> Itera
     >>> with atomic_write("/tmp/vlink-doctest.bin") as f:
     ...     _ = f.write(b"abc")
     """
-    path = Path(path)
-    ensure_writable_dir(path.parent)
-    check_file_target(path)
+    path = check_file_target(path)
     fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
     try:
         os.fchmod(fd, _FILE_MODE)
@@ -64,11 +62,13 @@ def atomic_write(path: str | os.PathLike[str], *, durable: bool = True) -> Itera
 
 
 def check_file_target(path: str | os.PathLike[str]) -> Path:
-    """``path`` as a file to write: DataError naming it where a folder stands there (call it
-    before a long job, so that the job's result is not lost at the end)."""
+    """``path`` as a file to write: DataError naming it where a folder stands there or its
+    folder cannot be made or written (call it before a long job, so that the job's result is
+    not lost at the end)."""
     path = Path(path)
     if path.is_dir():
         raise DataError(f"output file {str(path)!r} is a folder: give a file name")
+    ensure_writable_dir(path.parent)
     return path
 
 

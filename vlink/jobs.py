@@ -8,6 +8,7 @@ command lines, a typed config, a plain ``run(cfg, ...)`` that tests call, and
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import TypeVar
 
@@ -75,18 +76,30 @@ def resolve_config(cls: type[C], args: argparse.Namespace, extra: list[str] | No
     for item in extra:
         key, value = parse_override(item)
         dotted = ".".join(key)
-        if dotted in given and given[dotted][1] != value:
+        if dotted in given and not _same(given[dotted][1], value):
             raise ConfigError(
                 f"{given[dotted][0]!r} and the flag that sets {dotted} ({value!r}) disagree: "
                 "give one"
             )
-    return load_config(cls, path, overrides + extra)
+    named = [n for n, given in (("key=value overrides", overrides), ("flags", extra)) if given]
+    return load_config(cls, path, overrides + extra, overrides_are=" and ".join(named) or "-")
 
 
-def override_keys(args: argparse.Namespace) -> set[str]:
-    """The dotted keys the user set with ``key=value`` overrides."""
+def _same(a: object, b: object) -> bool:
+    """Whether an override's value and a flag's are the same setting: equal, or the same path
+    written two ways (``./d/test`` and ``d/test/``; argparse's Path flags drop both)."""
+    if isinstance(a, str) and isinstance(b, str):
+        return os.path.normpath(a) == os.path.normpath(b)
+    return a == b
+
+
+def refuse_overrides(args: argparse.Namespace, keys: set[str], why: str) -> None:
+    """ConfigError where the user set any of ``keys`` with a ``key=value`` override that the
+    job would ignore (``why`` says what the job does instead)."""
     _, overrides = split_rest(args.rest, args._default_config)
-    return {".".join(parse_override(item)[0]) for item in overrides}
+    given = sorted({".".join(parse_override(item)[0]) for item in overrides} & keys)
+    if given:
+        raise ConfigError(f"{', '.join(given)}: {why}")
 
 
 def print_summary(title: str, outputs: dict[str, str | Path], headline: dict[str, object]) -> None:

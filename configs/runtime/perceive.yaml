@@ -42,6 +42,7 @@ transport:
   port: 5555
   frame_timeout_s: 0.5        # (unused by the server)
   reconnect_s: 0.1            # (unused by the server)
+  connect_wait_s: 15.0        # (unused by the server: how long a TCP study waits for it)
 max_frames: null              # stop after this many frames (null: serve until Ctrl-C)
 idle_exit_s: null             # stop after this long without a frame [s] (null: never)
 seed: 0                       # faults and depth noise
