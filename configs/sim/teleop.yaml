@@ -31,7 +31,7 @@ controller:
   command_deadband: 0.0001  # commands slower than this [m/s] count as "not moving" for (de)activation
   stale_after_s: 0.25       # an estimate older than this is stale
   stale_policy: hold        # stale estimate near the tool: hold (use the last one) or stop (arm holds still)
-  joint_limit_margin_deg: 2.0  # a joint this close to its range limit is locked for the step
+  joint_limit_margin_deg: 2.0  # a joint this close to its range limit and moving out is locked for the step
   reanchor_rad: 0.5         # fold the virtual joint angles into the chain's anchor beyond this
 
 feedback:
@@ -77,5 +77,5 @@ operators: [direct]         # simulated operators to run (--operator)
 avoidance: [true]           # with (true) and/or without (false) the virtual link (--no-avoidance)
 episodes: 4                 # randomised scenes per condition (--episodes)
 seed: 0                     # seed of scenes and noise (--seed)
-workers: 0                  # processes; 0 = one per core (--workers)
+workers: 0                  # processes; 0 = one per core, at most 8 (--workers)
 plot: true                  # write top_view.png and completion_times.png
