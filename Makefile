@@ -18,7 +18,9 @@ $(STAMP): pyproject.toml constraints.txt scripts/system_deps.sh scripts/check_di
 	@bash scripts/system_deps.sh
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "vlink needs Python 3.11, found " + sys.version.split()[0]'
 	@$(PYTHON) scripts/check_disk.py $(VENV)
-	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@# a venv left half-made (no pip: python3-venv was missing) or by another Python is remade
+	@$(BIN)/python -c 'import sys, pip; assert sys.version_info[:2] == (3, 11)' 2>/dev/null \
+		|| { rm -rf $(VENV); $(PYTHON) -m venv $(VENV); }
 	$(BIN)/python -m pip install --quiet --upgrade "pip>=24" "setuptools>=71,<81" wheel
 	$(BIN)/python -m pip install --quiet -c constraints.txt torch torchvision
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'

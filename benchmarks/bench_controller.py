@@ -15,6 +15,7 @@ import argparse
 import time
 
 import numpy as np
+from _args import positive_int
 
 from vlink.controller.config import ControllerConfig, TeleopConfig
 from vlink.controller.episode import R_TOOL_DOWN
@@ -52,7 +53,7 @@ def bench_steps(n: int) -> dict[str, dict[str, np.ndarray]]:
             d["cpu"].append(c1 - c0)
             q = q + res.qdot * dt
             done += 1
-            if dist < 0.01:
+            if dist < 0.01 or done >= n:  # exactly n timed steps over whole or part approaches
                 break
     return {m: {k: np.array(v) * 1e3 for k, v in d.items()} for m, d in out.items()}
 
@@ -119,8 +120,8 @@ def bench_projection(T: float = 12.0) -> dict[str, tuple[float, float, float]]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--steps", type=int, default=4000)
-    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--steps", type=positive_int, default=4000)
+    ap.add_argument("--episodes", type=positive_int, default=10)
     args = ap.parse_args()
     print("controller step [ms] (machine shared with other jobs: p99 of wall time suffers)")
     res = bench_steps(args.steps)

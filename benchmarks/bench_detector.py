@@ -18,6 +18,8 @@ the ratios, and expect p99 to wander.
 from __future__ import annotations
 
 import argparse
+import atexit
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -25,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import onnx
 import torch
+from _args import positive_int
 from onnx import numpy_helper
 
 from vlink.jobs import default_path
@@ -89,8 +92,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=default_path("models/yolov2_balls.onnx"))
     p.add_argument("--data", type=Path, help="dataset root with val/ (calibration), test/ (mAP)")
-    p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--n", type=int, default=300, help="timed calls per detector")
+    p.add_argument("--threads", type=positive_int, default=2)
+    p.add_argument("--n", type=positive_int, default=300, help="timed calls per detector")
     args = p.parse_args()
 
     from vlink.data.dataset import DatasetSplit
@@ -101,6 +104,7 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     tmp = Path(tempfile.mkdtemp(prefix="vlink-bench-"))
+    atexit.register(shutil.rmtree, tmp, True)  # the INT8 model and any synthesised frames
     data = args.data
     if data is None:
         from vlink.data.synth_job import run as synth

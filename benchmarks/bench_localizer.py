@@ -17,8 +17,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _args import positive_int
 
 from vlink.geometry import intrinsics
+from vlink.jobs import default_path
 from vlink.localizer import METHODS, localize
 from vlink.localizer.analytic import add_noise, render_depth, sphere_box
 
@@ -72,8 +74,8 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", help="a dataset split (rendered frames, GT boxes)")
     p.add_argument("--model", default=None, help="ONNX detector (default models/yolov2_balls.onnx)")
-    p.add_argument("--boxes", type=int, default=30, help="distinct boxes")
-    p.add_argument("--reps", type=int, default=5, help="timed calls per box")
+    p.add_argument("--boxes", type=positive_int, default=30, help="distinct boxes")
+    p.add_argument("--reps", type=positive_int, default=5, help="timed calls per box")
     args = p.parse_args()
     rng = np.random.default_rng(0)
     cases = rendered_cases(args.data, args.boxes) if args.data else analytic_cases(rng, args.boxes)
@@ -93,7 +95,7 @@ def main() -> int:
     for m in METHODS:
         print(f"  ratio {m:<15} / sphere  {med[m] / med['sphere']:.2f}")
 
-    model = Path(args.model or "models/yolov2_balls.onnx")
+    model = Path(args.model) if args.model else default_path("models/yolov2_balls.onnx")
     if not (args.data and model.is_file()):
         why = "no --data split" if not args.data else f"no model at {model}"
         print(f"detect + localise per frame: skipped ({why})")

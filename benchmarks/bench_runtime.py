@@ -24,9 +24,11 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
+from _args import positive_int
 
 from vlink.controller.config import TeleopConfig
 from vlink.controller.episode import run_episode
@@ -94,12 +96,18 @@ def bench_loop(episodes: int, tcp: bool, threads: int, shadows: bool) -> None:
         cmd = [sys.executable, "-m", "vlink.cli", "perceive", f"transport.port={port}",
                f"perception.detector_kind={KIND}", f"perception.threads={threads}",
                f"perception.shadows={str(shadows).lower()}", "progress=false"]  # fmt: skip
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        log = tempfile.TemporaryFile(mode="w+")
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log)
         rt = RuntimePerceptionConfig.model_validate(
             {"detector_kind": KIND, "mode": "tcp", "transport": {"port": port}}
         )
         remote = RemotePerception(rt)
-        remote.client.wait_connected(60)
+        if not remote.client.wait_connected(60):  # no server: no TCP figure at all
+            proc.kill()
+            proc.wait()
+            log.seek(0)
+            tail = log.read().strip().splitlines()[-3:]
+            raise SystemExit(f"vlink perceive did not answer in 60 s: {' | '.join(tail)}")
         runs["detector, TCP (2 processes)"] = lambda: remote
     print(f"\n[2] closed loop, direct operator with avoidance, {episodes} episode(s), "
           f"control 500 Hz, perception 30 Hz")  # fmt: skip
@@ -107,7 +115,7 @@ def bench_loop(episodes: int, tcp: bool, threads: int, shadows: bool) -> None:
     try:
         for name, make in runs.items():
             sim_t = wall = 0.0
-            outcomes = []
+            outcomes, lost = [], 0
             for i in range(episodes):
                 scene = sample_scene(cfg.scene, np.random.default_rng(i), i)
                 perc = make()
@@ -117,9 +125,12 @@ def bench_loop(episodes: int, tcp: bool, threads: int, shadows: bool) -> None:
                 wall += time.perf_counter() - t0
                 sim_t += res.completion_time_s or cfg.episode.time_limit_s
                 outcomes.append(res.outcome)
+                lost += res.perception_dropouts or 0
             rtf[name] = sim_t / wall
+            # a lost frame costs the loop nothing: an RTF with losses flatters the detector
+            note = f"; {lost} frames lost: RTF not comparable" if lost else ""
             print(f"    {name:<28} RTF {rtf[name]:6.2f}x   ({sim_t:.1f} s simulated in "
-                  f"{wall:.1f} s; {', '.join(outcomes)})")  # fmt: skip
+                  f"{wall:.1f} s; {', '.join(outcomes)}{note})")  # fmt: skip
     finally:
         if proc is not None:
             proc.kill()
@@ -133,10 +144,12 @@ def bench_loop(episodes: int, tcp: bool, threads: int, shadows: bool) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--episodes", type=int, default=2)
+    ap.add_argument("--frames", type=positive_int, default=60)
+    ap.add_argument("--episodes", type=positive_int, default=2)
     ap.add_argument("--no-tcp", action="store_true")
-    ap.add_argument("--threads", type=int, default=1, help="onnxruntime threads of the detector")
+    ap.add_argument(
+        "--threads", type=positive_int, default=1, help="onnxruntime threads of the detector"
+    )
     ap.add_argument("--shadows", action="store_true", help="cast shadows in the colour image")
     args = ap.parse_args()
     note = "" if KIND == "onnx" else " (no shipped model: colour detector stands in)"

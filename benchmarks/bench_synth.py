@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _args import positive_int
 
 from vlink.config import load_config
 from vlink.data._bullet import p
@@ -72,12 +73,13 @@ def sphere_fit_error(subdivisions: int | None) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--workers", type=int, nargs="+", default=[1, os.cpu_count() or 1])
+    ap.add_argument("--frames", type=positive_int, default=60)
+    ap.add_argument("--workers", type=positive_int, nargs="+", default=[1, os.cpu_count() or 1])
     args = ap.parse_args()
-    cfg = load_config(SynthConfig, None, [f"frames={args.frames * 2}"])
+    n_steady = max(10, args.frames // 3)
+    cfg = load_config(SynthConfig, None, [f"frames={max(args.frames, n_steady) * 2}"])
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")
-    renderer, t, c = steady_state(cfg, max(10, args.frames // 3))
+    renderer, t, c = steady_state(cfg, n_steady)
     med, p99 = np.median(t), np.percentile(t, 99)
     print(f"steady state, 1 process ({renderer}): median {med * 1e3:.1f} ms/frame, "
           f"p99 {p99 * 1e3:.1f} ms -> {1 / med:.1f} frames/s")  # fmt: skip

@@ -25,9 +25,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from _args import positive_int
 
 from vlink.config import load_config
 from vlink.detector import build_model
+from vlink.jobs import default_path
 from vlink.training.config import TrainConfig
 from vlink.training.loop import compile_net, cpu_runs_bfloat16, make_optimizer, optimise_step
 from vlink.training.loss import RegionLoss
@@ -107,9 +109,9 @@ def data_times(cfg: TrainConfig, data: Path, batch: int, steps: int) -> np.ndarr
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--config", type=Path, default=Path("configs/train/yolov2_tiny.yaml"))
-    ap.add_argument("--steps", type=int, default=12)
-    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--config", type=Path, default=default_path("configs/train/yolov2_tiny.yaml"))
+    ap.add_argument("--steps", type=positive_int, default=12)
+    ap.add_argument("--threads", type=positive_int, default=None)
     ap.add_argument("--data", type=Path, default=None, help="dataset root (times the data side)")
     ap.add_argument("--input-size", default=None, help="W,H instead of the config's input size")
     ap.add_argument("--no-compile", action="store_true", help="skip the torch.compile variant")

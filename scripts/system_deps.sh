@@ -2,9 +2,12 @@
 # System libraries the Python wheels need but do not ship:
 #   libusb-1.0-0   open3d's wheels fail to import without libusb-1.0.so.0
 #   libegl1, libegl-mesa0, libgl1   pybullet's EGL renderer on Mesa's llvmpipe (headless)
+#   build-essential, python3-dev     evdev (lerobot -> pynput) is on PyPI as source only, and
+#                                    torch.compile's C++ kernels need a compiler and Python.h
+#   python3-venv                     Debian's Python makes no venv without it (ensurepip)
 # As root this installs them with apt-get; otherwise it prints the one command to run.
 set -euo pipefail
-pkgs=(libusb-1.0-0 libegl1 libegl-mesa0 libgl1)
+pkgs=(libusb-1.0-0 libegl1 libegl-mesa0 libgl1 build-essential python3-dev python3-venv)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
