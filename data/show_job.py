@@ -49,6 +49,15 @@ def draw_tile(split: DatasetSplit, i: int) -> np.ndarray:
     return np.concatenate([rgb, depth_colormap(f.depth_m)], axis=1)
 
 
+def split_names(root: Path, with_images: bool = False) -> list[str]:
+    """The split folders (holding annotations.json) under ``root``; only those with frames
+    where ``with_images``."""
+    if not root.is_dir():
+        return []
+    found = [p for p in sorted(root.iterdir()) if (p / "annotations.json").is_file()]
+    return [p.name for p in found if not with_images or len(DatasetSplit(p))]
+
+
 def find_split(dataset: str | Path, split: str | None) -> DatasetSplit:
     """``dataset/split`` (``split`` None: ``val``), or ``dataset`` itself where it is a split
     folder (then ``split`` must be None); DataError naming what is missing."""
@@ -61,9 +70,7 @@ def find_split(dataset: str | Path, split: str | None) -> DatasetSplit:
         return DatasetSplit(root)
     name = split or "val"
     if not (root / name).is_dir():
-        have = []
-        if root.is_dir():
-            have = sorted(p.name for p in root.iterdir() if (p / "annotations.json").is_file())
+        have = split_names(root)
         raise DataError(
             f"no split {name!r} in {str(root)!r}"
             + (f" (it has {', '.join(have)})" if have else ": not a dataset made by vlink synth")
@@ -83,11 +90,7 @@ def run(
         raise ConfigError(f"--out {str(out)!r}: the contact sheet is a PNG, name it *.png")
     sp = find_split(dataset, split)
     if not len(sp):
-        others = [
-            p.name
-            for p in sorted(sp.root.parent.iterdir())
-            if (p / "annotations.json").is_file() and p != sp.root and len(DatasetSplit(p))
-        ]
+        others = [n for n in split_names(sp.root.parent, with_images=True) if n != sp.root.name]
         raise DataError(
             f"{str(sp.root)!r} has no images"
             + (f": show another split (--split {' or '.join(others)})" if others else "")

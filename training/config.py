@@ -61,6 +61,10 @@ class TrainConfig(Config):
     optim: OptimConfig = OptimConfig()
     loss: LossConfig = LossConfig()
 
+    def val_images(self, n_split: int) -> int:
+        """How many of a validation split's ``n_split`` images a validation scores."""
+        return n_split if self.limit_val is None else min(self.limit_val, n_split)
+
     @field_validator("extra_train", mode="before")
     @classmethod
     def _one_path_is_a_list(cls, v):

@@ -267,7 +267,7 @@ def validation_seconds(
     """Projected seconds of one validation, for ``time_limit``'s plan: the median seconds
     of an image (read and detected) over ``probe`` images after a first one that warms the
     kernels up, times the validated images, plus pycocotools' share."""
-    n_val = len(split) if cfg.limit_val is None else min(cfg.limit_val, len(split))  # >= 1
+    n_val = cfg.val_images(len(split))  # >= 1: an empty validation split is refused
     was_training = model.training
     try:
         det = _val_detector(model, names, cfg, device)
@@ -376,9 +376,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     if progress and dinfo.is_main:
         joined = f" from {ds.n_splits_used} splits" if ds.n_splits_used > 1 else ""
         precision = {torch.float16: "float16", torch.bfloat16: "bfloat16"}.get(amp_dtype, "float32")
-        n_val = len(val_split) if cfg.limit_val is None else min(cfg.limit_val, len(val_split))
         tqdm.write(
-            f"training {cfg.model.arch} YOLOv2 on {len(ds)} images{joined} ({n_val} val) "
+            f"training {cfg.model.arch} YOLOv2 on {len(ds)} images{joined} "
+            f"({cfg.val_images(len(val_split))} val) "
             f"for {planned} epochs{limit_note}: {device}, {torch.get_num_threads()} threads x "
             f"{dinfo.world_size} process(es), {precision}, {step_mode} -> {out}"
         )

@@ -72,17 +72,24 @@ def resolve_config(cls: type[C], args: argparse.Namespace, extra: list[str] | No
     """
     path, overrides = split_rest(args.rest, args._default_config)
     extra = list(extra or [])
-    given = {".".join(k): (item, v) for item in overrides for k, v in [parse_override(item)]}
-    for item in extra:
-        key, value = parse_override(item)
-        dotted = ".".join(key)
+    given = _overrides_by_key(overrides)
+    for dotted, (_, value) in _overrides_by_key(extra).items():
         if dotted in given and not _same(given[dotted][1], value):
             raise ConfigError(
                 f"{given[dotted][0]!r} and the flag that sets {dotted} ({value!r}) disagree: "
                 "give one"
             )
-    named = [n for n, given in (("key=value overrides", overrides), ("flags", extra)) if given]
-    return load_config(cls, path, overrides + extra, overrides_are=" and ".join(named) or "-")
+    named = [n for n, items in (("key=value overrides", overrides), ("flags", extra)) if items]
+    return load_config(cls, path, overrides + extra, overrides_are=" and ".join(named))
+
+
+def _overrides_by_key(items: list[str]) -> dict[str, tuple[str, object]]:
+    """``{"a.b": (item, value)}`` of ``key=value`` items (the last one of a key wins)."""
+    out = {}
+    for item in items:
+        key, value = parse_override(item)
+        out[".".join(key)] = (item, value)
+    return out
 
 
 def _same(a: object, b: object) -> bool:
@@ -97,7 +104,7 @@ def refuse_overrides(args: argparse.Namespace, keys: set[str], why: str) -> None
     """ConfigError where the user set any of ``keys`` with a ``key=value`` override that the
     job would ignore (``why`` says what the job does instead)."""
     _, overrides = split_rest(args.rest, args._default_config)
-    given = sorted({".".join(parse_override(item)[0]) for item in overrides} & keys)
+    given = sorted(_overrides_by_key(overrides).keys() & keys)
     if given:
         raise ConfigError(f"{', '.join(given)}: {why}")
 
