@@ -1,13 +1,15 @@
-"""One training step of the default detector: float32, bfloat16 autocast, and compiled.
+"""One training step of the default detector: float32 in NCHW and in channels-last memory,
+bfloat16 autocast, and compiled.
 
 A step is what ``vlink train`` does per batch (``vlink.training.loop.optimise_step``):
 forward (under autocast where the variant says; through torch.compile in the compiled
-variant, as ``compile: true``), region loss, backward, gradient clip, AdamW step. The batch
-is BATCH random images at the config's input size with three random boxes each (the loss
-then does its full work); timings are per batch, median over STEPS (rounded up to a
-multiple of 4) taken in 4 turns with the other variants after two warm-up steps. With
---data, the data side of a step (augmentation of cached images, letterbox to the input)
-is timed too.
+variant, as ``compile: true``), region loss, backward, gradient clip, AdamW step. The
+variants not named NCHW keep the network and the batch in channels-last (NHWC) memory, as
+``channels_last: true`` does. The batch is BATCH random images at the config's input size
+with three random boxes each (the loss then does its full work); timings are per batch,
+median over STEPS (rounded up to a multiple of 4) taken in 4 turns with the other variants
+after two warm-up steps. With --data, the data side of a step (augmentation of cached
+images, letterbox to the input) is timed too.
 
     .venv/bin/python benchmarks/bench_train_step.py
     .venv/bin/python benchmarks/bench_train_step.py --data /tmp/balls4k --steps 20
@@ -51,11 +53,13 @@ def random_batch(cfg: TrainConfig, batch: int, num_classes: int, rng: np.random.
 class Variant:
     """One way of running the step: a model of its own, float32 or bfloat16, eager or compiled."""
 
-    def __init__(self, name: str, cfg: TrainConfig, dtype, compiled: bool):
+    def __init__(self, name: str, cfg: TrainConfig, dtype, compiled: bool, nhwc: bool = True):
         anchors = torch.tensor([[22, 7], [14, 14], [19, 19], [27, 27], [36, 37]]).float()
         torch.manual_seed(0)
         self.name, self.dtype = name, dtype
+        self.fmt = torch.channels_last if nhwc else torch.contiguous_format
         self.model = build_model(cfg.model, 4, anchors[: cfg.model.num_anchors]).train()
+        self.model.to(memory_format=self.fmt)
         self.net = self.model
         if compiled:  # as vlink train does with compile: true
             on = cfg.model_copy(update={"compile": True})
@@ -70,6 +74,7 @@ class Variant:
 
     def step(self, batch) -> float:
         x, targets = batch
+        x = x.contiguous(memory_format=self.fmt)
         t = time.perf_counter()
         optimise_step(
             self.net, self.loss_fn, self.opt, self.scaler, self.dtype, self.clip, x, targets, 10**6
@@ -126,20 +131,27 @@ def main() -> None:
     threads = torch.get_num_threads()
     print(f"batch {cfg.batch_size} at {w}x{h}, {threads} threads, torch {torch.__version__}")
     low = "bfloat16 autocast" if bf16 is not None else "float32"
-    variants = [Variant("float32", cfg, None, False)]
+    variants = [
+        Variant("float32 NCHW", cfg, None, False, nhwc=False),
+        Variant("float32", cfg, None, False),
+    ]
     if bf16 is not None:
         variants.append(Variant(low, cfg, bf16, False))
     if not args.no_compile:
+        variants.append(Variant(f"{low} NCHW + compile", cfg, bf16, True, nhwc=False))
         variants.append(Variant(f"{low} + compile", cfg, bf16, True))
     interleaved_times(variants, batch, args.steps)
     med = {v.name: float(np.median(v.times)) for v in variants}
     for v in variants:
         t = np.asarray(v.times)
         print(f"{v.name:28s} median {np.median(t):7.1f} ms  p90 {np.percentile(t, 90):7.1f} ms")
+    print(f"channels-last over NCHW (float32): {med['float32 NCHW'] / med['float32']:.2f}x")
     if bf16 is not None:
         print(f"bfloat16 over float32: {med['float32'] / med[low]:.2f}x")
     if not args.no_compile:
-        print(f"compiled over eager ({low}): {med[low] / med[low + ' + compile']:.2f}x")
+        c = med[low + " + compile"]
+        print(f"compiled over eager ({low}): {med[low] / c:.2f}x")
+        print(f"channels-last over NCHW (compiled): {med[low + ' NCHW + compile'] / c:.2f}x")
     if args.data is not None:
         t = data_times(cfg, args.data, cfg.batch_size, args.steps)
         print(f"data (augment + letterbox) median {np.median(t):.1f} ms per batch")

@@ -45,6 +45,10 @@ class TrainConfig(Config):
     #: torch.compile the network's forward and backward (eager where it cannot compile); off
     #: unless a config asks, as configs/train/yolov2_tiny.yaml does
     compile: bool = False
+    #: train in channels-last (NHWC) memory, the same network summed in another order; off
+    #: unless a config asks: the tiny model's eager step is 1.19x faster on an AVX2 CPU (its
+    #: compiled step the same), Darknet-19's 0.93x (benchmarks/bench_train_step.py)
+    channels_last: bool = False
     threads: int | None = Field(None, ge=1)  #: torch CPU threads (None: torch's default)
     workers: int = Field(0, ge=0)  #: DataLoader worker processes
     cache_images: bool = True  #: keep decoded training images in memory

@@ -1,6 +1,6 @@
 """The training loop: region loss, optimiser with warm-up + cosine, EMA, validation mAP
-each epoch, atomic ``best.pt`` / ``last.pt``, a CSV log and a PNG of the curves, ``resume``,
-and DistributedDataParallel when started by torchrun.
+every ``val_every`` epochs, atomic ``best.pt`` / ``last.pt``, a CSV log and a PNG of the
+curves, ``resume``, and DistributedDataParallel when started by torchrun.
 
 Determinism: model init under ``torch.manual_seed(seed)`` (forked RNG), the sample order
 from DistributedSampler's seed (also with one process, so N processes see the same global
@@ -321,7 +321,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
         model = build_model(cfg.model, len(names), torch.tensor(anchors, dtype=torch.float32))
-    model.to(device).train()
+    fmt = torch.channels_last if cfg.channels_last else torch.contiguous_format
+    model.to(device, memory_format=fmt).train()
     optimizer = make_optimizer(model, cfg)
     steps_per_epoch = math.ceil(len(ds) / cfg.batch_size)
     total_iters = [steps_per_epoch * cfg.epochs]  # a time limit's plan may shorten it
@@ -376,6 +377,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     if progress and dinfo.is_main:
         joined = f" from {ds.n_splits_used} splits" if ds.n_splits_used > 1 else ""
         precision = {torch.float16: "float16", torch.bfloat16: "bfloat16"}.get(amp_dtype, "float32")
+        precision += ", channels-last" if cfg.channels_last else ""
         tqdm.write(
             f"training {cfg.model.arch} YOLOv2 on {len(ds)} images{joined} "
             f"({cfg.val_images(len(val_split))} val) "
@@ -409,7 +411,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                 k = int(r.integers(-cfg.multiscale, cfg.multiscale + 1))
                 size = (size[0] + 32 * k, size[1] + 32 * k)
             x, ts = to_network(images, targets, size)
-            x = x.to(device, non_blocking=True)
+            x = x.to(device, memory_format=fmt, non_blocking=True)
             seen = (epoch * steps_per_epoch + step) * cfg.batch_size
             step_args = (loss_fn, optimizer, scaler, amp_dtype, cfg.optim.grad_clip, x, ts, seen)
             if net is not eager_net and n_steps == 0 and epoch == start_epoch:
@@ -492,15 +494,12 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                         "not fully decayed)"
                     )
         if dinfo.is_main:
+            row.update(dict.fromkeys(("map50", "map50_95", "P", "R"), float("nan")))
             if (epoch + 1) % cfg.val_every == 0 or is_last:
                 t_val = time.perf_counter()
                 ev = validate(deploy, names, cfg, val_split, device)
                 val_s = time.perf_counter() - t_val
                 row.update(map50=ev.map50, map50_95=ev.map50_95, P=ev.precision, R=ev.recall)
-            else:
-                row.update(
-                    map50=float("nan"), map50_95=float("nan"), P=float("nan"), R=float("nan")
-                )
             row["lr"] = scheduler.get_last_lr()[0]
             row["seconds"] = time.perf_counter() - t_start + earlier_s  # across resumes
             fitness = row["map50_95"]

@@ -10,13 +10,13 @@ out: runs/train       # output folder: best.pt, last.pt, results.csv, curves.png
 seed: 0               # fixes model init, sample order, augmentation, multi-scale sizes
 epochs: 60            # passes over the training split
 batch_size: 16        # global batch; under torchrun it is split evenly over the processes
-multiscale: 2         # +-k steps of 32 px around model.input_size, drawn per batch (0: off;
-                      # the deployed camera and input size are fixed, so off by default)
+multiscale: 2         # +-k steps of 32 px around model.input_size, drawn per batch (0: off)
 ema_decay: 0.999      # exponential moving average of the weights (0: off); EMA weights ship
 device: auto          # auto (CUDA when present, else CPU) | cpu | cuda
 amp: true             # mixed precision: float16 on CUDA, bfloat16 on a CPU with AMX or
                       # AVX512-BF16 (measured for the tiny model only), float32 elsewhere
 compile: false        # torch.compile the training step (measured for the tiny model only)
+channels_last: false  # NHWC memory: a step 0.93x as fast on a 2-core AVX2 CPU (1.19x for tiny)
 threads: null         # torch CPU threads (null: torch's default, all cores)
 workers: 0            # DataLoader worker processes (0: load in the training process); workers
                       # are started afresh each epoch, so with cache_images their cache is

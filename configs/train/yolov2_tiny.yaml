@@ -16,7 +16,7 @@ time_limit: 30        # minutes: train as many of the epochs as fit (null: all o
                       # ends, and printed with its replay (`epochs=N time_limit=null`, the
                       # same run bit for bit); a slower spell later ends the run early at an
                       # epoch boundary (training/budget.py). The shipped model: all 15
-                      # (time_limit=null, 26.8 min in bfloat16); a 2-core AVX2 CPU in
+                      # (time_limit=null channels_last=false, 26.8 min in bfloat16); a 2-core AVX2 CPU in
                       # float32 fits 8-10
 batch_size: 8         # global batch; under torchrun it is split evenly over the processes
 multiscale: 0         # +-k steps of 32 px around model.input_size, drawn per batch (0: off;
@@ -30,6 +30,9 @@ compile: true         # torch.compile the network's forward + backward (inductor
                       # 1.18-1.27x faster here,
                       # 20-60 s to compile, again for each new input shape; without it
                       # these 15 epochs would take ~31 min here
+channels_last: true   # network and batches in NHWC memory: eager float32 steps 1.19-1.30x faster
+                      # on a 2-core AVX2 EPYC, compiled ones the same, so there compile=false
+                      # steps 1.1x faster (bench_train_step.py); false: the shipped run's NCHW
 threads: null         # torch CPU threads (null: torch's default, all cores); 2 threads train
                       # 1.9x faster than 1 on a quiet 2-core machine, 1 is faster on a busy one
 workers: 0            # DataLoader worker processes (0: load in the training process); workers
