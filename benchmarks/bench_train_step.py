@@ -51,7 +51,8 @@ def random_batch(cfg: TrainConfig, batch: int, num_classes: int, rng: np.random.
 
 
 class Variant:
-    """One way of running the step: a model of its own, float32 or bfloat16, eager or compiled."""
+    """One way of running the step: a model of its own, float32 or bfloat16, NCHW or
+    channels-last, eager or compiled."""
 
     def __init__(self, name: str, cfg: TrainConfig, dtype, compiled: bool, nhwc: bool = True):
         anchors = torch.tensor([[22, 7], [14, 14], [19, 19], [27, 27], [36, 37]]).float()
