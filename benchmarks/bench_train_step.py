@@ -75,8 +75,8 @@ class Variant:
 
     def step(self, batch) -> float:
         x, targets = batch
-        x = x.contiguous(memory_format=self.fmt)
         t = time.perf_counter()
+        x = x.contiguous(memory_format=self.fmt)  # as vlink train converts each batch
         optimise_step(
             self.net, self.loss_fn, self.opt, self.scaler, self.dtype, self.clip, x, targets, 10**6
         )

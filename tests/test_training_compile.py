@@ -41,8 +41,11 @@ def toy(tmp_path_factory):
     return write_toy_dataset(tmp_path_factory.mktemp("toy"), {"train": 10, "val": 2}, seed=3)
 
 
-def _loss_and_grads(model, nets_amps) -> list[tuple[float, list[torch.Tensor]]]:
-    """Loss and parameter gradients of one fixed batch through each (net, bfloat16?).
+def _loss_and_grads(
+    model, nets_amps, fmt=torch.contiguous_format
+) -> list[tuple[float, list[torch.Tensor]]]:
+    """Loss and parameter gradients of one fixed batch (in memory layout ``fmt``) through
+    each (net, bfloat16?).
 
     A net of float64 parameters (a double copy of ``model``) is run in float64."""
     cfg = _cfg()
@@ -56,7 +59,7 @@ def _loss_and_grads(model, nets_amps) -> list[tuple[float, list[torch.Tensor]]]:
         params = list(net.parameters())
         net.zero_grad(set_to_none=True)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
-            raw = net(x.to(params[0].dtype))
+            raw = net(x.to(params[0].dtype).contiguous(memory_format=fmt))
         loss, _ = loss_fn(raw.float() if amp else raw, targets, 10**6)
         loss.backward()
         out.append((float(loss.detach()), [p.grad.clone() for p in params]))
@@ -74,16 +77,16 @@ def _grad_error(ref: list[torch.Tensor], other: list[torch.Tensor]) -> float:
     return max(_grad_errors(ref, other))
 
 
-def _model_and_compiled():
+def _model_and_compiled(fmt=torch.contiguous_format):
     anchors = torch.tensor([[22, 7], [14, 14], [19, 19], [27, 27], [36, 37]], dtype=torch.float32)
     torch.manual_seed(0)
-    model = build_model(_cfg().model, 4, anchors).train()
+    model = build_model(_cfg().model, 4, anchors).train().to(memory_format=fmt)
     compiled, mode = loop.compile_net(model, _cfg("compile=true"), torch.device("cpu"))
     assert mode == "torch.compile" and compiled is not model
     return model, compiled
 
 
-def _after_last_pool(model) -> list[bool]:
+def after_last_pool(model) -> list[bool]:
     """Per parameter: whether it lies after the backbone's last max-pool (no pool behind it)."""
     feats = list(model.backbone.features)
     last = max(k for k, m in enumerate(feats) if isinstance(m, torch.nn.MaxPool2d))
@@ -94,25 +97,29 @@ def _after_last_pool(model) -> list[bool]:
 
 @needs_compile
 @pytest.mark.slow
-def test_compiled_forward_and_backward_equal_eager():
+@pytest.mark.parametrize(
+    "fmt", [torch.contiguous_format, torch.channels_last], ids=["nchw", "nhwc"]
+)
+def test_compiled_forward_and_backward_equal_eager(fmt):
     """In float64 the compiled gradients equal eager's to 1e-9 of each tensor's norm
     (4e-14 measured). float32 cannot be held to that before a max-pool: where two inputs of
     a pool window nearly tie, rounding in another order routes the gradient to the other one
     (seen: 2.3e-3 of the first layer's gradient on an AVX2 EPYC, 7.6e-6 on a Sapphire
     Rapids), so in float32 the loss must agree and the gradients of the layers after the last
-    pool (7e-6 measured). A wrong gradient (a missed term, a wrong sign) is off by order 1."""
-    model, compiled = _model_and_compiled()
+    pool (7e-6 measured). A wrong gradient (a missed term, a wrong sign) is off by order 1.
+    Both memory layouts: the tiny config trains channels-last (``channels_last: true``)."""
+    model, compiled = _model_and_compiled(fmt)
     model64 = copy.deepcopy(model).double()
     compiled64, mode = loop.compile_net(model64, _cfg("compile=true"), torch.device("cpu"))
     assert mode == "torch.compile"
     (l64_eager, g64_eager), (l64_comp, g64_comp) = _loss_and_grads(
-        model64, [(model64, False), (compiled64, False)]
+        model64, [(model64, False), (compiled64, False)], fmt
     )
     e64 = _grad_errors(g64_eager, g64_comp)
     (l_eager, g_eager), (l_comp, g_comp) = _loss_and_grads(
-        model, [(model, False), (compiled, False)]
+        model, [(model, False), (compiled, False)], fmt
     )
-    late = _after_last_pool(model)
+    late = after_last_pool(model)
     e32 = [e for e, k in zip(_grad_errors(g_eager, g_comp), late, strict=True) if k]
     print(f"\nworst gradient difference: float64 {max(e64):.1e}, float32 late {max(e32):.1e}")
     assert l64_comp == pytest.approx(l64_eager, rel=1e-12) and max(e64) < 1e-9
