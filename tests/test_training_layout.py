@@ -16,23 +16,21 @@ import copy
 
 import pytest
 import torch
+from test_training_compile import _cfg as small_cfg
 from test_training_compile import after_last_pool  # the layers no max-pool routes
 
-from vlink.config import load_config
 from vlink.detector import build_model
 from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
-from vlink.jobs import default_path
 from vlink.training import loop
 from vlink.training.config import TrainConfig
 from vlink.training.loss import RegionLoss
 
-SMALL = ["model.input_size=[160,128]", "model.width=0.25", "amp=false", "threads=2"]
 NHWC = torch.channels_last
 
 
 def _cfg(*extra: str) -> TrainConfig:
-    path = default_path("configs/train/yolov2_tiny.yaml")
-    return load_config(TrainConfig, path, [*SMALL, "compile=false", *extra])
+    """The compile tests' small tiny config, eager."""
+    return small_cfg("compile=false", *extra)
 
 
 def _step(model: torch.nn.Module, fmt: torch.memory_format):
