@@ -3,9 +3,10 @@
 Every timing is one full call ``det(rgb)``: preprocessing (letterbox), the network, decode
 and NMS. Torch eager runs the same network: a YOLOv2 of the model's ``arch`` / ``width``
 (ONNX metadata) given the ONNX file's (batch-norm-folded) weights, checked to reproduce
-onnxruntime's raw outputs. The INT8 model is made with onnxruntime.quantization (static,
-QDQ, calibrated on real frames of DATA/val) and scored beside the float model on DATA/test
-(COCO mAP through the same evaluator as ``vlink val``).
+onnxruntime's raw outputs (``TorchDetector.from_onnx``, :mod:`vlink.detector.onnx_twin`).
+The INT8 model is made with onnxruntime.quantization (static, QDQ, calibrated on real
+frames of DATA/val) and scored beside the float model on DATA/test (COCO mAP through the
+same evaluator as ``vlink val``).
 
     .venv/bin/python benchmarks/bench_detector.py                       # shipped model
     .venv/bin/python benchmarks/bench_detector.py --model m.onnx --data out/balls
@@ -25,10 +26,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-import onnx
 import torch
-from _args import positive_int
-from onnx import numpy_helper
+from _args import positive_int, run
 
 from vlink.jobs import default_path
 
@@ -44,50 +43,6 @@ def timings(fn, x, n: int, warmup: int = 10) -> np.ndarray:
     return np.asarray(out) * 1e3
 
 
-def torch_twin(det_onnx):
-    """A TorchDetector computing what the ONNX graph computes, from its folded weights."""
-    from vlink.detector import ModelConfig, PostConfig, TorchDetector, build_model
-
-    meta = det_onnx.meta
-    cfg = ModelConfig(
-        arch=meta.arch,
-        width=meta.width,
-        input_size=meta.input_size,
-        stride=meta.stride,
-        channels=meta.channels,
-    )
-    model = build_model(cfg, len(meta.class_names), meta.anchors).eval()
-    proto = onnx.load(str(det_onnx.path))
-    inits = {i.name: numpy_helper.to_array(i) for i in proto.graph.initializer}
-    convs = [n for n in proto.graph.node if n.op_type == "Conv"]
-    t_convs = [m for m in model.modules() if isinstance(m, torch.nn.Conv2d)]
-    bns = {
-        id(seq[0]): seq[1]
-        for seq in model.modules()
-        if isinstance(seq, torch.nn.Sequential)
-        and len(seq) == 3
-        and isinstance(seq[0], torch.nn.Conv2d)
-    }
-    if len(convs) != len(t_convs):
-        raise SystemExit("ONNX graph does not match the metadata's arch/width")
-    with torch.no_grad():
-        for node, conv in zip(convs, t_convs, strict=True):
-            conv.weight.copy_(torch.from_numpy(inits[node.input[1]].copy()))
-            bias = torch.from_numpy(inits[node.input[2]].copy())
-            bn = bns.get(id(conv))
-            if bn is None:
-                conv.bias.copy_(bias)
-            else:  # BN as the identity plus the folded bias
-                bn.running_mean.zero_()
-                bn.running_var.fill_(1.0)
-                bn.weight.fill_(float(np.sqrt(1.0 + bn.eps)))
-                bn.bias.copy_(bias)
-    post = PostConfig(
-        conf_threshold=meta.conf_threshold, nms_iou=meta.nms_iou, max_det=meta.max_det
-    )
-    return TorchDetector(model, meta.class_names, meta.input_size, post)
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=default_path("models/yolov2_balls.onnx"))
@@ -97,12 +52,13 @@ def main() -> None:
     args = p.parse_args()
 
     from vlink.data.dataset import DatasetSplit
-    from vlink.detector import OnnxDetector
+    from vlink.detector import OnnxDetector, TorchDetector
     from vlink.detector.preprocess import preprocess
     from vlink.detector.quantize import quantize_int8
     from vlink.training.evaluate import evaluate
 
     torch.set_num_threads(args.threads)
+    det_f = OnnxDetector(args.model, threads=args.threads)  # a bad --model fails here, first
     tmp = Path(tempfile.mkdtemp(prefix="vlink-bench-"))
     atexit.register(shutil.rmtree, tmp, True)  # the INT8 model and any synthesised frames
     data = args.data
@@ -111,16 +67,16 @@ def main() -> None:
 
         synth(None, tmp / "synth", frames=300, seed=123, workers=1)
         data = tmp / "synth"
-    val, test = DatasetSplit(data / "val"), DatasetSplit(data / "test")
+    val = DatasetSplit(data / "val").require_images("calibration split")
+    test = DatasetSplit(data / "test").require_images("test split")
     calib = [val.read_rgb(i) for i in range(min(32, len(val)))]
     rgb = test.read_rgb(0)
     if rgb.shape != (424, 512, 3):
         raise SystemExit(f"expected 512x424 Kinect frames, got {rgb.shape}")
 
     int8 = quantize_int8(args.model, tmp / "int8.onnx", calib)
-    det_f = OnnxDetector(args.model, threads=args.threads)
     det_q = OnnxDetector(int8, threads=args.threads)
-    det_t = torch_twin(det_f)
+    det_t = TorchDetector.from_onnx(args.model)
     x = preprocess(rgb, det_f.input_size)[0]
     drift = float(np.abs(det_t.raw(x)[0] - det_f.raw(x)[0]).max())
     if drift > 1e-3:
@@ -175,4 +131,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

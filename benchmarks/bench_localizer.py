@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from _args import positive_int
+from _args import positive_int, run
 
 from vlink.geometry import intrinsics
 from vlink.jobs import default_path
@@ -78,6 +77,10 @@ def main() -> int:
     p.add_argument("--reps", type=positive_int, default=5, help="timed calls per box")
     args = p.parse_args()
     rng = np.random.default_rng(0)
+    if args.model:  # a bad --model fails now, not after the timings
+        from vlink.detector import OnnxDetector
+
+        OnnxDetector(args.model)
     cases = rendered_cases(args.data, args.boxes) if args.data else analytic_cases(rng, args.boxes)
     where = "rendered " + args.data if args.data else "analytic scenes"
     print(f"localize per box: {len(cases)} boxes x {args.reps} calls ({where}), "
@@ -96,7 +99,7 @@ def main() -> int:
         print(f"  ratio {m:<15} / sphere  {med[m] / med['sphere']:.2f}")
 
     model = Path(args.model) if args.model else default_path("models/yolov2_balls.onnx")
-    if not (args.data and model.is_file()):
+    if not args.data or not (args.model or model.is_file()):  # a --model given must load
         why = "no --data split" if not args.data else f"no model at {model}"
         print(f"detect + localise per frame: skipped ({why})")
         return 0
@@ -131,4 +134,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run(main)

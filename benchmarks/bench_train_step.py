@@ -27,9 +27,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from _args import positive_int
+from _args import positive_int, run
 
 from vlink.config import load_config
+from vlink.data.dataset import DatasetSplit
 from vlink.detector import build_model
 from vlink.jobs import default_path
 from vlink.training.config import TrainConfig
@@ -97,17 +98,16 @@ def interleaved_times(variants: list[Variant], batch, steps: int, rounds: int = 
             v.times += [v.step(batch) for _ in range(per)]
 
 
-def data_times(cfg: TrainConfig, data: Path, batch: int, steps: int) -> np.ndarray:
-    from vlink.data.dataset import DatasetSplit
+def data_times(cfg: TrainConfig, train: DatasetSplit, batch: int, steps: int) -> np.ndarray:
     from vlink.training.data import BallDataset, to_network
 
-    ds = BallDataset(DatasetSplit(data / "train"), cfg.augment, 0, True, batch * steps)
+    ds = BallDataset(train, cfg.augment, 0, True, batch * steps)
     for i in range(len(ds)):
         ds.image(i)  # decode once, as the first epoch's cache does
     out = []
     for s in range(steps):
         t = time.perf_counter()
-        items = [ds[i] for i in range(s * batch, (s + 1) * batch)]
+        items = [ds[i % len(ds)] for i in range(s * batch, (s + 1) * batch)]  # a small split cycles
         to_network([a for a, _ in items], [b for _, b in items], cfg.model.input_size)
         out.append(time.perf_counter() - t)
     return np.asarray(out) * 1e3
@@ -126,6 +126,9 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     overrides = [f"model.input_size=[{args.input_size}]"] if args.input_size else []
     cfg = load_config(TrainConfig, args.config, overrides)
+    train = None  # a --data that is not a dataset fails now, not after the timings
+    if args.data is not None:
+        train = DatasetSplit(args.data / "train").require_images("training split")
     bf16 = torch.bfloat16 if cpu_runs_bfloat16() else None
     batch = random_batch(cfg, cfg.batch_size, 4, np.random.default_rng(0))
     w, h = cfg.model.input_size
@@ -153,10 +156,10 @@ def main() -> None:
         c = med[low + " + compile"]
         print(f"compiled over eager ({low}): {med[low] / c:.2f}x")
         print(f"channels-last over NCHW (compiled): {med[low + ' NCHW + compile'] / c:.2f}x")
-    if args.data is not None:
-        t = data_times(cfg, args.data, cfg.batch_size, args.steps)
+    if train is not None:
+        t = data_times(cfg, train, cfg.batch_size, args.steps)
         print(f"data (augment + letterbox) median {np.median(t):.1f} ms per batch")
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -38,6 +38,18 @@ class TorchDetector(RawDetector):
         model, mcfg, pcfg, names = model_from_checkpoint(load_checkpoint(path))
         return cls(model, names, mcfg.input_size, pcfg, device)
 
+    @classmethod
+    def from_onnx(cls, path: str | os.PathLike[str], device: str = "cpu") -> TorchDetector:
+        """The network of an exported file, run by torch (:mod:`vlink.detector.onnx_twin`),
+        with the file's class names, input size and operating point."""
+        from vlink.detector.onnx_runtime import OnnxDetector
+        from vlink.detector.onnx_twin import model_from_onnx
+
+        det = OnnxDetector(path, threads=1)
+        m = det.meta
+        post = PostConfig(conf_threshold=m.conf_threshold, nms_iou=m.nms_iou, max_det=m.max_det)
+        return cls(model_from_onnx(det), m.class_names, m.input_size, post, device)
+
     @torch.no_grad()
     def raw(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Network outputs (raw, boxes, scores) as numpy for a preprocessed batch x."""
