@@ -44,7 +44,8 @@ def model_from_onnx(det: OnnxDetector) -> YoloV2:
     convs = [n for n in proto.graph.node if n.op_type == "Conv"]
     t_convs = [m for m in model.modules() if isinstance(m, torch.nn.Conv2d)]
     shapes = [tuple(inits[n.input[1]].shape) if n.input[1] in inits else None for n in convs]
-    if shapes != [tuple(c.weight.shape) for c in t_convs] or any(len(n.input) < 3 for n in convs):
+    biased = all(len(n.input) == 3 and n.input[2] in inits for n in convs)  # BN folded in
+    if shapes != [tuple(c.weight.shape) for c in t_convs] or not biased:
         raise ModelError(
             f"{str(det.path)!r}: its convolutions do not fit the metadata's arch "
             f"{meta.arch!r} (width {meta.width}, channels {meta.channels})"
