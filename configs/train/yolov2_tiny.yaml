@@ -56,7 +56,8 @@ model:
                       # then 128/256 instead of 256/512 to pay for the 4x finer grid
   input_size: [448, 384]  # network input (W, H), multiples of 32; 512x424 letterboxes at 0.875
                       # (416x352, 15 epochs, eager: val mAP50-95 0.789; 448x384, 13 epochs,
-                      # eager: 0.807; 448x384, 15 epochs, compiled: 0.8075, shipped)
+                      # eager: 0.807; 448x384, 15 epochs, compiled: 0.8075, shipped; 512x448:
+                      # 0.832, but blue_ball AP50 no higher and 8.6 ms a frame: models/README.md)
   num_anchors: 5      # anchors found by k-means, stored in the checkpoint and ONNX metadata
 
 post:                 # the deployed operating point (recorded in the ONNX metadata)
