@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from _args import positive_int, run
+from _args import positive_int
 
+from vlink.errors import run_script
 from vlink.jobs import default_path
 
 
@@ -131,4 +132,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    run(main)
+    run_script(main)

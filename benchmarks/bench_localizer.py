@@ -16,8 +16,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _args import positive_int, run
+from _args import positive_int
 
+from vlink.errors import run_script
 from vlink.geometry import intrinsics
 from vlink.jobs import default_path
 from vlink.localizer import METHODS, localize
@@ -134,4 +135,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    run(main)
+    run_script(main)

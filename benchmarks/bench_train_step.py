@@ -27,11 +27,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from _args import positive_int, run
+from _args import positive_int
 
 from vlink.config import load_config
 from vlink.data.dataset import DatasetSplit
 from vlink.detector import build_model
+from vlink.errors import run_script
 from vlink.jobs import default_path
 from vlink.training.config import TrainConfig
 from vlink.training.loop import compile_net, cpu_runs_bfloat16, make_optimizer, optimise_step
@@ -162,4 +163,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    run(main)
+    run_script(main)

@@ -22,6 +22,8 @@ import torchvision
 from vlink.data.dataset import DatasetSplit
 from vlink.detector import OnnxDetector
 from vlink.detector.detection import Detection
+from vlink.errors import run_script
+from vlink.jobs import default_path
 from vlink.training.evaluate import detect_split, score
 
 NMS_IOU, FUSE_IOU = 0.45, 0.55
@@ -63,7 +65,7 @@ class FlipTTA:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", required=True, help="dataset split folder (not the test split)")
-    ap.add_argument("--model", default="models/yolov2_balls.onnx")
+    ap.add_argument("--model", default=default_path("models/yolov2_balls.onnx"))
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     split = DatasetSplit(args.data).require_images()
@@ -78,4 +80,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

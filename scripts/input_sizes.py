@@ -25,6 +25,8 @@ import numpy as np
 from vlink.data.dataset import DatasetSplit
 from vlink.detector import OnnxDetector, TorchDetector
 from vlink.detector.export import to_onnx_bytes
+from vlink.errors import run_script
+from vlink.jobs import default_path
 from vlink.training.evaluate import detect_split, score
 
 
@@ -58,7 +60,7 @@ def median_ms(paths: list[Path], rgb: np.ndarray, threads: int, rounds: int = 5)
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", required=True, help="dataset split folder (not the test split)")
-    ap.add_argument("--model", default="models/yolov2_balls.onnx")
+    ap.add_argument("--model", default=default_path("models/yolov2_balls.onnx"))
     ap.add_argument("--sizes", type=size, nargs="+", default=[(448, 384), (480, 416),
                     (512, 448), (544, 480)])  # fmt: skip
     ap.add_argument("--threads", type=int, default=2)
@@ -86,4 +88,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -1,5 +1,6 @@
-"""The benchmark scripts answer a user's wrong path with one line and status 2, before any
-timing starts, as ``vlink`` does: never a traceback."""
+"""The benchmark and experiment scripts answer a user's wrong path with one line and status
+2, before any timing starts, as ``vlink`` does (``vlink.errors.run_script``): never a
+traceback."""
 
 from __future__ import annotations
 
@@ -9,22 +10,24 @@ from pathlib import Path
 
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench(script: str, *args: str) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, str(BENCH / script), *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=BENCH.parent)
+    cmd = [sys.executable, str(ROOT / script), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=ROOT)
 
 
 @pytest.mark.parametrize(
     ("script", "flag", "make", "says"),
     [
-        ("bench_detector.py", "--data", None, "val' is not a dataset split"),
-        ("bench_detector.py", "--model", b"not onnx", "cannot be loaded"),
-        ("bench_localizer.py", "--data", None, "is not a dataset split"),
-        ("bench_train_step.py", "--data", None, "train' is not a dataset split"),
-        ("bench_train_step.py", "--config", None, "not found"),
+        ("benchmarks/bench_detector.py", "--data", None, "val' is not a dataset split"),
+        ("benchmarks/bench_detector.py", "--model", b"not onnx", "cannot be loaded"),
+        ("benchmarks/bench_localizer.py", "--data", None, "is not a dataset split"),
+        ("benchmarks/bench_train_step.py", "--data", None, "train' is not a dataset split"),
+        ("benchmarks/bench_train_step.py", "--config", None, "not found"),
+        ("scripts/input_sizes.py", "--data", None, "is not a dataset split"),
+        ("scripts/flip_tta.py", "--data", None, "is not a dataset split"),
     ],
 )
 def test_wrong_path_is_one_line(tmp_path, script, flag, make, says):
