@@ -21,15 +21,20 @@ SIZE = (160, 128)
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    with torch.random.fork_rng():
-        torch.manual_seed(0)
+    with torch.random.fork_rng(), torch.no_grad():
+        torch.manual_seed(0)  # the same network whatever the worker ran before
         model = build_model(ModelConfig(width=0.125, input_size=SIZE), 2, ANCHORS).eval()
-    # give BN non-trivial statistics so the check is not of an identity
-    with torch.no_grad():
+        # give BN non-trivial statistics so the check is not of an identity
         for m in model.modules():
             if isinstance(m, torch.nn.BatchNorm2d):
                 m.running_mean.uniform_(-0.1, 0.1)
                 m.running_var.uniform_(0.5, 1.5)
+        # An untrained head (weights of std 0.01) scores every box 0.005 +- 1e-4, with
+        # class margins of 1e-7: the backends' 1e-5 relative difference then reorders
+        # boxes and flips argmaxes, and NMS keeps another set. Spread logits make every
+        # decision well-posed (scores 0.06-0.43, class margins > 0.05).
+        model.head.conv.weight.normal_(0.0, 1.0)
+        model.head.conv.bias.zero_()
     path = tmp_path_factory.mktemp("onnx") / "m.onnx"
     rng = np.random.default_rng(0)
     frames = [rng.integers(0, 256, (424, 512, 3), dtype=np.uint8)]
@@ -77,7 +82,7 @@ def test_stride16_model_exports_its_grid_and_shape_in_the_metadata(tmp_path):
     assert np.abs(boxes - b_t).max() <= 1e-3
 
 
-def test_onnx_and_torch_detectors_agree_on_any_image_size(exported):
+def test_onnx_and_torch_detectors_agree_on_any_image_size(exported, assert_same_detections):
     model, path, _ = exported
     det_o = OnnxDetector(path, threads=1, conf_threshold=0.0005)
     det_t = TorchDetector(model, NAMES, SIZE, PostConfig(conf_threshold=0.0005))
@@ -86,15 +91,10 @@ def test_onnx_and_torch_detectors_agree_on_any_image_size(exported):
     for shape in [(424, 512, 3), (100, 333, 3), (50, 40)]:
         img = rng.integers(0, 256, shape, dtype=np.uint8)
         a, b = det_o(img), det_t(img)
-        assert len(a) == len(b) > 0
+        assert len(a) > 0
+        assert_same_detections(a, b, score_tol=1e-5, box_tol=1e-2)
         h, w = shape[:2]
-        for x in a:  # near-equal scores may swap order between backends: match each one
-            assert any(
-                x.class_id == y.class_id
-                and abs(x.score - y.score) < 1e-5
-                and np.allclose(x.box_xyxy, y.box_xyxy, atol=1e-2)
-                for y in b
-            )
+        for x in a:
             assert 0 <= x.box_xyxy[0] < x.box_xyxy[2] <= w
             assert 0 <= x.box_xyxy[1] < x.box_xyxy[3] <= h
 

@@ -33,7 +33,7 @@ def synth_root(tmp_path_factory):
 _cfg = smoke_config  # the shipped default config, shrunk to a smoke test
 
 
-def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path):
+def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path, assert_same_detections):
     from vlink.data.dataset import DatasetSplit
     from vlink.detector import OnnxDetector, TorchDetector
     from vlink.detector.export_job import ExportConfig
@@ -100,11 +100,9 @@ def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path):
     det_t = TorchDetector.from_checkpoint(res.best)
     det_t.conf_threshold = 0.01
     for i in range(len(split)):
-        a, b = det_o(split.read_rgb(i)), det_t(split.read_rgb(i))
-        assert len(a) == len(b)
-        for x, y in zip(a, b, strict=True):
-            assert x.class_id == y.class_id and abs(x.score - y.score) < 1e-4
-            assert np.allclose(x.box_xyxy, y.box_xyxy, atol=1e-2)
+        assert_same_detections(
+            det_o(split.read_rgb(i)), det_t(split.read_rgb(i)), score_tol=1e-4, box_tol=1e-2
+        )
 
 
 @pytest.mark.slow
