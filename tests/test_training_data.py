@@ -69,6 +69,21 @@ def test_a_shared_scene_between_training_and_held_out_splits_is_refused(tmp_path
     assert [s.root.name for s in held_out_splits(tmp_path / "s0")] == ["val"]
 
 
+def test_a_root_of_symlinked_splits_keeps_each_splits_own_seed(tmp_path):
+    _split(tmp_path / "s0" / "val", 2, 2, frame0=4, dataset_seed=0)
+    _split(tmp_path / "s1" / "train", 6, 3, frame0=0, dataset_seed=1)
+    _split(tmp_path / "s0b" / "train", 3, 4, frame0=3, dataset_seed=0)
+    mix = tmp_path / "mix"  # no dataset.yaml of its own: one run's train, another's val
+    mix.mkdir()
+    (mix / "val").symlink_to(tmp_path / "s0" / "val")
+    (mix / "train").symlink_to(tmp_path / "s1" / "train")
+    check_disjoint([DatasetSplit(mix / "train")], held_out_splits(mix))  # seeds 1 and 0
+    (mix / "train").unlink()
+    (mix / "train").symlink_to(tmp_path / "s0b" / "train")  # seed 0, frames 3-5
+    with pytest.raises(DataError, match=r"held-out split .*mix/val.* shares 2 frame"):
+        check_disjoint([DatasetSplit(mix / "train")], held_out_splits(mix))
+
+
 def test_the_seed_comes_from_config_yaml_of_an_unfinished_run_and_is_never_guessed(tmp_path):
     val = _split(tmp_path / "s0" / "val", 2, 2, frame0=4, dataset_seed=0)
     # an unfinished vlink synth run: config.yaml (written first), no dataset.yaml yet

@@ -124,10 +124,12 @@ def dataset_seed(split: DatasetSplit) -> int | None:
     """The seed of the ``vlink synth`` run that made ``split`` (None where none is recorded).
 
     Read from the ``dataset.yaml`` beside the split, else from the run's ``config.yaml``
-    (written when the run starts, so an unfinished or sharded run has it too).
+    (written when the run starts, so an unfinished or sharded run has it too). A symlinked
+    split is read where it lives, so a root assembled of links to the splits of several runs
+    (one run's ``train``, another's ``val``) keeps each split's own seed.
     """
     for name in ("dataset.yaml", "config.yaml"):
-        meta = split.root.parent / name
+        meta = split.root.resolve().parent / name
         if not meta.is_file():
             continue
         try:
