@@ -32,7 +32,7 @@ def exported(tmp_path_factory):
         # An untrained head (weights of std 0.01) scores every box 0.005 +- 1e-4, with
         # class margins of 1e-7: the backends' 1e-5 relative difference then reorders
         # boxes and flips argmaxes, and NMS keeps another set. Spread logits make every
-        # decision well-posed (scores 0.06-0.43, class margins > 0.05).
+        # decision well-posed (scores 0.13-0.35, class margins >= 0.01).
         model.head.conv.weight.normal_(0.0, 1.0)
         model.head.conv.bias.zero_()
     path = tmp_path_factory.mktemp("onnx") / "m.onnx"
