@@ -90,3 +90,15 @@ def test_hsv_jitter_scales_value_and_saturation_by_its_gains():
     off = cfg.model_copy(update={"hue": 0.0, "saturation": 0.0, "value": 0.0})
     out, _, _ = augment(build_augment(off), img, box, np.zeros((1, 2)), 0, off)
     assert np.abs(out.astype(int) - img).max() <= 2  # HSV round trip of uint8
+
+
+def test_affine_maps_pixel_edges_exactly_at_three_times_zoom():
+    """A 20x20 px block zoomed 3x about the centre: its edges land on the mapped box to the
+    pixel (the half-pixel term of cv2's centre-indexed matrix is 1 px at s = 3)."""
+    img = np.full((160, 200, 3), 60, np.uint8)
+    img[70:90, 90:110] = (20, 40, 230)
+    box = np.array([[90.0, 70.0, 110.0, 90.0]])
+    cfg = AugmentConfig(hue=0, saturation=0, value=0, flip_lr=0, scale=(3, 3), translate=0)
+    out, b, _ = augment(build_augment(cfg), img, box, np.zeros((1, 2)), 0, cfg)
+    assert np.allclose(b[0], [70.0, 50.0, 130.0, 110.0])  # c + 3 (p - c), c = (100, 80)
+    assert np.array_equal(_tight_box(out), b[0])

@@ -1,10 +1,13 @@
 """Training augmentation: HSV jitter, then torchvision.transforms.v2 for the geometry.
 
 HSV jitter (Darknet's hue / saturation / exposure, as look-up tables on uint8 through
-cv2's HSV conversion: about 20x cheaper than v2.ColorJitter's hue on a 2-core CPU); then,
-box-aware with tv_tensors.BoundingBoxes, a horizontal flip and a random affine of scale and
-translation (what leaves the frame is cropped; grey 114 fills what enters it); boxes are
-clamped to the image and boxes under ``min_box`` pixels dropped (v2.SanitizeBoundingBoxes).
+cv2's HSV conversion: about 20x cheaper than v2.ColorJitter's hue on a 2-core CPU); then a
+random affine of scale and translation (what leaves the frame is cropped; grey 114 fills
+what enters it), warped by cv2 (0.7 ms for a 512x424 frame on a 2-core EPYC, against 11 ms
+for v2.RandomAffine on the uint8 tensor) with its boxes mapped by the same matrix, exactly,
+as it holds no rotation; then, box-aware with tv_tensors.BoundingBoxes, a horizontal flip,
+boxes clamped to the image and boxes under ``min_box`` pixels dropped
+(v2.SanitizeBoundingBoxes).
 Every sample's randomness comes from a seed derived from (run seed, epoch, sample index),
 so runs repeat and do not depend on how samples are spread over processes.
 """
@@ -43,18 +46,38 @@ class AugmentConfig(Config):
 
 
 def build_augment(cfg: AugmentConfig) -> v2.Transform:
-    steps: list[v2.Transform] = [v2.RandomHorizontalFlip(cfg.flip_lr)]
-    if cfg.translate > 0 or tuple(cfg.scale) != (1.0, 1.0):  # the affine costs ~10 ms/frame
-        steps.append(
-            v2.RandomAffine(
-                degrees=0.0,
-                translate=(cfg.translate, cfg.translate),
-                scale=cfg.scale,
-                fill=PAD_VALUE,
-            )
-        )
-    steps += [v2.ClampBoundingBoxes(), v2.SanitizeBoundingBoxes(min_size=cfg.min_box)]
-    return v2.Compose(steps)
+    """The box-aware torchvision steps that follow the colour jitter and the affine."""
+    return v2.Compose(
+        [
+            v2.RandomHorizontalFlip(cfg.flip_lr),
+            v2.ClampBoundingBoxes(),
+            v2.SanitizeBoundingBoxes(min_size=cfg.min_box),
+        ]
+    )
+
+
+def random_affine(
+    rgb: np.ndarray, boxes_xyxy: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Scale by s ~ U(cfg.scale) about the image centre c and shift by t, |t| <= translate x size.
+
+    A point p [px, pixel edges at integers] goes to ``p' = s (p - c) + c + t``; boxes (M, 4)
+    xyxy go by the same map (exact: no rotation or shear). cv2 indexes pixel centres, so its
+    matrix carries the half-pixel term ``(s - 1) / 2``. Returns the warped (H, W, 3) uint8
+    image and the moved boxes, not yet clamped to the frame. The identity draws nothing.
+    """
+    if cfg.translate == 0 and tuple(cfg.scale) == (1.0, 1.0):
+        return rgb, boxes_xyxy
+    h, w = rgb.shape[:2]
+    s = rng.uniform(*cfg.scale)
+    tx, ty = rng.uniform(-1, 1, 2) * cfg.translate * (w, h)
+    ox, oy = (1 - s) * w / 2 + tx, (1 - s) * h / 2 + ty  # p' = s p + o
+    half = (s - 1) / 2
+    M = np.array([[s, 0.0, ox + half], [0.0, s, oy + half]])
+    fill = (PAD_VALUE,) * 3
+    out = cv2.warpAffine(rgb, M, (w, h), flags=cv2.INTER_LINEAR, borderValue=fill)
+    moved = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4) * s + (ox, oy, ox, oy)
+    return out, moved
 
 
 def hsv_jitter(rgb: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
@@ -81,7 +104,9 @@ def augment(
 
     Returns the new image, boxes and the per-box values of the boxes that survive.
     """
-    rgb = hsv_jitter(rgb, cfg, np.random.default_rng(seed))
+    rng = np.random.default_rng(seed)
+    rgb = hsv_jitter(rgb, cfg, rng)
+    rgb, boxes_xyxy = random_affine(rgb, boxes_xyxy, cfg, rng)
     h, w = rgb.shape[:2]
     img = tv_tensors.Image(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1))
     boxes = tv_tensors.BoundingBoxes(
