@@ -1,4 +1,4 @@
-"""Training augmentation: HSV jitter, then torchvision.transforms.v2 for the geometry.
+"""Training augmentation: HSV jitter and a cv2 affine, then torchvision.transforms.v2 for the boxes.
 
 HSV jitter (Darknet's hue / saturation / exposure, as look-up tables on uint8 through
 cv2's HSV conversion: about 20x cheaper than v2.ColorJitter's hue on a 2-core CPU); then a
