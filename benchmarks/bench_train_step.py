@@ -1,7 +1,7 @@
 """One training step of the default detector: float32 in NCHW and in channels-last memory,
 bfloat16 autocast, and compiled.
 
-A step is what ``vlink train`` does per batch (``vlink.training.loop.optimise_step``):
+A step is what ``vlink train`` does per batch (``vlink.training.step.optimise_step``):
 forward (under autocast where the variant says; through torch.compile in the compiled
 variant, as ``compile: true``), region loss, backward, gradient clip, AdamW step. The
 variants not named NCHW keep the network and the batch in channels-last (NHWC) memory, as
@@ -35,8 +35,8 @@ from vlink.detector import build_model
 from vlink.errors import run_script
 from vlink.jobs import default_path
 from vlink.training.config import TrainConfig
-from vlink.training.loop import compile_net, cpu_runs_bfloat16, make_optimizer, optimise_step
 from vlink.training.loss import RegionLoss
+from vlink.training.step import compile_net, cpu_runs_bfloat16, make_optimizer, optimise_step
 
 
 def random_batch(cfg: TrainConfig, batch: int, num_classes: int, rng: np.random.Generator):

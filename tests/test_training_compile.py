@@ -20,9 +20,10 @@ from vlink.jobs import default_path
 from vlink.training import loop
 from vlink.training.config import TrainConfig
 from vlink.training.loss import RegionLoss
+from vlink.training.step import compile_blocker, compile_net, cpu_runs_bfloat16
 
 needs_compile = pytest.mark.skipif(
-    loop.compile_blocker(torch.device("cpu")) is not None, reason="torch.compile cannot run here"
+    compile_blocker(torch.device("cpu")) is not None, reason="torch.compile cannot run here"
 )
 
 SMALL = ["model.input_size=[160,128]", "model.width=0.25", "amp=false", "threads=2"]
@@ -81,7 +82,7 @@ def _model_and_compiled(fmt=torch.contiguous_format):
     anchors = torch.tensor([[22, 7], [14, 14], [19, 19], [27, 27], [36, 37]], dtype=torch.float32)
     torch.manual_seed(0)
     model = build_model(_cfg().model, 4, anchors).train().to(memory_format=fmt)
-    compiled, mode = loop.compile_net(model, _cfg("compile=true"), torch.device("cpu"))
+    compiled, mode = compile_net(model, _cfg("compile=true"), torch.device("cpu"))
     assert mode == "torch.compile" and compiled is not model
     return model, compiled
 
@@ -110,7 +111,7 @@ def test_compiled_forward_and_backward_equal_eager(fmt):
     Both memory layouts: the tiny config trains channels-last (``channels_last: true``)."""
     model, compiled = _model_and_compiled(fmt)
     model64 = copy.deepcopy(model).double()
-    compiled64, mode = loop.compile_net(model64, _cfg("compile=true"), torch.device("cpu"))
+    compiled64, mode = compile_net(model64, _cfg("compile=true"), torch.device("cpu"))
     assert mode == "torch.compile"
     (l64_eager, g64_eager), (l64_comp, g64_comp) = _loss_and_grads(
         model64, [(model64, False), (compiled64, False)], fmt
@@ -129,7 +130,7 @@ def test_compiled_forward_and_backward_equal_eager(fmt):
 
 @needs_compile
 @pytest.mark.slow
-@pytest.mark.skipif(not loop.cpu_runs_bfloat16(), reason="neither AMX nor AVX512-BF16 here")
+@pytest.mark.skipif(not cpu_runs_bfloat16(), reason="neither AMX nor AVX512-BF16 here")
 def test_compiled_bfloat16_is_as_close_to_float32_as_eager_bfloat16():
     """bfloat16 rounds each layer's output to 8 bits of mantissa, and the fused kernels
     round at other points than eager: the compiled bfloat16 gradients need not equal the
@@ -190,9 +191,9 @@ def test_no_cxx_compiler_means_eager_with_a_note():
     cpp_compiler_search.cache_clear()
     try:
         with inductor_config.patch({"cpp.cxx": (None, "no-such-c++-compiler")}):
-            why = loop.compile_blocker(torch.device("cpu"))
+            why = compile_blocker(torch.device("cpu"))
             net = torch.nn.Linear(2, 2)
-            same, mode = loop.compile_net(net, _cfg("compile=true"), torch.device("cpu"))
+            same, mode = compile_net(net, _cfg("compile=true"), torch.device("cpu"))
     finally:
         cpp_compiler_search.cache_clear()
     assert why is not None and "no-such-c++-compiler" in why

@@ -83,7 +83,7 @@ def test_torchrun_two_processes_match_one(tmp_path):
     assert two.returncode == 0, two.stderr[-2000:]
     import torch
 
-    from vlink.training.loop import compile_blocker
+    from vlink.training.step import compile_blocker
 
     if compile_blocker(torch.device("cpu")) is None:  # compiled, and stayed compiled
         for run in (one, two):

@@ -24,6 +24,7 @@ from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
 from vlink.training import loop
 from vlink.training.config import TrainConfig
 from vlink.training.loss import RegionLoss
+from vlink.training.step import make_optimizer, optimise_step
 
 NHWC = torch.channels_last
 
@@ -42,9 +43,9 @@ def _step(model: torch.nn.Module, fmt: torch.memory_format):
     boxes = torch.tensor([[0, 20.0, 30.0, 50.0, 62.0, 0.0], [2, 90.0, 40.0, 110.0, 61.0, 0.0]])
     targets = [boxes, boxes[:1], boxes[1:], boxes[:0]]
     net = copy.deepcopy(model).to(memory_format=fmt)
-    opt = loop.make_optimizer(net, cfg)
+    opt = make_optimizer(net, cfg)
     scaler = torch.amp.GradScaler("cuda", enabled=False)
-    loss, _ = loop.optimise_step(
+    loss, _ = optimise_step(
         net,
         RegionLoss(cfg.loss, net.coder),
         opt,

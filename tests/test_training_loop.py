@@ -1,4 +1,4 @@
-"""The training loop's schedule and precision choice."""
+"""The training step's learning-rate schedule and precision choice (training/step.py)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import torch
 from vlink.config import load_config
 from vlink.detector import build_model
 from vlink.training.config import TrainConfig
-from vlink.training.loop import autocast_dtype, cpu_runs_bfloat16, lr_factor
+from vlink.training.step import autocast_dtype, cpu_runs_bfloat16, lr_factor
 
 ROOT = Path(__file__).resolve().parent.parent
 CPU_BF16 = cpu_runs_bfloat16()

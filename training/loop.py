@@ -1,5 +1,6 @@
-"""The training loop: region loss, optimiser with warm-up + cosine, EMA, validation mAP
-every ``val_every`` epochs, atomic ``best.pt`` / ``last.pt``, a CSV log and a PNG of the
+"""The training loop: epochs of ``training/step.py``'s optimisation step (region loss,
+optimiser with warm-up + cosine), EMA, ``time_limit``'s plan, validation mAP every
+``val_every`` epochs, atomic ``best.pt`` / ``last.pt``, a CSV log and a PNG of the
 curves, ``resume``, and DistributedDataParallel when started by torchrun.
 
 Determinism: model init under ``torch.manual_seed(seed)`` (forked RNG), the sample order
@@ -11,9 +12,7 @@ images each epoch to even the shares, and the run says so), augmentation seeded 
 
 from __future__ import annotations
 
-import logging
 import math
-import shutil
 import statistics
 import time
 from dataclasses import dataclass
@@ -55,6 +54,15 @@ from vlink.training.ema import ModelEMA
 from vlink.training.evaluate import EvalResult, evaluate
 from vlink.training.loss import RegionLoss
 from vlink.training.resume import checkpoint_to_resume, data_fingerprint, log_last_epoch, restore
+from vlink.training.step import (
+    autocast_dtype,
+    compile_net,
+    first_step,
+    lr_factor,
+    make_optimizer,
+    optimise_step,
+    select_device,
+)
 
 
 @dataclass
@@ -73,168 +81,6 @@ class TrainResult:
     step_mode: str = "eager"  #: how the steps ran: "torch.compile", or "eager (why)"
     plan: EpochPlan | None = None  #: what ``time_limit`` decided (None: no limit, or resumed)
     stopped_early: bool = False  #: ended before the planned epochs to keep the time limit
-
-
-def select_device(cfg: TrainConfig, dinfo: DistInfo) -> torch.device:
-    if cfg.device == "cuda" or (cfg.device == "auto" and torch.cuda.is_available()):
-        if not torch.cuda.is_available():
-            raise ConfigError("device=cuda but no CUDA device is available")
-        return torch.device("cuda", dinfo.local_rank)
-    return torch.device("cpu")
-
-
-def autocast_dtype(cfg: TrainConfig, device: torch.device) -> torch.dtype | None:
-    """The mixed-precision dtype of the forward pass, or None for float32.
-
-    ``amp``: float16 on CUDA (with a gradient scaler); bfloat16 on a CPU whose oneDNN runs
-    it natively (AMX or AVX512-BF16: the tiny model's training step at 416x352 is 1.7-2.2x
-    faster on the 2-core Sapphire Rapids VM, benchmarks/bench_train_step.py), with no
-    scaler (bfloat16 has float32's exponent range). Elsewhere float32. Weights, optimiser
-    state, loss and validation stay float32 either way. The choice is made per run, so a
-    run resumed on another machine continues in that machine's precision.
-    """
-    if not cfg.amp:
-        return None
-    if device.type == "cuda":
-        return torch.float16
-    return torch.bfloat16 if cpu_runs_bfloat16() else None
-
-
-def compile_blocker(device: torch.device) -> str | None:
-    """Why torch.compile cannot run here, or None where it may.
-
-    Checks only that inductor's toolchain is present: a C++ compiler for the CPU (``g++``,
-    or what torch's inductor config names) and Triton for CUDA. A broken toolchain (no
-    Python headers, say) shows at the first compiled step, which ``train`` redoes eagerly.
-    """
-    if device.type == "cuda":
-        import importlib.util
-
-        return None if importlib.util.find_spec("triton") else "triton is not installed"
-    try:
-        from torch._inductor import config as inductor_config
-        from torch._inductor.cpp_builder import get_cpp_compiler
-    except ImportError:
-        return None if shutil.which("g++") else "no C++ compiler (g++) on PATH"
-    try:
-        get_cpp_compiler()
-    except Exception as e:
-        names = [c for c in np.atleast_1d(inductor_config.cpp.cxx).tolist() if c]
-        return f"no C++ compiler found (looked for {', '.join(names)}: {type(e).__name__})"
-    return None
-
-
-class _DropNoCudaNote(logging.Filter):
-    """Inductor's C++ build logs that it found no CUDA runtime: true, and of no use here."""
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        return "No CUDA runtime is found" not in record.getMessage()
-
-
-def compile_net(
-    net: torch.nn.Module, cfg: TrainConfig, device: torch.device
-) -> tuple[torch.nn.Module, str]:
-    """``net`` under torch.compile where ``cfg.compile`` asks and it can run, else ``net``.
-
-    Returns (module to step with, note for the log). The network's forward and backward
-    are compiled (the loss, gradient clip and optimiser step stay eager): that fuses the
-    memory-bound batch-norm / leaky-ReLU / max-pool chain at full resolution that
-    dominates the tiny model's step on a CPU (benchmarks/bench_train_step.py). Shapes are
-    static: each new input shape (a multi-scale size, a smaller last batch) compiles once
-    more, up to torch._dynamo's cache limit (8), past which that shape runs eagerly.
-    Parameters stay shared with ``net``, so checkpoints, the EMA and validation see the
-    plain module.
-    """
-    if not cfg.compile:
-        return net, "eager"
-    why = compile_blocker(device)
-    if why is not None:
-        return net, f"eager ({why}, so compile=true is skipped)"
-    log = logging.getLogger("torch.utils.cpp_extension")
-    if not any(isinstance(f, _DropNoCudaNote) for f in log.filters):
-        log.addFilter(_DropNoCudaNote())
-    return torch.compile(net, dynamic=False), "torch.compile"
-
-
-def first_step(
-    net: torch.nn.Module,
-    eager_net: torch.nn.Module,
-    distributed: bool,
-    step_args: tuple,
-) -> tuple[torch.nn.Module, torch.Tensor, dict[str, float], str | None]:
-    """The run's first ``optimise_step`` through the compiled ``net``; if it fails, redo it
-    eagerly through ``eager_net``.
-
-    Returns (module for the following steps, loss, parts, why compiling failed or None).
-    A compiler or backend failure raises before the optimiser steps, so the eager redo is
-    the whole step (where the forward ran compiled and the backward's compile failed,
-    batch-norm statistics have seen this batch twice); a fault of the data or the model
-    fails again eagerly and is raised as it is. Under DDP the failure is raised: one rank
-    redoing a step alone would leave the ranks' collectives out of step.
-    """
-    try:
-        return net, *optimise_step(net, *step_args), None
-    except Exception as e:
-        if distributed:
-            raise
-        cause = getattr(e, "inner_exception", None) or e  # what the backend raised
-        msg = str(cause).strip().splitlines()
-        why = f"{type(cause).__name__}: {msg[0][:160]}" if msg else type(cause).__name__
-    return eager_net, *optimise_step(eager_net, *step_args), why
-
-
-def cpu_runs_bfloat16() -> bool:
-    """Whether oneDNN has native bfloat16 here (torch's private probes; False if they go)."""
-    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
-    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
-
-
-def optimise_step(
-    net: torch.nn.Module,
-    loss_fn: RegionLoss,
-    optimizer: torch.optim.Optimizer,
-    scaler: torch.amp.GradScaler,
-    amp_dtype: torch.dtype | None,
-    grad_clip: float,
-    x: torch.Tensor,
-    targets: list[torch.Tensor],
-    seen: int,
-) -> tuple[torch.Tensor, dict[str, float]]:
-    """One batch: forward under autocast (``amp_dtype``), region loss in float32, backward,
-    gradient clip, optimiser step. Returns the loss and its parts (``RegionLoss``)."""
-    device_type = x.device.type
-    with torch.autocast(device_type, dtype=amp_dtype, enabled=amp_dtype is not None):
-        raw = net(x)
-    loss, parts = loss_fn(raw.float(), targets, seen)
-    optimizer.zero_grad(set_to_none=True)
-    scaler.scale(loss).backward()
-    scaler.unscale_(optimizer)
-    torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
-    scaler.step(optimizer)
-    scaler.update()
-    return loss, parts
-
-
-def lr_factor(it: int, warmup_iters: int, total_iters: int, final: float) -> float:
-    """Linear warm-up over ``warmup_iters``, then cosine from 1 to ``final``."""
-    if it < warmup_iters:
-        return (it + 1) / warmup_iters
-    t = (it - warmup_iters) / max(1, total_iters - warmup_iters)
-    return final + (1 - final) * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
-
-
-def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
-    decay, no_decay = [], []
-    for p in model.parameters():
-        (decay if p.ndim > 1 else no_decay).append(p)
-    groups = [
-        {"params": decay, "weight_decay": cfg.optim.weight_decay},
-        {"params": no_decay, "weight_decay": 0.0},
-    ]
-    o = cfg.optim
-    if o.name == "sgd":
-        return torch.optim.SGD(groups, lr=o.lr, momentum=o.momentum, nesterov=True)
-    return torch.optim.AdamW(groups, lr=o.lr, betas=(o.momentum, 0.999))
 
 
 def _val_detector(model: YoloV2, names: list[str], cfg: TrainConfig, device) -> TorchDetector:
@@ -371,24 +217,17 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     # (training/budget.py)
     plan_at = min(PLAN_STEPS + 1, warmup_iters + 1, steps_per_epoch) if ckpt is None else 0
     plan: EpochPlan | None = None
-    limit_note = f" (time_limit {cfg.time_limit:g} min)" if limit_s is not None else ""
-    if fixed_epochs is not None and fixed_epochs != cfg.epochs:
-        limit_note += f" (fixed by the run's time limit; the config asks {cfg.epochs})"
     if progress and dinfo.is_main:
-        joined = f" from {ds.n_splits_used} splits" if ds.n_splits_used > 1 else ""
-        precision = {torch.float16: "float16", torch.bfloat16: "bfloat16"}.get(amp_dtype, "float32")
-        precision += ", channels-last" if cfg.channels_last else ""
         tqdm.write(
-            f"training {cfg.model.arch} YOLOv2 on {len(ds)} images{joined} "
-            f"({cfg.val_images(len(val_split))} val) "
-            f"for {planned} epochs{limit_note}: {device}, {torch.get_num_threads()} threads x "
-            f"{dinfo.world_size} process(es), {precision}, {step_mode} -> {out}"
+            _run_line(cfg, ds, len(val_split), planned, fixed_epochs, device, dinfo, amp_dtype)
+            + f", {step_mode} -> {out}"
         )
         if net is not eager_net:
             tqdm.write(
                 "compiling the network's forward and backward at the first step "
                 "(20-60 s on 2 cores, again for each new input shape)"
             )
+    run_meta = _run_meta(cfg, fingerprint, names, anchors)  # every checkpoint's first keys
     ev: EvalResult | None = None
     first_loss = last_loss = float("nan")
     epochs_run, stopped_early = 0, False
@@ -415,7 +254,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             seen = (epoch * steps_per_epoch + step) * cfg.batch_size
             step_args = (loss_fn, optimizer, scaler, amp_dtype, cfg.optim.grad_clip, x, ts, seen)
             if net is not eager_net and n_steps == 0 and epoch == start_epoch:
-                net, loss, parts, why = first_step(net, eager_net, dinfo.enabled, step_args)
+                net, loss, parts, why = first_step(
+                    net, eager_net, dinfo.enabled, step_args, optimise_step
+                )
                 if why is not None:
                     step_mode = f"eager (torch.compile failed: {why})"
                     if dinfo.is_main:
@@ -428,18 +269,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             means = all_reduce_mean({"loss": float(loss.detach()), **parts}, dinfo)
             lv = means["loss"]
             if not math.isfinite(lv):  # the same on every rank: the mean over them
-                # (float16's scaler skips steps whose gradients overflow; a forward that is
-                # not finite has already put it into the batch-norm statistics)
-                kept = (
-                    f"{last_path.name} holds epoch {epoch} as it ended"
-                    if epoch > 0
-                    else "no epoch ended, so nothing was written"
-                )
-                raise TrainingError(
-                    f"training diverged: loss {lv} at epoch {epoch + 1}, step {step + 1} "
-                    f"(lr {scheduler.get_last_lr()[0]:.2e}); {kept}: check the data, or "
-                    "train with a lower optim.lr (a new --out)"
-                )
+                raise _diverged(lv, epoch, step, scheduler.get_last_lr()[0], last_path)
             if math.isnan(first_loss):
                 first_loss = lv
             for k2, v in means.items():
@@ -504,12 +334,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             row["seconds"] = time.perf_counter() - t_start + earlier_s  # across resumes
             fitness = row["map50_95"]
             state = {
-                "model_config": cfg.model.model_dump(mode="json"),
-                "post_config": cfg.post.model_dump(mode="json"),
-                "train_config": cfg.model_dump(mode="json"),
-                "data": fingerprint,
-                "class_names": names,
-                "anchors": torch.tensor(anchors, dtype=torch.float32),
+                **run_meta,
                 "model": deploy.state_dict(),
                 "raw_model": model.state_dict(),
                 "optimizer": optimizer.state_dict(),
@@ -558,6 +383,63 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         plan,
         stopped_early,
     )
+
+
+def _run_line(
+    cfg: TrainConfig,
+    ds: BallDataset,
+    n_val_split: int,
+    planned: int,
+    fixed_epochs: int | None,
+    device: torch.device,
+    dinfo: DistInfo,
+    amp_dtype: torch.dtype | None,
+) -> str:
+    """The run's first line: model, data, epochs (and why that many), device, precision."""
+    limit = f" (time_limit {cfg.time_limit:g} min)" if cfg.time_limit is not None else ""
+    if fixed_epochs is not None and fixed_epochs != cfg.epochs:
+        limit += f" (fixed by the run's time limit; the config asks {cfg.epochs})"
+    joined = f" from {ds.n_splits_used} splits" if ds.n_splits_used > 1 else ""
+    precision = {torch.float16: "float16", torch.bfloat16: "bfloat16"}.get(amp_dtype, "float32")
+    precision += ", channels-last" if cfg.channels_last else ""
+    return (
+        f"training {cfg.model.arch} YOLOv2 on {len(ds)} images{joined} "
+        f"({cfg.val_images(n_val_split)} val) for {planned} epochs{limit}: {device}, "
+        f"{torch.get_num_threads()} threads x {dinfo.world_size} process(es), {precision}"
+    )
+
+
+def _diverged(loss: float, epoch: int, step: int, lr: float, last_path: Path) -> TrainingError:
+    """The error of a loss that is not finite at (0-based) ``epoch`` and ``step``.
+
+    float16's scaler skips steps whose gradients overflow; a forward that is not finite has
+    already put itself into the batch-norm statistics, so the run cannot go on.
+    """
+    kept = (
+        f"{last_path.name} holds epoch {epoch} as it ended"
+        if epoch > 0
+        else "no epoch ended, so nothing was written"
+    )
+    return TrainingError(
+        f"training diverged: loss {loss} at epoch {epoch + 1}, step {step + 1} "
+        f"(lr {lr:.2e}); {kept}: check the data, or train with a lower optim.lr (a new --out)"
+    )
+
+
+def _run_meta(
+    cfg: TrainConfig, fingerprint: dict[str, object], names: list[str], anchors: np.ndarray
+) -> dict:
+    """What every checkpoint of the run holds first: the configs, the data's fingerprint
+    (training/resume.py), the class names and the anchors [input px], all loadable with
+    ``torch.load(..., weights_only=True)``."""
+    return {
+        "model_config": cfg.model.model_dump(mode="json"),
+        "post_config": cfg.post.model_dump(mode="json"),
+        "train_config": cfg.model_dump(mode="json"),
+        "data": fingerprint,
+        "class_names": names,
+        "anchors": torch.tensor(anchors, dtype=torch.float32),
+    }
 
 
 def _plan(
