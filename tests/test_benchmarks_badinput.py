@@ -28,6 +28,7 @@ def bench(script: str, *args: str) -> subprocess.CompletedProcess[str]:
         ("benchmarks/bench_train_step.py", "--config", None, "not found"),
         ("scripts/input_sizes.py", "--data", None, "is not a dataset split"),
         ("scripts/flip_tta.py", "--data", None, "is not a dataset split"),
+        ("scripts/nms_sweep.py", "--data", None, "is not a dataset split"),
     ],
 )
 def test_wrong_path_is_one_line(tmp_path, script, flag, make, says):
