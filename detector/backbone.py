@@ -58,9 +58,16 @@ TINY_CHANNELS = (16, 32, 64, 128, 256, 512, 1024)
 class TinyDarknet(nn.Module):
     """The backbone of ``yolov2-tiny.cfg``: six conv+pool stages, then a 3x3 conv.
 
-    The sixth pool has stride 1 (Darknet pads it right/bottom so the grid keeps its size);
-    with ``stride`` 16 or 8 the fifth (and fourth) do too. ``channels``: the seven conv
-    widths (default :data:`TINY_CHANNELS` times ``width``).
+    The sixth pool has stride 1 (its 2x2 window reaches one cell past the right and bottom
+    edges, so the grid keeps its size); with ``stride`` 16 or 8 the fifth (and fourth) do
+    too. ``channels``: the seven conv widths (default :data:`TINY_CHANNELS` times ``width``).
+
+    One difference from Darknet: the cell past the edge is a zero here (``ZeroPad2d``),
+    where Darknet's ``forward_maxpool_layer`` leaves it out of the max (``-FLT_MAX``). So
+    the last column and row of a stride-1 pool give ``max(x, 0)`` where Darknet gives
+    ``max(x)``, which differs where the leaky ReLU's outputs there are all negative; every
+    other cell is Darknet's. The shipped model was trained so; edge padding (which equals
+    Darknet's for a max) would change its network, so it waits for a retrain.
     """
 
     def __init__(
