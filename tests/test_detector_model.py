@@ -85,6 +85,26 @@ def test_reorg_is_darknet_space_to_depth():
     assert set(y[0, :4, 0, 0].tolist()) == {0.0, 1.0, 4.0, 5.0}
 
 
+def test_stride_one_pool_keeps_the_grid_and_zero_pads_its_last_column_and_row():
+    """Darknet's 2x2 stride-1 pool leaves the cell past the edge out of the max; vlink's
+    pads it with a zero (backbone docstring): inside, the two agree; on the last column
+    and row vlink's is max(x, 0)."""
+    from vlink.detector.backbone import TinyDarknet
+
+    feats = TinyDarknet(width=0.25, stride=16).features
+    i = next(i for i, m in enumerate(feats) if isinstance(m, torch.nn.MaxPool2d) and m.stride == 1)
+    pad, pool = feats[i - 1], feats[i]
+    x = -torch.rand(1, 2, 5, 6) - 0.1  # all negative, as leaky ReLU outputs can be
+    y = pool(pad(x))
+    darknet = torch.nn.functional.max_pool2d(
+        torch.nn.functional.pad(x, (0, 1, 0, 1), value=float("-inf")), 2, 1
+    )
+    assert y.shape == x.shape
+    torch.testing.assert_close(y[..., :-1, :-1], darknet[..., :-1, :-1], rtol=0, atol=0)
+    assert (y[..., -1, :] == 0).all() and (y[..., :, -1] == 0).all()
+    assert (darknet[..., -1, :] < 0).all() and (darknet[..., :, -1] < 0).all()
+
+
 def test_input_size_must_be_multiple_of_32():
     from vlink.config import validate_config
     from vlink.errors import ConfigError
