@@ -132,7 +132,7 @@ def serve(
                 counts["dropped"] += 1
                 continue
             t0 = time.perf_counter()
-            frame = perception.render_frame(scene.q, list(scene.balls))
+            frame = perception.render_frame(scene.q, list(scene.balls), scene.stamp_s)
             if pool is None:
                 finish(scene, seq, episode, frame, t0)
             else:

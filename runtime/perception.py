@@ -274,7 +274,8 @@ class DetectorPerception:
         self._T_cam_world = np.linalg.inv(self.view.T_world_cam)
         self.ticks = _Ticks(cfg.rate_hz, cfg.latency_s + cfg.faults.extra_latency_s)
         self.stats = PerceptionStats()
-        self.last_frame: tuple[np.ndarray, np.ndarray] | None = None
+        #: the last rendered Kinect frame: rgb, depth [m], its stamp [s] (None where unknown)
+        self.last_frame: tuple[np.ndarray, np.ndarray, float | None] | None = None
         #: full-frame depth noise (for recording); else noise in the boxes only
         self.record_full_noise = False
 
@@ -286,17 +287,20 @@ class DetectorPerception:
 
     def process_frame(self, stamp: float, q: Any, balls: list[BallMsg]) -> list[ObstacleMsg]:
         """Render the world at ``stamp`` and run the pipeline on it; the current obstacles."""
-        rgb, depth, t_render = self.render_frame(q, balls)
+        rgb, depth, t_render = self.render_frame(q, balls, stamp)
         return self.analyse_frame(stamp, rgb, depth, t_render)
 
-    def render_frame(self, q: Any, balls: list[BallMsg]) -> tuple[np.ndarray, np.ndarray, float]:
-        """The Kinect frame of the world (q, balls): rgb, depth, render wall time [s]."""
+    def render_frame(
+        self, q: Any, balls: list[BallMsg], stamp: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """The Kinect frame of the world (q, balls) taken at ``stamp`` [s]: rgb, depth,
+        render wall time [s]."""
         t0 = time.perf_counter()
         self.view.set_state(q, balls)
         full = self.record_full_noise
         rgb, depth = self.view.render(self._noise_rng if full else None)
         self.stats.frames += 1
-        self.last_frame = (rgb, depth)
+        self.last_frame = (rgb, depth, stamp)
         return rgb, depth, time.perf_counter() - t0
 
     def analyse_frame(
@@ -331,7 +335,7 @@ class DetectorPerception:
                 self.stats.dropped += 1
                 continue
             truth = [b.center_world for b in world.obstacles]
-            rgb, depth, t_render = self.render_frame(world.q, world_balls(world))
+            rgb, depth, t_render = self.render_frame(world.q, world_balls(world), stamp)
             args = (stamp, rgb, depth, t_render, truth)
             if self.cfg.pipelined and not self.record_full_noise:
                 # frame k is analysed while the controller steps on and renders frame k+1;

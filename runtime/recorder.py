@@ -15,9 +15,13 @@ key                            dtype/shape  content
 ``action.joint``               float32 m    joint velocity command q̇ [rad/s]
 ``feedback.force``             float32 3    force fed back to the master F_m [N]
 ``shared.active``              bool 1       virtual chain active (eq. 5 vs eq. 1)
+``observation.stamp``          float32 1    episode time [s] the frame was taken at
 =============================  ===========  =========================================
 
-plus the task text of each frame (lerobot's ``task``). Read back offline with
+plus the task text of each frame (lerobot's ``task``). LeRobot's own ``timestamp`` is
+``frame_index / fps``: where frames were lost (``faults.drop_frac`` writes no row) it runs
+behind the time the frames after the loss were taken, and ``observation.stamp`` is the time
+axis to use; without losses the two agree (to float32). Read back offline with
 :func:`load_dataset` (``LeRobotDataset(repo_id, root=DIR)`` with ``HF_HUB_OFFLINE=1``).
 Images are stored as PNG (``use_videos=False``): decoding needs no FFmpeg.
 """
@@ -77,6 +81,7 @@ def features(
         },
         "feedback.force": {"dtype": f32, "shape": (3,), "names": ["fx", "fy", "fz"]},
         "shared.active": {"dtype": "bool", "shape": (1,), "names": None},
+        "observation.stamp": {"dtype": f32, "shape": (1,), "names": ["t_s"]},
     }
 
 
@@ -171,11 +176,15 @@ class EpisodeRecorder:
         force: np.ndarray,
         active: bool,
         task: str,
+        stamp_s: float,
     ) -> None:
-        """Append one frame; ``obstacles`` as from :func:`obstacle_rows`."""
+        """Append one frame taken at episode time ``stamp_s`` [s]; ``obstacles`` as from
+        :func:`obstacle_rows`."""
         H, W = self.image_hw
         if rgb.shape != (H, W, 3) or depth_m.shape != (H, W):
             raise ValueError(f"rgb {rgb.shape} / depth {depth_m.shape} do not match {(H, W)}")
+        if not np.isfinite(stamp_s):
+            raise ValueError(f"frame stamp {stamp_s!r} is not a finite time in seconds")
         f32 = np.float32
         self._ds.add_frame(
             {
@@ -189,6 +198,7 @@ class EpisodeRecorder:
                 "action.joint": np.asarray(qdot_cmd, dtype=f32).reshape(self.n_joints),
                 "feedback.force": np.asarray(force, dtype=f32).reshape(3),
                 "shared.active": np.array([bool(active)]),
+                "observation.stamp": np.array([stamp_s], dtype=f32),
                 "task": task,
             }
         )
@@ -198,8 +208,10 @@ class EpisodeRecorder:
         """Write the frames added since the last call as one episode (none: nothing)."""
         if self._in_episode == 0:
             return
-        with warnings.catch_warnings():  # lerobot's stats cast the bool feature to uint8
+        with warnings.catch_warnings():  # lerobot's stats cast the bool feature to uint8,
+            # and datasets takes float() of each (1,)-shaped float value (the stamp) it encodes
             warnings.filterwarnings("ignore", "Converting input from bool", RuntimeWarning)
+            warnings.filterwarnings("ignore", "Conversion of an array", DeprecationWarning)
             self._ds.save_episode()
         self.n_episodes += 1
         self.n_frames += self._in_episode
@@ -259,7 +271,7 @@ class StepRecorder:
         perception.record_full_noise = True
         self._frames_seen = 0
         self._estimates: list[Any] = []
-        self._pending: tuple[np.ndarray, np.ndarray] | None = None
+        self._pending: tuple[np.ndarray, np.ndarray, float] | None = None
 
     # -- the ObstaclePerception protocol, passed through ----------------------------------
     def reset(self) -> None:
@@ -284,7 +296,7 @@ class StepRecorder:
         """Called by the episode loop after each control step."""
         if self._pending is None:
             return
-        rgb, depth = self._pending
+        rgb, depth, stamp = self._pending
         self._pending = None
         rows = obstacle_rows(
             [(e.center_world, e.radius or 0.0, e.sigma_m) for e in self._estimates],
@@ -302,6 +314,7 @@ class StepRecorder:
             force=res.force,
             active=res.mode == "shared",
             task=self.task,
+            stamp_s=stamp,
         )
 
     def end_episode(self) -> None:

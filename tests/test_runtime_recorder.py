@@ -25,6 +25,7 @@ def _frame(ep: int, i: int) -> dict:
         "force": np.array([-1.0 * i, 0, 0]),
         "active": i % 2 == 1,
         "task": f"reach goal {ep}",
+        "stamp_s": i / 30,
     }
 
 
@@ -61,6 +62,7 @@ def test_record_two_episodes_and_load_offline(tmp_path):
             np.testing.assert_allclose(obs, want["obstacles"])
             assert bool(item["shared.active"]) == want["active"]
             assert abs(float(item["timestamp"]) - i / 30) < 1e-6
+            assert float(item["observation.stamp"]) == np.float32(i / 30)
 
 
 def test_record_folder_must_be_new(tmp_path):
@@ -72,12 +74,14 @@ def test_record_folder_must_be_new(tmp_path):
         load_dataset(tmp_path / "nothing")
 
 
-def test_shape_mismatch_is_a_value_error(tmp_path):
+def test_shape_mismatch_and_a_stamp_that_is_no_time_are_value_errors(tmp_path):
     rec = EpisodeRecorder(tmp_path / "r", image_hw=(H, W), max_obstacles=2)
     f = _frame(0, 0)
     f["rgb"] = f["rgb"][:-1]
     with pytest.raises(ValueError, match="do not match"):
         rec.add(**f)
+    with pytest.raises(ValueError, match="frame stamp nan is not a finite time"):
+        rec.add(**{**_frame(0, 0), "stamp_s": float("nan")})
     rec.close()
 
 
@@ -100,6 +104,33 @@ def test_record_real_episodes_with_the_detector_perception(tmp_path):
     obs = item["observation.obstacles"].numpy()
     assert obs[0, 5] == 1.0 and 0.03 < obs[0, 3] < 0.1  # the blue ball, tracked
     assert item["task"].startswith("reach the ")
+    for k in range(len(ds)):  # no frame lost: the frames' stamps are LeRobot's time axis
+        assert abs(float(ds[k]["observation.stamp"]) - float(ds[k]["timestamp"])) < 1e-5
+
+
+def test_frames_lost_keep_their_time_in_the_stamp(tmp_path):
+    """With 30 % of the Kinect frames lost, ``observation.stamp`` keeps the time each frame
+    was taken, on the 30 Hz grid with gaps, while LeRobot's ``timestamp`` closes them up."""
+    from vlink.controller.config import TeleopConfig
+    from vlink.runtime.recorder import record_episodes
+
+    cfg = TeleopConfig.model_validate(
+        {
+            "episode": {"time_limit_s": 0.5},
+            "perception": {"detector": {"detector_kind": "color", "faults": {"drop_frac": 0.3}}},
+        }
+    )
+    rec = record_episodes(cfg, tmp_path / "rec", 1)
+    ds = load_dataset(tmp_path / "rec")
+    stamps = np.array([float(ds[k]["observation.stamp"]) for k in range(len(ds))])
+    lerobot_t = np.array([float(ds[k]["timestamp"]) for k in range(len(ds))])
+    ticks = stamps * 30
+    np.testing.assert_allclose(ticks, np.round(ticks), atol=1e-3)  # on the camera's grid
+    gaps = np.diff(np.round(ticks).astype(int))
+    assert (gaps >= 1).all() and (gaps > 1).any(), gaps  # increasing, with the losses' gaps
+    assert len(ds) == rec.n_frames < 16  # lost frames wrote no row
+    np.testing.assert_allclose(lerobot_t, np.arange(len(ds)) / 30, atol=1e-5)
+    assert stamps[-1] > lerobot_t[-1] + 1.5 / 30  # the time LeRobot's axis lost
 
 
 def test_vlink_run_record_writes_a_loadable_dataset(tmp_path, capsys):
