@@ -183,7 +183,7 @@ class EpisodeRecorder:
         H, W = self.image_hw
         if rgb.shape != (H, W, 3) or depth_m.shape != (H, W):
             raise ValueError(f"rgb {rgb.shape} / depth {depth_m.shape} do not match {(H, W)}")
-        if not np.isfinite(stamp_s):
+        if stamp_s is None or not np.isfinite(stamp_s):
             raise ValueError(f"frame stamp {stamp_s!r} is not a finite time in seconds")
         f32 = np.float32
         self._ds.add_frame(
