@@ -6,8 +6,14 @@ perception noise from ``[S, i, 2]``: every condition sees the same scenes (and t
 operator noise stream), and a result depends only on (S, i, condition), never on the
 number of workers or the order they finish in.
 
-Episodes run in worker processes (``multiprocessing``, fork), each with its own pybullet
-client and Pinocchio model, built once per worker.
+Episodes run in worker processes (``concurrent.futures`` over multiprocessing's
+``forkserver``, ``spawn`` where there is none), each with its own pybullet client, Pinocchio
+model and, with the detector perception, Kinect view and onnxruntime session, built once per
+worker. Not ``fork``: a process that has rendered through EGL (the detector perception, a
+study's Fig. 9a episode) cannot fork a working renderer, so a second detector study in one
+process got frames that did not show its scenes (a still ball tracked 43 mm off instead of
+1 mm), and a fresh EGL context in such a child hangs. As with any non-fork pool, a script
+calling this with ``workers > 1`` keeps its own work under ``if __name__ == "__main__":``.
 
 Statistics per condition: success rate and collision rate with Wilson 95 % intervals;
 completion time (successful episodes) as the mean with a Student-t 95 % interval; and the
@@ -20,6 +26,8 @@ from __future__ import annotations
 
 import multiprocessing as mp
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +39,7 @@ from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import make_perception
 from vlink.controller.scene import sample_scene
 from vlink.controller.sim import SimWorld
+from vlink.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -120,14 +129,20 @@ def run_conditions(
         finally:
             runner.close()
         return out
-    ctx = mp.get_context("fork")
+    ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
     init = (cfg.model_dump(mode="json"), perception)
-    with ctx.Pool(workers, initializer=_init_worker, initargs=init) as pool:
-        out = []
-        for res in pool.imap(_run_task, tasks, chunksize=2):
-            out.append(res)
-            if progress:
-                progress(1)
+    out = []
+    try:
+        with ProcessPoolExecutor(workers, ctx, _init_worker, init) as pool:
+            for res in pool.map(_run_task, tasks, chunksize=2):
+                out.append(res)
+                if progress:
+                    progress(1)
+    except BrokenProcessPool:
+        raise ConfigError(
+            "episode worker processes died; from a script, put the call under "
+            "`if __name__ == '__main__':` or use workers=1"
+        ) from None
     return out
 
 

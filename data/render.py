@@ -32,6 +32,11 @@ image is shifted by (+1/2, -1/2) pixel. :data:`PIXEL_OFFSET` compensates per ren
 
 EGL (Mesa llvmpipe, ``EGL_PLATFORM=surfaceless``) is about 3x faster than TinyRenderer;
 :func:`connect` tries it first and falls back to TinyRenderer cleanly.
+
+EGL does not survive ``fork``: a child of a process that has loaded the EGL plugin renders
+frames through an inherited client that do not show its scene, and hangs making a new
+context. Both are refused with a :class:`~vlink.errors.DataError` instead (:data:`FORKED_EGL`);
+vlink's worker pools start with ``forkserver`` or ``spawn``.
 """
 
 from __future__ import annotations
@@ -57,6 +62,14 @@ PIXEL_OFFSET: dict[str, tuple[float, float]] = {"egl": (0.0, 0.0), "tiny": (0.5,
 #: OpenCV optical frame -> OpenGL eye frame (flip y and z).
 _CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 
+FORKED_EGL = (
+    "this process was forked from one that had set up the EGL renderer (process {pid}), "
+    "and EGL does not survive a fork; start worker processes with multiprocessing's "
+    "'forkserver' or 'spawn' method, or render with renderer 'tiny'"
+)
+#: the process that loaded the EGL plugin (None: none yet); a forked child inherits it
+_EGL_PID: int | None = None
+
 
 @dataclass(frozen=True)
 class BulletClient:
@@ -68,6 +81,8 @@ class BulletClient:
     shadows: EglShadowSwitch | None = field(default=None, compare=False, repr=False)
     #: (width, height, shadow) already rendered once (see :meth:`KinectCamera.render`)
     warmed: set[tuple[int, int, bool]] = field(default_factory=set, compare=False, repr=False)
+    #: the process that made the connection (an EGL client renders only there)
+    pid: int = field(default_factory=os.getpid, compare=False, repr=False)
 
     def disconnect(self) -> None:
         with contextlib.suppress(p.error), quiet_c_output():
@@ -81,8 +96,11 @@ def connect(renderer: str = "auto") -> BulletClient:
         renderer: ``"auto"`` (EGL, else TinyRenderer), ``"egl"`` (fail if unavailable) or
             ``"tiny"``.
     """
+    global _EGL_PID
     if renderer not in ("auto", "egl", "tiny"):
         raise ValueError(f"renderer must be auto, egl or tiny, got {renderer!r}")
+    if renderer != "tiny" and _EGL_PID not in (None, os.getpid()):
+        raise DataError(FORKED_EGL.format(pid=_EGL_PID))
     cid = p.connect(p.DIRECT)
     if renderer == "tiny":
         return BulletClient(cid, "tiny")
@@ -92,6 +110,8 @@ def connect(renderer: str = "auto") -> BulletClient:
     if path is not None:
         with contextlib.suppress(p.error), quiet_c_output():
             plugin = p.loadPlugin(path, "_eglRendererPlugin", physicsClientId=cid)
+    if plugin >= 0:
+        _EGL_PID = os.getpid()
     shadows = EglShadowSwitch(path) if plugin >= 0 and path is not None else None
     if shadows is not None:
         # the client's first image sets up the plugin's shadow map: always a shadowed one,
@@ -223,6 +243,8 @@ class KinectCamera:
             or None with ``segmentation=False``, which skips the renderer's mask pass (about
             8 % of an EGL frame; rgb and depth are the same).
         """
+        if client.renderer == "egl" and client.pid != os.getpid():
+            raise DataError(FORKED_EGL.format(pid=client.pid))
         light = light or Light()
         key = (self.width, self.height, light.shadow)
         if key not in client.warmed:

@@ -171,6 +171,32 @@ def test_pipelined_perception_gives_the_same_episode(sim, detector):
     assert results[0] == results[1]
 
 
+def test_a_detector_study_after_the_parent_rendered_does_not_depend_on_workers(perception):
+    """The study's worker processes do not inherit this process's EGL renderer (which the
+    ``perception`` fixture has set up and rendered through): with 2 workers the episodes are
+    the 1-worker ones, value for value. Forked workers rendered their parent's last frame."""
+    from vlink.controller.experiment import Condition, run_conditions
+
+    perception.estimates(0.0, _world_for_a_frame())  # a frame rendered in this process
+    cfg = TeleopConfig.model_validate(
+        {"episode": {"time_limit_s": 0.6}, "perception": {"detector": {"detector_kind": "color"}}}
+    )
+    runs = [
+        run_conditions(cfg, [Condition("direct", True)], 2, 0, "detector", w, record_first=0)
+        for w in (1, 2)
+    ]
+    one, two = ([r.to_dict() for r in rs] for rs in runs)
+    assert one[0]["perception_frames"] > 10 and one[0]["perception_error_mm"] < 5
+    assert one == two
+
+
+def _world_for_a_frame():
+    from vlink.controller.perception import BallState, WorldState
+
+    ball = (BallState(np.array([0.55, -0.15, 0.30]), 0.06),)
+    return WorldState(0.0, ArmModel().q_home, ball, ())
+
+
 def test_a_forked_process_gets_its_own_perception_worker():
     """The experiment's pool forks; a child must not reuse the parent's worker, whose thread
     it does not have (a submit would never run)."""

@@ -75,3 +75,36 @@ def test_estimates_are_released_after_the_latency(view):
     assert p.stats.frames == 5  # ticks 0, 1/30, 2/30, 3/30 (at 0.1 s), 4/30
     p.reset()
     assert p.estimates(0.05, world) == []  # a new episode forgets everything
+
+
+_INHERITED: list[SceneView] = []  # the parent's view, reached by a forked child
+
+
+def _render_in_child(make_new: bool) -> str:
+    from vlink.errors import DataError
+
+    try:
+        if make_new:
+            SceneView()
+        else:
+            _INHERITED[0].set_state(Q, [BallMsg("blue_ball", (0.5, -0.3, 0.45), 0.08)])
+            _INHERITED[0].render()
+    except DataError as e:
+        return str(e)
+    return "rendered"
+
+
+@pytest.mark.parametrize("make_new", [False, True], ids=["inherited_view", "new_view"])
+def test_a_forked_child_is_refused_egl_instead_of_rendering_wrong_frames(view, make_new):
+    """A process forked after EGL was set up gets, through the inherited client, its parent's
+    last frame whatever it draws (measured: the whole ball moved, not a pixel changed), and
+    hangs making a new context: both are a one-line DataError instead."""
+    import multiprocessing as mp
+
+    if view.client.renderer != "egl":
+        pytest.skip("TinyRenderer survives a fork; the refusal is EGL's")
+    _INHERITED[:] = [view]
+    with mp.get_context("fork").Pool(1) as pool:
+        said = pool.apply_async(_render_in_child, (make_new,)).get(timeout=60)
+    assert "forked from one that had set up the EGL renderer" in said, said
+    assert "'forkserver' or 'spawn'" in said
