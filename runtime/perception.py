@@ -120,6 +120,7 @@ def to_estimates(obstacles: list[ObstacleMsg] | tuple[ObstacleMsg, ...]) -> list
             radius=o.radius,
             stamp_s=o.last_seen_s,
             sigma_m=o.sigma,
+            velocity=o.velocity,
             track_id=o.track_id,
         )
         for o in obstacles

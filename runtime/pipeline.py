@@ -142,6 +142,7 @@ class PerceptionPipeline:
             sigma = max(sigma, self.cfg.sigma_floor_m)
             score = max(t.class_votes.values()) / max(t.hits, 1)
             c = tuple(float(x) for x in t.center)
+            v = tuple(float(x) for x in t.velocity)
             out.append(
                 ObstacleMsg(
                     c,  # type: ignore[arg-type]
@@ -151,6 +152,7 @@ class PerceptionPipeline:
                     min(score, 1.0),
                     t.track_id,
                     t.last_s,
+                    v,  # type: ignore[arg-type]
                 )
             )
         return out

@@ -15,7 +15,8 @@ A payload is a JSON object with ``"v": PROTOCOL_VERSION`` and ``"type"`` one of
     {"v": 1, "type": "estimate", "seq": 12, "episode": 0, "stamp_s": 0.43,
      "frame_stamp_s": 0.40,
      "obstacles": [{"center_world": [0.6, 0.1, 0.05], "radius": 0.05, "sigma": 0.004,
-                    "class": "blue_ball", "score": 0.93, "track_id": 3, "last_seen_s": 0.40}]}
+                    "class": "blue_ball", "score": 0.93, "track_id": 3, "last_seen_s": 0.40,
+                    "velocity_world": [0.0, 0.0, 0.0]}]}
 
 ``"scene"`` (controller -> perception), :class:`SceneMsg`: what a simulated Kinect must see
 to render its frame (in a real cell the camera sees the world and this message is not sent)::
@@ -27,7 +28,9 @@ to render its frame (in a real cell the camera sees the world and this message i
 Times are seconds on the sender's simulation clock (``stamp_s``: when the estimate was
 published; ``frame_stamp_s``: when the colour-depth frame it comes from was taken), so
 ``stamp_s - frame_stamp_s`` is the perception latency; an obstacle's ``last_seen_s`` is the
-frame that last saw it (older than ``frame_stamp_s`` while a track is held through misses).
+frame that last saw it (older than ``frame_stamp_s`` while a track is held through misses),
+and ``center_world`` is the centre at that time, moving at ``velocity_world`` [m/s] (zeros
+from the static tracker; optional on the wire, zeros when absent).
 ``episode`` numbers the controller's episodes: the perception restarts its tracks when it
 changes, and an estimate of another episode than the one running is ignored. Positions
 are world (robot base) frame metres; ``sigma`` is the isotropic standard deviation of
@@ -75,11 +78,17 @@ class ObstacleMsg:
     score: float
     track_id: int = -1
     last_seen_s: float = 0.0
+    velocity_world: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def center(self) -> np.ndarray:
         """(3,) float64 copy of ``center_world``."""
         return np.array(self.center_world, dtype=np.float64)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """(3,) float64 copy of ``velocity_world`` [m/s]."""
+        return np.array(self.velocity_world, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -135,6 +144,7 @@ def to_payload(msg: Message) -> dict[str, Any]:
                     "score": float(o.score),
                     "track_id": int(o.track_id),
                     "last_seen_s": float(o.last_seen_s),
+                    "velocity_world": [float(x) for x in o.velocity_world],
                 }
                 for o in msg.obstacles
             ],
@@ -213,7 +223,8 @@ def _obstacle(o: Any) -> ObstacleMsg:
         raise ProtocolError("obstacle.track_id must be an integer")
     seen = _float(o, "last_seen_s")
     c = _vec3(o, "center_world")
-    return ObstacleMsg(c, radius, sigma, _str(o, "class"), score, tid, seen)
+    v = _vec3(o, "velocity_world") if "velocity_world" in o else (0.0, 0.0, 0.0)
+    return ObstacleMsg(c, radius, sigma, _str(o, "class"), score, tid, seen, v)
 
 
 def _ball(b: Any) -> BallMsg:

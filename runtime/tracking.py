@@ -15,9 +15,19 @@ persistent obstacle tracks:
 3. Association: greedy nearest-neighbour on the centre distance, gated at
    ``max(assoc_gate_m, 3 sigma)``, over *all* ball classes (so a red ball misread as blue
    in one frame lands on the red ball's track).
-4. Update: a static-position Kalman filter per track, ``P <- P + q dt``,
-   ``K = P / (P + R)``, ``c <- c + K (z - c)``, ``P <- (1 - K) P`` (isotropic, [m^2]);
-   the radius is a running mean; the class is the score-weighted vote of all hits.
+4. Update: a Kalman filter per track (:func:`predict`, :func:`correct`), isotropic, so
+   one 2x2 covariance ``[[P, P_cv], [P_cv, P_vv]]`` ([m^2], [m^2/s], [m^2/s^2]) serves all
+   three axes. ``motion: static`` (default; the paper's obstacle stands still): the state is
+   the centre c alone, ``P <- P + q dt``, ``K = P / (P + R)``, ``c <- c + K (z - c)``,
+   ``P <- (1 - K) P``. ``motion: constant_velocity``: the state is (c, v), predicted by
+   ``c <- c + v dt`` with white-acceleration noise of density ``q_a``
+   (``Q = q_a [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` on top of the static ``q dt``); a new
+   track starts at rest with speed sigma ``init_speed_sigma_mps``. The static filter is the
+   constant-velocity one with ``P_vv = q_a = 0``. The state is kept at the time of the
+   track's last hit (``last_s``): association and the free-space check use it predicted to
+   the frame, and an obstacle is reported at ``last_s`` with its velocity, which the
+   controller extrapolates over the estimate's age. The radius is a running mean; the class
+   is the score-weighted vote of all hits.
 5. Life cycle: a track is *confirmed* after ``confirm_hits`` hits; a tentative track dies at
    its first miss. A confirmed one is forgotten only on evidence that its ball is gone:
    ``forget_misses`` frames in a row in which it was missed although the camera could see
@@ -38,6 +48,7 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from pydantic import Field, field_validator
@@ -58,6 +69,9 @@ class TrackingConfig(Config):
     forget_misses: int = Field(15, ge=1)
     process_noise_m2ps: float = Field(1e-5, ge=0)
     sigma_growth_mps: float = Field(0.02, ge=0)
+    motion: Literal["static", "constant_velocity"] = "static"
+    accel_noise_m2ps3: float = Field(0.01, ge=0)
+    init_speed_sigma_mps: float = Field(0.5, ge=0)
 
     @field_validator("radius_range")
     @classmethod
@@ -85,7 +99,12 @@ class Candidate:
 
 @dataclass
 class Track:
-    """A ball followed over frames; ``P`` is the isotropic variance of ``center`` [m^2]."""
+    """A ball followed over frames, its state at its last hit ``last_s``.
+
+    ``center`` (3,) [m] and ``velocity`` (3,) [m/s], world frame; ``P`` is the isotropic
+    variance of ``center`` [m^2], ``P_cv`` the centre-velocity covariance [m^2/s] and
+    ``P_vv`` the velocity variance [m^2/s^2] (both 0 for the static model).
+    """
 
     track_id: int
     center: np.ndarray
@@ -96,6 +115,9 @@ class Track:
     hits: int = 1
     misses: int = 0
     class_votes: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    P_cv: float = 0.0
+    P_vv: float = 0.0
 
     @property
     def class_name(self) -> str:
@@ -103,6 +125,41 @@ class Track:
 
     def confirmed(self, confirm_hits: int) -> bool:
         return self.hits >= confirm_hits
+
+    def center_at(self, t_s: float) -> np.ndarray:
+        """(3,) centre predicted to ``t_s`` [s] (``c + v (t - last_s)``)."""
+        return self.center + self.velocity * max(0.0, t_s - self.last_s)
+
+
+def predict(
+    P: float, P_cv: float, P_vv: float, dt: float, cfg: TrackingConfig
+) -> tuple[float, float, float]:
+    """The covariance ``(P, P_cv, P_vv)`` predicted ``dt`` [s] ahead.
+
+    ``F = [[1, dt], [0, 1]]``, ``P <- F P F^T + Q``, ``Q = q dt [[1, 0], [0, 0]] +
+    q_a [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` (``q_a = 0`` for the static model).
+    """
+    qa = cfg.accel_noise_m2ps3 if cfg.motion == "constant_velocity" else 0.0
+    return (
+        P + 2.0 * dt * P_cv + dt * dt * P_vv + cfg.process_noise_m2ps * dt + qa * dt**3 / 3.0,
+        P_cv + dt * P_vv + qa * dt * dt / 2.0,
+        P_vv + qa * dt,
+    )
+
+
+def correct(t: Track, z: np.ndarray, R: float, stamp_s: float, cfg: TrackingConfig) -> None:
+    """Fold the measurement ``z`` (3,) [m] of variance ``R`` [m^2], taken at ``stamp_s``,
+    into ``t``: predict to ``stamp_s``, then ``K = [P, P_cv] / (P + R)``, ``c <- c + K_0 y``,
+    ``v <- v + K_1 y`` with ``y = z - c``, and ``P <- (I - K H) P``."""
+    P, P_cv, P_vv = predict(t.P, t.P_cv, t.P_vv, max(0.0, stamp_s - t.last_s), cfg)
+    c = t.center_at(stamp_s)
+    y = z - c
+    S = P + R
+    k0, k1 = P / S, P_cv / S
+    t.center = c + k0 * y
+    t.velocity = t.velocity + k1 * y
+    t.P, t.P_cv, t.P_vv = (1.0 - k0) * P, (1.0 - k0) * P_cv, P_vv - k1 * P_cv
+    t.last_s = stamp_s
 
 
 def depth_gap(
@@ -205,7 +262,6 @@ class BallTracker:
         missed track's ball was (None: every miss counts as seen through).
         """
         cfg = self.cfg
-        dt = 0.0 if self._last_s is None else max(0.0, stamp_s - self._last_s)
         self._last_s = stamp_s
         good = []
         for c in candidates:
@@ -215,12 +271,15 @@ class BallTracker:
             else:
                 good.append(c)
         good = dedupe(good)
-        for t in self.tracks:
-            t.P += cfg.process_noise_m2ps * dt
+        # every track's centre and variance predicted to this frame
+        ahead = [t.center_at(stamp_s) for t in self.tracks]
+        P_ahead = [
+            predict(t.P, t.P_cv, t.P_vv, max(0.0, stamp_s - t.last_s), cfg)[0] for t in self.tracks
+        ]
         pairs = sorted(
-            (float(np.linalg.norm(c.center_world - t.center)), i, j)
+            (float(np.linalg.norm(c.center_world - ahead[j])), i, j)
             for i, c in enumerate(good)
-            for j, t in enumerate(self.tracks)
+            for j in range(len(self.tracks))
         )
         used_c: set[int] = set()
         used_t: set[int] = set()
@@ -228,29 +287,27 @@ class BallTracker:
             if i in used_c or j in used_t:
                 continue
             t, c = self.tracks[j], good[i]
-            if dist > max(cfg.assoc_gate_m, 3.0 * np.sqrt(t.P + c.sigma**2)):
+            if dist > max(cfg.assoc_gate_m, 3.0 * np.sqrt(P_ahead[j] + c.sigma**2)):
                 continue
             used_c.add(i)
             used_t.add(j)
-            R = max(c.sigma, 1e-4) ** 2
-            K = t.P / (t.P + R)
-            t.center = t.center + K * (c.center_world - t.center)
-            t.P = (1.0 - K) * t.P
+            correct(t, np.asarray(c.center_world, dtype=np.float64), max(c.sigma, 1e-4) ** 2,
+                    stamp_s, cfg)  # fmt: skip
             t.radius += (float(c.radius) - t.radius) / (t.hits + 1)
             t.hits += 1
             t.misses = 0
-            t.last_s = stamp_s
             t.class_votes[c.class_name] += c.score
         keep = []
         for j, t in enumerate(self.tracks):
             if j not in used_t:
                 if not t.confirmed(cfg.confirm_hits):
                     continue
-                seen_through = free_space is None or free_space(t.center, t.radius)
+                seen_through = free_space is None or free_space(ahead[j], t.radius)
                 t.misses = t.misses + 1 if seen_through else 0
                 if t.misses >= cfg.forget_misses:
                     continue
             keep.append(t)
+        moving = cfg.motion == "constant_velocity"
         for i, c in enumerate(good):
             if i not in used_c:
                 t = Track(
@@ -260,33 +317,44 @@ class BallTracker:
                     float(c.radius),
                     stamp_s,
                     stamp_s,
+                    P_vv=cfg.init_speed_sigma_mps**2 if moving else 0.0,
                 )
                 t.class_votes[c.class_name] += c.score
                 self._next_id += 1
                 keep.append(t)
-        self.tracks = self._merge(keep)
+        self.tracks = self._merge(keep, stamp_s)
         return self.tracks
 
-    def _merge(self, tracks: list[Track]) -> list[Track]:
-        """Fold a track into an older one closer than ``max(r1, r2)`` (the same ball)."""
+    @staticmethod
+    def _merge(tracks: list[Track], now_s: float) -> list[Track]:
+        """Fold a track into an older one whose centre, both predicted to ``now_s``, is
+        closer than ``max(r1, r2)`` (the same ball). The older keeps its id, age and votes
+        (summed) and takes the state (centre, velocity, covariance, ``last_s``) of whichever
+        of the two was measured last, so a merged track is never fresher than its centre."""
         out: list[Track] = []
         for t in sorted(tracks, key=lambda t: (t.first_s, t.track_id)):
             for o in out:
-                if np.linalg.norm(t.center - o.center) < max(t.radius, o.radius):
+                gap = np.linalg.norm(t.center_at(now_s) - o.center_at(now_s))
+                if gap < max(t.radius, o.radius):
                     for k, v in t.class_votes.items():
                         o.class_votes[k] += v
                     o.hits += t.hits
-                    o.last_s = max(o.last_s, t.last_s)
+                    if (t.last_s, -t.P) > (o.last_s, -o.P):
+                        o.center, o.velocity, o.last_s = t.center, t.velocity, t.last_s
+                        o.P, o.P_cv, o.P_vv = t.P, t.P_cv, t.P_vv
                     break
             else:
                 out.append(t)
         return out
 
     def obstacles(self, now_s: float) -> list[tuple[Track, float]]:
-        """Confirmed obstacle-class tracks and their reported sigma [m] at ``now_s``."""
+        """Confirmed obstacle-class tracks and their reported sigma [m] at ``now_s``:
+        the centre's standard deviation predicted to ``now_s``, plus ``sigma_growth_mps``
+        times the age of the last hit."""
         out = []
         for t in self.tracks:
             if t.confirmed(self.cfg.confirm_hits) and t.class_name in self.obstacle_classes:
                 age = max(0.0, now_s - t.last_s)
-                out.append((t, float(np.sqrt(t.P)) + self.cfg.sigma_growth_mps * age))
+                P = predict(t.P, t.P_cv, t.P_vv, age, self.cfg)[0]
+                out.append((t, float(np.sqrt(P)) + self.cfg.sigma_growth_mps * age))
         return out

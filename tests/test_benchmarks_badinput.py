@@ -45,3 +45,15 @@ def test_wrong_path_is_one_line(tmp_path, script, flag, make, says):
     name = Path(script).stem
     assert lines[0].startswith(f"{name}: error: ") and says in lines[0], lines[0]
     assert str(path) in lines[0] and r.stdout == ""  # named, and failed before any timing
+
+
+def test_moving_obstacle_refuses_a_bad_speed_and_a_file_for_its_out(tmp_path):
+    """The moving-ball study names a speed out of range (argparse's usage line) and an
+    ``--out`` that is a file (vlink run's one line, then the script's), before any episode."""
+    r = bench("scripts/moving_obstacle.py", "--out", str(tmp_path / "o"), "--speeds", "0,2")
+    assert r.returncode == 2 and "every speed must lie in [0, 1] m/s" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    (tmp_path / "file").write_text("x")
+    r = bench("scripts/moving_obstacle.py", "--out", str(tmp_path / "file"), "--speeds", "0")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("moving_obstacle: error: vlink run")

@@ -215,3 +215,36 @@ def _submit_in_child() -> int:
     from vlink.runtime.perception import shared_worker
 
     return shared_worker().submit(lambda: 2).result(timeout=10)
+
+
+def test_a_ball_coming_at_the_arm_is_tracked_with_its_velocity(sim, detector):
+    """The scene's ball moves at 0.1 m/s along the path towards the start, at the tool. The
+    constant-velocity tracker follows it (measured: 1.4 mm mean error) and the avoidance
+    holds the tool on the threshold sphere round the true ball (0.173 m of d = 0.175 m); the
+    static tracker trails it (15 mm: a running mean of a moving ball's positions), so the
+    tool is held round where the ball was and gets within 0.149 m of it."""
+    from dataclasses import replace
+
+    base, arm, world = sim
+    scene = sample_scene(base.scene, np.random.default_rng(SCENE_SEED), SCENE_SEED)
+    towards_start = (scene.start - scene.goal) / np.linalg.norm(scene.start - scene.goal)
+    ball = replace(scene.obstacles[0], velocity=0.1 * towards_start)
+    scene = replace(scene, obstacles=(ball,))
+    res = {}
+    for motion in ("static", "constant_velocity"):
+        cfg = RuntimePerceptionConfig.model_validate({"tracking": {"motion": motion}})
+        p = DetectorPerception(cfg, np.random.default_rng(0), detector)
+        try:
+            res[motion] = run_episode(
+                base, scene, "direct", True, p, "detector", np.random.default_rng(101), world,
+                arm, seed=SCENE_SEED,
+            )  # fmt: skip
+        finally:
+            p.close()
+    cv, static = res["constant_velocity"], res["static"]
+    assert not cv.collided and cv.outcome == "success", cv
+    assert cv.perception_error_mm < 5.0, cv
+    d = base.controller.threshold_m
+    assert cv.min_tool_obstacle_m > d - 0.005, cv
+    assert static.perception_error_mm > 3 * cv.perception_error_mm, (static, cv)
+    assert static.min_tool_obstacle_m < d - 0.01, static

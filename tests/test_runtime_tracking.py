@@ -91,9 +91,10 @@ def test_the_track_is_the_kalman_filter_of_its_hits():
             P += q * dt
             P = P * R / (P + R)
     assert tr.tracks[0].P == pytest.approx(P, rel=1e-12)
-    # held without hits, its sigma grows by sigma_growth_mps per second of age
+    # held without hits, its variance is predicted over the age and its sigma grows by
+    # sigma_growth_mps per second of it
     (obs,) = tr.obstacles((n - 1) * dt + 0.5)
-    assert obs[1] == pytest.approx(np.sqrt(P) + 0.5 * CFG.sigma_growth_mps, rel=1e-12)
+    assert obs[1] == pytest.approx(np.sqrt(P + q * 0.5) + 0.5 * CFG.sigma_growth_mps, rel=1e-12)
 
 
 def test_misclassified_red_ball_is_voted_red():
@@ -163,3 +164,82 @@ def test_two_boxes_on_one_ball_make_one_track():
     tr3.tracks.append(Track(99, BLUE + 0.003, 1e-4, 0.05, 0.01, 0.01))
     tr3.update(1 / 30, [_c(BLUE)])
     assert [t.track_id for t in tr3.tracks] == [0]
+
+
+def test_a_merged_track_takes_the_state_of_its_newest_measurement():
+    """The older track keeps its id and votes, and takes the centre measured last with its
+    time: it is never reported fresh at a centre that was not measured then."""
+    tr = BallTracker(CFG, ("blue_ball",))
+    tr.update(0.0, [_c(BLUE)])
+    tr.update(1 / 30, [_c(BLUE)])
+    newer = Track(99, BLUE + 0.02, 2e-5, 0.05, 0.01, 0.05, hits=2)  # measured later, 2 cm on
+    newer.class_votes["blue_ball"] += 1.8
+    tr.tracks.append(newer)
+    tr.update(2 / 30, [], free_space=lambda c, r: False)  # a miss for both: only the merge
+    (t,) = tr.tracks
+    assert t.track_id == 0 and t.hits == 4
+    np.testing.assert_array_equal(t.center, BLUE + 0.02)
+    assert (t.last_s, t.P) == (0.05, 2e-5)
+    assert t.class_votes["blue_ball"] == pytest.approx(4 * 0.9)
+
+
+CV = CFG.model_copy(update={"motion": "constant_velocity"})
+
+
+def test_the_constant_velocity_track_is_the_bayesian_line_fit_of_its_hits():
+    """Without process noise the constant-velocity Kalman filter is exact Bayesian linear
+    regression: hits z_k = c_N + v (t_k - t_N) + noise (variance R), a flat prior on the
+    centre and v ~ N(0, s0^2); its centre, velocity and covariance at the last hit are the
+    posterior's."""
+    rng = np.random.default_rng(7)
+    sigma, n, s0 = 0.003, 15, CV.init_speed_sigma_mps
+    v_true = np.array([0.15, -0.1, 0.0])
+    t = np.sort(rng.uniform(0, 0.8, n))
+    t[0] = 0.0
+    hits = BLUE + np.outer(t, v_true) + rng.normal(0, sigma, (n, 3))
+    cfg = CV.model_copy(update={"process_noise_m2ps": 0.0, "accel_noise_m2ps3": 0.0})
+    tr = BallTracker(cfg, ("blue_ball",))
+    for k in range(n):
+        tr.update(t[k], [_c(hits[k], sigma=sigma)])
+    (trk,) = tr.tracks
+    R = sigma**2
+    A = np.stack([np.ones(n), t - t[-1]], axis=1)  # unknowns (c_N, v), per axis
+    prec = A.T @ A / R + np.diag([0.0, 1.0 / s0**2])
+    cov = np.linalg.inv(prec)
+    mean = cov @ A.T @ hits / R  # (2, 3)
+    np.testing.assert_allclose(trk.center, mean[0], atol=1e-10)
+    np.testing.assert_allclose(trk.velocity, mean[1], atol=1e-8)
+    np.testing.assert_allclose([trk.P, trk.P_cv, trk.P_vv], [cov[0, 0], cov[0, 1], cov[1, 1]],
+                               rtol=1e-8)  # fmt: skip
+    assert trk.last_s == t[-1]
+    np.testing.assert_allclose(trk.center_at(t[-1] + 0.1), mean[0] + 0.1 * mean[1], atol=1e-10)
+
+
+@pytest.mark.parametrize("speed", [0.1, 0.4])
+def test_a_moving_ball_is_followed_by_the_constant_velocity_tracker(speed):
+    """A ball drifting at 0.1 / 0.4 m/s, hits at 30 Hz with the sphere fit's 2.5 mm noise,
+    used by the controller 50 ms after each frame (extrapolated over the estimate's age):
+    the constant-velocity tracker keeps one track within a few mm of the ball and its
+    velocity within 2 cm/s; the static one trails it by more than the ball moves in 0.12 s."""
+    rng = np.random.default_rng(11)
+    v_true = speed * np.array([0.6, 0.8, 0.0])
+    errors = {}
+    for cfg in (CFG, CV):
+        tr = BallTracker(cfg, ("blue_ball",))
+        err, ids = [], set()
+        for k in range(90):  # 3 s
+            stamp = k / 30
+            z = BLUE + v_true * stamp + rng.normal(0, 0.0025, 3)
+            tr.update(stamp, [_c(z, sigma=0.0025)])
+            (trk, _) = tr.obstacles(stamp)[0] if k else (tr.tracks[0], 0.0)
+            ids.add(trk.track_id)
+            if stamp >= 1.0:
+                used = stamp + 0.05
+                seen = trk.center + trk.velocity * (used - trk.last_s)
+                err.append(float(np.linalg.norm(seen - (BLUE + v_true * used))))
+        errors[cfg.motion] = float(np.mean(err))
+        if cfg.motion == "constant_velocity":
+            assert ids == {0}
+            np.testing.assert_allclose(trk.velocity, v_true, atol=0.02)
+    assert errors["constant_velocity"] < 0.006, errors
+    assert errors["static"] > 0.12 * speed, errors

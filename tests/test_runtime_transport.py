@@ -41,10 +41,12 @@ def _est(seq: int, stamp: float, n: int = 1) -> EstimateMsg:
     centers=st.lists(st.tuples(finite, finite, finite), max_size=5),
     radius=st.floats(1e-3, 1.0),
     score=st.floats(0, 1),
+    velocity=st.tuples(finite, finite, finite),
 )
-def test_estimate_round_trip(seq, stamp, centers, radius, score):
+def test_estimate_round_trip(seq, stamp, centers, radius, score, velocity):
     obs = tuple(
-        ObstacleMsg(c, radius, 0.01, "blue_ball", score, i, stamp) for i, c in enumerate(centers)
+        ObstacleMsg(c, radius, 0.01, "blue_ball", score, i, stamp, velocity)
+        for i, c in enumerate(centers)
     )
     msg = EstimateMsg(seq, stamp, stamp, obs, episode=seq % 7)
     frame = encode(msg)
@@ -87,6 +89,10 @@ def _bad(**change) -> bytes:
 
 def test_the_valid_payload_decodes():
     assert isinstance(decode(_bad()), EstimateMsg)
+    # velocity_world is optional: a sender without it (the static tracker's peer) means rest
+    assert decode(_bad()).obstacles[0].velocity_world == (0.0, 0.0, 0.0)
+    got = decode(_bad(o_velocity_world=[0.2, -0.1, 0]))
+    assert got.obstacles[0].velocity_world == (0.2, -0.1, 0.0)
 
 
 @pytest.mark.parametrize(
@@ -113,6 +119,8 @@ def test_the_valid_payload_decodes():
         _bad(o_class=""),
         _bad(o_track_id=1.5),
         _bad(o_last_seen_s=None),
+        _bad(o_velocity_world=[0.1, 0.2]),
+        _bad(o_velocity_world=[0.1, 0.2, None]),
         _bad(obstacles=[_GOOD["obstacles"][0]] * 65),  # too many
         b'{"v": 1, "type": "scene", "seq": 0, "episode": 0, "stamp_s": 0, "q": ["a"], "balls": []}',
         b"[" * 100000,

@@ -29,6 +29,10 @@ perception:
     forget_misses: 15         # frames seeing through a track's place before it is dropped
     process_noise_m2ps: 1.0e-5   # random-walk variance rate of a ball centre [m^2/s]
     sigma_growth_mps: 0.02    # growth of the reported sigma with the age of the last hit [m/s]
+    motion: static            # static (the paper's still obstacle) | constant_velocity
+                              # (moving balls: the estimates carry a velocity)
+    accel_noise_m2ps3: 0.01   # constant_velocity: white-acceleration noise density [m^2/s^3]
+    init_speed_sigma_mps: 0.5 # constant_velocity: speed sigma of a new track [m/s]
   faults:
     drop_frac: 0.0            # fraction of frames lost
     extra_latency_s: 0.0      # added latency [s]

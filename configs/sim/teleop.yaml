@@ -66,7 +66,10 @@ scene:
   obstacle_along: [0.4, 0.6]       # obstacle position along start->goal (fraction)
   obstacle_lateral: [-0.6, 0.6]    # horizontal offset from the line, in obstacle radii (0: head-on)
   obstacle_vertical: [-0.3, 0.3]   # vertical offset from the line, in obstacle radii
-  obstacle_speed: 0.0              # moving obstacle: speed of a horizontal drift [m/s]
+  obstacle_speed: 0.0              # moving obstacle: speed of a horizontal drift [m/s]; with
+                                   # the detector perception also set
+                                   # perception.detector.tracking.motion=constant_velocity
+                                   # (the static tracker trails it: docs/runtime.md)
 
 episode:
   time_limit_s: 20.0        # an episode fails when the goal is not reached by then
