@@ -243,12 +243,10 @@ class BallTracker:
         self.tracks: list[Track] = []
         self.rejected: dict[str, int] = defaultdict(int)
         self._next_id = 0
-        self._last_s: float | None = None
 
     def reset(self) -> None:
         self.tracks.clear()
         self.rejected.clear()
-        self._last_s = None
 
     def update(
         self,
@@ -262,7 +260,6 @@ class BallTracker:
         missed track's ball was (None: every miss counts as seen through).
         """
         cfg = self.cfg
-        self._last_s = stamp_s
         good = []
         for c in candidates:
             why = gate(c, cfg)
