@@ -138,11 +138,12 @@ def run_conditions(
                 out.append(res)
                 if progress:
                     progress(1)
-    except BrokenProcessPool:
+    except BrokenProcessPool as e:
         raise ConfigError(
-            "episode worker processes died; from a script, put the call under "
-            "`if __name__ == '__main__':` or use workers=1"
-        ) from None
+            "episode worker processes died (killed, out of memory, or started from a script "
+            "without `if __name__ == '__main__':` round its work; workers=1 runs in this "
+            "process)"
+        ) from e
     return out
 
 

@@ -186,8 +186,8 @@ _WORKER_LOCK = threading.Lock()
 def shared_worker() -> ThreadPoolExecutor:
     """This process's one perception worker thread (frames are processed in order).
 
-    Keyed by process id: a process forked from one that had a worker (the experiment's
-    pool forks) inherits the executor but not its thread, so it makes its own.
+    Keyed by process id: a process forked from one that had a worker inherits the
+    executor but not its thread, so it makes its own.
     """
     pid = os.getpid()
     with _WORKER_LOCK:

@@ -26,8 +26,12 @@ persistent obstacle tracks:
    constant-velocity one with ``P_vv = q_a = 0``. The state is kept at the time of the
    track's last hit (``last_s``): association and the free-space check use it predicted to
    the frame, and an obstacle is reported at ``last_s`` with its velocity, which the
-   controller extrapolates over the estimate's age. The radius is a running mean; the class
-   is the score-weighted vote of all hits.
+   controller extrapolates over the estimate's age. A track coasts at its velocity for at
+   most ``max_coast_s`` (0.25 s, the controller's ``stale_after_s``) after its last hit and
+   is held there after that, its covariance likewise: extrapolated further, a hidden still
+   ball's few cm/s of velocity noise would carry its free-space check off the occluder (and
+   forget it), and its growing gate would capture another ball. The radius is a running
+   mean; the class is the score-weighted vote of all hits.
 5. Life cycle: a track is *confirmed* after ``confirm_hits`` hits; a tentative track dies at
    its first miss. A confirmed one is forgotten only on evidence that its ball is gone:
    ``forget_misses`` frames in a row in which it was missed although the camera could see
@@ -72,6 +76,7 @@ class TrackingConfig(Config):
     motion: Literal["static", "constant_velocity"] = "static"
     accel_noise_m2ps3: float = Field(0.01, ge=0)
     init_speed_sigma_mps: float = Field(0.5, ge=0)
+    max_coast_s: float = Field(0.25, ge=0)
 
     @field_validator("radius_range")
     @classmethod
@@ -126,9 +131,9 @@ class Track:
     def confirmed(self, confirm_hits: int) -> bool:
         return self.hits >= confirm_hits
 
-    def center_at(self, t_s: float) -> np.ndarray:
-        """(3,) centre predicted to ``t_s`` [s] (``c + v (t - last_s)``)."""
-        return self.center + self.velocity * max(0.0, t_s - self.last_s)
+    def center_at(self, t_s: float, max_coast_s: float) -> np.ndarray:
+        """(3,) centre predicted to ``t_s`` [s]: ``c + v min(t - last_s, max_coast_s)``."""
+        return self.center + self.velocity * min(max(0.0, t_s - self.last_s), max_coast_s)
 
 
 def predict(
@@ -136,14 +141,16 @@ def predict(
 ) -> tuple[float, float, float]:
     """The covariance ``(P, P_cv, P_vv)`` predicted ``dt`` [s] ahead.
 
-    ``F = [[1, dt], [0, 1]]``, ``P <- F P F^T + Q``, ``Q = q dt [[1, 0], [0, 0]] +
-    q_a [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` (``q_a = 0`` for the static model).
+    ``F = [[1, τ], [0, 1]]``, ``P <- F P F^T + Q``, ``Q = q dt [[1, 0], [0, 0]] +
+    q_a [[τ^3/3, τ^2/2], [τ^2/2, τ]]`` with ``τ = min(dt, max_coast_s)`` (the track coasts
+    that long, then holds; ``q_a = 0`` for the static model).
     """
     qa = cfg.accel_noise_m2ps3 if cfg.motion == "constant_velocity" else 0.0
+    tau = min(dt, cfg.max_coast_s)
     return (
-        P + 2.0 * dt * P_cv + dt * dt * P_vv + cfg.process_noise_m2ps * dt + qa * dt**3 / 3.0,
-        P_cv + dt * P_vv + qa * dt * dt / 2.0,
-        P_vv + qa * dt,
+        P + 2.0 * tau * P_cv + tau * tau * P_vv + cfg.process_noise_m2ps * dt + qa * tau**3 / 3.0,
+        P_cv + tau * P_vv + qa * tau * tau / 2.0,
+        P_vv + qa * tau,
     )
 
 
@@ -152,7 +159,7 @@ def correct(t: Track, z: np.ndarray, R: float, stamp_s: float, cfg: TrackingConf
     into ``t``: predict to ``stamp_s``, then ``K = [P, P_cv] / (P + R)``, ``c <- c + K_0 y``,
     ``v <- v + K_1 y`` with ``y = z - c``, and ``P <- (I - K H) P``."""
     P, P_cv, P_vv = predict(t.P, t.P_cv, t.P_vv, max(0.0, stamp_s - t.last_s), cfg)
-    c = t.center_at(stamp_s)
+    c = t.center_at(stamp_s, cfg.max_coast_s)
     y = z - c
     S = P + R
     k0, k1 = P / S, P_cv / S
@@ -269,7 +276,7 @@ class BallTracker:
                 good.append(c)
         good = dedupe(good)
         # every track's centre and variance predicted to this frame
-        ahead = [t.center_at(stamp_s) for t in self.tracks]
+        ahead = [t.center_at(stamp_s, cfg.max_coast_s) for t in self.tracks]
         P_ahead = [
             predict(t.P, t.P_cv, t.P_vv, max(0.0, stamp_s - t.last_s), cfg)[0] for t in self.tracks
         ]
@@ -322,21 +329,22 @@ class BallTracker:
         self.tracks = self._merge(keep, stamp_s)
         return self.tracks
 
-    @staticmethod
-    def _merge(tracks: list[Track], now_s: float) -> list[Track]:
+    def _merge(self, tracks: list[Track], now_s: float) -> list[Track]:
         """Fold a track into an older one whose centre, both predicted to ``now_s``, is
         closer than ``max(r1, r2)`` (the same ball). The older keeps its id, age and votes
-        (summed) and takes the state (centre, velocity, covariance, ``last_s``) of whichever
-        of the two was measured last, so a merged track is never fresher than its centre."""
+        (summed) and takes the state (centre, velocity, covariance, ``last_s``) of the newer
+        where that was measured later, so a merged track is never fresher than its centre
+        (measured in the same frame, the older, with its history, keeps its own)."""
+        coast = self.cfg.max_coast_s
         out: list[Track] = []
         for t in sorted(tracks, key=lambda t: (t.first_s, t.track_id)):
             for o in out:
-                gap = np.linalg.norm(t.center_at(now_s) - o.center_at(now_s))
+                gap = np.linalg.norm(t.center_at(now_s, coast) - o.center_at(now_s, coast))
                 if gap < max(t.radius, o.radius):
                     for k, v in t.class_votes.items():
                         o.class_votes[k] += v
                     o.hits += t.hits
-                    if (t.last_s, -t.P) > (o.last_s, -o.P):
+                    if t.last_s > o.last_s:
                         o.center, o.velocity, o.last_s = t.center, t.velocity, t.last_s
                         o.P, o.P_cv, o.P_vv = t.P, t.P_cv, t.P_vv
                     break

@@ -198,8 +198,8 @@ def _world_for_a_frame():
 
 
 def test_a_forked_process_gets_its_own_perception_worker():
-    """The experiment's pool forks; a child must not reuse the parent's worker, whose thread
-    it does not have (a submit would never run)."""
+    """A forked child must not reuse its parent's worker, whose thread it does not have (a
+    submit would never run)."""
     import multiprocessing as mp
 
     from vlink.runtime.perception import shared_worker

@@ -197,7 +197,9 @@ def test_the_constant_velocity_track_is_the_bayesian_line_fit_of_its_hits():
     t = np.sort(rng.uniform(0, 0.8, n))
     t[0] = 0.0
     hits = BLUE + np.outer(t, v_true) + rng.normal(0, sigma, (n, 3))
-    cfg = CV.model_copy(update={"process_noise_m2ps": 0.0, "accel_noise_m2ps3": 0.0})
+    cfg = CV.model_copy(
+        update={"process_noise_m2ps": 0.0, "accel_noise_m2ps3": 0.0, "max_coast_s": 10.0}
+    )
     tr = BallTracker(cfg, ("blue_ball",))
     for k in range(n):
         tr.update(t[k], [_c(hits[k], sigma=sigma)])
@@ -212,7 +214,9 @@ def test_the_constant_velocity_track_is_the_bayesian_line_fit_of_its_hits():
     np.testing.assert_allclose([trk.P, trk.P_cv, trk.P_vv], [cov[0, 0], cov[0, 1], cov[1, 1]],
                                rtol=1e-8)  # fmt: skip
     assert trk.last_s == t[-1]
-    np.testing.assert_allclose(trk.center_at(t[-1] + 0.1), mean[0] + 0.1 * mean[1], atol=1e-10)
+    np.testing.assert_allclose(
+        trk.center_at(t[-1] + 0.1, 10.0), mean[0] + 0.1 * mean[1], atol=1e-10
+    )
 
 
 @pytest.mark.parametrize("speed", [0.1, 0.4])
@@ -243,3 +247,24 @@ def test_a_moving_ball_is_followed_by_the_constant_velocity_tracker(speed):
             np.testing.assert_allclose(trk.velocity, v_true, atol=0.02)
     assert errors["constant_velocity"] < 0.006, errors
     assert errors["static"] > 0.12 * speed, errors
+
+
+def test_a_hidden_still_ball_is_held_not_coasted_away_nor_a_trap_for_other_balls():
+    """A still ball seen for 2 s, then hidden for 3 s behind an occluder that covers 3 cm
+    round it. Its velocity noise (a few cm/s) coasts the prediction for 0.25 s at most, so
+    its free-space check stays on the occluder and it is kept, and its gate stays small, so
+    a red ball appearing 40 cm away gets a track of its own."""
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        tr = BallTracker(CV, ("blue_ball",))
+        for k in range(60):
+            tr.update(k / 30, [_c(BLUE + rng.normal(0, 0.0025, 3), sigma=0.0025)])
+        behind_occluder = lambda c, r: float(np.linalg.norm(c - BLUE)) > 0.03  # noqa: E731
+        for k in range(60, 150):
+            tr.update(k / 30, [], free_space=behind_occluder)
+        (blue,) = tr.tracks
+        assert np.linalg.norm(blue.center_at(5.0, CV.max_coast_s) - BLUE) < 0.03
+        far = BLUE + np.array([0.0, 0.4, 0.0])
+        tr.update(5.0, [_c(far, cls="red_ball", r=0.04, sigma=0.0025)], free_space=behind_occluder)
+        assert np.linalg.norm(tr.tracks[0].center - BLUE) < 0.03, seed  # not captured
+        assert {t.class_name for t in tr.tracks} == {"blue_ball", "red_ball"}
