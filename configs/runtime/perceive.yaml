@@ -33,6 +33,8 @@ perception:
                               # (moving balls: the estimates carry a velocity)
     accel_noise_m2ps3: 0.01   # constant_velocity: white-acceleration noise density [m^2/s^3]
     init_speed_sigma_mps: 0.5 # constant_velocity: speed sigma of a new track [m/s]
+    max_coast_s: 0.25         # constant_velocity: a track coasts this long after its last
+                              # hit, then holds [s]
   faults:
     drop_frac: 0.0            # fraction of frames lost
     extra_latency_s: 0.0      # added latency [s]
