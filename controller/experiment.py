@@ -24,7 +24,6 @@ scenes where both succeeded: mean(T_with) / mean(T_without) − 1 with a paired 
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -40,6 +39,7 @@ from vlink.controller.perception import make_perception
 from vlink.controller.scene import sample_scene
 from vlink.controller.sim import SimWorld
 from vlink.errors import ConfigError
+from vlink.jobs import worker_context
 
 
 @dataclass(frozen=True)
@@ -129,7 +129,7 @@ def run_conditions(
         finally:
             runner.close()
         return out
-    ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
+    ctx = worker_context()
     init = (cfg.model_dump(mode="json"), perception)
     out = []
     try:

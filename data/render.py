@@ -71,6 +71,12 @@ FORKED_EGL = (
 _EGL_PID: int | None = None
 
 
+def _refuse_forked_egl() -> None:
+    """DataError where this process was forked from one that had loaded the EGL plugin."""
+    if _EGL_PID not in (None, os.getpid()):
+        raise DataError(FORKED_EGL.format(pid=_EGL_PID))
+
+
 @dataclass(frozen=True)
 class BulletClient:
     """A pybullet DIRECT connection and the renderer it draws with (``"egl"`` or ``"tiny"``)."""
@@ -81,8 +87,6 @@ class BulletClient:
     shadows: EglShadowSwitch | None = field(default=None, compare=False, repr=False)
     #: (width, height, shadow) already rendered once (see :meth:`KinectCamera.render`)
     warmed: set[tuple[int, int, bool]] = field(default_factory=set, compare=False, repr=False)
-    #: the process that made the connection (an EGL client renders only there)
-    pid: int = field(default_factory=os.getpid, compare=False, repr=False)
 
     def disconnect(self) -> None:
         with contextlib.suppress(p.error), quiet_c_output():
@@ -99,8 +103,8 @@ def connect(renderer: str = "auto") -> BulletClient:
     global _EGL_PID
     if renderer not in ("auto", "egl", "tiny"):
         raise ValueError(f"renderer must be auto, egl or tiny, got {renderer!r}")
-    if renderer != "tiny" and _EGL_PID not in (None, os.getpid()):
-        raise DataError(FORKED_EGL.format(pid=_EGL_PID))
+    if renderer != "tiny":
+        _refuse_forked_egl()
     cid = p.connect(p.DIRECT)
     if renderer == "tiny":
         return BulletClient(cid, "tiny")
@@ -243,8 +247,8 @@ class KinectCamera:
             or None with ``segmentation=False``, which skips the renderer's mask pass (about
             8 % of an EGL frame; rgb and depth are the same).
         """
-        if client.renderer == "egl" and client.pid != os.getpid():
-            raise DataError(FORKED_EGL.format(pid=client.pid))
+        if client.renderer == "egl":
+            _refuse_forked_egl()
         light = light or Light()
         key = (self.width, self.height, light.shadow)
         if key not in client.warmed:

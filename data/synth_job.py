@@ -18,7 +18,6 @@ split is complete. Python::
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -42,7 +41,7 @@ from vlink.data.writer import (
     write_dataset_yaml,
 )
 from vlink.errors import ConfigError, DataError
-from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.jobs import job_parser, print_summary, resolve_config, worker_context
 
 DEFAULT_CONFIG = "configs/data/kinect2_balls.yaml"
 
@@ -144,8 +143,7 @@ def _make_frames(
                 maker.close()
             renderers.add(maker.renderer)
         else:
-            methods = mp.get_all_start_methods()
-            ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
+            ctx = worker_context()
             lp = max(1, (os.cpu_count() or 1) // n_workers)
             init = (cfg.model_dump_json(), str(out), lp)
             try:

@@ -8,6 +8,8 @@ command lines, a typed config, a plain ``run(cfg, ...)`` that tests call, and
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+import multiprocessing.context
 import os
 from pathlib import Path
 from typing import TypeVar
@@ -19,6 +21,14 @@ C = TypeVar("C", bound=Config)
 
 #: Repository root when running from a checkout (configs/ and models/ live there).
 REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def worker_context() -> multiprocessing.context.BaseContext:
+    """The start method of every vlink worker pool: ``forkserver``, else ``spawn``; never
+    ``fork``, which a process that has rendered through EGL cannot survive
+    (:mod:`vlink.data.render`)."""
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
 def default_path(rel: str) -> Path:
