@@ -74,8 +74,9 @@ augment:
   flip_lr: 0.5        # probability of a left-right flip (boxes flip too)
   scale: [1.0, 1.0]   # random affine scale range (zoom in crops the frame); [1, 1] and
                       # translate 0 skip the affine (the camera and ball sizes are those of the
-                      # test frames; [0.8, 1.25] with translate 0.1 gave no better model in
-                      # the budget: models/README.md; the affine costs ~1.6 ms a frame)
+                      # test frames; [0.8, 1.25] with translate 0.1 trained all 15 epochs in
+                      # 29.5 min but lost validation, mAP50-95 0.804 against 0.8075:
+                      # models/README.md; the affine costs ~1.6 ms a frame)
   translate: 0.0      # random affine shift, fraction of width/height
   min_box: 3.0        # boxes smaller than this [px] after the crop are dropped
 
