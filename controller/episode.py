@@ -75,9 +75,13 @@ class EpisodeResult:
     perception_dropouts: int | None = None
     perception_error_mm: float | None = None
     perception_missed: int | None = None
+    perception_out_of_view: int | None = None
     start_xyz: list[float] = field(default_factory=list)
     goal_xyz: list[float] = field(default_factory=list)
     obstacle_center_m: list[float] = field(default_factory=list)
+    #: the first obstacle's velocity [m/s] (world frame; zeros for a still ball): its centre
+    #: at time t is obstacle_center_m + t * obstacle_velocity_mps
+    obstacle_velocity_mps: list[float] = field(default_factory=list)
     trajectory: list[list[float]] = field(default_factory=list, repr=False)
 
     def to_dict(self, with_trajectory: bool = False) -> dict:
@@ -205,7 +209,9 @@ def run_episode(
         perception_dropouts=fig.dropouts if fig else None,
         perception_error_mm=fig.error_mm if fig else None,
         perception_missed=fig.missed if fig else None,
+        perception_out_of_view=fig.out_of_view if fig else None,
         start_xyz=scene.start.tolist(), goal_xyz=scene.goal.tolist(),
         obstacle_center_m=scene.obstacles[0].center_world.tolist() if scene.obstacles else [],
+        obstacle_velocity_mps=scene.obstacles[0].velocity.tolist() if scene.obstacles else [],
         trajectory=traj,
     )  # fmt: skip

@@ -198,7 +198,8 @@ def summarize(results: Sequence[EpisodeResult], conditions: Sequence[Condition])
 
 def perception_row(rs: Sequence[EpisodeResult]) -> dict:
     """Per-condition perception figures (detector runs): frames and dropouts per episode,
-    localisation error [mm] (mean over episodes of each episode's mean), missed frames."""
+    localisation error [mm] (mean over episodes of each episode's mean), missed frames, and
+    frames with the obstacle's centre outside the image (not scored)."""
     fs = [r for r in rs if r.perception_frames is not None]
     if not fs:
         return {}
@@ -208,6 +209,9 @@ def perception_row(rs: Sequence[EpisodeResult]) -> dict:
         "perception_dropouts_per_episode": float(np.mean([r.perception_dropouts for r in fs])),
         "perception_error_mean_mm": float(np.mean(errs)) if errs else None,
         "perception_missed_per_episode": float(np.mean([r.perception_missed for r in fs])),
+        "perception_out_of_view_per_episode": float(
+            np.mean([r.perception_out_of_view or 0 for r in fs])
+        ),
     }
 
 

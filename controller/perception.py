@@ -93,13 +93,15 @@ class PerceptionFigures:
     ``frames``: measurements processed; ``dropouts``: frames lost (dropped, late, garbled,
     peer dead); ``error_mm``: mean distance [mm] between each true obstacle and the nearest
     estimate that frame produced (None: no estimate at all); ``missed``: frames in which a
-    true obstacle had no estimate.
+    true obstacle had no estimate; ``out_of_view``: frames in which a true obstacle's centre
+    was outside the image (a moving ball that left the view: neither scored nor missed).
     """
 
     frames: int
     dropouts: int
     error_mm: float | None
     missed: int
+    out_of_view: int = 0
 
 
 def perception_figures(perception: object) -> PerceptionFigures | None:

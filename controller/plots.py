@@ -2,7 +2,8 @@
 
 :func:`plot_top_view` is the paper's Fig. 9a: the obstacle (blue circle), the threshold
 sphere's section (dashed circle of radius d), start, goal and the tool's paths seen from
-above, with the avoidance (green) and without (magenta). :func:`plot_completion_times`
+above, with the avoidance (green) and without (magenta); a moving obstacle is drawn at its
+start and at the end of the episodes, with its path. :func:`plot_completion_times`
 shows completion times per condition.
 """
 
@@ -37,16 +38,22 @@ def plot_top_view(
     episodes: Sequence[EpisodeResult], threshold_m: float, path: str | os.PathLike[str]
 ) -> None:
     """Top view (x right, y up) of episodes on one scene; their trajectories must be recorded."""
+    _save(top_view_figure(episodes, threshold_m), path)
+
+
+def top_view_figure(episodes: Sequence[EpisodeResult], threshold_m: float) -> plt.Figure:
+    """The figure of :func:`plot_top_view` (the caller saves or closes it).
+
+    A moving obstacle (``obstacle_velocity_mps`` not zero) is drawn where it starts (faint)
+    and where it is when the last of the episodes ends (solid), with an arrow along its
+    straight path; each has its threshold circle of radius d.
+    """
     if not episodes:
         raise ValueError("no episodes to plot")
     ref = episodes[0]
     fig, ax = plt.subplots(figsize=(6, 6))
     if ref.obstacle_center_m:
-        c = ref.obstacle_center_m
-        ax.add_patch(plt.Circle((c[0], c[1]), ref.obstacle_radius_m, color="tab:blue", alpha=0.6,
-                                label="obstacle"))  # fmt: skip
-        ax.add_patch(plt.Circle((c[0], c[1]), threshold_m, fill=False, ls="--", color="tab:blue",
-                                label=f"threshold d = {threshold_m:.3f} m"))  # fmt: skip
+        _draw_obstacle(ax, ref, _end_time_s(episodes), threshold_m)
     ax.plot(*ref.start_xyz[:2], "ks", label="start")
     goal_rgb = BALL_COLORS.get(ref.goal, (0.85, 0.08, 0.08))
     ax.plot(*ref.goal_xyz[:2], "o", color=goal_rgb, mec="k", ms=10, label=f"goal ({ref.goal})")
@@ -64,7 +71,34 @@ def plot_top_view(
     ax.set_title(f"episode {ref.index}: top view of the tool's path")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.grid(alpha=0.3)
-    _save(fig, path)
+    return fig
+
+
+def _end_time_s(episodes: Sequence[EpisodeResult]) -> float:
+    """The time [s] of the last recorded trajectory point over ``episodes`` (0 if none)."""
+    return max((float(ep.trajectory[-1][0]) for ep in episodes if ep.trajectory), default=0.0)
+
+
+def _draw_obstacle(ax: plt.Axes, ref: EpisodeResult, t_end_s: float, d: float) -> None:
+    """The obstacle and its threshold circle; a moving one at t = 0 and at ``t_end_s``."""
+    c0 = np.asarray(ref.obstacle_center_m, dtype=np.float64)
+    v = np.asarray(ref.obstacle_velocity_mps or np.zeros(3), dtype=np.float64)
+    r = ref.obstacle_radius_m
+    moving = bool(np.any(v[:2] != 0)) and t_end_s > 0
+    label = "obstacle"
+    if moving:
+        speed = float(np.linalg.norm(v))
+        ax.add_patch(plt.Circle(tuple(c0[:2]), r, color="tab:blue", alpha=0.2,
+                                label="obstacle at t = 0"))  # fmt: skip
+        ax.add_patch(plt.Circle(tuple(c0[:2]), d, fill=False, ls=":", color="tab:blue", alpha=0.5))
+        c1 = c0 + v * t_end_s
+        ax.annotate("", xy=tuple(c1[:2]), xytext=tuple(c0[:2]),
+                    arrowprops={"arrowstyle": "->", "color": "tab:blue"})  # fmt: skip
+        label = f"obstacle at t = {t_end_s:.1f} s ({speed:.2f} m/s)"
+        c0 = c1
+    ax.add_patch(plt.Circle(tuple(c0[:2]), r, color="tab:blue", alpha=0.6, label=label))
+    ax.add_patch(plt.Circle(tuple(c0[:2]), d, fill=False, ls="--", color="tab:blue",
+                            label=f"threshold d = {d:.3f} m"))  # fmt: skip
 
 
 def plot_completion_times(episodes: Sequence[EpisodeResult], path: str | os.PathLike[str]) -> None:

@@ -74,7 +74,8 @@ def run_detector_study(
             "wall_s": {"detector": t1 - t0, "oracle": t2 - t1},
             "detector_frames_per_episode_note": "30 Hz over each episode's duration",
             "perception_error_note": "mean distance of each true obstacle to the nearest "
-            "estimate of each frame (world frame, mm); missed: frames without an estimate",
+            "estimate of each frame (world frame, mm), over the frames with its centre in "
+            "the image; missed: such frames without an estimate; out of view: the others",
         },
     )
     for k, v in det.outputs.items():

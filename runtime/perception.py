@@ -49,6 +49,7 @@ from vlink.controller.perception import (
 )
 from vlink.detector import Detector
 from vlink.errors import ConfigError
+from vlink.geometry import project
 from vlink.jobs import default_path
 from vlink.runtime.config import (
     PerceptionConfig,
@@ -65,19 +66,46 @@ if TYPE_CHECKING:  # pybullet loads (and prints its banner) only when a view is 
     from vlink.runtime.scene_view import SceneView
 
 
+def in_image(
+    centres: Sequence[np.ndarray], K: np.ndarray, size: tuple[int, int], T_cam_world: np.ndarray
+) -> list[bool]:
+    """Whether each world point (3,) [m] projects into the image: in front of the camera
+    and at a pixel index (u, v) with -0.5 <= u < W - 0.5, -0.5 <= v < H - 0.5 (``size`` =
+    (W, H)). A ball whose centre is outside may still show an edge; it is not scored."""
+    W, H = size
+    out = []
+    for c in centres:
+        pc = T_cam_world[:3, :3] @ np.asarray(c, dtype=np.float64) + T_cam_world[:3, 3]
+        if pc[2] <= 1e-9:
+            out.append(False)
+            continue
+        u, v = project(pc, K)
+        out.append(bool(-0.5 <= u < W - 0.5 and -0.5 <= v < H - 0.5))
+    return out
+
+
 @dataclass
 class PerceptionStats:
     """Frame counters, localisation errors against the simulator's truth [m], and per-stage
-    wall times [s] (medians are the benchmark's business)."""
+    wall times [s] (medians are the benchmark's business).
 
+    With a camera (``K``, ``size`` = (W, H), ``T_cam_world``), a true obstacle whose centre
+    is outside the image that frame is counted in ``out_of_view`` and neither scored nor
+    missed: a ball that has drifted out of the Kinect's view is not the detector's error.
+    """
+
+    K: np.ndarray | None = None
+    size: tuple[int, int] | None = None
+    T_cam_world: np.ndarray | None = None
     frames: int = 0
     dropped: int = 0
     timeouts: int = 0
     errors_m: list[float] = field(default_factory=list)
     missed: int = 0
+    out_of_view: int = 0
     timings: dict[str, list[float]] = field(default_factory=dict)
-    #: (frames, dropouts, errors, missed) when the episode started (:meth:`mark`)
-    _mark: tuple[int, int, int, int] = field(default=(0, 0, 0, 0), repr=False)
+    #: (frames, dropouts, errors, missed, out of view) when the episode started (:meth:`mark`)
+    _mark: tuple[int, ...] = field(default=(0, 0, 0, 0, 0), repr=False)
 
     def add(self, timings: dict[str, float]) -> None:
         for k, v in timings.items():
@@ -85,6 +113,10 @@ class PerceptionStats:
 
     def score(self, truth: list[np.ndarray], obstacles: Sequence[ObstacleMsg]) -> None:
         """One frame's estimates against the true obstacle centres (world frame)."""
+        if self.K is not None and self.size is not None and self.T_cam_world is not None:
+            seen = in_image(truth, self.K, self.size, self.T_cam_world)
+            self.out_of_view += len(truth) - sum(seen)
+            truth = [c for c, s in zip(truth, seen, strict=True) if s]
         for e in truth_errors(truth, [np.asarray(o.center) for o in obstacles]):
             if e is None:
                 self.missed += 1
@@ -93,15 +125,18 @@ class PerceptionStats:
 
     def mark(self) -> None:
         """Start an episode: :meth:`figures` counts from here (the counters run on)."""
-        self._mark = (self.frames, self.dropped + self.timeouts, len(self.errors_m), self.missed)
+        lost = self.dropped + self.timeouts
+        self._mark = (self.frames, lost, len(self.errors_m), self.missed, self.out_of_view)
 
     def figures(self) -> PerceptionFigures:
-        """Frames, dropouts, mean error [mm] and missed frames since :meth:`mark`."""
-        f0, d0, e0, m0 = self._mark
+        """Frames, dropouts, mean error [mm], missed and out-of-view counts since :meth:`mark`."""
+        f0, d0, e0, m0, o0 = self._mark
         errs = self.errors_m[e0:]
         err = 1e3 * float(np.mean(errs)) if errs else None
         lost = self.dropped + self.timeouts - d0
-        return PerceptionFigures(self.frames - f0, lost, err, self.missed - m0)
+        return PerceptionFigures(
+            self.frames - f0, lost, err, self.missed - m0, self.out_of_view - o0
+        )
 
 
 def world_balls(world: WorldState) -> list[BallMsg]:
@@ -274,7 +309,8 @@ class DetectorPerception:
         self.pipeline = PerceptionPipeline(self.detector, cfg, np.random.default_rng(seeds[2]))
         self._T_cam_world = np.linalg.inv(self.view.T_world_cam)
         self.ticks = _Ticks(cfg.rate_hz, cfg.latency_s + cfg.faults.extra_latency_s)
-        self.stats = PerceptionStats()
+        cam = self.view.camera
+        self.stats = PerceptionStats(cam.K, (cam.width, cam.height), self._T_cam_world)
         #: the last rendered Kinect frame: rgb, depth [m], its stamp [s] (None where unknown)
         self.last_frame: tuple[np.ndarray, np.ndarray, float | None] | None = None
         #: full-frame depth noise (for recording); else noise in the boxes only
@@ -376,7 +412,13 @@ class RemotePerception:
         self.client = client or shared_client(cfg.transport)
         self.latency_s = cfg.latency_s + cfg.faults.extra_latency_s
         self.ticks = _Ticks(cfg.rate_hz, 0.0)
-        self.stats = PerceptionStats()
+        # the camera of `vlink perceive`'s view: the Kinect v2 on its nominal mount
+        from vlink.data.render import KinectCamera
+        from vlink.data.workspace import KINECT_EYE, KINECT_TARGET, look_at
+
+        cam = KinectCamera.kinect_v2()
+        T_cam_world = np.linalg.inv(look_at(np.array(KINECT_EYE), np.array(KINECT_TARGET)))
+        self.stats = PerceptionStats(cam.K, (cam.width, cam.height), T_cam_world)
         self.episode = -1
         self._seq = 0
         #: (stamp, true obstacle centres) of the frames sent, estimate not yet collected

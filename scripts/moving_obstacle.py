@@ -8,7 +8,8 @@ m/s) and each tracker motion model (``perception.detector.tracking.motion``), ru
 ``vlink run --perception detector`` (direct operator, avoidance on, the shipped model) on
 the same scenes and prints one row per run from its summary.json: collisions, the closest
 link-ball and tool-centre distances, the tracked obstacle's mean error against the true
-centre at each frame [mm] and the frames per episode without an estimate. The oracle
+centre at each frame with the ball's centre in the image [mm], the frames per episode
+without an estimate, and those with the ball out of the image (not scored). The oracle
 (the true ball, no delay) is the reference row of each speed. An experiment for
 docs/runtime.md ("Gating and tracking"); each ``vlink run`` folder stays under ``--out``.
 """
@@ -66,16 +67,17 @@ def main() -> None:
     print(f"\n{args.episodes} episodes a row, seed {args.seed}, direct operator, avoidance on")
     print(
         "| speed [m/s] | perception | collisions | closest link-ball [cm] | closest tool-centre "
-        "[cm] | tracking error [mm] | frames without an estimate / episode |"
+        "[cm] | tracking error in view [mm] | frames without an estimate / episode "
+        "| frames out of view / episode |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for speed, name, r in rows:
         err, miss = r.get("perception_error_mean_mm"), r.get("perception_missed_per_episode")
-        err_s = "" if err is None else f"{err:.1f}"
-        miss_s = "" if miss is None else f"{miss:.1f}"
+        gone = r.get("perception_out_of_view_per_episode")
+        err_s, miss_s, gone_s = ("" if x is None else f"{x:.1f}" for x in (err, miss, gone))
         print(f"| {speed:g} | {name} | {r['collisions']}/{r['episodes']} "
               f"| {100 * r['min_link_obstacle_m']:.1f} | {100 * r['min_tool_obstacle_m']:.1f} "
-              f"| {err_s} | {miss_s} |")  # fmt: skip
+              f"| {err_s} | {miss_s} | {gone_s} |")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -161,3 +161,36 @@ def test_public_surface_imports() -> None:
             "print('pybullet' in sys.modules or 'matplotlib' in sys.modules)")  # fmt: skip
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"  # the perception interface is a light import
+
+
+def test_a_moving_ball_is_drawn_at_its_start_and_where_the_episodes_end() -> None:
+    """Fig. 9a of a drifting ball: a faint disc at c0, the solid one at c0 + v T (T: the last
+    recorded time over the episodes), each with its threshold circle; a still ball is one
+    disc at c0."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    from vlink.controller.plots import top_view_figure
+
+    def discs(fig) -> list[tuple[float, float, float]]:
+        ax = fig.axes[0]
+        out = [(*p.center, p.radius) for p in ax.patches if isinstance(p, Circle)]
+        plt.close(fig)
+        return out
+
+    d = CFG.controller.threshold_m
+    cfg = TeleopConfig(plot=False, scene={"obstacle_speed": 0.2})
+    eps = run_conditions(cfg, [WITH, WITHOUT], episodes=1, seed=4, workers=1, record_first=1)
+    c0, v = np.array(eps[0].obstacle_center_m), np.array(eps[0].obstacle_velocity_mps)
+    assert np.linalg.norm(v) == pytest.approx(0.2) and v[2] == 0.0
+    t_end = max(ep.trajectory[-1][0] for ep in eps)
+    assert t_end > 1.0
+    c1, r = c0 + v * t_end, eps[0].obstacle_radius_m
+    want = [(*c0[:2], r), (*c0[:2], d), (*c1[:2], r), (*c1[:2], d)]
+    np.testing.assert_allclose(discs(top_view_figure(eps, d)), want, atol=1e-12)
+
+    still = run_conditions(CFG, [WITH], episodes=1, seed=4, workers=1, record_first=1)
+    assert still[0].obstacle_velocity_mps == [0.0, 0.0, 0.0]
+    c = still[0].obstacle_center_m
+    want = [(c[0], c[1], still[0].obstacle_radius_m), (c[0], c[1], d)]
+    np.testing.assert_allclose(discs(top_view_figure(still, d)), want, atol=1e-12)

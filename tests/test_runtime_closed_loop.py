@@ -248,3 +248,50 @@ def test_a_ball_coming_at_the_arm_is_tracked_with_its_velocity(sim, detector):
     assert cv.min_tool_obstacle_m > d - 0.005, cv
     assert static.perception_error_mm > 3 * cv.perception_error_mm, (static, cv)
     assert static.min_tool_obstacle_m < d - 0.01, static
+    assert cv.perception_out_of_view == 0 and static.perception_out_of_view == 0
+
+
+def test_in_image_is_the_pixel_grid_seen_from_the_camera() -> None:
+    """Points back-projected from pixels just inside and just outside the edge-coordinate
+    image [-0.5, W - 0.5) x [-0.5, H - 0.5), at 1.5 m, and one behind the camera."""
+    from vlink.data.render import KinectCamera
+    from vlink.data.workspace import KINECT_EYE, KINECT_TARGET, look_at
+    from vlink.runtime.perception import in_image
+
+    cam = KinectCamera.kinect_v2()
+    W, H = cam.width, cam.height
+    T_world_cam = look_at(np.array(KINECT_EYE), np.array(KINECT_TARGET))
+
+    def world(u: float, v: float, z: float = 1.5) -> np.ndarray:
+        p_cam = z * np.linalg.solve(cam.K, [u, v, 1.0])
+        return T_world_cam[:3, :3] @ p_cam + T_world_cam[:3, 3]
+
+    e = 1e-3
+    pixels = [(-0.5 + e, 10), (-0.5 - e, 10), (W - 0.5 - e, 10), (W - 0.5 + e, 10),
+              (10, -0.5 + e), (10, -0.5 - e), (10, H - 0.5 - e), (10, H - 0.5 + e)]  # fmt: skip
+    pts = [world(u, v) for u, v in pixels] + [world(W / 2, H / 2, -1.0)]
+    seen = in_image(pts, cam.K, (W, H), np.linalg.inv(T_world_cam))
+    assert seen == [True, False, True, False, True, False, True, False, False]
+
+
+def test_a_ball_that_leaves_the_view_is_not_scored_as_an_error(sim, detector) -> None:
+    """A ball drifting away at 0.5 m/s leaves the Kinect's image within the episode. Its
+    out-of-view frames are counted apart; the error (frames in view) stays that of a
+    tracked ball, where scoring the held estimate against the departed ball would grow
+    with the distance it travelled."""
+    from dataclasses import replace
+
+    base, arm, world = sim
+    scene = sample_scene(base.scene, np.random.default_rng(SCENE_SEED), SCENE_SEED)
+    ball = replace(scene.obstacles[0], velocity=np.array([0.0, 0.5, 0.0]))
+    scene = replace(scene, obstacles=(ball,))
+    cfg = RuntimePerceptionConfig.model_validate({"tracking": {"motion": "constant_velocity"}})
+    p = DetectorPerception(cfg, np.random.default_rng(0), detector)
+    try:
+        r = run_episode(base, scene, "direct", True, p, "detector", np.random.default_rng(5),
+                        world, arm, seed=SCENE_SEED)  # fmt: skip
+    finally:
+        p.close()
+    assert r.perception_out_of_view > 10, r
+    assert r.perception_out_of_view + r.perception_missed <= r.perception_frames
+    assert r.perception_error_mm is not None and r.perception_error_mm < 15.0, r
