@@ -69,6 +69,9 @@ FORKED_EGL = (
 )
 #: the process that loaded the EGL plugin (None: none yet); a forked child inherits it
 _EGL_PID: int | None = None
+#: EGL clients of this process that are open, and those closed while others were open
+_EGL_OPEN: set[int] = set()
+_EGL_KEPT: list[int] = []
 
 
 def _refuse_forked_egl() -> None:
@@ -89,8 +92,29 @@ class BulletClient:
     warmed: set[tuple[int, int, bool]] = field(default_factory=set, compare=False, repr=False)
 
     def disconnect(self) -> None:
-        with contextlib.suppress(p.error), quiet_c_output():
-            p.disconnect(physicsClientId=self.id)
+        """Close the connection. An EGL client closed while other EGL clients of the process
+        are open is kept connected until the last of them closes: pybullet's EGL plugin
+        tears down the process's one EGL context when any client disconnects, and every
+        other client's renders then return its last frame, whatever the scene (measured:
+        the ball moved and not a pixel changed; ``test_closing_one_egl_client_leaves_the
+        others_rendering``)."""
+        if self.renderer != "egl":
+            _disconnect(self.id)
+            return
+        if self.id not in _EGL_OPEN:
+            return  # closed already
+        _EGL_OPEN.discard(self.id)
+        if _EGL_OPEN:
+            _EGL_KEPT.append(self.id)
+            return
+        for cid in (*_EGL_KEPT, self.id):
+            _disconnect(cid)
+        _EGL_KEPT.clear()
+
+
+def _disconnect(cid: int) -> None:
+    with contextlib.suppress(p.error), quiet_c_output():
+        p.disconnect(physicsClientId=cid)
 
 
 def connect(renderer: str = "auto") -> BulletClient:
@@ -124,6 +148,7 @@ def connect(renderer: str = "auto") -> BulletClient:
     with quiet_c_output():
         works = plugin >= 0 and _egl_works(cid)
     if works:
+        _EGL_OPEN.add(cid)
         return BulletClient(cid, "egl", shadows)
     if renderer == "egl":
         with quiet_c_output():

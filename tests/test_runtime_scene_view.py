@@ -108,3 +108,33 @@ def test_a_forked_child_is_refused_egl_instead_of_rendering_wrong_frames(view, m
         said = pool.apply_async(_render_in_child, (make_new,)).get(timeout=60)
     assert "forked from one that had set up the EGL renderer" in said, said
     assert "'forkserver' or 'spawn'" in said
+
+
+def test_closing_one_egl_client_leaves_the_others_rendering() -> None:
+    """pybullet's EGL plugin tears down the process's EGL context when any client
+    disconnects; the other clients then rendered their last frame whatever the scene (a
+    still ball tracked nowhere after another test closed its view). vlink keeps a closed
+    EGL client connected while others are open: after B closes, A draws the moved ball as
+    a fresh view C does."""
+    a = SceneView(depth_noise=False, shadows=False)
+    if a.client.renderer != "egl":
+        a.close()
+        pytest.skip("the teardown is EGL's")
+    b = SceneView(depth_noise=False, shadows=False)
+    try:
+        a.set_state(Q, [BALL])
+        before = a.render(None)[0]
+        b.set_state(Q, [BALL])
+        b.render(None)
+        b.close()
+        moved = [BallMsg("blue_ball", (0.45, -0.05, 0.05), 0.05)]
+        a.set_state(Q, moved)
+        after = a.render(None)[0]
+        assert (after != before).any(), "A rendered its last frame after B closed"
+        c = SceneView(depth_noise=False, shadows=False)
+        c.set_state(Q, moved)
+        fresh = c.render(None)[0]
+        c.close()
+        np.testing.assert_array_equal(after, fresh)
+    finally:
+        a.close()
