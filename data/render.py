@@ -96,8 +96,8 @@ class BulletClient:
         are open is kept connected until the last of them closes: pybullet's EGL plugin
         tears down the process's one EGL context when any client disconnects, and every
         other client's renders then return its last frame, whatever the scene (measured:
-        the ball moved and not a pixel changed; ``test_closing_one_egl_client_leaves_the
-        others_rendering``)."""
+        the ball moved and not a pixel changed;
+        ``test_closing_one_egl_client_leaves_the_others_rendering``)."""
         if self.renderer != "egl":
             _disconnect(self.id)
             return

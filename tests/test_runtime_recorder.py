@@ -102,15 +102,12 @@ def test_record_real_episodes_with_the_detector_perception(tmp_path):
     assert item["observation.depth"].shape == (424, 512)
     assert float(item["observation.depth"].max()) > 0.5  # real metric depth
     obs = item["observation.obstacles"].numpy()
-    # the blue ball, tracked (on failure: which renderer drew, and what each frame held)
-    from vlink.runtime.perception import _VIEWS
+    if not (obs[0, 5] == 1.0 and 0.03 < obs[0, 3] < 0.1):  # the blue ball, tracked
+        from vlink.runtime.perception import _VIEWS
 
-    seen = [
-        (k, float(ds[k]["observation.stamp"]), ds[k]["observation.obstacles"].numpy()[0, 5])
-        for k in range(len(ds))
-    ]
-    why = f"renderers {[v.client.renderer for v in _VIEWS.values()]}, frames {seen}"
-    assert obs[0, 5] == 1.0 and 0.03 < obs[0, 3] < 0.1, why
+        valid = [float(ds[k]["observation.obstacles"][0, 5]) for k in range(len(ds))]
+        renderers = [v.client.renderer for v in _VIEWS.values()]
+        pytest.fail(f"last frame {obs[0]}; renderers {renderers}; valid flags {valid}")
     assert item["task"].startswith("reach the ")
     for k in range(len(ds)):  # no frame lost: the frames' stamps are LeRobot's time axis
         assert abs(float(ds[k]["observation.stamp"]) - float(ds[k]["timestamp"])) < 1e-5
