@@ -73,3 +73,9 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -
     T = np.eye(4)
     T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
     return T
+
+
+def kinect_T_world_cam() -> np.ndarray:
+    """``T_world_cam`` (4, 4) of the Kinect on its nominal mount (``KINECT_EYE`` looking at
+    ``KINECT_TARGET``): the runtime's view, in process and in ``vlink perceive``."""
+    return look_at(np.array(KINECT_EYE), np.array(KINECT_TARGET))

@@ -49,7 +49,7 @@ from vlink.controller.perception import (
 )
 from vlink.detector import Detector
 from vlink.errors import ConfigError
-from vlink.geometry import project
+from vlink.geometry import project, transform_points
 from vlink.jobs import default_path
 from vlink.runtime.config import (
     PerceptionConfig,
@@ -72,16 +72,14 @@ def in_image(
     """Whether each world point (3,) [m] projects into the image: in front of the camera
     and at a pixel index (u, v) with -0.5 <= u < W - 0.5, -0.5 <= v < H - 0.5 (``size`` =
     (W, H)). A ball whose centre is outside may still show an edge; it is not scored."""
+    if len(centres) == 0:
+        return []
     W, H = size
-    out = []
-    for c in centres:
-        pc = T_cam_world[:3, :3] @ np.asarray(c, dtype=np.float64) + T_cam_world[:3, 3]
-        if pc[2] <= 1e-9:
-            out.append(False)
-            continue
-        u, v = project(pc, K)
-        out.append(bool(-0.5 <= u < W - 0.5 and -0.5 <= v < H - 0.5))
-    return out
+    p_cam = transform_points(T_cam_world, np.asarray(centres, dtype=np.float64).reshape(-1, 3))
+    front = p_cam[:, 2] > 1e-9
+    uv = project(np.where(front[:, None], p_cam, [0.0, 0.0, 1.0]), K)
+    inside = (uv >= -0.5).all(1) & (uv[:, 0] < W - 0.5) & (uv[:, 1] < H - 0.5)
+    return (front & inside).tolist()
 
 
 @dataclass
@@ -414,10 +412,10 @@ class RemotePerception:
         self.ticks = _Ticks(cfg.rate_hz, 0.0)
         # the camera of `vlink perceive`'s view: the Kinect v2 on its nominal mount
         from vlink.data.render import KinectCamera
-        from vlink.data.workspace import KINECT_EYE, KINECT_TARGET, look_at
+        from vlink.data.workspace import kinect_T_world_cam
 
         cam = KinectCamera.kinect_v2()
-        T_cam_world = np.linalg.inv(look_at(np.array(KINECT_EYE), np.array(KINECT_TARGET)))
+        T_cam_world = np.linalg.inv(kinect_T_world_cam())
         self.stats = PerceptionStats(cam.K, (cam.width, cam.height), T_cam_world)
         self.episode = -1
         self._seq = 0

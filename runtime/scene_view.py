@@ -19,7 +19,7 @@ import pybullet as p
 
 from vlink.data.render import KinectCamera, Light, connect
 from vlink.data.scene import add_ball, build_workspace, set_arm
-from vlink.data.workspace import BALL_COLORS, KINECT_EYE, KINECT_TARGET, look_at
+from vlink.data.workspace import BALL_COLORS, kinect_T_world_cam
 from vlink.runtime.protocol import BallMsg
 
 #: Joints of the iiwa.
@@ -48,7 +48,7 @@ class SceneView:
         self.client = connect(renderer)
         self.camera = camera or KinectCamera.kinect_v2()
         self.T_world_cam = (
-            look_at(np.array(KINECT_EYE), np.array(KINECT_TARGET))
+            kinect_T_world_cam()
             if T_world_cam is None
             else np.asarray(T_world_cam, dtype=np.float64)
         )
