@@ -33,6 +33,10 @@ image is shifted by (+1/2, -1/2) pixel. :data:`PIXEL_OFFSET` compensates per ren
 EGL (Mesa llvmpipe, ``EGL_PLATFORM=surfaceless``) is about 3x faster than TinyRenderer;
 :func:`connect` tries it first and falls back to TinyRenderer cleanly.
 
+Several EGL clients in one process each draw in their own GL context, which the plugin
+makes current only once: :meth:`BulletClient.make_current` makes it current again before
+each frame and each change of the bodies (:mod:`vlink.data.egl_context`).
+
 EGL does not survive ``fork``: a child of a process that has loaded the EGL plugin renders
 frames through an inherited client that do not show its scene, and hangs making a new
 context. Both are refused with a :class:`~vlink.errors.DataError` instead (:data:`FORKED_EGL`);
@@ -52,6 +56,7 @@ from numpy.typing import NDArray
 
 from vlink.data._bullet import p, quiet_c_output
 from vlink.data.config import CameraConfig
+from vlink.data.egl_context import EglContext
 from vlink.data.egl_shadows import EglShadowSwitch
 from vlink.errors import DataError
 from vlink.geometry import check_K, intrinsics
@@ -69,9 +74,6 @@ FORKED_EGL = (
 )
 #: the process that loaded the EGL plugin (None: none yet); a forked child inherits it
 _EGL_PID: int | None = None
-#: EGL clients of this process that are open, and those closed while others were open
-_EGL_OPEN: set[int] = set()
-_EGL_KEPT: list[int] = []
 
 
 def _refuse_forked_egl() -> None:
@@ -90,26 +92,25 @@ class BulletClient:
     shadows: EglShadowSwitch | None = field(default=None, compare=False, repr=False)
     #: (width, height, shadow) already rendered once (see :meth:`KinectCamera.render`)
     warmed: set[tuple[int, int, bool]] = field(default_factory=set, compare=False, repr=False)
+    #: its own GL context (None: TinyRenderer, or no libEGL to switch with)
+    gl: EglContext | None = field(default=None, compare=False, repr=False)
+    _closed: bool = field(default=False, init=False, compare=False, repr=False)
+
+    def make_current(self) -> None:
+        """Make this client's GL context current before pybullet draws or uploads for it
+        (:mod:`vlink.data.egl_context`); a no-op for TinyRenderer."""
+        if self.gl is not None:
+            self.gl.make_current()
 
     def disconnect(self) -> None:
-        """Close the connection. An EGL client closed while other EGL clients of the process
-        are open is kept connected until the last of them closes: pybullet's EGL plugin
-        tears down the process's one EGL context when any client disconnects, and every
-        other client's renders then return its last frame, whatever the scene (measured:
-        the ball moved and not a pixel changed;
-        ``test_closing_one_egl_client_leaves_the_others_rendering``)."""
-        if self.renderer != "egl":
-            _disconnect(self.id)
+        """Close the connection, once (pybullet reuses ids), in the client's own GL context:
+        the plugin frees its GL objects in whichever context is current."""
+        if self._closed:
             return
-        if self.id not in _EGL_OPEN:
-            return  # closed already
-        _EGL_OPEN.discard(self.id)
-        if _EGL_OPEN:
-            _EGL_KEPT.append(self.id)
-            return
-        for cid in (*_EGL_KEPT, self.id):
-            _disconnect(cid)
-        _EGL_KEPT.clear()
+        object.__setattr__(self, "_closed", True)
+        with contextlib.suppress(DataError):
+            self.make_current()
+        _disconnect(self.id)
 
 
 def _disconnect(cid: int) -> None:
@@ -148,8 +149,8 @@ def connect(renderer: str = "auto") -> BulletClient:
     with quiet_c_output():
         works = plugin >= 0 and _egl_works(cid)
     if works:
-        _EGL_OPEN.add(cid)
-        return BulletClient(cid, "egl", shadows)
+        # the plugin made the client's context current for its first image: keep it
+        return BulletClient(cid, "egl", shadows, gl=EglContext.current())
     if renderer == "egl":
         with quiet_c_output():
             p.disconnect(physicsClientId=cid)
@@ -285,6 +286,7 @@ class KinectCamera:
         view = self.view_matrix(T_world_cam)
         proj = self.projection_matrix(client.renderer)
         flag = p.ER_BULLET_HARDWARE_OPENGL if client.renderer == "egl" else p.ER_TINY_RENDERER
+        client.make_current()
         if client.shadows is not None:
             client.shadows.set(light.shadow)
         with quiet_c_output():  # the EGL plugin prints on a new framebuffer size

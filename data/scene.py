@@ -63,6 +63,7 @@ def build_workspace(
     With ``rng`` (and ``cfg``), colours, textures and the arm's pose are randomised once
     (:func:`randomize_appearance`); without, the nominal look and the arm at home (q = 0).
     """
+    client.make_current()
     c = client.id
     t = ws.TABLE
     # 6 m x 6 m: all the floor within the Kinect's 4.5 m range (a larger floor costs the EGL
@@ -171,6 +172,7 @@ def add_ball(
     Returns:
         the ball's body unique id.
     """
+    client.make_current()
     c = client.id
     vs = p.createVisualShape(
         p.GEOM_MESH,
@@ -206,6 +208,7 @@ class Scene:
 
     def clear(self, client: BulletClient) -> None:
         """Remove this frame's balls and distractors from the world."""
+        client.make_current()
         for b in [*(b.body for b in self.balls), *self.distractors]:
             p.removeBody(b, physicsClientId=client.id)
 
@@ -253,6 +256,7 @@ def randomize_scene(wsp: Workspace, rng: np.random.Generator, cfg: SynthConfig) 
     probability ``in_air_fraction``) in the air within ``reach_m`` of the shoulder, never
     intersecting the arm, the table, each other or a distractor.
     """
+    wsp.client.make_current()
     randomize_appearance(wsp, rng, cfg)
     distractors = _add_distractors(wsp, rng, cfg)
     balls: list[BallSpec] = []

@@ -63,6 +63,7 @@ class SceneView:
         cid = self.client.id
         if len(q) != N_JOINTS:
             raise ValueError(f"q must have {N_JOINTS} joint angles, got {len(q)}")
+        self.client.make_current()
         set_arm(self.workspace, np.asarray(q, dtype=np.float64))
         key = [(b.class_name, round(b.radius, 6)) for b in balls]
         if key != [(n, r) for n, r, _ in self._balls]:

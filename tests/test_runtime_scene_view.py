@@ -111,11 +111,10 @@ def test_a_forked_child_is_refused_egl_instead_of_rendering_wrong_frames(view, m
 
 
 def test_closing_one_egl_client_leaves_the_others_rendering() -> None:
-    """pybullet's EGL plugin tears down the process's EGL context when any client
-    disconnects; the other clients then rendered their last frame whatever the scene (a
-    still ball tracked nowhere after another test closed its view). vlink keeps a closed
-    EGL client connected while others are open: after B closes, A draws the moved ball as
-    a fresh view C does."""
+    """A closing EGL client leaves no GL context current, and the other clients then
+    rendered their last frame whatever the scene (a still ball tracked nowhere after
+    another test closed its view). Each client makes its own context current
+    (vlink.data.egl_context): after B closes, A draws the moved ball as a fresh view C does."""
     a = SceneView(depth_noise=False, shadows=False)
     if a.client.renderer != "egl":
         a.close()
