@@ -17,12 +17,12 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
 from numpy.typing import ArrayLike, NDArray
 
 from vlink.controller.kinematics import FLANGE_Z, iiwa_urdf_path
 from vlink.controller.perception import BallState
 from vlink.controller.virtual_chain import rotation_between
+from vlink.data._bullet import p as pb
 
 F64 = NDArray[np.float64]
 

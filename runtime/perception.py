@@ -31,6 +31,7 @@ them, which must not make the detector's latency 0).
 
 from __future__ import annotations
 
+import atexit
 import os
 import threading
 import time
@@ -199,8 +200,20 @@ def shared_view(renderer: str, depth_noise: bool, shadows: bool = False) -> Scen
 
     key = (renderer, depth_noise, shadows)
     if key not in _VIEWS:
+        if not _VIEWS:
+            atexit.register(close_shared_views)
         _VIEWS[key] = SceneView(renderer, depth_noise=depth_noise, shadows=shadows)
     return _VIEWS[key]
+
+
+def close_shared_views() -> None:
+    """Close this process's shared views (at exit: else pybullet closes their clients
+    itself, and the EGL plugin's goodbye line lands on the job's output)."""
+    from vlink.data._bullet import quiet_c_output
+
+    with quiet_c_output():
+        while _VIEWS:
+            _VIEWS.popitem()[1].close()
 
 
 def shared_detector(cfg: PerceptionConfig, kind: str = "onnx") -> Detector:

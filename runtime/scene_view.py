@@ -15,8 +15,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
-import pybullet as p
 
+from vlink.data._bullet import p
 from vlink.data.render import KinectCamera, Light, connect
 from vlink.data.scene import add_ball, build_workspace, set_arm
 from vlink.data.workspace import BALL_COLORS, kinect_T_world_cam

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -137,3 +140,17 @@ def test_closing_one_egl_client_leaves_the_others_rendering() -> None:
         np.testing.assert_array_equal(after, fresh)
     finally:
         a.close()
+
+
+def test_a_process_with_a_shared_view_says_nothing_of_pybullet() -> None:
+    """pybullet's C code prints its build banner on import and the EGL plugin a line when
+    a client closes; vlink imports it quietly and closes the shared views at exit, so a
+    job's output holds only vlink's own lines."""
+    code = (
+        "from vlink.runtime.perception import shared_view\n"
+        "from vlink.controller.sim import SimWorld\n"
+        "shared_view('auto', False).render()\n"
+        "SimWorld().close()\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert (out.stdout, out.stderr) == ("", "")
