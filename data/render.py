@@ -108,7 +108,7 @@ class BulletClient:
         if self._closed:
             return
         object.__setattr__(self, "_closed", True)
-        with contextlib.suppress(DataError):
+        with contextlib.suppress(DataError):  # current in another thread: close it anyway
             self.make_current()
         _disconnect(self.id)
 
