@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import torch
 
-#: the output stride of Darknet's YOLOv2 (the default of every model).
-STRIDE = 32
-#: output strides a backbone may have (number of stride-2 pools: 3, 4 or 5).
-STRIDES = (8, 16, 32)
+from vlink.detector.strides import STRIDE, STRIDES
+
+__all__ = ["MAX_LOG_SCALE", "STRIDE", "STRIDES", "BoxCoder"]
+
 #: t_w, t_h are clamped before exp so a wild logit cannot overflow to inf.
 MAX_LOG_SCALE = 8.0
 

@@ -12,8 +12,8 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from vlink.detector.box_coder import STRIDE
 from vlink.detector.preprocess import PREPROCESS_SPEC
+from vlink.detector.strides import STRIDE
 from vlink.errors import ModelError
 
 FORMAT = "vlink-yolov2-onnx/1"

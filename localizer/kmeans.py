@@ -6,6 +6,9 @@ two clusters. Rule: the obstacle cluster is the one with the smaller mean depth 
 stands in front of what it hides); the estimate is its centre of gravity. On a ball this
 centroid lies about 2r/3 in front of the centre (:mod:`.bias`); ``bias_correction`` moves it
 back along its ray by that much (method ``kmeans+bc``), r estimated from the box size.
+
+open3d and scikit-learn are imported on first use: the runtime localises with ``sphere`` by
+default, and the two cost about 4 s of a cold start.
 """
 
 from __future__ import annotations
@@ -13,9 +16,6 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-import open3d as o3d
-from sklearn.cluster import KMeans
-from sklearn.exceptions import ConvergenceWarning
 
 from vlink.localizer.bias import CENTROID_OFFSET, naive_result, radius_from_box
 from vlink.localizer.crop import crop_box
@@ -24,6 +24,9 @@ from vlink.localizer.types import LocalizeResult, failure
 
 def obstacle_cluster(points: np.ndarray, *, random_state: int = 0, n_init: int = 1) -> np.ndarray:
     """(N,) bool: the points of the nearer (smaller mean z) of two KMeans clusters."""
+    from sklearn.cluster import KMeans
+    from sklearn.exceptions import ConvergenceWarning
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         labels = KMeans(n_clusters=2, n_init=n_init, random_state=random_state).fit_predict(points)
@@ -34,6 +37,8 @@ def obstacle_cluster(points: np.ndarray, *, random_state: int = 0, n_init: int =
 
 def remove_outliers(points: np.ndarray, nb_neighbors: int, std_ratio: float) -> np.ndarray:
     """(M, 3) points kept by open3d's statistical outlier removal."""
+    import open3d as o3d
+
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     _, keep = pcd.remove_statistical_outlier(nb_neighbors=nb_neighbors, std_ratio=std_ratio)
     return points[np.asarray(keep, dtype=np.intp)]

@@ -8,6 +8,9 @@ pixels) neither counted as missed nor as false positives.
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import pytest
 
 from vlink.jobs import default_path
@@ -52,3 +55,30 @@ def test_shipped_model_is_small_and_described():
     for key in ("class_names", "input_size", "anchors", "preprocess", "conf_threshold"):
         assert key in meta
     assert default_path("models/README.md").is_file()
+
+
+@pytest.mark.skipif(not MODEL.is_file(), reason="models/yolov2_balls.onnx is not built yet")
+def test_the_deployed_detector_and_runtime_need_no_torch() -> None:
+    """The shipped file runs with numpy, OpenCV and onnxruntime: importing the runtime's
+    perception and detecting a frame loads neither torch nor the K-means localiser's
+    scikit-learn and open3d (vlink.detector names its parts on first use)."""
+    code = (
+        "import sys, numpy as np\n"
+        "import vlink.runtime.perception\n"
+        "from vlink.detector import OnnxDetector\n"
+        f"det = OnnxDetector({str(MODEL)!r}, threads=1)\n"
+        "det(np.zeros((424, 512, 3), np.uint8))\n"
+        "print(sorted(m for m in ('torch', 'sklearn', 'open3d') if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_every_public_name_of_the_detector_package_resolves() -> None:
+    import vlink.detector as d
+
+    assert set(d._TORCH_SIDE) < set(d.__all__)
+    for name in d.__all__:
+        assert getattr(d, name).__name__ == name
+    with pytest.raises(AttributeError, match="no attribute 'Nope'"):
+        _ = d.Nope
