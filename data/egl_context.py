@@ -21,8 +21,13 @@ added, changed or removed, and before the client disconnects (the plugin then fr
 objects in its own context, not in another client's). libEGL is the process's, the
 library the plugin itself calls (``libEGL.so.1``, the GL vendor-neutral dispatch).
 
-An ``eglMakeCurrent`` that fails raises :class:`~vlink.errors.DataError` (EGL refuses a
-context that is current in another thread: one client is drawn from one thread at a time).
+An ``eglMakeCurrent`` that fails raises :class:`~vlink.errors.DataError`: EGL refuses a
+context that is current in another thread, and nothing releases a client's context, so a
+client is drawn from the thread that made it (or one where it was made current since).
+
+Sharing works because the plugin keeps its GL object names (shaders, buffers) in static
+variables, and each client's fresh context creates its objects in the same order, so the
+names agree; the tests compare a client's frames with a fresh client's to the byte.
 """
 
 from __future__ import annotations
@@ -67,9 +72,9 @@ def _libegl() -> ctypes.CDLL | None:
 class EglContext:
     """An EGL context and the display and surfaces it was current with (raw handles)."""
 
-    display: int
-    draw: int
-    read: int
+    display: int | None  # ctypes gives None for a NULL handle
+    draw: int | None
+    read: int | None
     context: int
 
     @classmethod
@@ -96,3 +101,9 @@ class EglContext:
                 "could not make the EGL renderer's context current: "
                 + _EGL_ERRORS.get(code, f"EGL error {code:#x}")
             )
+
+    def release(self) -> None:
+        """Leave no context current on the calling thread (GL calls then do nothing)."""
+        lib = _libegl()
+        if lib is not None:
+            lib.eglMakeCurrent(self.display, None, None, None)

@@ -49,6 +49,7 @@ import contextlib
 import functools
 import os
 import pkgutil
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -108,8 +109,13 @@ class BulletClient:
         if self._closed:
             return
         object.__setattr__(self, "_closed", True)
-        with contextlib.suppress(DataError):  # current in another thread: close it anyway
-            self.make_current()
+        if self.gl is not None and _EGL_PID == os.getpid():  # (a forked child: EGL hangs)
+            try:
+                self.make_current()
+            except DataError:
+                # current in another thread: free nothing in this thread's context, which
+                # may be another client's (the plugin's GL names agree across clients)
+                self.gl.release()
         _disconnect(self.id)
 
 
@@ -150,7 +156,15 @@ def connect(renderer: str = "auto") -> BulletClient:
         works = plugin >= 0 and _egl_works(cid)
     if works:
         # the plugin made the client's context current for its first image: keep it
-        return BulletClient(cid, "egl", shadows, gl=EglContext.current())
+        gl = EglContext.current()
+        if gl is None:
+            warnings.warn(
+                "libEGL.so.1 cannot be reached through ctypes: with several EGL clients in "
+                "this process, one may draw another's frames (vlink.data.egl_context)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        return BulletClient(cid, "egl", shadows, gl=gl)
     if renderer == "egl":
         with quiet_c_output():
             p.disconnect(physicsClientId=cid)

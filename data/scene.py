@@ -107,6 +107,7 @@ def set_arm(wsp: Workspace, q: np.ndarray) -> None:
 
 def randomize_appearance(wsp: Workspace, rng: np.random.Generator, cfg: SynthConfig) -> None:
     """Random colours and textures of floor, table and pedestal; random arm configuration."""
+    wsp.client.make_current()
     c = wsp.client.id
     a = cfg.appearance
     for body in (wsp.floor, wsp.table):

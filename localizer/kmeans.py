@@ -7,8 +7,8 @@ stands in front of what it hides); the estimate is its centre of gravity. On a b
 centroid lies about 2r/3 in front of the centre (:mod:`.bias`); ``bias_correction`` moves it
 back along its ray by that much (method ``kmeans+bc``), r estimated from the box size.
 
-open3d and scikit-learn are imported on first use: the runtime localises with ``sphere`` by
-default, and the two cost about 4 s of a cold start.
+open3d and scikit-learn are imported on first use (:func:`load_libraries` ahead of time): the
+runtime localises with ``sphere`` by default, and the two cost about 4 s of a cold start.
 """
 
 from __future__ import annotations
@@ -20,6 +20,12 @@ import numpy as np
 from vlink.localizer.bias import CENTROID_OFFSET, naive_result, radius_from_box
 from vlink.localizer.crop import crop_box
 from vlink.localizer.types import LocalizeResult, failure
+
+
+def load_libraries() -> None:
+    """Import scikit-learn's KMeans and open3d now, not inside the first frame's timing."""
+    import open3d  # noqa: F401
+    import sklearn.cluster  # noqa: F401
 
 
 def obstacle_cluster(points: np.ndarray, *, random_state: int = 0, n_init: int = 1) -> np.ndarray:

@@ -200,14 +200,14 @@ def shared_view(renderer: str, depth_noise: bool, shadows: bool = False) -> Scen
 
     key = (renderer, depth_noise, shadows)
     if key not in _VIEWS:
-        if not _VIEWS:
-            atexit.register(close_shared_views)
         _VIEWS[key] = SceneView(renderer, depth_noise=depth_noise, shadows=shadows)
+        if len(_VIEWS) == 1:
+            atexit.register(_close_shared_views)
     return _VIEWS[key]
 
 
-def close_shared_views() -> None:
-    """Close this process's shared views (at exit: else pybullet closes their clients
+def _close_shared_views() -> None:
+    """At exit, close this process's shared views (else pybullet closes their clients
     itself, and the EGL plugin's goodbye line lands on the job's output)."""
     from vlink.data._bullet import quiet_c_output
 

@@ -25,6 +25,7 @@ import numpy as np
 from vlink.detector import Detection, Detector
 from vlink.errors import ConfigError
 from vlink.localizer.api import localize
+from vlink.localizer.kmeans import load_libraries
 from vlink.localizer.types import to_world
 from vlink.runtime.config import PerceptionConfig
 from vlink.runtime.protocol import ObstacleMsg
@@ -88,6 +89,8 @@ class PerceptionPipeline:
             )
         self.detector, self.cfg, self.rng = detector, cfg, rng
         self.tracker = BallTracker(cfg.tracking, cfg.obstacle_classes)
+        if any(m.startswith("kmeans") for m in (cfg.method, cfg.others_method)):
+            load_libraries()  # not in the first frame's latency
 
     def reset(self) -> None:
         self.tracker.reset()

@@ -58,6 +58,7 @@ def _fresh_frame(balls) -> np.ndarray:
 def _swap(client: BulletClient, balls) -> BulletClient:
     """Remove the last ``len(balls)`` bodies (the balls), add ``balls``: the scene view's
     change of balls between episodes (pybullet reuses the freed body ids)."""
+    client.make_current()
     n = p.getNumBodies(physicsClientId=client.id)
     for body in range(n - len(balls), n):
         p.removeBody(body, physicsClientId=client.id)
@@ -135,3 +136,28 @@ def test_tinyrenderer_clients_have_no_context_to_switch() -> None:
         c.make_current()  # a no-op
     finally:
         c.disconnect()
+
+
+def test_closing_a_client_from_another_thread_spares_that_threads_client() -> None:
+    """A closed from a thread where A's context cannot be made current: the plugin would
+    free A's GL objects in that thread's context, W's (their names agree), so vlink
+    releases W's context first, and W draws on as before."""
+    a = _egl_client()  # current in the main thread
+    frames: list[np.ndarray] = []
+    errors: list[BaseException] = []
+
+    def in_worker() -> None:
+        try:
+            w = _with_balls(_egl_client())
+            frames.append(_frame(w))
+            a.disconnect()
+            frames.append(_frame(w))
+            w.disconnect()
+        except BaseException as e:  # handed to the main thread
+            errors.append(e)
+
+    t = threading.Thread(target=in_worker)
+    t.start()
+    t.join()
+    assert not errors, errors
+    np.testing.assert_array_equal(frames[1], frames[0])
