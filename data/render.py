@@ -165,12 +165,9 @@ def connect(renderer: str = "auto") -> BulletClient:
                 stacklevel=2,
             )
         return BulletClient(cid, "egl", shadows, gl=gl)
+    _disconnect(cid)
     if renderer == "egl":
-        with quiet_c_output():
-            p.disconnect(physicsClientId=cid)
         raise DataError("the EGL renderer plugin could not be loaded (try camera.renderer=tiny)")
-    with quiet_c_output():
-        p.disconnect(physicsClientId=cid)
     return BulletClient(p.connect(p.DIRECT), "tiny")
 
 

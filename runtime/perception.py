@@ -64,6 +64,7 @@ from vlink.runtime.tracking import sees_through
 from vlink.runtime.transport import EstimateClient
 
 if TYPE_CHECKING:  # pybullet loads (and prints its banner) only when a view is built
+    from vlink.data.render import KinectCamera
     from vlink.runtime.scene_view import SceneView
 
 
@@ -105,6 +106,11 @@ class PerceptionStats:
     timings: dict[str, list[float]] = field(default_factory=dict)
     #: (frames, dropouts, errors, missed, out of view) when the episode started (:meth:`mark`)
     _mark: tuple[int, ...] = field(default=(0, 0, 0, 0, 0), repr=False)
+
+    @classmethod
+    def seen_by(cls, camera: KinectCamera, T_world_cam: np.ndarray) -> PerceptionStats:
+        """Counters that score only the obstacles in ``camera``'s image from ``T_world_cam``."""
+        return cls(camera.K, (camera.width, camera.height), np.linalg.inv(T_world_cam))
 
     def add(self, timings: dict[str, float]) -> None:
         for k, v in timings.items():
@@ -201,8 +207,6 @@ def shared_view(renderer: str, depth_noise: bool, shadows: bool = False) -> Scen
     key = (renderer, depth_noise, shadows)
     if key not in _VIEWS:
         _VIEWS[key] = SceneView(renderer, depth_noise=depth_noise, shadows=shadows)
-        if len(_VIEWS) == 1:
-            atexit.register(_close_shared_views)
     return _VIEWS[key]
 
 
@@ -214,6 +218,9 @@ def _close_shared_views() -> None:
     with quiet_c_output():
         while _VIEWS:
             _VIEWS.popitem()[1].close()
+
+
+atexit.register(_close_shared_views)
 
 
 def shared_detector(cfg: PerceptionConfig, kind: str = "onnx") -> Detector:
@@ -320,8 +327,7 @@ class DetectorPerception:
         self.pipeline = PerceptionPipeline(self.detector, cfg, np.random.default_rng(seeds[2]))
         self._T_cam_world = np.linalg.inv(self.view.T_world_cam)
         self.ticks = _Ticks(cfg.rate_hz, cfg.latency_s + cfg.faults.extra_latency_s)
-        cam = self.view.camera
-        self.stats = PerceptionStats(cam.K, (cam.width, cam.height), self._T_cam_world)
+        self.stats = PerceptionStats.seen_by(self.view.camera, self.view.T_world_cam)
         #: the last rendered Kinect frame: rgb, depth [m], its stamp [s] (None where unknown)
         self.last_frame: tuple[np.ndarray, np.ndarray, float | None] | None = None
         #: full-frame depth noise (for recording); else noise in the boxes only
@@ -427,9 +433,7 @@ class RemotePerception:
         from vlink.data.render import KinectCamera
         from vlink.data.workspace import kinect_T_world_cam
 
-        cam = KinectCamera.kinect_v2()
-        T_cam_world = np.linalg.inv(kinect_T_world_cam())
-        self.stats = PerceptionStats(cam.K, (cam.width, cam.height), T_cam_world)
+        self.stats = PerceptionStats.seen_by(KinectCamera.kinect_v2(), kinect_T_world_cam())
         self.episode = -1
         self._seq = 0
         #: (stamp, true obstacle centres) of the frames sent, estimate not yet collected

@@ -255,12 +255,12 @@ def test_in_image_is_the_pixel_grid_seen_from_the_camera() -> None:
     """Points back-projected from pixels just inside and just outside the edge-coordinate
     image [-0.5, W - 0.5) x [-0.5, H - 0.5), at 1.5 m, and one behind the camera."""
     from vlink.data.render import KinectCamera
-    from vlink.data.workspace import KINECT_EYE, KINECT_TARGET, look_at
+    from vlink.data.workspace import kinect_T_world_cam
     from vlink.runtime.perception import in_image
 
     cam = KinectCamera.kinect_v2()
     W, H = cam.width, cam.height
-    T_world_cam = look_at(np.array(KINECT_EYE), np.array(KINECT_TARGET))
+    T_world_cam = kinect_T_world_cam()
 
     def world(u: float, v: float, z: float = 1.5) -> np.ndarray:
         p_cam = z * np.linalg.solve(cam.K, [u, v, 1.0])
