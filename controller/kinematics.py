@@ -3,7 +3,8 @@
 The model is the URDF that pybullet_data ships (``kuka_iiwa/model.urdf``), loaded with
 ``pin.buildModelFromUrdf`` (kinematics only; its meshes are not read). Its joint-speed
 limits say 10 rad/s for every joint, which is not the robot: the ranges and speeds used
-here are KUKA's data sheet for the LBR iiwa 7 R800/R820 (docs/design.md, "Limits").
+here are KUKA's data sheet for the LBR iiwa 14 R820, the paper's robot (docs/design.md,
+"Limits").
 
 The tool point is a fixed offset from the flange link's frame (``lbr_iiwa_link_7``), in
 that frame [m]. The flange face sits 0.045 m along the link frame's z, so the default

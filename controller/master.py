@@ -10,8 +10,8 @@ Operators (velocities [m/s], world frame):
 - ``direct`` heads at the goal, as the paper's operators did with the algorithm on
   (Fig. 9a): v = min(speed, k_a |e|) ê, e = goal − p̃, where p̃ is the tool position it
   saw ``reaction_delay_s`` ago, and ê is perturbed by a smooth heading noise (an
-  Ornstein-Uhlenbeck process, std ``heading_noise`` rad, correlation time ``noise_tau_s``,
-  horizontal).
+  Ornstein-Uhlenbeck process, std ``heading_noise`` rad, correlation time ``noise_tau_s``:
+  one angle about the vertical and 0.3 of a second one about the horizontal normal).
 - ``careful`` does the same but detours round its own noisy guess of the obstacle
   (centre + N(0, ``guess_sigma_m``²), drawn once per episode): while the straight line to
   the goal passes closer than r + ``careful_margin_m`` + tool radius to the guess, it heads

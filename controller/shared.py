@@ -266,8 +266,11 @@ class SharedController:
                 locked=np.zeros(m, bool),
                 **base,
             )
+        # Lock the joints that would leave their range and solve again, until a solve locks
+        # no new joint: each pass adds one at least, so there are at most m + 1, and the last
+        # solve holds the constraint with every locked column removed (its q̇ there is 0).
         locked = np.zeros(m, dtype=bool)
-        for _ in range(3):  # lock joints that would leave their range, then solve again
+        while True:
             if self.chains:
                 qdot_o, J_c, N, tips = self._solve_shared(J, twist, lam, obs, p, locked, inspect)
             else:
@@ -277,7 +280,6 @@ class SharedController:
                 break
             locked |= new
         qdot, qv, scale = scale_to_limits(qdot_o[:m], self.arm.qd_max, qdot_o[m:])
-        qdot[locked] = 0.0
         for i, ch in enumerate(self.chains.values()):
             ch.integrate(qv[3 * i : 3 * i + 3], dt)
         shared = bool(self.chains)

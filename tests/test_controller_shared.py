@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from vlink.controller.config import ControllerConfig
+from vlink.controller.config import ControllerConfig, FeedbackConfig
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import ObstacleEstimate
 from vlink.controller.shared import SharedController
@@ -235,3 +235,120 @@ def test_stacking_the_orientation_removes_the_drift() -> None:
     stacked = drive(ControllerConfig(**joint), [(c, np.zeros(3))], T=6.0)
     assert max(tip_only.ori) > 2.0
     assert max(stacked.ori) < 0.05
+
+
+def _weighted_metric(cfg: ControllerConfig, J: np.ndarray, k: int) -> np.ndarray:
+    """W of the module docstring: diag(JᵀJ + μI, w_v I_3k) for the cartesian arm metric."""
+    m = J.shape[1]
+    W = np.zeros((m + 3 * k, m + 3 * k))
+    W[:m, :m] = J.T @ J + cfg.arm_metric_reg * np.eye(m)
+    W[m:, m:] = cfg.virtual_weight * np.eye(3 * k)
+    return W
+
+
+def test_the_step_solves_eq5_with_the_jacobian_of_the_true_tip() -> None:
+    """The J_c that ``step`` builds is the finite-difference Jacobian of p_tool(q) + r(θ) and
+    of the tool's rotation; q̇_o = N q̇_d + J_c^# ẋ_c with N the W-weighted projector."""
+    import pinocchio as pin
+
+    from vlink.controller.dls import dls_inverse
+
+    cfg = ControllerConfig(drift_gain=0.0)
+    q = ARM.solve_ik([0.45, -0.3, 0.45], R_DOWN)
+    p, _, J = ARM.kinematics(q)
+    est = [ObstacleEstimate(p + np.array([0.0, 0.17, 0.0]), 0.06, 0.0)]
+    ctl = SharedController(ARM, cfg)
+    ctl.reset(q, R_DOWN)
+    assert ctl.step(q, [0.0, 0.05, 0.0], 0.0, est, DT).mode == "shared"
+    chain = next(iter(ctl.chains.values()))
+    chain.theta = np.array([0.2, -0.3, 0.25])  # away from the anchor, below re-anchoring
+    res = ctl.step(q, [0.03, 0.05, 0.01], 0.0, est, DT, inspect=True)
+    theta = chain.theta - res.qdot_o[7:] * DT  # the θ the step solved at
+    J_fd, eps = np.zeros((6, 10)), 1e-6
+    for i in range(10):
+        dq, dth = np.zeros(7), np.zeros(3)
+        if i < 7:
+            dq[i] = eps
+        else:
+            dth[i - 7] = eps
+        tip_p = ARM.tool_pose(q + dq)[0] + chain.link(theta + dth)
+        tip_m = ARM.tool_pose(q - dq)[0] + chain.link(theta - dth)
+        J_fd[:3, i] = (tip_p - tip_m) / (2 * eps)
+        if i < 7:
+            R_p, R_m = ARM.tool_pose(q + dq)[1], ARM.tool_pose(q - dq)[1]
+            J_fd[3:, i] = pin.log3(R_p @ R_m.T) / (2 * eps)
+    np.testing.assert_allclose(res.J_c, J_fd, atol=1e-7)
+    W, N, J_c = _weighted_metric(cfg, J, 1), res.N, res.J_c
+    np.testing.assert_allclose(W @ N, (W @ N).T, atol=1e-9)  # W-orthogonal, not just any
+    np.testing.assert_allclose(J_c @ N, 0.0, atol=1e-9)
+    W_inv = np.linalg.inv(W)
+    J_sharp = W_inv @ J_c.T @ np.linalg.inv(J_c @ W_inv @ J_c.T)
+    qdot_d = np.zeros(10)
+    qdot_d[:7] = cfg.m_gain * dls_inverse(J, res.lam) @ res.twist
+    x_c = np.r_[np.zeros(3), res.twist[3:]]  # a still obstacle, no drift: the tip stays
+    np.testing.assert_allclose(res.qdot_o, res.scale * (N @ qdot_d + J_sharp @ x_c), atol=1e-9)
+
+
+def test_the_damper_opposes_the_master_only_while_avoiding() -> None:
+    """Eq. (6) as the step renders it: F = -K_m ẋ_M in shared mode (F·ẋ_M < 0), 0 in free."""
+    damping = (20.0, 30.0, 40.0)
+    q = ARM.solve_ik(START, R_DOWN)
+    ctl = SharedController(ARM, ControllerConfig(), FeedbackConfig(damping=damping))
+    ctl.reset(q, R_DOWN)
+    c = 0.5 * (START + GOAL) + 0.03 * lateral()
+    modes = set()
+    for k in range(round(4.0 / DT)):
+        p, _ = ARM.tool_pose(q)
+        v = 0.15 * (GOAL - p) / np.linalg.norm(GOAL - p)
+        res = ctl.step(q, v, k * DT, [ObstacleEstimate(c, 0.06, k * DT)], DT)
+        modes.add(res.mode)
+        if res.mode == "shared":
+            np.testing.assert_allclose(res.force, -np.asarray(damping) * v, atol=1e-12)
+            assert res.force @ v < 0
+        else:
+            assert not res.force.any()
+        q = q + res.qdot * DT
+    assert modes == {"free", "shared"}
+
+
+def test_joints_stopped_at_their_range_keep_the_tip_constraint(monkeypatch) -> None:
+    """Joints that would enter their limit band are locked and the law solved again until no
+    new joint locks: the locked joints stand still and J_o q̇_o = ẋ_v (0 here) still holds,
+    also where three solves in a row each lock another joint."""
+    import vlink.controller.shared as shared
+
+    solves: list[np.ndarray] = []
+    real = shared.joints_to_lock
+
+    def counted(*args):  # the real function, counting the solves it judges
+        solves.append(real(*args))
+        return solves[-1]
+
+    monkeypatch.setattr(shared, "joints_to_lock", counted)
+    rng = np.random.default_rng(0)
+    margin = np.deg2rad(ControllerConfig().joint_limit_margin_deg)
+    n_locked, most_solves = 0, 0
+    for _ in range(400):
+        q = rng.uniform(0.6 * ARM.q_min, 0.6 * ARM.q_max)
+        near = rng.choice(7, size=rng.integers(3, 6), replace=False)
+        sign = rng.choice([-1.0, 1.0], size=near.size)
+        q[near] = sign * (ARM.q_max[near] - rng.uniform(0.0, 3 * margin, near.size))
+        p, _ = ARM.tool_pose(q)
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        ctl = SharedController(ARM, ControllerConfig(drift_gain=0.0))
+        ctl.reset(q)
+        v = 0.3 * u + 0.1 * rng.normal(size=3)
+        solves.clear()
+        res = ctl.step(q, v, 0.0, [ObstacleEstimate(p + 0.1749 * u, 0.06, 0.0)], DT)
+        if res.mode != "shared" or not res.locked.any():
+            continue
+        n_locked += 1
+        most_solves = max(most_solves, len(solves))
+        assert not res.qdot[res.locked].any()
+        assert np.linalg.norm(res.J_c[:3] @ res.qdot_o) < 1e-9
+        np.testing.assert_allclose(res.J_c[3:] @ res.qdot_o, res.scale * res.twist[3:], atol=1e-9)
+        q_next = q + res.qdot * DT
+        assert not real(q, res.qdot, DT, ARM.q_min, ARM.q_max, margin).any()
+        assert ARM.within_limits(q_next, tol=1e-9)
+    assert n_locked > 100 and most_solves >= 4  # three lock rounds, then the clean solve
