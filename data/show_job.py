@@ -9,6 +9,7 @@ dashed grey) with the depth, colour-mapped from 0.5 m (blue) to 4.5 m (red), inv
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import cv2
@@ -17,7 +18,7 @@ import numpy as np
 from vlink.data.dataset import DatasetSplit
 from vlink.errors import ConfigError, DataError
 from vlink.io import check_file_target, write_bytes
-from vlink.jobs import print_summary
+from vlink.jobs import JobParser, print_summary
 
 #: Box colours per class index (RGB), cycling.
 _PALETTE = [(40, 120, 255), (255, 60, 60), (255, 220, 0), (240, 240, 240), (0, 220, 120)]
@@ -111,10 +112,8 @@ def run(
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-
     doc = (__doc__ or "").strip()
-    p = argparse.ArgumentParser(
+    p = JobParser(
         prog="vlink show",
         description=doc.split("\n\n")[0],
         epilog=doc.partition("\n\n")[2],

@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, help="seed of the scenes and the noise")
     p.add_argument("--perception", choices=["oracle", "detector"], help="obstacle perception")
     p.add_argument("--workers", type=int, help="processes (0: one per core)")
-    args = p.parse_intermixed_args(argv)
+    args = p.parse_args(argv)
     extra = [f"{k}={getattr(args, k)}" for k in ("episodes", "seed", "workers")
              if getattr(args, k) is not None]  # fmt: skip
     if args.perception:

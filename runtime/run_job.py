@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, help="seed of the scenes and the noise")
     p.add_argument("--workers", type=int, help="processes (0: one per core)")
     p.add_argument("--record", metavar="DIR", help="also write a LeRobotDataset of the episodes")
-    args = p.parse_intermixed_args(argv)
+    args = p.parse_args(argv)
     extra = []
     if args.perception:
         extra.append(f"perception_kind={args.perception}")

@@ -36,9 +36,19 @@ def default_path(rel: str) -> Path:
     return REPO_ROOT / rel
 
 
-def job_parser(prog: str, doc: str | None, default_config: str | None) -> argparse.ArgumentParser:
-    """An argparse parser taking ``[CONFIG] [key=value ...]`` as trailing positionals."""
-    p = argparse.ArgumentParser(
+class JobParser(argparse.ArgumentParser):
+    """argparse for a job line: flags, CONFIG and ``key=value`` overrides in any order
+    (``vlink train CONFIG --data D --out R epochs=60``). Plain ``parse_args`` stops
+    collecting positionals at the first flag and calls what follows unrecognised, so
+    ``parse_args`` here is argparse's ``parse_intermixed_args``."""
+
+    def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+        return self.parse_intermixed_args(args, namespace)
+
+
+def job_parser(prog: str, doc: str | None, default_config: str | None) -> JobParser:
+    """A :class:`JobParser` taking ``[CONFIG] [key=value ...]`` as positionals."""
+    p = JobParser(
         prog=f"vlink {prog}",
         description=(doc or "").strip().split("\n\n")[0],
         epilog=(doc or "").strip().partition("\n\n")[2] or None,
