@@ -79,9 +79,7 @@ class DatasetSplit:
             self.coco: dict[str, Any] = json.loads(ann.read_text(encoding="utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise DataError(f"{str(ann)!r} is not valid JSON: {e}") from None
-        for key in ("images", "annotations", "categories"):
-            if key not in self.coco:
-                raise DataError(f"{str(ann)!r} lacks the COCO key {key!r}")
+        check_split_schema(self.coco, ann)
         cats = sorted(self.coco["categories"], key=lambda c: c["id"])
         self.category_ids: list[int] = [c["id"] for c in cats]
         self.class_names: list[str] = [c["name"] for c in cats]
@@ -147,11 +145,13 @@ class DatasetSplit:
         return out
 
     def read_rgb(self, i: int) -> np.ndarray:
-        """(H, W, 3) uint8 RGB of image ``i``."""
+        """(H, W, 3) uint8 RGB of image ``i``; DataError if its size is not the annotation's
+        (its boxes would be misplaced)."""
         path = self.root / self.images[i]["file_name"]
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if bgr is None:
             raise DataError(f"cannot read colour image {str(path)!r}")
+        self._check_size(i, bgr, path)
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
     def read_depth(self, i: int) -> np.ndarray:
@@ -161,7 +161,55 @@ class DatasetSplit:
         raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if raw is None or raw.dtype != np.uint16 or raw.ndim != 2:
             raise DataError(f"cannot read 16-bit depth image {str(path)!r}")
+        self._check_size(i, raw, path)
         return raw.astype(np.float32) * np.float32(im.get("depth_scale", 0.001))
+
+    def _check_size(self, i: int, pixels: np.ndarray, path: Path) -> None:
+        im = self.images[i]
+        if pixels.shape[:2] != (im["height"], im["width"]):
+            raise DataError(
+                f"{str(path)!r} is {pixels.shape[1]}x{pixels.shape[0]} px, but the split's "
+                f"annotations.json says image {im['id']} is {im['width']}x{im['height']}"
+            )
+
+
+#: keys a vlink synth split holds: of each image, each annotation and each category
+_IMAGE_KEYS = ("id", "file_name", "depth_file", "width", "height", "K", "T_world_cam")
+_ANN_KEYS = ("id", "image_id", "category_id", "bbox", "center_cam", "center_world", "radius")
+_CAT_KEYS = ("id", "name")
+
+
+def check_split_schema(coco: object, ann: Path) -> None:
+    """DataError naming the first thing in ``coco`` (a parsed annotations.json) that a split
+    written by ``vlink synth`` would hold and this one does not: the COCO lists, the keys
+    above, 4-number boxes and category ids that the categories define."""
+    if not isinstance(coco, dict):
+        raise DataError(f"{str(ann)!r} holds {type(coco).__name__}, not a COCO object")
+    for key in ("images", "annotations", "categories"):
+        if key not in coco:
+            raise DataError(f"{str(ann)!r} lacks the COCO key {key!r}")
+        if not isinstance(coco[key], list):
+            raise DataError(f"{str(ann)!r}: {key!r} is not a list")
+    not_vlink = f"{str(ann)!r} is not a vlink synth split:"
+    for key, keys in (
+        ("images", _IMAGE_KEYS),
+        ("annotations", _ANN_KEYS),
+        ("categories", _CAT_KEYS),
+    ):
+        for n, item in enumerate(coco[key]):
+            missing = [k for k in keys if not isinstance(item, dict) or k not in item]
+            if missing:
+                raise DataError(f"{not_vlink} {key}[{n}] lacks {', '.join(map(repr, missing))}")
+    cat_ids = {c["id"] for c in coco["categories"]}
+    for n, a in enumerate(coco["annotations"]):
+        box = a["bbox"]
+        if not (isinstance(box, list) and len(box) == 4):
+            raise DataError(f"{not_vlink} annotations[{n}]'s bbox is not [x, y, w, h]: {box!r}")
+        if a["category_id"] not in cat_ids:
+            raise DataError(
+                f"{str(ann)!r}: annotations[{n}] has category_id {a['category_id']!r}, "
+                f"which no category defines ({sorted(cat_ids)})"
+            )
 
 
 def write_depth_png(

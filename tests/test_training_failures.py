@@ -107,7 +107,9 @@ def _two_ball_split(root, boxes_xywh: list[list[float]]) -> DatasetSplit:
         for n, b in enumerate(boxes_xywh)
     ]  # fmt: skip
     cats = [{"id": n + 1, "name": c} for n, c in enumerate(BALL_COLORS)]
-    images = [{"id": 1, "file_name": "rgb/000000.png", "width": 64, "height": 64}]
+    images = [{"id": 1, "file_name": "rgb/000000.png", "depth_file": "depth/000000.png",
+               "width": 64, "height": 64, "K": np.eye(3).tolist(),
+               "T_world_cam": np.eye(4).tolist()}]  # fmt: skip
     write_json(
         root / "annotations.json", {"images": images, "annotations": anns, "categories": cats}
     )

@@ -1,0 +1,91 @@
+"""A split that ``vlink synth`` did not write, or whose files disagree with its
+annotations.json, is refused in one line where it is opened or read, never half-used."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from vlink.data.dataset import DatasetSplit
+from vlink.errors import DataError
+from vlink.training.toy_data import write_toy_split
+
+
+@pytest.fixture
+def split(tmp_path):
+    return write_toy_split(tmp_path / "s", 3, np.random.default_rng(0), size=(96, 80))
+
+
+def _edit(root, change) -> None:
+    ann = root / "annotations.json"
+    coco = json.loads(ann.read_text())
+    ann.write_text(json.dumps(change(coco)))
+
+
+def _drop(items: str, key: str):
+    def change(coco):
+        del coco[items][0][key]
+        return coco
+
+    return change
+
+
+def test_the_toy_split_opens_and_reads(split):
+    frame = DatasetSplit(split)[0]
+    assert frame.rgb.shape == (80, 96, 3) and frame.depth_m.shape == (80, 96)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda coco: None, r"holds NoneType, not a COCO object"),
+        (lambda coco: [coco], r"holds list, not a COCO object"),
+        (lambda coco: {**coco, "images": {}}, r"'images' is not a list"),
+        (_drop("images", "depth_file"), r"not a vlink synth split: images\[0\] lacks 'depth_file'"),
+        (_drop("images", "K"), r"images\[0\] lacks 'K'"),
+        (_drop("annotations", "bbox"), r"annotations\[0\] lacks 'bbox'"),
+        (_drop("annotations", "center_cam"), r"annotations\[0\] lacks 'center_cam'"),
+        (_drop("categories", "name"), r"categories\[0\] lacks 'name'"),
+    ],
+)
+def test_a_split_not_written_by_synth_is_refused_when_opened(split, change, message):
+    _edit(split, change)
+    with pytest.raises(DataError, match=message):
+        DatasetSplit(split)
+
+
+def test_a_box_that_is_not_four_numbers_or_of_an_unknown_class_is_refused(split):
+    def short_box(coco):
+        coco["annotations"][0]["bbox"] = [1, 2, 3]
+        return coco
+
+    _edit(split, short_box)
+    with pytest.raises(DataError, match=r"annotations\[0\]'s bbox is not \[x, y, w, h\]"):
+        DatasetSplit(split)
+
+    def unknown_class(coco):
+        coco["annotations"][0]["bbox"] = [1, 2, 3, 4]
+        coco["annotations"][0]["category_id"] = 9
+        return coco
+
+    _edit(split, unknown_class)
+    with pytest.raises(DataError, match=r"category_id 9, which no category defines"):
+        DatasetSplit(split)
+
+
+@pytest.mark.parametrize("kind", ["rgb", "depth"])
+def test_an_image_resized_after_labelling_is_refused_when_read(split, kind):
+    """Its boxes (pixels of the annotated size) would land on the wrong pixels."""
+    path = split / kind / "000000.png"
+    small = cv2.resize(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), (48, 40))
+    assert cv2.imwrite(str(path), small)
+    ds = DatasetSplit(split)
+    read = ds.read_rgb if kind == "rgb" else ds.read_depth
+    with pytest.raises(
+        DataError, match=rf"{kind}/000000.png' is 48x40 px, but .* says image .* is 96x80"
+    ):
+        read(0)
+    read(1)  # the others are unharmed
