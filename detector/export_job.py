@@ -26,7 +26,7 @@ class ExportConfig(Config):
     out: Path = Path("model.onnx")  #: the .onnx file to write
     frames_from: Path | None = None  #: a dataset split whose frames check the export
     check_frames: int = Field(4, ge=0)  #: how many of its frames to check
-    seed: int = 0  #: seed of the random check inputs
+    seed: int = Field(0, ge=0)  #: seed of the random check inputs
 
     @field_validator("out")
     @classmethod

@@ -58,7 +58,7 @@ class EvalLocConfig(Config):
     method_options: dict[str, dict] = Field(default_factory=dict)
     jitter: list[float] = Field(default_factory=lambda: [0.05, 0.1, 0.2])
     iou: float = Field(0.5, gt=0, le=1)
-    seed: int = 0
+    seed: int = Field(0, ge=0)
     max_frames: int | None = Field(None, ge=1)
     min_visible_fraction: float = Field(0.0, ge=0, le=1)
     classes: list[str] | None = None

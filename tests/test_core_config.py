@@ -111,3 +111,35 @@ def test_apply_overrides_does_not_mutate_input():
     data = {"noise": {"sigma": 1.0}}
     out = apply_overrides(data, ["noise.sigma=2"])
     assert data == {"noise": {"sigma": 1.0}} and out == {"noise": {"sigma": 2}}
+
+
+def _config_classes() -> list[type[Config]]:
+    """Every Config subclass the jobs import."""
+    import importlib
+
+    from vlink.cli import JOBS
+
+    for module, _ in JOBS.values():
+        importlib.import_module(module)
+    found, todo = [], list(Config.__subclasses__())
+    while todo:
+        cls = todo.pop()
+        found.append(cls)
+        todo += cls.__subclasses__()
+    return sorted(found, key=lambda c: f"{c.__module__}.{c.__qualname__}")
+
+
+def test_every_seed_of_every_config_refuses_a_negative_value() -> None:
+    """numpy's and torch's generators take seeds >= 0: a negative one is the config's error,
+    not a traceback from deep in a job."""
+    seeds = [
+        (cls, name)
+        for cls in _config_classes()
+        for name, field in cls.model_fields.items()
+        if (name == "seed" or name.endswith("_seed")) and field.annotation is int
+    ]
+    assert len(seeds) >= 6
+    for cls, name in seeds:
+        with pytest.raises(ValidationError) as info:
+            cls.model_validate({name: -1})
+        assert any(e["loc"] == (name,) for e in info.value.errors()), f"{cls.__name__}.{name}"

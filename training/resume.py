@@ -147,13 +147,21 @@ def checkpoint_to_resume(
 ) -> dict[str, Any] | None:
     """The checkpoint a ``--resume`` continues, checked against ``cfg`` and the data
     (:func:`check_resumable`, :func:`check_same_data`); None for a fresh run, which is
-    refused where ``last_path`` exists (it would overwrite that run's checkpoints and
-    append to its log)."""
+    refused where the folder holds a run: ``last_path`` (it would overwrite that run's
+    checkpoints and append to its log), or, with last.pt gone, its best.pt or log, which
+    a fresh run would overwrite and nothing can resume."""
     if not resume:
+        out = last_path.parent
         if last_path.is_file():
             raise ConfigError(
-                f"{str(last_path.parent)!r} holds a run ({last_path.name}): give --resume to "
+                f"{str(out)!r} holds a run ({last_path.name}): give --resume to "
                 "continue it, or another --out for a new one"
+            )
+        left = [n for n in ("best.pt", "results.csv") if (out / n).is_file()]
+        if left:
+            raise ConfigError(
+                f"{str(out)!r} holds a run's {' and '.join(left)} (without the last.pt a "
+                "--resume needs): give another --out, or move them away"
             )
         return None
     if not last_path.is_file():
