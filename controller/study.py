@@ -32,6 +32,7 @@ from vlink.controller.kinematics import ArmModel
 from vlink.controller.plots import plot_completion_times, plot_top_view
 from vlink.errors import ConfigError
 from vlink.io import ensure_writable_dir, write_json, write_text
+from vlink.jobs import check_job_output
 
 
 @dataclass
@@ -89,6 +90,7 @@ def run_study(
     """Run every condition on ``cfg.episodes`` scenes and write the outputs (module docstring)."""
     check_start_reachable(cfg)
     workers = study_workers(cfg)
+    check_job_output(out, TeleopConfig)
     out = ensure_writable_dir(out)
     ran = {  # the saved config says which conditions ran, whatever the job was given
         "operators": tuple(dict.fromkeys(c.operator for c in conditions)),

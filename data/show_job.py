@@ -17,7 +17,7 @@ import numpy as np
 
 from vlink.data.dataset import DatasetSplit
 from vlink.errors import ConfigError, DataError
-from vlink.io import check_file_target, write_bytes
+from vlink.io import check_file_target, check_not_over_inputs, write_bytes
 from vlink.jobs import JobParser, print_summary
 
 #: Box colours per class index (RGB), cycling.
@@ -90,6 +90,7 @@ def run(
     if Path(out).suffix.lower() != ".png":
         raise ConfigError(f"--out {str(out)!r}: the contact sheet is a PNG, name it *.png")
     sp = find_split(dataset, split)
+    check_not_over_inputs(out, {"dataset": dataset})
     if not len(sp):
         others = [n for n in split_names(sp.root.parent, with_images=True) if n != sp.root.name]
         raise DataError(

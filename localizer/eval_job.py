@@ -33,8 +33,8 @@ from tqdm import tqdm
 
 from vlink.config import Config
 from vlink.errors import ConfigError, DataError
-from vlink.io import ensure_writable_dir
-from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.io import check_not_over_inputs, ensure_writable_dir
+from vlink.jobs import check_job_output, job_parser, print_summary, resolve_config
 from vlink.localizer.api import METHODS, method_options
 from vlink.localizer.eval import Sample, evaluate_frame, summarize
 from vlink.localizer.options import check_options
@@ -143,6 +143,8 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
         unknown = sorted(set(cfg.classes) - set(split.class_names))
         if unknown:
             raise ConfigError(f"classes: {unknown} not in the split's {split.class_names}")
+    check_not_over_inputs(cfg.out, {"dataset split": cfg.data, "model": cfg.model})
+    check_job_output(cfg.out, EvalLocConfig)
     out = ensure_writable_dir(cfg.out)
     det = _detector(cfg, split.class_names)
     methods = {m: {"method": m, **cfg.method_options.get(m, {})} for m in cfg.methods}

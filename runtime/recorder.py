@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from vlink.errors import ConfigError, DataError
+from vlink.io import ensure_writable_dir
 
 REPO_ID = "vlink/teleop"
 
@@ -98,21 +99,35 @@ def obstacle_rows(
     return rows
 
 
-def check_record_root(root: str | os.PathLike[str]) -> Path:
-    """``root`` as a Path, or DataError where it exists and is not an empty folder."""
+def check_record_root(
+    root: str | os.PathLike[str], study_out: str | os.PathLike[str] | None = None
+) -> Path:
+    """``root`` as a Path, or DataError where it exists and is not an empty folder, where
+    its parent folder cannot be made or written, or where it is ``study_out`` or holds it
+    (the study's own outputs would fill it first)."""
     root = Path(root)
     if root.exists() and (not root.is_dir() or any(root.iterdir())):
         raise DataError(f"record folder {str(root)!r} exists and is not empty")
+    if study_out is not None:
+        out = Path(study_out).resolve()
+        if out == root.resolve() or out.is_relative_to(root.resolve()):
+            raise DataError(
+                f"record folder {str(root)!r} holds the study's --out {str(study_out)!r}, "
+                "whose files would fill it first: give the recording its own folder"
+            )
+    ensure_writable_dir(root.parent)
     return root
 
 
-def check_recording(cfg, root: str | os.PathLike[str]) -> int:
+def check_recording(
+    cfg, root: str | os.PathLike[str], study_out: str | os.PathLike[str] | None = None
+) -> int:
     """The recording's fps, after checking ``root`` (:func:`check_record_root`) and that
     the perception rate is a whole number of frames per second, at least 1 (LeRobotDataset's
     ``fps``); called before a study runs, so a bad ``--record`` fails before any work."""
     from vlink.runtime.perception import runtime_config
 
-    check_record_root(root)
+    check_record_root(root, study_out)
     rate = runtime_config(cfg.perception).rate_hz
     if rate < 1 or rate != round(rate):
         raise ConfigError(

@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.record:
         from vlink.runtime.recorder import check_recording
 
-        check_recording(cfg, args.record)  # before the study, not after it
+        check_recording(cfg, args.record, args.out)  # before the study, not after it
     result = run(cfg, args.out)
     outputs = dict(result.outputs)
     if args.record:

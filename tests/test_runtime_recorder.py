@@ -210,3 +210,19 @@ def test_a_used_record_folder_is_refused_before_the_study_runs(tmp_path, capsys)
     assert main([*argv, "perception.detector={rate_hz: 12.5}"]) == 2
     assert "a recording needs a whole number" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_record_folder_that_cannot_be_made_or_is_the_study_s_is_refused_first(tmp_path, capsys):
+    """Before the study: a folder under a file, and the study's own --out (its config.yaml
+    and report would fill it before the recording starts)."""
+    from vlink.cli import main
+
+    (tmp_path / "v1.json").write_text("{}")
+    out = tmp_path / "study" / "out"
+    base = ["run", "--perception", "detector", "--episodes", "1", "--out", str(out)]
+    assert main([*base, "--record", str(tmp_path / "v1.json" / "rec")]) == 2
+    assert "cannot create output folder" in capsys.readouterr().err
+    for record in (out, out.parent):
+        assert main([*base, "--record", str(record)]) == 2
+        assert "holds the study's --out" in capsys.readouterr().err
+    assert not out.exists()  # no episode was run

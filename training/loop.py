@@ -29,7 +29,8 @@ from vlink.detector.checkpoint import save_checkpoint
 from vlink.detector.model import PostConfig, YoloV2, build_model
 from vlink.detector.torch_detector import TorchDetector
 from vlink.errors import ConfigError, DataError, TrainingError
-from vlink.io import ensure_writable_dir
+from vlink.io import check_not_over_inputs, ensure_writable_dir
+from vlink.jobs import check_job_output
 from vlink.training.anchors import kmeans_anchors, mean_best_iou
 from vlink.training.budget import (
     COCOEVAL_S,
@@ -151,6 +152,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     last_path, best_path = out / "last.pt", out / "best.pt"
     csv_path, png_path = out / "results.csv", out / "curves.png"
     if dinfo.is_main:
+        check_not_over_inputs(out, {"dataset": cfg.data})
+        check_job_output(out, TrainConfig)
         ensure_writable_dir(out)
 
     fingerprint = data_fingerprint(train_splits, val_split)

@@ -109,15 +109,17 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     """Score ``cfg.model`` on ``cfg.data``; write the JSON report and the errors' sheet."""
     from vlink.data.dataset import DatasetSplit
     from vlink.errors import ConfigError
-    from vlink.io import check_file_target, write_json
+    from vlink.io import check_file_target, check_not_over_inputs, write_json
     from vlink.training.evaluate import check_classes, detect_split, score
     from vlink.training.failures import analyse, plot_errors
 
     if cfg.model is None or cfg.data is None:
         raise ConfigError("vlink val needs --model PATH and --data DIR/split")
     split = DatasetSplit(cfg.data).require_images()
-    if cfg.out is not None:  # refused before the work; the default name is found at the end
-        check_file_target(cfg.out)
+    out = cfg.out or default_report(cfg.model, cfg.data)
+    for path in (out, errors_sheet(out)):  # refused before the work, not after it
+        check_file_target(path)
+        check_not_over_inputs(path, {"model": cfg.model, "dataset split": cfg.data})
     det, op_conf = load_detector(cfg.model, cfg.eval_conf, cfg.threads)
     if cfg.conf_threshold is not None:
         op_conf = cfg.conf_threshold
@@ -131,7 +133,6 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     dets = detect_split(det, split, cfg.limit, progress, cfg.every_class)
     result = score(dets, split, op_conf, cfg.bootstrap, cfg.bootstrap_seed)
     errors = analyse(dets.deployed, split, op_conf, top=cfg.errors)
-    out = cfg.out or default_report(cfg.model, cfg.data)
     write_json(
         out,
         {"model": str(cfg.model), "data": str(cfg.data), **result.to_dict()}

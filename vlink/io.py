@@ -72,6 +72,25 @@ def check_file_target(path: str | os.PathLike[str]) -> Path:
     return path
 
 
+def check_not_over_inputs(
+    out: str | os.PathLike[str], inputs: dict[str, str | os.PathLike[str] | None]
+) -> None:
+    """DataError where writing ``out`` (a file or a folder) would replace one of a job's
+    inputs (``{"model": path, "dataset split": folder}``, None skipped) or write inside an
+    input folder: a report saved over the model it scored, a sheet over a dataset frame."""
+    o = Path(out).resolve()
+    for what, path in inputs.items():
+        if path is None:
+            continue
+        q = Path(path).resolve()
+        if o == q or (q.is_dir() and o.is_relative_to(q)):
+            where = "is" if o == q else "lies inside"
+            raise DataError(
+                f"output {str(out)!r} {where} the {what} {str(path)!r}, which it would "
+                "overwrite: give another path"
+            )
+
+
 def write_bytes(path: str | os.PathLike[str], data: bytes, *, durable: bool = True) -> None:
     """Atomically write ``data`` to ``path`` (see :func:`atomic_write` for ``durable``)."""
     with atomic_write(path, durable=durable) as f:

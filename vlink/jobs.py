@@ -45,6 +45,23 @@ class JobParser(argparse.ArgumentParser):
     def parse_args(self, args=None, namespace=None):  # type: ignore[override]
         return self.parse_intermixed_args(args, namespace)
 
+    def add_argument(self, *names, **kwargs):  # type: ignore[override]
+        """A flag's value may not be empty: ``--out "$OUT"`` with OUT unset would otherwise
+        mean the current folder (``Path("")`` is ``.``)."""
+        if names and names[0].startswith("-") and kwargs.get("action") in (None, "store"):
+            kwargs["type"] = _not_empty(kwargs.get("type", str))
+        return super().add_argument(*names, **kwargs)
+
+
+def _not_empty(convert):
+    def checked(text: str):
+        if text == "":
+            raise argparse.ArgumentTypeError("empty value (an unset shell variable?)")
+        return convert(text)
+
+    checked.__name__ = getattr(convert, "__name__", "value")  # argparse's "invalid int value"
+    return checked
+
 
 def job_parser(prog: str, doc: str | None, default_config: str | None) -> JobParser:
     """A :class:`JobParser` taking ``[CONFIG] [key=value ...]`` as positionals."""
@@ -127,6 +144,55 @@ def refuse_overrides(args: argparse.Namespace, keys: set[str], why: str) -> None
     given = sorted(_overrides_by_key(overrides).keys() & keys)
     if given:
         raise ConfigError(f"{', '.join(given)}: {why}")
+
+
+#: the configs that jobs save as OUT/config.yaml, and what such a folder is
+OUTPUT_CONFIGS: dict[str, str] = {
+    "vlink.data.config:SynthConfig": "a vlink synth dataset",
+    "vlink.training.config:TrainConfig": "a vlink train run",
+    "vlink.localizer.eval_job:EvalLocConfig": "a vlink eval-loc report",
+    "vlink.controller.config:TeleopConfig": "a vlink run or experiment study",
+}
+
+
+def check_job_output(out: str | os.PathLike[str], cls: type[Config]) -> None:
+    """ConfigError where ``out`` holds a config.yaml that another job saved there (it would be
+    replaced by ``cls``'s, and that folder's own job could no longer resume or read it).
+
+    A config.yaml that is ``cls``'s, or no job's that vlink knows (an older version's, say),
+    is left to be replaced, as a rerun replaces its own."""
+    import importlib
+
+    import yaml
+    from pydantic import ValidationError
+
+    path = Path(out) / "config.yaml"
+    if not path.is_file():
+        return
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return
+    if not isinstance(data, dict):
+        return
+
+    def fits(other: type[Config]) -> bool:
+        try:
+            other.model_validate(data)
+        except ValidationError:
+            return False
+        return True
+
+    if fits(cls):
+        return
+    for name, what in OUTPUT_CONFIGS.items():
+        module, _, qualname = name.partition(":")
+        other = getattr(importlib.import_module(module), qualname)
+        if not issubclass(cls, other) and fits(other):
+            raise ConfigError(
+                f"{str(out)!r} is {what} (its config.yaml), which this job would replace: "
+                "give another --out"
+            )
 
 
 def print_summary(title: str, outputs: dict[str, str | Path], headline: dict[str, object]) -> None:

@@ -1,0 +1,91 @@
+"""A job's output never lands on its inputs or on another job's output folder, and an empty
+flag (an unset shell variable) is not taken for the current folder; each refused in one
+line, before any work."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vlink.cli import main
+from vlink.controller.config import TeleopConfig
+from vlink.data.config import SynthConfig
+from vlink.errors import ConfigError
+from vlink.jobs import check_job_output
+from vlink.training.toy_data import write_toy_split
+
+MODEL = Path(__file__).resolve().parent.parent / "models" / "yolov2_balls.onnx"
+
+
+@pytest.fixture
+def split(tmp_path):
+    return write_toy_split(tmp_path / "d" / "val", 2, np.random.default_rng(0), size=(96, 80))
+
+
+def _refused(argv, capsys, needle: str) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+
+
+def test_a_report_is_not_written_over_the_model_or_into_the_split(split, tmp_path, capsys):
+    model = tmp_path / "m.onnx"
+    model.write_bytes(MODEL.read_bytes())
+    before = model.read_bytes(), (split / "annotations.json").read_bytes()
+    base = ["val", "--model", str(model), "--data", str(split), "--out"]
+    _refused([*base, str(model)], capsys, f"output {str(model)!r} is the model")
+    _refused([*base, str(split / "annotations.json")], capsys, "lies inside the dataset split")
+    assert (model.read_bytes(), (split / "annotations.json").read_bytes()) == before
+
+
+def test_a_contact_sheet_is_not_written_over_a_frame(split, capsys):
+    frame = split / "rgb" / "000000.png"
+    before = frame.read_bytes()
+    _refused(["show", str(split), "--out", str(frame)], capsys, "lies inside the dataset")
+    assert frame.read_bytes() == before
+
+
+def test_an_eval_loc_report_is_not_written_into_its_split(split, capsys):
+    argv = ["eval-loc", "--data", str(split), "--out", str(split / "report"), "--quiet"]
+    _refused(argv, capsys, "lies inside the dataset split")
+    assert not (split / "report").exists()
+
+
+def test_a_study_does_not_replace_a_dataset_s_config(tmp_path, capsys):
+    SynthConfig().save(tmp_path / "config.yaml")
+    before = (tmp_path / "config.yaml").read_bytes()
+    _refused(["run", "--out", str(tmp_path), "--episodes", "1"], capsys, "is a vlink synth dataset")
+    assert (tmp_path / "config.yaml").read_bytes() == before
+
+
+def test_a_job_s_own_or_an_unknown_config_yaml_is_left_to_be_replaced(tmp_path):
+    TeleopConfig().save(tmp_path / "config.yaml")
+    check_job_output(tmp_path, TeleopConfig)  # a rerun replaces its own
+    with pytest.raises(ConfigError, match=r"is a vlink run or experiment study"):
+        check_job_output(tmp_path, SynthConfig)
+    (tmp_path / "config.yaml").write_text("an_old_key: 1\n")
+    check_job_output(tmp_path, SynthConfig)  # no job's vlink knows: as before
+    check_job_output(tmp_path / "nothing", SynthConfig)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["synth", "--out", "", "--frames", "1"],
+        ["train", "--data", "d", "--out", ""],
+        ["eval-loc", "--data", "d/val", "--out", ""],
+        ["run", "--out", "", "--episodes", "1"],
+        ["val", "--model", "", "--data", "d/val"],
+    ],
+)
+def test_an_empty_flag_is_refused_not_taken_for_the_current_folder(
+    argv, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert "empty value (an unset shell variable?)" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())  # nothing written here
