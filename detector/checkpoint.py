@@ -25,7 +25,7 @@ import torch
 
 from vlink.detector.model import ModelConfig, PostConfig, YoloV2, build_model
 from vlink.errors import ModelError
-from vlink.io import atomic_write
+from vlink.io import atomic_write, not_a_file
 
 FORMAT = "vlink-yolov2-checkpoint/1"
 
@@ -41,7 +41,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read a checkpoint with ``weights_only=True``; ModelError when missing or not one."""
     p = Path(path)
     if not p.is_file():
-        raise ModelError(f"checkpoint {str(p)!r} not found")
+        raise ModelError(f"checkpoint {str(p)!r} {not_a_file(p)}")
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many types for a corrupt file

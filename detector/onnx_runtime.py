@@ -15,6 +15,7 @@ import numpy as np
 from vlink.detector.metadata import ModelMeta
 from vlink.detector.postprocess import RawDetector
 from vlink.errors import ModelError
+from vlink.io import not_a_file
 
 
 class OnnxDetector(RawDetector):
@@ -42,8 +43,7 @@ class OnnxDetector(RawDetector):
 
         p = Path(path)
         if not p.is_file():
-            why = "is a folder, not a file" if p.is_dir() else "not found"
-            raise ModelError(f"model file {str(p)!r} {why}")
+            raise ModelError(f"model file {str(p)!r} {not_a_file(p)}")
         opts = ort.SessionOptions()
         if threads is not None:
             if threads < 1:
@@ -58,6 +58,11 @@ class OnnxDetector(RawDetector):
                 str(p), opts, providers=providers or ["CPUExecutionProvider"]
             )
         except Exception as e:  # onnxruntime raises its own exception types
+            if _is_torch_checkpoint(p):
+                raise ModelError(
+                    f"model file {str(p)!r} is a torch checkpoint, not an ONNX model: export it "
+                    f"first (vlink export --checkpoint {p} --out model.onnx)"
+                ) from None
             msg = str(e).splitlines()[0][:200]
             raise ModelError(f"model file {str(p)!r} cannot be loaded: {msg}") from None
         props = dict(self.session.get_modelmeta().custom_metadata_map)
@@ -109,3 +114,15 @@ class OnnxDetector(RawDetector):
 def _fixed(dims: list) -> list[int] | None:
     """``dims`` as ints where all are fixed in the graph, else None (a named axis)."""
     return [int(d) for d in dims] if all(isinstance(d, int) for d in dims) else None
+
+
+def _is_torch_checkpoint(path: Path) -> bool:
+    """Whether ``path`` looks like what ``torch.save`` writes (a zip archive holding a
+    ``data.pkl``), read without torch."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            return any(n.endswith("data.pkl") for n in z.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return False

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 
 from vlink.controller.config import TeleopConfig
 from vlink.errors import ModelError
+from vlink.io import not_a_file
 from vlink.jobs import default_path, job_parser, print_summary, refuse_overrides, resolve_config
 from vlink.runtime.perception import resolve_model, runtime_config
 
@@ -42,7 +43,7 @@ def check_model(cfg: TeleopConfig) -> Path:
     if not path.is_file():
         where = str(default_path(rc.model)) if not Path(rc.model).is_absolute() else rc.model
         raise ModelError(
-            f"model file {where!r} not found: vlink demo runs the shipped detector "
+            f"model file {where!r} {not_a_file(path)}: vlink demo runs the shipped detector "
             "(train and export one, or set perception.detector.model=PATH)"
         )
     return path

@@ -89,6 +89,8 @@ def test_validation_messages_are_not_repeated_or_cascaded() -> None:
 def test_missing_and_malformed_files(tmp_path):
     with pytest.raises(ConfigError, match="not found"):
         load_config(Job, tmp_path / "nope.yaml")
+    with pytest.raises(ConfigError, match="is a folder, not a file"):
+        load_config(Job, tmp_path)
     bad = tmp_path / "bad.yaml"
     bad.write_text("frames: [1,\n")
     with pytest.raises(ConfigError, match="not valid YAML"):

@@ -115,6 +115,11 @@ def test_bad_images_are_refused(exported):
 def test_missing_corrupt_and_metadata_less_models_raise_model_error(exported, tmp_path):
     with pytest.raises(ModelError, match="not found"):
         OnnxDetector(tmp_path / "nope.onnx")
+    with pytest.raises(ModelError, match="is a folder, not a file"):
+        OnnxDetector(tmp_path)
+    torch.save({"weights": torch.zeros(2)}, tmp_path / "best.pt")
+    with pytest.raises(ModelError, match=r"is a torch checkpoint, not an ONNX model: export it"):
+        OnnxDetector(tmp_path / "best.pt")
     bad = tmp_path / "corrupt.onnx"
     bad.write_bytes(b"\x08\x07garbage" * 10)
     with pytest.raises(ModelError, match="cannot be loaded"):
@@ -203,6 +208,8 @@ def test_missing_and_corrupt_checkpoints_raise_model_error(tmp_path):
 
     with pytest.raises(ModelError, match="not found"):
         load_checkpoint(tmp_path / "nope.pt")
+    with pytest.raises(ModelError, match="is a folder, not a file"):
+        load_checkpoint(tmp_path)
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ModelError, match="cannot be read"):
         load_checkpoint(tmp_path / "bad.pt")

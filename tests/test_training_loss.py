@@ -144,6 +144,25 @@ def test_evaluator_scores_oracle_one_and_counts_crowd_as_neither(tmp_path):
     assert "blue_ball" in r.table()
 
 
+def test_a_split_without_balls_has_an_undefined_map_not_zero(tmp_path):
+    """COCOeval's -1 (no ground truth) is reported as NaN (JSON null, "n/a"), while a split
+    with balls and no detection scores 0."""
+    from vlink.data.dataset import DatasetSplit
+    from vlink.training.evaluate import evaluate, score
+    from vlink.training.toy_data import write_toy_split
+
+    empty = DatasetSplit(
+        write_toy_split(tmp_path / "e", 4, np.random.default_rng(0), empty_every=1)
+    )
+    assert not any(empty.labels(i) for i in range(len(empty)))
+    r = evaluate(_Oracle(empty), empty, 0.25)
+    assert math.isnan(r.map50) and math.isnan(r.map50_95) and math.isnan(r.recall)
+    assert "  n/a" in r.table().splitlines()[-2]  # the "all" row
+    balls = DatasetSplit(write_toy_split(tmp_path / "b", 4, np.random.default_rng(0)))
+    none = score([[] for _ in range(len(balls))], balls, 0.25)
+    assert none.map50 == 0.0 and none.map50_95 == 0.0
+
+
 class _RawOracle(RawDetector):
     """A backend whose class scores put every other true ball's class second (0.3, under a
     wrong first at 0.6): its boxes are right, its best class is not always."""

@@ -313,9 +313,13 @@ def score(
     ]
     P = float(tp.sum() / (tp.sum() + fp.sum())) if tp.sum() + fp.sum() else float("nan")
     R = float(tp.sum() / n_true.sum()) if n_true.sum() else float("nan")
+    if n_true.sum():  # no detection at all: 0
+        map50, map5095 = max(map50, 0.0), max(map5095, 0.0)
+    else:  # no ball to find: undefined (COCOeval's -1), not 0
+        map50 = map5095 = float("nan")
     return EvalResult(
-        max(map50, 0.0),
-        max(map5095, 0.0),
+        map50,
+        map5095,
         P,
         R,
         operating_conf,

@@ -51,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
             "final train loss": r.last_loss,
             "best val mAP50-95": r.best_map50_95,
         }
+        if r.epochs_run == 0:  # a --resume of a finished run: no loss of this session
+            headline["final train loss"] = "- (the run had finished: nothing left to train)"
         if r.plan is not None:
             headline["time limit"] = (
                 f"{r.plan.limit_s / 60:g} min: {r.plan.epochs} of {r.plan.requested} epochs fit"

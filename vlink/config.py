@@ -25,7 +25,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from vlink.errors import ConfigError
-from vlink.io import write_text
+from vlink.io import not_a_file, write_text
 
 C = TypeVar("C", bound="Config")
 
@@ -87,7 +87,7 @@ def read_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read a YAML mapping from ``path``; an empty file is an empty mapping."""
     p = Path(path)
     if not p.is_file():
-        raise ConfigError(f"config file {str(p)!r} not found")
+        raise ConfigError(f"config file {str(p)!r} {not_a_file(p)}")
     try:
         data = yaml.safe_load(p.read_text(encoding="utf-8"))
     except UnicodeDecodeError:

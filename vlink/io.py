@@ -61,6 +61,12 @@ def atomic_write(path: str | os.PathLike[str], *, durable: bool = True) -> Itera
         raise
 
 
+def not_a_file(path: str | os.PathLike[str]) -> str:
+    """Why ``path``, which a job was to read, is not a file: ``"is a folder, not a file"``
+    or ``"not found"`` (for messages like ``f"model file {path!r} {why}"``)."""
+    return "is a folder, not a file" if Path(path).is_dir() else "not found"
+
+
 def check_file_target(path: str | os.PathLike[str]) -> Path:
     """``path`` as a file to write: DataError naming it where a folder stands there or its
     folder cannot be made or written (call it before a long job, so that the job's result is

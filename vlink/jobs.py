@@ -206,5 +206,5 @@ def print_summary(title: str, outputs: dict[str, str | Path], headline: dict[str
 
 def _fmt(v: object) -> str:
     if isinstance(v, float):
-        return f"{v:.4g}"
+        return "n/a" if v != v else f"{v:.4g}"  # NaN: an undefined figure
     return str(v)
