@@ -20,7 +20,7 @@ from vlink.controller.config import TeleopConfig
 from vlink.controller.experiment import Condition
 from vlink.controller.study import StudyResult, headline, run_study
 from vlink.jobs import job_parser, print_summary, refuse_overrides, resolve_config
-from vlink.runtime.preflight import check_study_perception
+from vlink.runtime.preflight import check_study_perception, refuse_detector_keys
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
 CONDITIONS = [Condition(o, a) for o in ("direct", "careful") for a in (True, False)]
@@ -45,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.perception:
         extra.append(f"perception_kind={args.perception}")
     cfg = resolve_config(TeleopConfig, args, extra)
+    refuse_detector_keys(args, cfg)
     refuse_overrides(
         args,
         {"operators", "avoidance"},

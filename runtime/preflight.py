@@ -12,10 +12,12 @@
 
 from __future__ import annotations
 
+import argparse
 from typing import Any
 
 from vlink.config import validate_config
 from vlink.controller.study import study_workers
+from vlink.jobs import refuse_overrides
 from vlink.runtime.config import RuntimePerceptionConfig, runtime_config
 
 
@@ -33,3 +35,15 @@ def check_study_perception(cfg: Any) -> None:
         from vlink.runtime.perception import wait_for_server  # onnxruntime, pybullet: lazily
 
         wait_for_server(rc)
+
+
+def refuse_detector_keys(args: argparse.Namespace, cfg: Any) -> None:
+    """ConfigError where a study of the oracle perception was given ``perception.detector.*``
+    overrides (a model, faults), which it would silently ignore: the user meant the detector."""
+    if cfg.perception_kind != "detector":
+        refuse_overrides(
+            args,
+            {"perception.detector"},
+            "these set the detector perception, but this study's perception is the oracle, "
+            "which would ignore them: give --perception detector",
+        )

@@ -30,7 +30,7 @@ from vlink.controller.experiment import Condition
 from vlink.controller.study import StudyResult, headline, run_study
 from vlink.errors import ConfigError
 from vlink.jobs import job_parser, print_summary, resolve_config
-from vlink.runtime.preflight import check_study_perception
+from vlink.runtime.preflight import check_study_perception, refuse_detector_keys
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
 
@@ -64,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, key) is not None:
             extra.append(f"{key}={getattr(args, key)}")
     cfg = resolve_config(TeleopConfig, args, extra)
+    refuse_detector_keys(args, cfg)
     if args.record and cfg.perception_kind != "detector":
         raise ConfigError("--record needs --perception detector (it records the Kinect frames)")
     if args.record:

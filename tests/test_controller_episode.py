@@ -124,6 +124,8 @@ def test_experiment_refuses_keys_it_would_ignore_and_flags_against_overrides(
     for args, message in (
         (["experiment", "--out", str(out), "operators=[careful]"], "operators: vlink experiment"),
         (["run", "--out", str(out), "--episodes", "2", "episodes=1"], "'episodes=1' and the flag"),
+        (["run", "--out", str(out), "perception.detector.model=m.onnx"], "the oracle, which would"),
+        (["experiment", "--out", str(out), "perception.detector={rate_hz: 10}"], "give --perc"),
     ):
         assert main(args) == 2
         err = capsys.readouterr().err.strip()

@@ -138,10 +138,15 @@ def _same(a: object, b: object) -> bool:
 
 
 def refuse_overrides(args: argparse.Namespace, keys: set[str], why: str) -> None:
-    """ConfigError where the user set any of ``keys`` with a ``key=value`` override that the
-    job would ignore (``why`` says what the job does instead)."""
+    """ConfigError where the user set any of ``keys`` (or a key below one: ``a.b`` is below
+    ``a``) with a ``key=value`` override that the job would ignore (``why`` says what the
+    job does instead)."""
     _, overrides = split_rest(args.rest, args._default_config)
-    given = sorted(_overrides_by_key(overrides).keys() & keys)
+    given = sorted(
+        k
+        for k in _overrides_by_key(overrides)
+        if any(k == s or k.startswith(s + ".") for s in keys)
+    )
     if given:
         raise ConfigError(f"{', '.join(given)}: {why}")
 
