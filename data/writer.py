@@ -39,7 +39,7 @@ from pydantic import ValidationError
 
 import vlink
 from vlink.data.config import SPLITS, SynthConfig
-from vlink.data.dataset import write_depth_png, write_rgb_png
+from vlink.data.dataset import check_split_schema, write_depth_png, write_rgb_png
 from vlink.errors import DataError
 from vlink.io import TMP_PREFIX, ensure_writable_dir, remove_stale_tmp, write_json, write_text
 
@@ -193,10 +193,17 @@ def assemble_split(out: Path, cfg: SynthConfig, split: str) -> dict[str, int]:
     renderers: set[str] = set()
     for local in range(split_counts(cfg)[split]):
         path = label_path(out, split, local)
+        remake = "delete it and run the same command again to make that frame anew"
         try:
             rec = json.loads(path.read_text(encoding="utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise DataError(f"corrupt label file {str(path)!r}: {e}") from None
+            raise DataError(f"corrupt label file {str(path)!r} ({e}): {remake}") from None
+        if not (
+            isinstance(rec, dict)
+            and isinstance(rec.get("image"), dict)
+            and isinstance(rec.get("annotations"), list)
+        ):
+            raise DataError(f"label file {str(path)!r} is not a frame's labels: {remake}")
         images.append(rec["image"])
         renderers.add(rec["image"].get("renderer", "unknown"))
         for a in rec["annotations"]:
@@ -211,6 +218,7 @@ def assemble_split(out: Path, cfg: SynthConfig, split: str) -> dict[str, int]:
         "images": images,
         "annotations": anns,
     }
+    check_split_schema(coco, out / split / "annotations.json")  # what DatasetSplit will read
     write_json(out / split / "annotations.json", coco, indent=None)
     return {"images": len(images), "annotations": len(anns), "renderers": sorted(renderers)}
 
@@ -238,8 +246,10 @@ def write_dataset_yaml(out: Path, cfg: SynthConfig, stats: dict[str, dict[str, A
 def read_dataset_config(out: str | os.PathLike[str]) -> SynthConfig:
     """The SynthConfig a dataset folder was made with (from its config.yaml)."""
     from vlink.config import load_config
+    from vlink.jobs import check_job_output
 
     path = Path(out) / "config.yaml"
     if not path.is_file():
         raise DataError(f"{str(out)!r} is not a vlink synth output folder: no config.yaml")
+    check_job_output(out, SynthConfig)  # another job's folder: one line, not its keys
     return load_config(SynthConfig, path)

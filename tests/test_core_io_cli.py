@@ -91,6 +91,31 @@ def test_cli_help_and_unknown_job(capsys):
     assert "synth" in capsys.readouterr().err
 
 
+def test_a_full_or_read_only_disk_is_one_line_and_other_os_errors_are_not_hidden(
+    monkeypatch, capsys
+):
+    import errno
+
+    import vlink.data.synth_job as job
+
+    def full(argv):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), "/data/balls/train/rgb/x.png")
+
+    monkeypatch.setattr(job, "main", full)
+    assert cli.main(["synth", "--out", "/data/balls"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert err.startswith("vlink synth: error: No space left on device (/data/balls/train/rgb")
+    assert "make room and run again to resume" in err
+
+    def bug(argv):
+        raise OSError(errno.EBADF, "Bad file descriptor")
+
+    monkeypatch.setattr(job, "main", bug)
+    with pytest.raises(OSError, match="Bad file descriptor"):
+        cli.main(["synth", "--out", "/data/balls"])
+
+
 def test_a_config_that_is_not_yaml_text_is_one_line(tmp_path, capsys):
     """A model given as the positional CONFIG (forgetting --model) and a broken YAML file."""
     binary = tmp_path / "m.onnx"

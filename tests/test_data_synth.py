@@ -234,6 +234,24 @@ def test_resume_after_half_written_frame(clean, tmp_path):
     assert tree_hash(out) == tree_hash(clean)
 
 
+@pytest.mark.parametrize("damage", [b'{"image": 5}', b"[]", b'{"image": {"id": 1'])
+def test_a_damaged_label_file_is_named_and_remade_once_deleted(clean, tmp_path, capsys, damage):
+    """A label file marks its frame finished: a damaged one is named in one line with what
+    to do, and deleting it makes that frame again, byte for byte."""
+    out = tmp_path / "damaged"
+    shutil.copytree(clean, out)
+    label = out / "train" / "labels" / "000001.json"
+    label.write_bytes(damage)
+    assert cli_main(["synth", "--out", str(out), "--merge", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "000001.json" in err
+    assert "delete it and run the same command again" in err
+    label.unlink()
+    res = run(cfg_of(CLEAN), out, workers=1)
+    assert res.made == 1 and res.complete
+    assert tree_hash(out) == tree_hash(clean)
+
+
 @pytest.mark.slow
 def test_kill_mid_run_then_resume(clean, tmp_path):
     out = tmp_path / "killed"
@@ -286,6 +304,9 @@ def test_another_jobs_folder_is_not_taken_for_a_dataset(tmp_path, capsys):
     assert cli_main(["synth", "--out", str(out), "--quiet", "frames=2", *CLEAN]) == 2
     err = capsys.readouterr().err.strip()
     assert "not a vlink synth dataset's" in err and len(err.splitlines()) == 1, err
+    assert cli_main(["synth", "--out", str(out), "--merge", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "is a vlink eval-loc report (its config.yaml)" in err and len(err.splitlines()) == 1
 
 
 @pytest.mark.parametrize(

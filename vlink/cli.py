@@ -13,11 +13,12 @@
 
 Each job lives in its stage's package and is imported only when called, so
 ``vlink --help`` stays fast. A :class:`~vlink.errors.VlinkError` (a user's mistake)
-prints as one line and exits 2; Ctrl-C exits 130.
+prints as one line and exits 2, as does a full or read-only disk; Ctrl-C exits 130.
 """
 
 from __future__ import annotations
 
+import errno
 import importlib
 import sys
 
@@ -37,6 +38,10 @@ JOBS: dict[str, tuple[str, str]] = {
     "perceive": ("vlink.runtime.perceive_job", "stream obstacle estimates over TCP"),
     "demo": ("vlink.runtime.demo_job", "short experiment with the shipped detector in the loop"),
 }
+
+
+#: OSErrors that say the disk is full or read-only: one line, not a traceback
+_FULL_OR_READ_ONLY = {errno.ENOSPC, errno.EDQUOT, errno.EROFS}
 
 
 def _usage() -> str:
@@ -65,6 +70,16 @@ def main(argv: list[str] | None = None) -> int:
         return int(module.main(rest) or 0)
     except VlinkError as e:
         print(f"vlink {name}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # the machine's, not vlink's: no room, a read-only disk
+        if e.errno not in _FULL_OR_READ_ONLY:
+            raise
+        where = f" ({e.filename})" if e.filename else ""
+        print(
+            f"vlink {name}: error: {e.strerror}{where}; finished work is kept (files are "
+            "written whole or not at all): make room and run again to resume",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print(

@@ -195,7 +195,7 @@ def check_job_output(out: str | os.PathLike[str], cls: type[Config]) -> None:
         other = getattr(importlib.import_module(module), qualname)
         if not issubclass(cls, other) and fits(other):
             raise ConfigError(
-                f"{str(out)!r} is {what} (its config.yaml), which this job would replace: "
+                f"{str(out)!r} is {what} (its config.yaml), not this job's output folder: "
                 "give another --out"
             )
 
