@@ -174,9 +174,9 @@ class DatasetSplit:
 
 
 #: keys a vlink synth split holds: of each image, each annotation and each category
-_IMAGE_KEYS = ("id", "file_name", "depth_file", "width", "height", "K", "T_world_cam")
-_ANN_KEYS = ("id", "image_id", "category_id", "bbox", "center_cam", "center_world", "radius")
-_CAT_KEYS = ("id", "name")
+IMAGE_KEYS = ("id", "file_name", "depth_file", "width", "height", "K", "T_world_cam")
+ANNOTATION_KEYS = ("id", "image_id", "category_id", "bbox", "center_cam", "center_world", "radius")
+CATEGORY_KEYS = ("id", "name")
 
 
 def check_split_schema(coco: object, ann: Path) -> None:
@@ -192,9 +192,9 @@ def check_split_schema(coco: object, ann: Path) -> None:
             raise DataError(f"{str(ann)!r}: {key!r} is not a list")
     not_vlink = f"{str(ann)!r} is not a vlink synth split:"
     for key, keys in (
-        ("images", _IMAGE_KEYS),
-        ("annotations", _ANN_KEYS),
-        ("categories", _CAT_KEYS),
+        ("images", IMAGE_KEYS),
+        ("annotations", ANNOTATION_KEYS),
+        ("categories", CATEGORY_KEYS),
     ):
         for n, item in enumerate(coco[key]):
             missing = [k for k in keys if not isinstance(item, dict) or k not in item]

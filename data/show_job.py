@@ -90,7 +90,7 @@ def run(
     if Path(out).suffix.lower() != ".png":
         raise ConfigError(f"--out {str(out)!r}: the contact sheet is a PNG, name it *.png")
     sp = find_split(dataset, split)
-    check_not_over_inputs(out, {"dataset": dataset})
+    check_not_over_inputs(out, [("dataset split", sp.root)])
     if not len(sp):
         others = [n for n in split_names(sp.root.parent, with_images=True) if n != sp.root.name]
         raise DataError(

@@ -39,7 +39,13 @@ from pydantic import ValidationError
 
 import vlink
 from vlink.data.config import SPLITS, SynthConfig
-from vlink.data.dataset import check_split_schema, write_depth_png, write_rgb_png
+from vlink.data.dataset import (
+    ANNOTATION_KEYS,
+    IMAGE_KEYS,
+    check_split_schema,
+    write_depth_png,
+    write_rgb_png,
+)
 from vlink.errors import DataError
 from vlink.io import TMP_PREFIX, ensure_writable_dir, remove_stale_tmp, write_json, write_text
 
@@ -177,6 +183,20 @@ def missing_frames(out: Path, cfg: SynthConfig, split: str) -> list[int]:
     return [i for i in range(n) if not is_finished(out, split, i)]
 
 
+def _is_frame_labels(rec: object) -> bool:
+    """Whether a parsed label file holds what ``assemble_split`` reads: an image entry with
+    the keys a split needs and annotations with theirs (the ids are the assembler's)."""
+    if not (isinstance(rec, dict) and isinstance(rec.get("image"), dict)):
+        return False
+    anns = rec.get("annotations")
+    ann_keys = [k for k in ANNOTATION_KEYS if k not in ("id", "image_id")]
+    return (
+        all(k in rec["image"] for k in IMAGE_KEYS)
+        and isinstance(anns, list)
+        and all(isinstance(a, dict) and all(k in a for k in ann_keys) for a in anns)
+    )
+
+
 def assemble_split(out: Path, cfg: SynthConfig, split: str) -> dict[str, int]:
     """Write ``<split>/annotations.json`` from the label files; return image/annotation counts.
 
@@ -198,11 +218,7 @@ def assemble_split(out: Path, cfg: SynthConfig, split: str) -> dict[str, int]:
             rec = json.loads(path.read_text(encoding="utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise DataError(f"corrupt label file {str(path)!r} ({e}): {remake}") from None
-        if not (
-            isinstance(rec, dict)
-            and isinstance(rec.get("image"), dict)
-            and isinstance(rec.get("annotations"), list)
-        ):
+        if not _is_frame_labels(rec):
             raise DataError(f"label file {str(path)!r} is not a frame's labels: {remake}")
         images.append(rec["image"])
         renderers.add(rec["image"].get("renderer", "unknown"))

@@ -143,7 +143,7 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
         unknown = sorted(set(cfg.classes) - set(split.class_names))
         if unknown:
             raise ConfigError(f"classes: {unknown} not in the split's {split.class_names}")
-    check_not_over_inputs(cfg.out, {"dataset split": cfg.data, "model": cfg.model})
+    check_not_over_inputs(cfg.out, [("dataset split", cfg.data), ("model", cfg.model)], folder=True)
     check_job_output(cfg.out, EvalLocConfig)
     out = ensure_writable_dir(cfg.out)
     det = _detector(cfg, split.class_names)

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from vlink.errors import ConfigError, DataError
-from vlink.io import ensure_writable_dir
+from vlink.io import check_can_create
 
 REPO_ID = "vlink/teleop"
 
@@ -115,7 +115,7 @@ def check_record_root(
                 f"record folder {str(root)!r} holds the study's --out {str(study_out)!r}, "
                 "whose files would fill it first: give the recording its own folder"
             )
-    ensure_writable_dir(root.parent)
+    check_can_create(root)
     return root
 
 

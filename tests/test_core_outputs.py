@@ -12,7 +12,8 @@ import pytest
 from vlink.cli import main
 from vlink.controller.config import TeleopConfig
 from vlink.data.config import SynthConfig
-from vlink.errors import ConfigError
+from vlink.errors import ConfigError, DataError
+from vlink.io import check_not_over_inputs
 from vlink.jobs import check_job_output
 from vlink.training.toy_data import write_toy_split
 
@@ -40,11 +41,26 @@ def test_a_report_is_not_written_over_the_model_or_into_the_split(split, tmp_pat
     assert (model.read_bytes(), (split / "annotations.json").read_bytes()) == before
 
 
-def test_a_contact_sheet_is_not_written_over_a_frame(split, capsys):
+def test_a_contact_sheet_is_not_written_over_a_frame_but_may_sit_beside_them(split, capsys):
     frame = split / "rgb" / "000000.png"
     before = frame.read_bytes()
     _refused(["show", str(split), "--out", str(frame)], capsys, "lies inside the dataset")
     assert frame.read_bytes() == before
+    assert main(["show", str(split.parent), "--out", str(split / "sheet.png")]) == 0  # a new file
+
+
+def test_outputs_are_compared_with_the_splits_behind_links(split, tmp_path):
+    """A --data root of links (models/README.md's hard-negative runs): a run folder under
+    the link lands in the real split, and is refused; one beside the links is not."""
+    root = tmp_path / "links"
+    root.mkdir()
+    (root / "val").symlink_to(split, target_is_directory=True)
+    inputs = [("validation split", root / "val")]
+    with pytest.raises(DataError, match=r"lies inside the validation split .* write into it"):
+        check_not_over_inputs(root / "val" / "run", inputs, folder=True)
+    check_not_over_inputs(root / "run", inputs, folder=True)
+    with pytest.raises(DataError, match=r"is the validation split"):
+        check_not_over_inputs(split, inputs)
 
 
 def test_an_eval_loc_report_is_not_written_into_its_split(split, capsys):

@@ -234,7 +234,16 @@ def test_resume_after_half_written_frame(clean, tmp_path):
     assert tree_hash(out) == tree_hash(clean)
 
 
-@pytest.mark.parametrize("damage", [b'{"image": 5}', b"[]", b'{"image": {"id": 1'])
+@pytest.mark.parametrize(
+    "damage",
+    [
+        b'{"image": 5}',
+        b"[]",
+        b'{"image": {"id": 1',
+        b'{"image": {"id": 2}, "annotations": []}',
+        b'{"image": {}, "annotations": [5]}',
+    ],
+)
 def test_a_damaged_label_file_is_named_and_remade_once_deleted(clean, tmp_path, capsys, damage):
     """A label file marks its frame finished: a damaged one is named in one line with what
     to do, and deleting it makes that frame again, byte for byte."""

@@ -123,9 +123,11 @@ def test_a_fresh_run_never_overwrites_an_earlier_one(toy, tmp_path, capsys):
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
     first.last.unlink()  # a run that lost its last.pt still keeps its best.pt and its log
     best, log = (out / "best.pt").read_bytes(), (out / "results.csv").read_bytes()
-    with pytest.raises(ConfigError, match=r"holds a run's best.pt and results.csv \(without"):
+    with pytest.raises(ConfigError, match=r"holds a run's results.csv \(without the last.pt"):
         loop.train(_cfg(toy, out, "seed=1"), progress=False)
     assert (out / "best.pt").read_bytes() == best and (out / "results.csv").read_bytes() == log
+    (out / "results.csv").unlink()  # a best.pt alone: a run stopped inside its first epoch
+    assert loop.train(_cfg(toy, out, "seed=1"), progress=False).epochs_run >= 1
 
 
 def test_a_stop_between_checkpoint_and_log_loses_no_row(toy, tmp_path, monkeypatch):

@@ -151,9 +151,12 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     out = Path(cfg.out)
     last_path, best_path = out / "last.pt", out / "best.pt"
     csv_path, png_path = out / "results.csv", out / "curves.png"
+    splits = [("training split", s.root) for s in train_splits]
+    splits.append(("validation split", val_split.root))
+    check_not_over_inputs(out, splits, folder=True)  # on every rank (they only read): all stop
+
+    check_job_output(out, TrainConfig)
     if dinfo.is_main:
-        check_not_over_inputs(out, {"dataset": cfg.data})
-        check_job_output(out, TrainConfig)
         ensure_writable_dir(out)
 
     fingerprint = data_fingerprint(train_splits, val_split)
@@ -328,7 +331,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
                     )
         if dinfo.is_main:
             row.update(dict.fromkeys(("map50", "map50_95", "P", "R"), float("nan")))
-            if (epoch + 1) % cfg.val_every == 0 or is_last:
+            validated = (epoch + 1) % cfg.val_every == 0 or is_last
+            if validated:
                 t_val = time.perf_counter()
                 ev = validate(deploy, names, cfg, val_split, device)
                 val_s = time.perf_counter() - t_val
@@ -363,7 +367,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             if progress:
                 val = (
                     f"val mAP50 {row['map50']:.3f}  mAP50-95 {row['map50_95']:.3f}"
-                    if not math.isnan(row["map50"])
+                    if validated
                     else f"(validation every {cfg.val_every} epochs)"
                 )
                 tqdm.write(f"epoch {epoch + 1}/{planned}: loss {last_loss:.3f}  {val}")
@@ -375,7 +379,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         best_path,
         last_path,
         epochs_run,
-        best,
+        best if best >= 0 else float("nan"),  # -1: no validation gave a figure (no balls)
         ev,
         [[float(a), float(b)] for a, b in np.asarray(anchors)],
         anchor_fit,

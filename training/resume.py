@@ -148,8 +148,10 @@ def checkpoint_to_resume(
     """The checkpoint a ``--resume`` continues, checked against ``cfg`` and the data
     (:func:`check_resumable`, :func:`check_same_data`); None for a fresh run, which is
     refused where the folder holds a run: ``last_path`` (it would overwrite that run's
-    checkpoints and append to its log), or, with last.pt gone, its best.pt or log, which
-    a fresh run would overwrite and nothing can resume."""
+    checkpoints and append to its log), or, with last.pt gone, its log (results.csv, written
+    after both checkpoints of an epoch), which a fresh run would overwrite with its best.pt
+    and nothing can resume. A best.pt alone is a run stopped inside its first epoch, before
+    its last.pt: the fresh run redoes it."""
     if not resume:
         out = last_path.parent
         if last_path.is_file():
@@ -157,11 +159,10 @@ def checkpoint_to_resume(
                 f"{str(out)!r} holds a run ({last_path.name}): give --resume to "
                 "continue it, or another --out for a new one"
             )
-        left = [n for n in ("best.pt", "results.csv") if (out / n).is_file()]
-        if left:
+        if (out / "results.csv").is_file():
             raise ConfigError(
-                f"{str(out)!r} holds a run's {' and '.join(left)} (without the last.pt a "
-                "--resume needs): give another --out, or move them away"
+                f"{str(out)!r} holds a run's results.csv (without the last.pt a --resume "
+                "needs): give another --out, or move its files away"
             )
         return None
     if not last_path.is_file():

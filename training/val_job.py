@@ -119,7 +119,7 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     out = cfg.out or default_report(cfg.model, cfg.data)
     for path in (out, errors_sheet(out)):  # refused before the work, not after it
         check_file_target(path)
-        check_not_over_inputs(path, {"model": cfg.model, "dataset split": cfg.data})
+        check_not_over_inputs(path, [("model", cfg.model), ("dataset split", cfg.data)])
     det, op_conf = load_detector(cfg.model, cfg.eval_conf, cfg.threads)
     if cfg.conf_threshold is not None:
         op_conf = cfg.conf_threshold
@@ -133,6 +133,7 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     dets = detect_split(det, split, cfg.limit, progress, cfg.every_class)
     result = score(dets, split, op_conf, cfg.bootstrap, cfg.bootstrap_seed)
     errors = analyse(dets.deployed, split, op_conf, top=cfg.errors)
+    out = cfg.out or default_report(cfg.model, cfg.data)  # again: another run may have taken it
     write_json(
         out,
         {"model": str(cfg.model), "data": str(cfg.data), **result.to_dict()}

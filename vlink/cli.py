@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         where = f" ({e.filename})" if e.filename else ""
         print(
             f"vlink {name}: error: {e.strerror}{where}; finished work is kept (files are "
-            "written whole or not at all): make room and run again to resume",
+            "written whole or not at all): make room and run the same command again",
             file=sys.stderr,
         )
         return 2

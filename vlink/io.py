@@ -15,7 +15,7 @@ import math
 import os
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -79,21 +79,29 @@ def check_file_target(path: str | os.PathLike[str]) -> Path:
 
 
 def check_not_over_inputs(
-    out: str | os.PathLike[str], inputs: dict[str, str | os.PathLike[str] | None]
+    out: str | os.PathLike[str],
+    inputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
+    *,
+    folder: bool = False,
 ) -> None:
-    """DataError where writing ``out`` (a file or a folder) would replace one of a job's
-    inputs (``{"model": path, "dataset split": folder}``, None skipped) or write inside an
-    input folder: a report saved over the model it scored, a sheet over a dataset frame."""
+    """DataError where writing ``out`` would replace one of a job's ``inputs`` (``("model",
+    path)``, ``("dataset split", folder)``; None skipped): where it is an input, or, as a file,
+    an existing file inside an input folder (a report over the split's annotations, a sheet
+    over a frame), or, as a ``folder`` of outputs, one inside an input folder. Paths are
+    compared resolved, so a split reached through a link is still itself; a new file beside
+    an input's files is allowed."""
     o = Path(out).resolve()
-    for what, path in inputs.items():
+    for what, path in inputs:
         if path is None:
             continue
         q = Path(path).resolve()
-        if o == q or (q.is_dir() and o.is_relative_to(q)):
+        inside = q.is_dir() and o.is_relative_to(q)
+        if o == q or (inside and (folder or o.exists())):
             where = "is" if o == q else "lies inside"
+            did = "write into it" if folder else "overwrite it"
             raise DataError(
-                f"output {str(out)!r} {where} the {what} {str(path)!r}, which it would "
-                "overwrite: give another path"
+                f"output {str(out)!r} {where} the {what} {str(path)!r}, and would {did}: "
+                "give another path"
             )
 
 
@@ -146,6 +154,20 @@ def ensure_writable_dir(path: str | os.PathLike[str]) -> Path:
         raise DataError(f"output path {str(path)!r} exists and is not a folder")
     if not os.access(path, os.W_OK | os.X_OK):
         raise DataError(f"output folder {str(path)!r} is not writable")
+    return path
+
+
+def check_can_create(path: str | os.PathLike[str]) -> Path:
+    """``path`` as a folder a job will make later: DataError naming it where its nearest
+    existing ancestor is a file or cannot be written; nothing is created now."""
+    path = Path(path)
+    up = path.absolute()
+    while not up.exists() and up != up.parent:
+        up = up.parent
+    if not up.is_dir():
+        raise DataError(f"cannot create output folder {str(path)!r}: {str(up)!r} is a file")
+    if not os.access(up, os.W_OK | os.X_OK):
+        raise DataError(f"cannot create output folder {str(path)!r}: {str(up)!r} is not writable")
     return path
 
 
