@@ -264,19 +264,17 @@ def test_the_step_solves_eq5_with_the_jacobian_of_the_true_tip() -> None:
     chain.theta = np.array([0.2, -0.3, 0.25])  # away from the anchor, below re-anchoring
     res = ctl.step(q, [0.03, 0.05, 0.01], 0.0, est, DT, inspect=True)
     theta = chain.theta - res.qdot_o[7:] * DT  # the θ the step solved at
+    x0 = np.r_[q, theta]  # (q, θ): the 10 coordinates J_c is the derivative in
+
+    def pose(x):  # the virtual tip (3,) and the tool's rotation (3, 3)
+        p_tool, R_tool = ARM.tool_pose(x[:7])
+        return p_tool + chain.link(x[7:]), R_tool
+
     J_fd, eps = np.zeros((6, 10)), 1e-6
-    for i in range(10):
-        dq, dth = np.zeros(7), np.zeros(3)
-        if i < 7:
-            dq[i] = eps
-        else:
-            dth[i - 7] = eps
-        tip_p = ARM.tool_pose(q + dq)[0] + chain.link(theta + dth)
-        tip_m = ARM.tool_pose(q - dq)[0] + chain.link(theta - dth)
+    for i, e in enumerate(np.eye(10) * eps):
+        (tip_p, R_p), (tip_m, R_m) = pose(x0 + e), pose(x0 - e)
         J_fd[:3, i] = (tip_p - tip_m) / (2 * eps)
-        if i < 7:
-            R_p, R_m = ARM.tool_pose(q + dq)[1], ARM.tool_pose(q - dq)[1]
-            J_fd[3:, i] = pin.log3(R_p @ R_m.T) / (2 * eps)
+        J_fd[3:, i] = pin.log3(R_p @ R_m.T) / (2 * eps)  # 0 for θ: the tool does not turn
     np.testing.assert_allclose(res.J_c, J_fd, atol=1e-7)
     W, N, J_c = _weighted_metric(cfg, J, 1), res.N, res.J_c
     np.testing.assert_allclose(W @ N, (W @ N).T, atol=1e-9)  # W-orthogonal, not just any
