@@ -211,9 +211,9 @@ def assemble_split(out: Path, cfg: SynthConfig, split: str) -> dict[str, int]:
         )
     images, anns = [], []
     renderers: set[str] = set()
+    remake = "delete it and run the same command again to make that frame anew"
     for local in range(split_counts(cfg)[split]):
         path = label_path(out, split, local)
-        remake = "delete it and run the same command again to make that frame anew"
         try:
             rec = json.loads(path.read_text(encoding="utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError) as e:

@@ -151,10 +151,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     out = Path(cfg.out)
     last_path, best_path = out / "last.pt", out / "best.pt"
     csv_path, png_path = out / "results.csv", out / "curves.png"
+    # on every rank (they only read), so that all of them stop alike
     splits = [("training split", s.root) for s in train_splits]
-    splits.append(("validation split", val_split.root))
-    check_not_over_inputs(out, splits, folder=True)  # on every rank (they only read): all stop
-
+    check_not_over_inputs(out, [*splits, ("validation split", val_split.root)], folder=True)
     check_job_output(out, TrainConfig)
     if dinfo.is_main:
         ensure_writable_dir(out)
