@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 import vlink
+import vlink.io as vio
 from vlink import cli
 from vlink.errors import DataError
 from vlink.io import atomic_write, ensure_writable_dir, remove_stale_tmp, write_json
@@ -72,6 +73,21 @@ def test_json_is_strict_nan_becomes_null(tmp_path):
     text = p.read_text()
     assert "NaN" not in text and "Infinity" not in text
     assert json.loads(text) == {"p": None, "r": [1.0, None, [2, None]], "n": 3, "s": "nan"}
+
+
+def test_a_job_summary_shows_an_undefined_figure_as_n_a(capsys):
+    """A headline NaN (mAP of a split without balls) prints as n/a, other figures to 4 digits."""
+    from vlink.jobs import print_summary
+
+    print_summary("t", {"report": "r.json"}, {"mAP50": float("nan"), "loss": 0.123456, "n": 3})
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1:] == [
+        "== t ==",
+        f"  {'mAP50':<28} n/a",
+        f"  {'loss':<28} 0.1235",
+        f"  {'n':<28} 3",
+        f"  {'report':<28} r.json",
+    ]
 
 
 def test_output_path_that_is_a_file_is_refused(tmp_path):
@@ -148,3 +164,18 @@ def test_atomic_files_get_the_usual_mode(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert (tmp_path / "x.json").stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+def test_durable_write_fsyncs_before_the_rename(tmp_path, monkeypatch):
+    calls = []
+    real_fsync, real_replace = os.fsync, os.replace
+    monkeypatch.setattr(os, "fsync", lambda fd: (calls.append("fsync"), real_fsync(fd))[1])
+    monkeypatch.setattr(
+        os, "replace", lambda a, b: (calls.append("replace"), real_replace(a, b))[1]
+    )
+    vio.write_bytes(tmp_path / "a.bin", b"x")
+    assert calls == ["fsync", "replace"]
+    calls.clear()
+    vio.write_bytes(tmp_path / "b.bin", b"y", durable=False)
+    assert calls == ["replace"]
+    assert (tmp_path / "a.bin").read_bytes() == b"x"

@@ -16,7 +16,7 @@ from vlink.data.labels import (
 )
 from vlink.data.render import KinectCamera, connect
 from vlink.data.scene import add_ball
-from vlink.geometry import deproject, make_transform, transform_points
+from vlink.geometry import deproject, intrinsics, make_transform, transform_points
 from vlink.localizer.analytic import render_depth
 
 # pycocotools 2.0 calls numpy's __array__ without copy=: numpy 2 warns on every mask
@@ -159,3 +159,27 @@ def test_balls_outside_the_image_or_behind_the_camera_get_empty_masks():
     depth = np.full((424, 512), 3.0, np.float32)
     spheres = [(np.array([-3.0, 0.0, 1.0]), 0.1), (np.array([0.0, 0.0, -1.0]), 0.1)]
     assert [m.sum() for m in visible_masks(spheres, K, depth)] == [0, 0]
+
+
+K = intrinsics(300.0, 300.0, 79.5, 59.5)
+
+
+def _depth_of_sphere(c, r, shape=(120, 160)):
+    H, W = shape
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    d = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones((H, W))], -1)
+    b = d @ c
+    dd = (d * d).sum(-1)
+    disc = b * b - dd * (c @ c - r * r)
+    z = np.where(disc >= 0, (b - np.sqrt(np.maximum(disc, 0))) / dd, 0.0)
+    return z
+
+
+def test_depth_within_the_tolerance_is_on_the_sphere():
+    c, r = np.array([0.02, -0.01, 1.0]), 0.05
+    full = silhouette_pixels(c, r, K, (120, 160))
+    near = visible_masks([(c, r)], K, _depth_of_sphere(c, r + 0.0012))[0]
+    # every pixel of the r-silhouette sees the r + 1.2 mm sphere at residual 1.2 mm
+    assert near.sum() == full > 100
+    far = visible_masks([(c, r)], K, _depth_of_sphere(c, r + 0.002))[0]
+    assert far.sum() == 0

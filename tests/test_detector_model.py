@@ -13,7 +13,7 @@ from vlink.detector import ModelConfig, build_model, preprocess
 from vlink.detector.backbone import Reorg
 from vlink.detector.box_coder import STRIDE, BoxCoder
 from vlink.detector.postprocess import CLASS_OFFSET, nms_np, postprocess
-from vlink.detector.preprocess import check_image, letterbox_info
+from vlink.detector.preprocess import PAD_VALUE, check_image, letterbox, letterbox_info
 
 torch.set_num_threads(1)
 ANCHORS = [[12.0, 12.0], [20.0, 20.0], [28.0, 30.0], [36.0, 36.0], [48.0, 46.0]]
@@ -269,3 +269,38 @@ def test_every_class_postprocess_is_per_class_nms_of_all_pairs():
     best = postprocess(boxes, one_hot, info, names, 0.2, 0.45, 1000)
     every = postprocess(boxes, one_hot, info, names, 0.2, 0.45, 1000, every_class=True)
     assert [(d.class_id, d.score) for d in every] == [(d.class_id, d.score) for d in best]
+
+
+DECODE_ANCHORS = [[12.0, 18.0], [20.0, 20.0], [28.0, 40.0]]
+
+
+def test_decode_xyxy_is_cxcywh_converted():
+    coder = BoxCoder(DECODE_ANCHORS, 2, 16)
+    h, w = 3, 5
+    raw = torch.zeros(1, 3 * 7, h, w, dtype=torch.float64)
+    boxes, _ = coder.decode(raw)
+    b = boxes.view(h, w, 3, 4)
+    a = torch.tensor(DECODE_ANCHORS, dtype=b.dtype)
+    assert torch.allclose(b[..., 2] - b[..., 0], a[:, 0].expand(h, w, 3))
+    assert torch.allclose(b[..., 3] - b[..., 1], a[:, 1].expand(h, w, 3))
+    cx = (torch.arange(w, dtype=b.dtype) + 0.5) * 16
+    cy = (torch.arange(h, dtype=b.dtype) + 0.5) * 16
+    assert torch.allclose(b[1, 3, 2], torch.stack([cx[3] - 14, cy[1] - 20, cx[3] + 14, cy[1] + 20]))
+    # any raw grid: decode == decode_cxcywh converted to corners
+    raw = torch.randn(
+        2, 3 * 7, h, w, dtype=torch.float64, generator=torch.Generator().manual_seed(0)
+    )
+    boxes, _ = coder.decode(raw)
+    c = coder.decode_cxcywh(coder.split(raw)).reshape(2, -1, 4)
+    ref = torch.cat([c[..., :2] - c[..., 2:] / 2, c[..., :2] + c[..., 2:] / 2], -1)
+    assert torch.allclose(boxes, ref.to(boxes.dtype))
+
+
+def test_odd_gap_puts_the_extra_row_and_column_after_the_image():
+    info = letterbox_info(10, 20, (20, 13))  # r = 1: 20 x 10 on 20 x 13, gap 3 rows
+    assert (info.pad_x, info.pad_y) == (0, 1)
+    canvas, _ = letterbox(np.zeros((10, 20, 3), np.uint8), (20, 13))
+    grey = np.all(canvas == PAD_VALUE, axis=(1, 2))
+    assert grey.tolist() == [True] + [False] * 10 + [True, True]
+    info = letterbox_info(20, 10, (13, 20))  # gap 3 columns
+    assert (info.pad_x, info.pad_y) == (1, 0)

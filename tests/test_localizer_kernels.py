@@ -9,7 +9,7 @@ from vlink.geometry import intrinsics
 from vlink.localizer.irls import LOSSES, robust_gauss_newton
 from vlink.localizer.lateral import depth_bias, displacement_law, sphere_depth
 from vlink.localizer.silhouette import SilhouettePrior, silhouette_edges, sphere_box_edges
-from vlink.localizer.sphere_fit import _msac_cost
+from vlink.localizer.sphere_fit import _msac_cost, fit_sphere
 
 K = intrinsics(365.0, 366.0, 255.5, 211.5)
 
@@ -119,3 +119,38 @@ def test_silhouette_edges_treat_nan_as_background_and_compare_in_float64():
     assert silhouette_edges(depth, box, c, r).all()
     depth[:, :30] = 1.5  # ball depth beside the left edge: not a silhouette edge
     assert np.array_equal(silhouette_edges(depth, box, c, r), [False, True, True, True])
+
+
+def _points(n=20, seed=0):
+    rng = np.random.default_rng(seed)
+    c, r = np.array([0.05, -0.02, 1.2]), 0.04
+    d = rng.normal(size=(400, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    d = d[d @ (-c / np.linalg.norm(c)) > 0.6][:n]  # facing the camera, incidence < ~55 deg
+    noise = rng.normal(0, 0.0005, (n, 1))
+    return c + (r + noise) * d
+
+
+def _by_hand(P, center, radius, k):
+    q = P - center
+    dist = np.linalg.norm(q, axis=1)
+    e = dist - radius
+    J = np.concatenate([-q / dist[:, None], -np.ones((len(P), 1))], axis=1)[:, :k]
+    return (e @ e) / (len(P) - k) * np.linalg.inv(J.T @ J)
+
+
+def test_covariance_and_radius_sigma_by_hand():
+    P = _points()
+    fit = fit_sphere(P, np.random.default_rng(0), min_inliers=12)
+    assert fit.inliers.all()
+    cov = _by_hand(P, fit.center, fit.radius, 4)
+    np.testing.assert_allclose(fit.cov, cov[:3, :3], rtol=1e-6)
+    assert np.isclose(fit.radius_sigma, np.sqrt(cov[3, 3]), rtol=1e-6)
+    assert fit.radius_sigma > 0
+
+
+def test_known_radius_has_three_free_parameters():
+    P = _points(seed=1)
+    fit = fit_sphere(P, np.random.default_rng(0), radius=0.04, min_inliers=12)
+    assert fit.inliers.all() and fit.radius_sigma == 0.0
+    np.testing.assert_allclose(fit.cov, _by_hand(P, fit.center, 0.04, 3), rtol=1e-6)

@@ -268,3 +268,28 @@ def test_a_hidden_still_ball_is_held_not_coasted_away_nor_a_trap_for_other_balls
         tr.update(5.0, [_c(far, cls="red_ball", r=0.04, sigma=0.0025)], free_space=behind_occluder)
         assert np.linalg.norm(tr.tracks[0].center - BLUE) < 0.03, seed  # not captured
         assert {t.class_name for t in tr.tracks} == {"blue_ball", "red_ball"}
+
+
+K = np.array([[100.0, 0, 20], [0, 100.0, 20], [0, 0, 1]])
+
+
+def test_sees_through_at_row_v_column_u():
+    ball = np.array([0.1, -0.1, 1.0])  # projects to u = 30, v = 10
+    depth = np.full((40, 40), 0.95, np.float32)  # the ball's front surface everywhere
+    depth[8:13, 28:33] = 2.0  # free space only at (v 8..12, u 28..32)
+    assert sees_through(depth, K, np.eye(4), ball)
+    depth = np.full((40, 40), 2.0, np.float32)
+    depth[8:13, 28:33] = 0.95  # the ball there, free elsewhere
+    assert not sees_through(depth, K, np.eye(4), ball)
+
+
+def test_sees_through_applies_the_camera_pose():
+    # camera rotated 90 deg about z and moved: T_cam_world maps the world ball to (0.1, -0.1, 1)
+    R = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    p_cam = np.array([0.1, -0.1, 1.0])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, [0.3, 0.2, 0.5]
+    ball_world = R.T @ (p_cam - T[:3, 3])
+    depth = np.full((40, 40), 0.95, np.float32)
+    depth[8:13, 28:33] = 2.0
+    assert sees_through(depth, K, T, ball_world)

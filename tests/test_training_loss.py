@@ -283,3 +283,12 @@ def test_two_boxes_on_one_cell_and_anchor_the_later_one_wins():
     for k in ("coord", "obj", "cls"):
         assert both[k] == pytest.approx(alone[k], rel=1e-6)
     assert both["cls"] != pytest.approx(other["cls"], rel=1e-3)
+
+
+def test_one_anchor_is_the_median_size():
+    rng = np.random.default_rng(0)
+    wh = np.exp(rng.normal(3.0, 0.6, (401, 2)))  # log-normal: mean well above median
+    a = kmeans_anchors(wh, 1, np.random.default_rng(1))
+    assert a.shape == (1, 2)
+    assert np.allclose(a[0], np.median(wh, axis=0))
+    assert not np.allclose(a[0], wh.mean(axis=0), rtol=0.05)
