@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -63,6 +64,38 @@ def test_record_two_episodes_and_load_offline(tmp_path):
             assert bool(item["shared.active"]) == want["active"]
             assert abs(float(item["timestamp"]) - i / 30) < 1e-6
             assert float(item["observation.stamp"]) == np.float32(i / 30)
+
+
+def test_the_same_episodes_give_the_same_bytes(tmp_path):
+    """Two recordings of the same frames into the same folder are byte-identical, every file.
+    (The data parquet's schema metadata holds the fingerprint that datasets hashes from the
+    table it writes, image paths included: a recording into another folder differs there.)"""
+    root = tmp_path / "rec"
+
+    def record():
+        with EpisodeRecorder(root, fps=30, image_hw=(H, W), max_obstacles=2) as rec:
+            for ep, n in enumerate((2, 3)):
+                for i in range(n):
+                    rec.add(**_frame(ep, i))
+                rec.end_episode()
+        files = {
+            p.relative_to(root): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+        }
+        shutil.rmtree(root)
+        return files
+
+    a, b = record(), record()
+    assert any(p.suffix == ".parquet" for p in a) and a.keys() == b.keys()
+    assert [p for p in a if a[p] != b[p]] == []
+
+
+def test_obstacle_rows_hold_centre_radius_sigma_and_valid_in_that_order():
+    """The row layout the recorder's features document, against numbers written out (the
+    round-trip test builds its input and its expectation with this same function)."""
+    rows = obstacle_rows([(np.array([0.6, 0.1, 0.05]), 0.07, 0.004)] * 3, 2)
+    want = np.array([[0.6, 0.1, 0.05, 0.07, 0.004, 1.0]] * 2, dtype=np.float32)
+    np.testing.assert_array_equal(rows, want)  # two rows kept of three
+    np.testing.assert_array_equal(obstacle_rows([], 2), np.zeros((2, 6), np.float32))
 
 
 def test_record_folder_must_be_new(tmp_path):
