@@ -40,10 +40,14 @@ def plane_depth(n: np.ndarray, d: float, shape=(424, 512)) -> np.ndarray:
     return d / (ray @ n), ray
 
 
+@pytest.mark.parametrize("axis", ["x", "y", "xy"])
 @pytest.mark.parametrize("tilt_deg", [0.0, 30.0, 60.0])
-def test_incidence_angle_of_a_tilted_plane(tilt_deg):
+def test_incidence_angle_of_a_tilted_plane(tilt_deg, axis):
+    """Tilted about y (the u-gradient), about x (the v-gradient: a table seen from above)
+    and about both."""
     t = np.deg2rad(tilt_deg)
-    n = np.array([np.sin(t), 0.0, np.cos(t)])
+    s = np.sin(t) / np.sqrt(2) if axis == "xy" else np.sin(t)
+    n = np.array([s if "y" in axis else 0.0, s if "x" in axis else 0.0, np.cos(t)])
     z, ray = plane_depth(n, 2.0)
     expect = np.arccos(np.abs(ray @ n) / np.linalg.norm(ray, axis=-1))
     ok = (z > 0.5) & (z < 5.0)
@@ -161,27 +165,6 @@ def test_rounded_gaussian_table_has_the_rounded_normal_variance(sigma):
     assert lut.shape == (256,) and np.array_equal(lut, -lut[::-1])  # symmetric, zero mean
     # rounding N(0, s^2) to integers adds ~1/12 to the variance (Sheppard)
     assert lut.var() == pytest.approx(sigma**2 + 1 / 12, rel=0.05)
-
-
-@pytest.mark.parametrize("axis", ["x", "y", "xy"])
-@pytest.mark.parametrize("tilt_deg", [30.0, 60.0])
-def test_incidence_angle_of_a_plane_tilted_about_any_axis(axis, tilt_deg):
-    t = np.deg2rad(tilt_deg)
-    n = {"x": [0.0, np.sin(t), np.cos(t)], "y": [np.sin(t), 0.0, np.cos(t)],
-         "xy": [np.sin(t) / np.sqrt(2), np.sin(t) / np.sqrt(2), np.cos(t)]}[axis]  # fmt: skip
-    n = np.asarray(n)
-    H, W = 424, 512
-    u, v = np.meshgrid(np.arange(W), np.arange(H))
-    ray = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
-    z = 2.0 / (ray @ n)
-    ok = (z > 0.5) & (z < 5.0)
-    got = incidence_angle(np.where(ok, z, 0).astype(np.float32), K)
-    expect = np.arccos(np.abs(ray @ n) / np.linalg.norm(ray, axis=-1))
-    inner = ok.copy()
-    inner[:, 1:-1] &= ok[:, :-2] & ok[:, 2:]
-    inner[1:-1] &= ok[:-2] & ok[2:]
-    assert inner.mean() > 0.5
-    assert np.abs(got - expect)[inner].max() < np.deg2rad(0.5)
 
 
 def test_flying_pixels_on_a_horizontal_edge():
