@@ -19,6 +19,8 @@ frame; negative = in front of the centre, towards the camera), and the lateral r
 from __future__ import annotations
 
 import itertools
+import re
+from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 
@@ -162,6 +164,18 @@ def _stats_mm(x: np.ndarray) -> dict[str, float | None]:
     }
 
 
+def reason_kind(reason: str) -> str:
+    """A failure reason without its figures, so that reasons of one kind count together:
+    ``"fitted ball explains 149 of the 323 box pixels ... (needs 50%)"`` ->
+    ``"fitted ball explains # of the # box pixels ..."``. The first clause only (a fallback
+    appends its own after ``;``), without the parenthesised threshold or a ``: detail``."""
+    head = reason.split(";")[0].split(":")[0].split("(")[0]
+    return _NUMBER.sub("#", head).strip()
+
+
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
+
+
 def summarize_group(samples: Sequence[Sample]) -> dict:
     """Metrics of one (source, method) group: failures and error statistics in mm."""
     ok = [s for s in samples if s.ok]
@@ -169,11 +183,10 @@ def summarize_group(samples: Sequence[Sample]) -> dict:
     along = np.array([s.along_m for s in ok])
     lat = np.array([s.lateral_m for s in ok])
     n = len(samples)
-    reasons: dict[str, int] = {}
-    for s in samples:
-        if not s.ok:
-            key = s.reason.split(":")[0].split("(")[0].strip()[:60]
-            reasons[key] = reasons.get(key, 0) + 1
+    reasons = Counter(reason_kind(s.reason) for s in samples if not s.ok)
+    top = dict(reasons.most_common(5))
+    if len(reasons) > len(top):  # the counts still add up to n_failed
+        top["other reasons"] = sum(reasons.values()) - sum(top.values())
     return {
         "n": n,
         "n_failed": n - len(ok),
@@ -182,7 +195,7 @@ def summarize_group(samples: Sequence[Sample]) -> dict:
         "along_mean_mm": float(np.mean(along) * 1e3) if len(ok) else None,
         "along_median_mm": float(np.median(along) * 1e3) if len(ok) else None,
         "lateral_median_mm": float(np.median(lat) * 1e3) if len(ok) else None,
-        "failure_reasons": dict(sorted(reasons.items(), key=lambda kv: -kv[1])[:5]),
+        "failure_reasons": top,
     }
 
 

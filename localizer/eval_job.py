@@ -189,16 +189,7 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
         "a failure is a box for which the method gives no estimate (None with a reason)",
     ]
     best_src = "detector" if det is not None else "gt"
-    ranked = sorted(
-        (v["median_mm"], m)
-        for m, v in metrics.get(best_src, {}).items()
-        if v["median_mm"] is not None
-    )
-    headline: dict[str, str] = {}
-    if ranked:
-        headline["most accurate (median, " + best_src + " boxes)"] = (
-            f"{ranked[0][1]} ({ranked[0][0]:.1f} mm)"
-        )
+    headline = headline_best(metrics, best_src)
     for src in metrics:
         for m, v in metrics[src].items():
             if m == "sphere" or src == best_src:
@@ -226,12 +217,32 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
     )
 
 
+def headline_best(metrics: dict, src: str) -> dict[str, str]:
+    """The method of the lowest median error on ``src``'s boxes. The median is over the
+    estimates a method gave, so its share of boxes without one is named beside it."""
+    ranked = sorted(
+        (v["median_mm"], m) for m, v in metrics.get(src, {}).items() if v["median_mm"] is not None
+    )
+    if not ranked:
+        return {}
+    median, method = ranked[0]
+    failed = 100 * (metrics[src][method]["failure_rate"] or 0)
+    return {
+        f"most accurate (median, {src} boxes)": (
+            f"{method} ({median:.1f} mm; no estimate for {failed:.1f} % of the boxes)"
+        )
+    }
+
+
 def _line(v: dict) -> str:
     """One metrics group as ``median / p95 mm, along-ray median, failures``."""
-    nan = float("nan")
+
+    def mm(key: str, sign: str = "") -> str:
+        return "n/a" if v[key] is None else f"{v[key]:{sign}.1f} mm"
+
     return (
-        f"median {v['median_mm'] or nan:.1f} mm, p95 {v['p95_mm'] or nan:.1f} mm, "
-        f"along-ray median {v['along_median_mm'] or nan:+.1f} mm, "
+        f"median {mm('median_mm')}, p95 {mm('p95_mm')}, "
+        f"along-ray median {mm('along_median_mm', '+')}, "
         f"failed {100 * (v['failure_rate'] or 0):.1f} %"
     )
 

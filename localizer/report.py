@@ -3,7 +3,8 @@
 Plots, made for "which method do I trust" at a glance:
 
 - ``error_cdf.png``: CDF of the 3-D error per method, one panel per box source (log x);
-- ``error_vs_depth.png``: median 3-D error and median along-ray bias per depth band (GT boxes);
+- ``error_vs_depth.png``: median 3-D error and median along-ray bias per depth band (the
+  detector's boxes when a model is given, else the ground-truth ones; the title says which);
 - ``error_vs_jitter.png``: median and p95 3-D error against the box jitter (0 = GT boxes).
 """
 
@@ -58,14 +59,22 @@ def markdown(metrics: dict, notes: Sequence[str], headline: dict[str, str]) -> s
                 f"| {_fmt(v['max_mm'], 0)} | {_fmt(v['along_mean_mm'])} / "
                 f"{_fmt(v['along_median_mm'])} | {_fmt(v['lateral_median_mm'])} |"
             )
-        lines += ["", "Median 3-D error [mm] by depth of the ball's centre:", ""]
+        lines += [
+            "",
+            "Median 3-D error [mm] by depth of the ball's centre (n: boxes in the band; "
+            "none: the share without an estimate):",
+            "",
+        ]
         bands = sorted({tuple(b["band_m"]) for v in by_method.values() for b in v["by_depth"]})
         lines.append("| method | " + " | ".join(f"{lo:g}–{hi:g} m" for lo, hi in bands) + " |")
         lines.append("|---|" + "---:|" * len(bands))
         for m, v in by_method.items():
             cells = {tuple(b["band_m"]): b for b in v["by_depth"]}
             row = [
-                f"{_fmt(cells[b]['median_mm'])} (n {cells[b]['n']})" if b in cells else "–"
+                f"{_fmt(cells[b]['median_mm'])} (n {cells[b]['n']}, "
+                f"none {100 * cells[b]['failure_rate']:.0f} %)"
+                if b in cells
+                else "–"
                 for b in bands
             ]
             lines.append(f"| {m} | " + " | ".join(row) + " |")

@@ -11,7 +11,8 @@ from vlink.data.synth_job import run as synth
 from vlink.errors import ConfigError
 from vlink.jobs import default_path
 from vlink.localizer import localize, to_world
-from vlink.localizer.eval_job import EvalLocConfig, main
+from vlink.localizer.eval import Sample, summarize_group
+from vlink.localizer.eval_job import EvalLocConfig, _line, headline_best, main
 from vlink.localizer.eval_job import run as eval_loc
 
 FRAMES = 24
@@ -117,3 +118,38 @@ def test_detector_source_matches_boxes_and_counts_misses(split):
     det = [s for s in samples if s.source == "detector"]
     assert n == len(labels) and missed == 1 and len(det) == len(labels) - 1
     assert {s.ann_id for s in det} == {lb.id for lb in labels[1:]}
+
+
+def _sample(i: int, reason: str = "", err_m: float = 0.002) -> Sample:
+    return Sample(
+        "gt", 0.0, "sphere", i, i, "blue_ball", 1.5, 0.05, 1.0, not reason, reason,
+        *((err_m, 0.0, 0.0) if not reason else ()),
+    )  # fmt: skip
+
+
+def test_failure_reasons_of_one_kind_count_together_and_add_up():
+    """A reason's figures differ from ball to ball; the report counts its kind, and the
+    counts listed add up to the failures (the rest under "other reasons")."""
+    fails = [f"fitted ball explains {100 + i} of the 300 box pixels (needs 50%)" for i in range(6)]
+    fails += ["depth in the box is flat: no ball (plane RMS 1.0 mm, sphere RMS 0.9 mm)"] * 2
+    fails += [f"kind {k}: detail" for k in "abcde"]
+    fails += ["centre too uncertain: sigma 12 mm; with the box radius 5.0 cm: 9 inliers"]
+    m = summarize_group([_sample(0), *(_sample(i + 1, r) for i, r in enumerate(fails))])
+    assert m["n_failed"] == len(fails) == sum(m["failure_reasons"].values())
+    assert list(m["failure_reasons"].items())[:2] == [
+        ("fitted ball explains # of the # box pixels", 6),
+        ("depth in the box is flat", 2),
+    ]
+    assert m["failure_reasons"]["other reasons"] == 3  # 14 failures of 8 kinds, 5 listed
+
+
+def test_the_headline_says_how_many_boxes_the_best_median_leaves_out(tmp_path):
+    """The most accurate method is ranked by its median over the estimates it gave, so the
+    headline names its share of boxes without one; a method without any reads n/a."""
+    samples = [_sample(i, err_m=0.001) for i in range(3)] + [_sample(9, "box 0 px wide")]
+    metrics = {"gt": {"sphere": summarize_group(samples)}}
+    assert "failed 25.0 %" in _line(metrics["gt"]["sphere"])
+    assert _line(summarize_group([_sample(0, "box 0 px wide")])).startswith("median n/a")
+    assert headline_best(metrics, "gt") == {
+        "most accurate (median, gt boxes)": "sphere (1.0 mm; no estimate for 25.0 % of the boxes)"
+    }
