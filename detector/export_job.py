@@ -2,7 +2,7 @@
 metadata), checked against torch on random inputs and real frames.
 
 Examples:
-    vlink export --checkpoint runs/tiny/best.pt --out models/yolov2_balls.onnx
+    vlink export --checkpoint runs/tiny/best.pt --out runs/tiny/model.onnx
     vlink export --checkpoint runs/tiny/best.pt --out m.onnx --frames-from out/val check_frames=8
 """
 

@@ -107,6 +107,29 @@ def test_cli_help_and_unknown_job(capsys):
     assert "synth" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("job", "module", "says"),
+    [
+        ("synth", "vlink.data.synth_job", "run the same command again to resume"),
+        ("train", "vlink.training.train_job", "add --resume to the same command"),
+        ("eval-loc", "vlink.localizer.eval_job", "this job does not resume: run it again"),
+        ("run", "vlink.runtime.run_job", "this job does not resume: run it again"),
+    ],
+)
+def test_ctrl_c_says_how_the_job_goes_on(job, module, says, monkeypatch, capsys):
+    """Only synth and train resume (train with --resume, a plain rerun is refused); the
+    studies and reports write at the end, and said "run again to resume" before."""
+    import importlib
+
+    def stopped(argv):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(importlib.import_module(module), "main", stopped)
+    assert cli.main([job]) == 130
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"vlink {job}: interrupted; ") and says in err and "\n" not in err
+
+
 def test_a_full_or_read_only_disk_is_one_line_and_other_os_errors_are_not_hidden(
     monkeypatch, capsys
 ):
@@ -122,7 +145,7 @@ def test_a_full_or_read_only_disk_is_one_line_and_other_os_errors_are_not_hidden
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert err.startswith("vlink synth: error: No space left on device (/data/balls/train/rgb")
-    assert "make room and run the same command again" in err
+    assert "make room, then finished frames are kept: run the same command again" in err
 
     def bug(argv):
         raise OSError(errno.EBADF, "Bad file descriptor")

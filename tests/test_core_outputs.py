@@ -76,6 +76,20 @@ def test_a_study_does_not_replace_a_dataset_s_config(tmp_path, capsys):
     assert (tmp_path / "config.yaml").read_bytes() == before
 
 
+@pytest.mark.parametrize("where", [".", "detector"])
+def test_a_study_is_not_written_into_a_dataset_split(split, where, capsys):
+    """A split has no config.yaml to tell its folder by, so its annotations.json does; a
+    study into it, or into a folder under it (demo's per-perception folders), had exited 0
+    with its files among the frames."""
+    out = (split / where).resolve()
+    before = sorted(p.name for p in split.iterdir())
+    _refused(["run", "--out", str(out), "--episodes", "1"], capsys, "is in the dataset split")
+    assert sorted(p.name for p in split.iterdir()) == before
+    with pytest.raises(ConfigError, match="is in the dataset split"):
+        check_job_output(split.parent / "val" / "a" / "b", TeleopConfig)
+    check_job_output(split.parent / "runs", TeleopConfig)  # beside the splits: fine
+
+
 def test_a_job_s_own_or_an_unknown_config_yaml_is_left_to_be_replaced(tmp_path):
     TeleopConfig().save(tmp_path / "config.yaml")
     check_job_output(tmp_path, TeleopConfig)  # a rerun replaces its own

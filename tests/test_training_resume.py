@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from vlink.config import load_config
-from vlink.errors import ConfigError, TrainingError
+from vlink.errors import ConfigError, DataError, TrainingError
 from vlink.jobs import default_path
 from vlink.training import loop
 from vlink.training.config import TrainConfig
@@ -128,6 +128,26 @@ def test_a_fresh_run_never_overwrites_an_earlier_one(toy, tmp_path, capsys):
     assert (out / "best.pt").read_bytes() == best and (out / "results.csv").read_bytes() == log
     (out / "results.csv").unlink()  # a best.pt alone: a run stopped inside its first epoch
     assert loop.train(_cfg(toy, out, "seed=1"), progress=False).epochs_run >= 1
+
+
+def test_a_second_run_into_a_folder_in_use_is_refused(toy, tmp_path, capsys):
+    """Two trainings into one --out had both exited 0, the first's figures printed and the
+    second's files left on disk. The folder's lock refuses the second, in one line, and
+    is let go when its holder ends."""
+    from vlink.cli import main
+    from vlink.io import hold_folder
+
+    out = tmp_path / "run"
+    out.mkdir()
+    held = hold_folder(out, "vlink train")  # the first run, still training
+    with pytest.raises(DataError, match=r"in use by another vlink train"):
+        loop.train(_cfg(toy, out), progress=False)
+    args = ["train", "--data", str(toy), "--out", str(out), "compile=false", "limit_train=8"]
+    assert main(args) == 2
+    assert "in use by another vlink train" in capsys.readouterr().err.strip()
+    assert not (out / "last.pt").exists() and not (out / "results.csv").exists()
+    held.close()
+    assert loop.train(_cfg(toy, out), progress=False).epochs_run >= 1
 
 
 def test_a_stop_between_checkpoint_and_log_loses_no_row(toy, tmp_path, monkeypatch):

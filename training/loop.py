@@ -12,6 +12,7 @@ images each epoch to even the shares, and the run says so), augmentation seeded 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import statistics
 import time
@@ -29,7 +30,7 @@ from vlink.detector.checkpoint import save_checkpoint
 from vlink.detector.model import PostConfig, YoloV2, build_model
 from vlink.detector.torch_detector import TorchDetector
 from vlink.errors import ConfigError, DataError, TrainingError
-from vlink.io import check_not_over_inputs, ensure_writable_dir
+from vlink.io import check_not_over_inputs, ensure_writable_dir, hold_folder
 from vlink.jobs import check_job_output
 from vlink.training.anchors import kmeans_anchors, mean_best_iou
 from vlink.training.budget import (
@@ -130,7 +131,15 @@ def validation_seconds(
 
 
 def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> TrainResult:
-    """Train YOLOv2 on ``cfg.data``; write checkpoints and logs to ``cfg.out``."""
+    """Train YOLOv2 on ``cfg.data``; write checkpoints and logs to ``cfg.out``, whose lock
+    (:func:`vlink.io.hold_folder`) rank 0 holds until the run ends, however it ends."""
+    with contextlib.ExitStack() as held:
+        return _train(cfg, resume, progress, held)
+
+
+def _train(
+    cfg: TrainConfig, resume: bool, progress: bool, held: contextlib.ExitStack
+) -> TrainResult:
     t_start = time.perf_counter()
     if cfg.data is None:
         raise ConfigError("no dataset given: use --data DIR (holding train/ and val/)")
@@ -157,6 +166,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     check_job_output(out, TrainConfig)
     if dinfo.is_main:
         ensure_writable_dir(out)
+        held.enter_context(hold_folder(out, "vlink train"))
 
     fingerprint = data_fingerprint(train_splits, val_split)
     ckpt = checkpoint_to_resume(cfg, last_path, resume, fingerprint, train_splits, val_split)

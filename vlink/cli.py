@@ -40,6 +40,14 @@ JOBS: dict[str, tuple[str, str]] = {
 }
 
 
+#: how a stopped job goes on: the jobs that resume say how; the others write their outputs
+#: at the end and start again
+_AGAIN = {
+    "synth": "finished frames are kept: run the same command again to resume",
+    "train": "finished epochs are kept in last.pt: add --resume to the same command to go on",
+}
+_AGAIN_DEFAULT = "this job does not resume: run it again"
+
 #: OSErrors that say the disk is full or read-only: one line, not a traceback
 _FULL_OR_READ_ONLY = {errno.ENOSPC, errno.EDQUOT, errno.EROFS}
 
@@ -76,17 +84,18 @@ def main(argv: list[str] | None = None) -> int:
             raise
         where = f" ({e.filename})" if e.filename else ""
         print(
-            f"vlink {name}: error: {e.strerror}{where}; finished work is kept (files are "
-            "written whole or not at all): make room and run the same command again",
+            f"vlink {name}: error: {e.strerror}{where}; files are written whole or not at "
+            f"all, so none is damaged: make room, then {_again(name)}",
             file=sys.stderr,
         )
         return 2
     except KeyboardInterrupt:
-        print(
-            f"vlink {name}: interrupted; finished work is kept, run again to resume",
-            file=sys.stderr,
-        )
+        print(f"vlink {name}: interrupted; {_again(name)}", file=sys.stderr)
         return 130
+
+
+def _again(job: str) -> str:
+    return _AGAIN.get(job, _AGAIN_DEFAULT)
 
 
 if __name__ == "__main__":

@@ -171,6 +171,26 @@ def check_can_create(path: str | os.PathLike[str]) -> Path:
     return path
 
 
+def hold_folder(folder: str | os.PathLike[str], job: str) -> BinaryIO:
+    """Take ``folder``'s lock for the life of the returned file (close it, or let the
+    process end, to let go): a second ``job`` into the same folder is refused in one line
+    instead of interleaving its files with the first's. An advisory ``flock`` on
+    ``folder/.vlink.lock``, released by the kernel however the holder ends."""
+    import fcntl
+
+    path = Path(folder) / ".vlink.lock"
+    f = path.open("ab")
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.close()
+        raise DataError(
+            f"{str(folder)!r} is in use by another {job} (it holds {path.name}): "
+            "wait for it to end, or give another --out"
+        ) from None
+    return f
+
+
 def remove_stale_tmp(folder: str | os.PathLike[str], min_age_s: float = 0.0) -> int:
     """Delete ``.tmp-*`` leftovers of a killed run in ``folder`` that were last written at
     least ``min_age_s`` seconds ago (so that a live writer's file, which another process

@@ -164,13 +164,22 @@ def check_job_output(out: str | os.PathLike[str], cls: type[Config]) -> None:
     """ConfigError where ``out`` holds a config.yaml that another job saved there (it would be
     replaced by ``cls``'s, and that folder's own job could no longer resume or read it).
 
-    A config.yaml that is ``cls``'s, or no job's that vlink knows (an older version's, say),
-    is left to be replaced, as a rerun replaces its own."""
+    A folder in a dataset split (a folder holding annotations.json, or under one) is
+    refused too: a split keeps no config.yaml of its own. A config.yaml that is ``cls``'s,
+    or no job's that vlink knows (an older version's, say), is left to be replaced, as a
+    rerun replaces its own."""
     import importlib
 
     import yaml
     from pydantic import ValidationError
 
+    here = Path(out).resolve()
+    for folder in (here, *here.parents):
+        if (folder / "annotations.json").is_file():
+            raise ConfigError(
+                f"{str(out)!r} is in the dataset split {str(folder)!r} (its annotations.json), "
+                "not this job's output folder: give another --out"
+            )
     path = Path(out) / "config.yaml"
     if not path.is_file():
         return
