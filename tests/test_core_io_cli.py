@@ -145,7 +145,7 @@ def test_a_full_or_read_only_disk_is_one_line_and_other_os_errors_are_not_hidden
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert err.startswith("vlink synth: error: No space left on device (/data/balls/train/rgb")
-    assert "make room, then finished frames are kept: run the same command again" in err
+    assert "make room; finished frames are kept: run the same command again" in err
 
     def bug(argv):
         raise OSError(errno.EBADF, "Bad file descriptor")

@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         where = f" ({e.filename})" if e.filename else ""
         print(
             f"vlink {name}: error: {e.strerror}{where}; files are written whole or not at "
-            f"all, so none is damaged: make room, then {_again(name)}",
+            f"all, so none is damaged: make room; {_again(name)}",
             file=sys.stderr,
         )
         return 2
