@@ -67,6 +67,25 @@ class Frame:
     labels: list[BallLabel]
 
 
+def _not_a_split(root: Path) -> str:
+    """Why ``root`` is no split, with the likely mix-up: a split given for its dataset (a
+    job that adds ``train/`` to its ``--data``), a path that does not exist, or a dataset
+    given for one of its splits."""
+    head = f"{str(root)!r} is not a dataset split"
+    if (root.parent / "annotations.json").is_file():
+        return (
+            f"{head}: {str(root.parent)!r} is one itself; give its dataset folder, "
+            f"{str(root.parent.parent)!r}"
+        )
+    if not root.exists():
+        return f"{head}: it does not exist"
+    if root.is_dir():
+        splits = [p for p in sorted(root.iterdir()) if (p / "annotations.json").is_file()]
+        if splits:
+            return f"{head} but a dataset: give one of its splits, {', '.join(map(str, splits))}"
+    return f"{head}: no annotations.json"
+
+
 class DatasetSplit:
     """A COCO split on disk: ``len(split)``, ``split[i]`` -> :class:`Frame`, iteration."""
 
@@ -74,7 +93,7 @@ class DatasetSplit:
         self.root = Path(root)
         ann = self.root / "annotations.json"
         if not ann.is_file():
-            raise DataError(f"{str(self.root)!r} is not a dataset split: no annotations.json")
+            raise DataError(_not_a_split(self.root))
         try:
             self.coco: dict[str, Any] = json.loads(ann.read_text(encoding="utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError) as e:

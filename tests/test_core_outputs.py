@@ -119,3 +119,10 @@ def test_an_empty_flag_is_refused_not_taken_for_the_current_folder(
     assert e.value.code == 2
     assert "empty value (an unset shell variable?)" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # nothing written here
+
+
+def test_a_report_path_ending_in_a_slash_is_refused_not_written_as_a_file(split, tmp_path, capsys):
+    """``--out DIR/`` had become a JSON file named DIR (the slash is lost in a Path)."""
+    argv = ["val", "--model", str(MODEL), "--data", str(split), "--out", f"{tmp_path}/reports/"]
+    _refused(argv, capsys, "names a folder: give the report's file name")
+    assert not (tmp_path / "reports").exists()

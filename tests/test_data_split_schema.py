@@ -89,3 +89,25 @@ def test_an_image_resized_after_labelling_is_refused_when_read(split, kind):
     ):
         read(0)
     read(1)  # the others are unharmed
+
+
+def test_a_mixed_up_path_is_named_with_what_to_give_instead(tmp_path, capsys):
+    """A split given where its dataset is wanted (train adds train/ to --data), a dataset
+    where a split is wanted, and a path that does not exist: each says which it is."""
+    from vlink.cli import main
+
+    root = tmp_path / "balls"
+    for name in ("train", "val"):
+        write_toy_split(root / name, 1, np.random.default_rng(0), size=(64, 48))
+    cases = [
+        (root / "train" / "train", f"'{root / 'train'}' is one itself; give its dataset folder"),
+        (root, f"but a dataset: give one of its splits, {root / 'train'}, {root / 'val'}"),
+        (tmp_path / "nope", "is not a dataset split: it does not exist"),
+        (tmp_path, "is not a dataset split: no annotations.json"),
+    ]
+    for path, says in cases:
+        with pytest.raises(DataError, match="is not a dataset split") as e:
+            DatasetSplit(path)
+        assert says in str(e.value), str(e.value)
+    assert main(["train", "--data", str(root / "train"), "--out", str(tmp_path / "run")]) == 2
+    assert "is one itself; give its dataset folder" in capsys.readouterr().err

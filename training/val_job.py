@@ -21,6 +21,7 @@ split's AP could move with other frames of the same kind.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -55,6 +56,14 @@ class ValConfig(Config):
     #: 1000 is usual)
     bootstrap: int = Field(0, ge=0)
     bootstrap_seed: int = Field(0, ge=0)  #: seed of the resampling (same seed, same intervals)
+
+    @field_validator("out", mode="before")
+    @classmethod
+    def _a_file(cls, v: object) -> object:
+        # a trailing / is lost once the text is a Path: the report would be a file named so
+        if isinstance(v, str) and v.endswith(("/", os.sep)):
+            raise ValueError(f"{v!r} names a folder: give the report's file name, e.g. {v}val.json")
+        return v
 
     @field_validator("bootstrap")
     @classmethod
@@ -154,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     p = job_parser("val", __doc__, None)
     p.add_argument("--model", type=Path, help="checkpoint (.pt) or .onnx")
     p.add_argument("--data", type=Path, help="dataset split folder, e.g. out/balls/test")
-    p.add_argument("--out", type=Path, help="JSON report path")
+    p.add_argument("--out", help="JSON report path")
     args = p.parse_args(argv)
     extra = [
         f"{k}={v}"
