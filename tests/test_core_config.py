@@ -145,3 +145,24 @@ def test_every_seed_of_every_config_refuses_a_negative_value() -> None:
         with pytest.raises(ValidationError) as info:
             cls.model_validate({name: -1})
         assert any(e["loc"] == (name,) for e in info.value.errors()), f"{cls.__name__}.{name}"
+
+
+def test_a_shipped_config_named_by_its_repository_path_is_found_from_any_folder(
+    tmp_path, monkeypatch
+):
+    """``vlink run configs/sim/teleop.yaml`` run outside the repository had read "not found";
+    a file of that name in the current folder still wins, and a missing one is still named."""
+    from pathlib import Path
+
+    from vlink.controller.config import TeleopConfig
+    from vlink.jobs import default_path, split_rest
+
+    monkeypatch.chdir(tmp_path)
+    path, rest = split_rest(["configs/sim/teleop.yaml", "episodes=1"], None)
+    assert path == default_path("configs/sim/teleop.yaml") and path.is_file()
+    assert rest == ["episodes=1"]
+    (tmp_path / "configs" / "sim").mkdir(parents=True)
+    (tmp_path / "configs" / "sim" / "teleop.yaml").write_text("{}\n")
+    assert split_rest(["configs/sim/teleop.yaml"], None)[0] == Path("configs/sim/teleop.yaml")
+    with pytest.raises(ConfigError, match=r"'configs/sim/nope\.yaml' not found"):
+        load_config(TeleopConfig, split_rest(["configs/sim/nope.yaml"], None)[0], [])

@@ -37,7 +37,7 @@ def default_path(rel: str) -> Path:
 
 
 class JobParser(argparse.ArgumentParser):
-    """argparse for a job line: flags, CONFIG and ``key=value`` overrides in any order
+    """argparse for a job line: flags anywhere, CONFIG before the ``key=value`` overrides
     (``vlink train CONFIG --data D --out R epochs=60``). Plain ``parse_args`` stops
     collecting positionals at the first flag and calls what follows unrecognised, so
     ``parse_args`` here is argparse's ``parse_intermixed_args``."""
@@ -82,6 +82,14 @@ def job_parser(prog: str, doc: str | None, default_config: str | None) -> JobPar
     return p
 
 
+def shipped_or_given(path: Path) -> Path:
+    """``path`` as given; a relative one that is not there but names a shipped file
+    (``configs/sim/teleop.yaml`` run from outside the repository) is that file."""
+    if not path.is_absolute() and not path.exists() and default_path(str(path)).is_file():
+        return default_path(str(path))
+    return path
+
+
 def split_rest(rest: list[str], default_config: str | None) -> tuple[Path | None, list[str]]:
     """Split trailing positionals into the config path (first non-``=`` item) and overrides."""
     config: Path | None = None
@@ -90,7 +98,7 @@ def split_rest(rest: list[str], default_config: str | None) -> tuple[Path | None
         if "=" in item:
             overrides.append(item)
         elif i == 0:
-            config = Path(item)
+            config = shipped_or_given(Path(item))
         else:
             raise ConfigError(
                 f"unexpected argument {item!r}: the config path comes first, "
