@@ -150,6 +150,13 @@ def test_a_second_run_into_a_folder_in_use_is_refused(toy, tmp_path, capsys):
     assert loop.train(_cfg(toy, out), progress=False).epochs_run >= 1
 
 
+def test_a_resume_with_nothing_to_resume_leaves_no_folder_behind(toy, tmp_path):
+    out = tmp_path / "never" / "run"
+    with pytest.raises(DataError, match=r"nothing to resume: .*last\.pt' does not exist"):
+        loop.train(_cfg(toy, out), resume=True, progress=False)
+    assert not (tmp_path / "never").exists()
+
+
 def test_a_stop_between_checkpoint_and_log_loses_no_row(toy, tmp_path, monkeypatch):
     out = tmp_path / "run"
     real = loop.append_row

@@ -164,12 +164,13 @@ def _train(
     splits = [("training split", s.root) for s in train_splits]
     check_not_over_inputs(out, [*splits, ("validation split", val_split.root)], folder=True)
     check_job_output(out, TrainConfig)
+    fingerprint = data_fingerprint(train_splits, val_split)
+    # before the folder is made, so that a refused run leaves none behind (last.pt is
+    # replaced whole, so it reads the same before and after the lock)
+    ckpt = checkpoint_to_resume(cfg, last_path, resume, fingerprint, train_splits, val_split)
     if dinfo.is_main:
         ensure_writable_dir(out)
         held.enter_context(hold_folder(out, "vlink train"))
-
-    fingerprint = data_fingerprint(train_splits, val_split)
-    ckpt = checkpoint_to_resume(cfg, last_path, resume, fingerprint, train_splits, val_split)
     if ckpt is not None:
         anchors = np.asarray(ckpt["anchors"].tolist())
     else:
