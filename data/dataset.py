@@ -68,14 +68,15 @@ class Frame:
 
 
 def _not_a_split(root: Path) -> str:
-    """Why ``root`` is no split, with the likely mix-up: a split given for its dataset (a
-    job that adds ``train/`` to its ``--data``), a path that does not exist, or a dataset
-    given for one of its splits."""
+    """Why ``root`` is no split, with the likely mix-up: a path inside a split (a split
+    given for its dataset, to a job that adds ``train/`` to its ``--data``; a split's
+    annotations.json), a path that does not exist, or a dataset given for a split."""
     head = f"{str(root)!r} is not a dataset split"
     if (root.parent / "annotations.json").is_file():
         return (
-            f"{head}: {str(root.parent)!r} is one itself; give its dataset folder, "
-            f"{str(root.parent.parent)!r}"
+            f"{head}, but {str(root.parent)!r} is: give that where a split is asked for "
+            f"(val --data), its dataset folder {str(root.parent.parent)!r} where a dataset "
+            "is (train --data)"
         )
     if not root.exists():
         return f"{head}: it does not exist"

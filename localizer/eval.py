@@ -164,6 +164,9 @@ def _stats_mm(x: np.ndarray) -> dict[str, float | None]:
     }
 
 
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
+
+
 def reason_kind(reason: str) -> str:
     """A failure reason without its figures, so that reasons of one kind count together:
     ``"fitted ball explains 149 of the 323 box pixels ... (needs 50%)"`` ->
@@ -171,9 +174,6 @@ def reason_kind(reason: str) -> str:
     appends its own after ``;``), without the parenthesised threshold or a ``: detail``."""
     head = reason.split(";")[0].split(":")[0].split("(")[0]
     return _NUMBER.sub("#", head).strip()
-
-
-_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 
 
 def summarize_group(samples: Sequence[Sample]) -> dict:

@@ -23,6 +23,7 @@ from vlink.controller.config import TeleopConfig
 from vlink.controller.experiment import Condition, relative_change
 from vlink.controller.study import StudyResult, run_study
 from vlink.io import ensure_writable_dir, write_json, write_text
+from vlink.jobs import check_job_output
 from vlink.runtime.preflight import check_study_perception
 
 OPERATORS = ("direct", "careful")
@@ -45,6 +46,7 @@ def run_detector_study(
 ) -> DetectorStudy:
     """Run both studies on ``cfg.episodes`` scenes and write the comparison (module docstring)."""
     check_study_perception(cfg.model_copy(update={"perception_kind": "detector"}))
+    check_job_output(out, TeleopConfig)  # before the folder is made (inside a split, say)
     out = ensure_writable_dir(out)
     with_ = [Condition(o, True) for o in OPERATORS]
     every = [Condition(o, a) for o in OPERATORS for a in (True, False)]

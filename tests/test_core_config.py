@@ -148,7 +148,7 @@ def test_every_seed_of_every_config_refuses_a_negative_value() -> None:
 
 
 def test_a_shipped_config_named_by_its_repository_path_is_found_from_any_folder(
-    tmp_path, monkeypatch
+    tmp_path, monkeypatch, capsys
 ):
     """``vlink run configs/sim/teleop.yaml`` run outside the repository had read "not found";
     a file of that name in the current folder still wins, and a missing one is still named."""
@@ -161,6 +161,8 @@ def test_a_shipped_config_named_by_its_repository_path_is_found_from_any_folder(
     path, rest = split_rest(["configs/sim/teleop.yaml", "episodes=1"], None)
     assert path == default_path("configs/sim/teleop.yaml") and path.is_file()
     assert rest == ["episodes=1"]
+    assert f"using the shipped {path}" in capsys.readouterr().err
+    assert split_rest(["../configs/sim/teleop.yaml"], None)[0] == Path("../configs/sim/teleop.yaml")
     (tmp_path / "configs" / "sim").mkdir(parents=True)
     (tmp_path / "configs" / "sim" / "teleop.yaml").write_text("{}\n")
     assert split_rest(["configs/sim/teleop.yaml"], None)[0] == Path("configs/sim/teleop.yaml")

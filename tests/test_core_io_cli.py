@@ -113,7 +113,7 @@ def test_cli_help_and_unknown_job(capsys):
         ("synth", "vlink.data.synth_job", "run the same command again to resume"),
         ("train", "vlink.training.train_job", "add --resume to the same command"),
         ("eval-loc", "vlink.localizer.eval_job", "this job does not resume: run it again"),
-        ("run", "vlink.runtime.run_job", "this job does not resume: run it again"),
+        ("run", "vlink.runtime.run_job", "run it again (a --record folder, new or emptied)"),
     ],
 )
 def test_ctrl_c_says_how_the_job_goes_on(job, module, says, monkeypatch, capsys):
@@ -146,6 +146,13 @@ def test_a_full_or_read_only_disk_is_one_line_and_other_os_errors_are_not_hidden
     assert len(err.splitlines()) == 1
     assert err.startswith("vlink synth: error: No space left on device (/data/balls/train/rgb")
     assert "make room; finished frames are kept: run the same command again" in err
+
+    def read_only(argv):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+
+    monkeypatch.setattr(job, "main", read_only)
+    assert cli.main(["synth", "--out", "/data/balls"]) == 2
+    assert "give an --out on a writable disk; finished frames" in capsys.readouterr().err
 
     def bug(argv):
         raise OSError(errno.EBADF, "Bad file descriptor")

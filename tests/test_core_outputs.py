@@ -84,10 +84,14 @@ def test_a_study_is_not_written_into_a_dataset_split(split, where, capsys):
     out = (split / where).resolve()
     before = sorted(p.name for p in split.iterdir())
     _refused(["run", "--out", str(out), "--episodes", "1"], capsys, "is in the dataset split")
+    _refused(["demo", "--out", str(out / "demo"), "episodes=1"], capsys, "is in the dataset split")
     assert sorted(p.name for p in split.iterdir()) == before
     with pytest.raises(ConfigError, match="is in the dataset split"):
         check_job_output(split.parent / "val" / "a" / "b", TeleopConfig)
     check_job_output(split.parent / "runs", TeleopConfig)  # beside the splits: fine
+    (split.parent / "labelling").mkdir()  # another tool's COCO file is no vlink split
+    (split.parent / "labelling" / "annotations.json").write_text("{}")
+    check_job_output(split.parent / "labelling" / "runs", TeleopConfig)
 
 
 def test_a_job_s_own_or_an_unknown_config_yaml_is_left_to_be_replaced(tmp_path):
@@ -123,6 +127,8 @@ def test_an_empty_flag_is_refused_not_taken_for_the_current_folder(
 
 def test_a_report_path_ending_in_a_slash_is_refused_not_written_as_a_file(split, tmp_path, capsys):
     """``--out DIR/`` had become a JSON file named DIR (the slash is lost in a Path)."""
-    argv = ["val", "--model", str(MODEL), "--data", str(split), "--out", f"{tmp_path}/reports/"]
-    _refused(argv, capsys, "names a folder: give the report's file name")
+    for out in (f"{tmp_path}/reports/", f"{tmp_path}/reports/."):
+        argv = ["val", "--model", str(MODEL), "--data", str(split), "--out", out]
+        _refused(argv, capsys, "names a folder: give the report's file name")
+        _refused([*argv[:-2], f"out={out}"], capsys, "names a folder")
     assert not (tmp_path / "reports").exists()

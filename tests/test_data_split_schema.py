@@ -100,7 +100,8 @@ def test_a_mixed_up_path_is_named_with_what_to_give_instead(tmp_path, capsys):
     for name in ("train", "val"):
         write_toy_split(root / name, 1, np.random.default_rng(0), size=(64, 48))
     cases = [
-        (root / "train" / "train", f"'{root / 'train'}' is one itself; give its dataset folder"),
+        (root / "train" / "train", f"but '{root / 'train'}' is: give that where a split is"),
+        (root / "val" / "annotations.json", f"its dataset folder '{root}' where a dataset is"),
         (root, f"but a dataset: give one of its splits, {root / 'train'}, {root / 'val'}"),
         (tmp_path / "nope", "is not a dataset split: it does not exist"),
         (tmp_path, "is not a dataset split: no annotations.json"),
@@ -110,4 +111,4 @@ def test_a_mixed_up_path_is_named_with_what_to_give_instead(tmp_path, capsys):
             DatasetSplit(path)
         assert says in str(e.value), str(e.value)
     assert main(["train", "--data", str(root / "train"), "--out", str(tmp_path / "run")]) == 2
-    assert "is one itself; give its dataset folder" in capsys.readouterr().err
+    assert f"its dataset folder '{root}' where a dataset is (train" in capsys.readouterr().err

@@ -140,12 +140,16 @@ def test_a_second_run_into_a_folder_in_use_is_refused(toy, tmp_path, capsys):
     out = tmp_path / "run"
     out.mkdir()
     held = hold_folder(out, "vlink train")  # the first run, still training
+    (out / "last.pt").write_bytes(b"its first epoch")  # in use, not "give --resume"
     with pytest.raises(DataError, match=r"in use by another vlink train"):
         loop.train(_cfg(toy, out), progress=False)
+    with pytest.raises(DataError, match=r"in use by another vlink train"):
+        loop.train(_cfg(toy, out), resume=True, progress=False)
+    (out / "last.pt").unlink()
     args = ["train", "--data", str(toy), "--out", str(out), "compile=false", "limit_train=8"]
     assert main(args) == 2
     assert "in use by another vlink train" in capsys.readouterr().err.strip()
-    assert not (out / "last.pt").exists() and not (out / "results.csv").exists()
+    assert not (out / "results.csv").exists()
     held.close()
     assert loop.train(_cfg(toy, out), progress=False).epochs_run >= 1
 

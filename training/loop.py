@@ -109,6 +109,23 @@ def validate(
         model.train(was_training)
 
 
+def try_hold(out: Path, held: contextlib.ExitStack) -> str:
+    """Take ``out``'s lock into ``held`` (:func:`vlink.io.hold_folder`); the refusal's
+    message where another run holds it, else ``""``."""
+    try:
+        held.enter_context(hold_folder(out, "vlink train"))
+    except DataError as e:
+        return str(e)
+    return ""
+
+
+def share_refusal(refused: str, out: Path, dinfo: DistInfo) -> None:
+    """Rank 0's lock refusal raised on every rank alike (under torchrun the others would
+    otherwise go on into the first collective and fail there with a traceback)."""
+    if broadcast_float(1.0 if refused else 0.0, dinfo):
+        raise DataError(refused or f"{str(out)!r} is in use by another vlink train (rank 0)")
+
+
 def validation_seconds(
     model: YoloV2, names: list[str], cfg: TrainConfig, split: DatasetSplit, device, probe: int = 8
 ) -> float:
@@ -164,19 +181,22 @@ def _train(
     splits = [("training split", s.root) for s in train_splits]
     check_not_over_inputs(out, [*splits, ("validation split", val_split.root)], folder=True)
     check_job_output(out, TrainConfig)
+    # the folder's lock first where it exists (a running job's folder is refused as in use,
+    # before its files are judged); the checks that may refuse the run before the folder is
+    # made (a refused run leaves none behind); then the folder and its lock
+    locked = dinfo.is_main and out.is_dir()
+    share_refusal(try_hold(out, held) if locked else "", out, dinfo)
     fingerprint = data_fingerprint(train_splits, val_split)
-    # before the folder is made, so that a refused run leaves none behind (last.pt is
-    # replaced whole, so it reads the same before and after the lock)
     ckpt = checkpoint_to_resume(cfg, last_path, resume, fingerprint, train_splits, val_split)
-    if dinfo.is_main:
+    wh = ds.box_sizes(cfg.model.input_size) if ckpt is None else None
+    if wh is not None and len(wh) == 0:
+        raise DataError("the training split has no (non-crowd) boxes to learn from")
+    if dinfo.is_main and not locked:
         ensure_writable_dir(out)
-        held.enter_context(hold_folder(out, "vlink train"))
+    share_refusal(try_hold(out, held) if dinfo.is_main and not locked else "", out, dinfo)
     if ckpt is not None:
         anchors = np.asarray(ckpt["anchors"].tolist())
     else:
-        wh = ds.box_sizes(cfg.model.input_size)
-        if len(wh) == 0:
-            raise DataError("the training split has no (non-crowd) boxes to learn from")
         anchors = kmeans_anchors(wh, cfg.model.num_anchors, np.random.default_rng(cfg.anchor_seed))
     anchor_fit = mean_best_iou(ds.box_sizes(cfg.model.input_size), anchors) if not resume else 0.0
 

@@ -60,9 +60,9 @@ class ValConfig(Config):
     @field_validator("out", mode="before")
     @classmethod
     def _a_file(cls, v: object) -> object:
-        # a trailing / is lost once the text is a Path: the report would be a file named so
-        if isinstance(v, str) and v.endswith(("/", os.sep)):
-            raise ValueError(f"{v!r} names a folder: give the report's file name, e.g. {v}val.json")
+        # DIR/ and DIR/. lose their ending once the text is a Path: a report named DIR
+        if isinstance(v, str) and os.path.basename(v) in ("", ".", ".."):
+            raise ValueError("names a folder: give the report's file name, e.g. DIR/val.json")
         return v
 
     @field_validator("bootstrap")

@@ -44,7 +44,11 @@ JOBS: dict[str, tuple[str, str]] = {
 #: at the end and start again
 _AGAIN = {
     "synth": "finished frames are kept: run the same command again to resume",
-    "train": "finished epochs are kept in last.pt: add --resume to the same command to go on",
+    "train": (
+        "finished epochs are kept in last.pt: add --resume to the same command to go on "
+        "(stopped inside the first epoch: run it again as it was)"
+    ),
+    "run": "this job does not resume: run it again (a --record folder, new or emptied)",
 }
 _AGAIN_DEFAULT = "this job does not resume: run it again"
 
@@ -83,9 +87,10 @@ def main(argv: list[str] | None = None) -> int:
         if e.errno not in _FULL_OR_READ_ONLY:
             raise
         where = f" ({e.filename})" if e.filename else ""
+        fix = "give an --out on a writable disk" if e.errno == errno.EROFS else "make room"
         print(
-            f"vlink {name}: error: {e.strerror}{where}; files are written whole or not at "
-            f"all, so none is damaged: make room; {_again(name)}",
+            f"vlink {name}: error: {e.strerror}{where}; vlink writes its files whole or not "
+            f"at all: {fix}; {_again(name)}",
             file=sys.stderr,
         )
         return 2

@@ -11,6 +11,7 @@ import argparse
 import multiprocessing
 import multiprocessing.context
 import os
+import sys
 from pathlib import Path
 from typing import TypeVar
 
@@ -83,10 +84,19 @@ def job_parser(prog: str, doc: str | None, default_config: str | None) -> JobPar
 
 
 def shipped_or_given(path: Path) -> Path:
-    """``path`` as given; a relative one that is not there but names a shipped file
-    (``configs/sim/teleop.yaml`` run from outside the repository) is that file."""
-    if not path.is_absolute() and not path.exists() and default_path(str(path)).is_file():
-        return default_path(str(path))
+    """``path`` as given; a relative ``configs/...`` one that is not there but names a
+    shipped config (``configs/sim/teleop.yaml`` run from outside the repository) is that
+    file, and the job says so in one line."""
+    shipped = default_path(str(path))
+    if (
+        not path.is_absolute()
+        and path.parts[:1] == ("configs",)
+        and ".." not in path.parts
+        and not path.exists()
+        and shipped.is_file()
+    ):
+        print(f"vlink: {str(path)!r} is not here: using the shipped {shipped}", file=sys.stderr)
+        return shipped
     return path
 
 
@@ -172,10 +182,10 @@ def check_job_output(out: str | os.PathLike[str], cls: type[Config]) -> None:
     """ConfigError where ``out`` holds a config.yaml that another job saved there (it would be
     replaced by ``cls``'s, and that folder's own job could no longer resume or read it).
 
-    A folder in a dataset split (a folder holding annotations.json, or under one) is
-    refused too: a split keeps no config.yaml of its own. A config.yaml that is ``cls``'s,
-    or no job's that vlink knows (an older version's, say), is left to be replaced, as a
-    rerun replaces its own."""
+    A folder in a dataset split (one holding annotations.json and rgb/, as vlink synth
+    writes them, or a folder under one) is refused too: a split keeps no config.yaml of its
+    own. A config.yaml that is ``cls``'s, or no job's that vlink knows (an older version's,
+    say), is left to be replaced, as a rerun replaces its own."""
     import importlib
 
     import yaml
@@ -183,7 +193,7 @@ def check_job_output(out: str | os.PathLike[str], cls: type[Config]) -> None:
 
     here = Path(out).resolve()
     for folder in (here, *here.parents):
-        if (folder / "annotations.json").is_file():
+        if (folder / "annotations.json").is_file() and (folder / "rgb").is_dir():
             raise ConfigError(
                 f"{str(out)!r} is in the dataset split {str(folder)!r} (its annotations.json), "
                 "not this job's output folder: give another --out"
