@@ -70,6 +70,8 @@ def find_split(dataset: str | Path, split: str | None) -> DatasetSplit:
             )
         return DatasetSplit(root)
     name = split or "val"
+    if not root.exists():
+        raise DataError(f"dataset {str(root)!r} does not exist")
     if not (root / name).is_dir():
         have = split_names(root)
         raise DataError(

@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from vlink.config import Config
 from vlink.errors import ConfigError, DataError
-from vlink.io import check_not_over_inputs, ensure_writable_dir
+from vlink.io import check_can_create, check_not_over_inputs, ensure_writable_dir
 from vlink.jobs import check_job_output, job_parser, print_summary, resolve_config
 from vlink.localizer.api import METHODS, method_options
 from vlink.localizer.eval import Sample, evaluate_frame, summarize
@@ -145,7 +145,7 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
             raise ConfigError(f"classes: {unknown} not in the split's {split.class_names}")
     check_not_over_inputs(cfg.out, [("dataset split", cfg.data), ("model", cfg.model)], folder=True)
     check_job_output(cfg.out, EvalLocConfig)
-    out = ensure_writable_dir(cfg.out)
+    out = check_can_create(cfg.out)  # made when the report is written: a stopped run leaves none
     det = _detector(cfg, split.class_names)
     methods = {m: {"method": m, **cfg.method_options.get(m, {})} for m in cfg.methods}
     rng = np.random.default_rng(cfg.seed)
@@ -202,7 +202,9 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
         "detector_missed": missed if det is not None else None,
         "seconds": seconds,
     }
-    outputs = write_report(out, samples, metrics, cfg.jitter, notes, headline, extra)
+    outputs = write_report(
+        ensure_writable_dir(out), samples, metrics, cfg.jitter, notes, headline, extra
+    )
     cfg.save(out / "config.yaml")
     outputs["config"] = out / "config.yaml"
     return EvalLocResult(

@@ -31,6 +31,9 @@ def test_contact_sheet(tmp_path, capsys):
     # a split folder with its own name as --split is the same split
     assert cli_main(["show", str(data / "train"), "--out", str(sheet), "--split", "train"]) == 0
     assert cli_main(["show", str(tmp_path / "nope"), "--out", str(sheet)]) == 2
+    assert f"dataset '{tmp_path / 'nope'}' does not exist" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert cli_main(["show", str(tmp_path / "empty"), "--out", str(sheet)]) == 2
     assert "not a dataset made by vlink synth" in capsys.readouterr().err
     # the summary says what was drawn: 3 frames of train, not the --n asked for
     assert cli_main(["show", str(data / "train"), "--out", str(sheet), "--n", "50"]) == 0

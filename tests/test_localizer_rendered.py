@@ -120,6 +120,22 @@ def test_detector_source_matches_boxes_and_counts_misses(split):
     assert {s.ann_id for s in det} == {lb.id for lb in labels[1:]}
 
 
+def test_a_stopped_eval_loc_leaves_no_folder_behind(split, tmp_path, monkeypatch, capsys):
+    """Ctrl-C in the frame loop: the report folder is made only when the report is written,
+    so an interrupted run left an empty one before."""
+    import vlink.localizer.eval_job as job
+    from vlink.cli import main as vlink
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(job, "evaluate_frame", stopped)
+    out = tmp_path / "reports" / "r"
+    assert vlink(["eval-loc", "--data", str(split), "--out", str(out), "--quiet"]) == 130
+    assert "this job does not resume" in capsys.readouterr().err
+    assert not (tmp_path / "reports").exists()
+
+
 def _sample(i: int, reason: str = "", err_m: float = 0.002) -> Sample:
     return Sample(
         "gt", 0.0, "sphere", i, i, "blue_ball", 1.5, 0.05, 1.0, not reason, reason,
