@@ -109,19 +109,16 @@ def validate(
         model.train(was_training)
 
 
-def try_hold(out: Path, held: contextlib.ExitStack) -> str:
-    """Take ``out``'s lock into ``held`` (:func:`vlink.io.hold_folder`); the refusal's
-    message where another run holds it, else ``""``."""
-    try:
-        held.enter_context(hold_folder(out, "vlink train"))
-    except DataError as e:
-        return str(e)
-    return ""
-
-
-def share_refusal(refused: str, out: Path, dinfo: DistInfo) -> None:
-    """Rank 0's lock refusal raised on every rank alike (under torchrun the others would
-    otherwise go on into the first collective and fail there with a traceback)."""
+def hold_out(out: Path, held: contextlib.ExitStack, dinfo: DistInfo, take: bool) -> None:
+    """Where ``take`` (rank 0 only), take ``out``'s lock into ``held``
+    (:func:`vlink.io.hold_folder`); every rank then raises rank 0's refusal alike (under
+    torchrun the others would otherwise go on into the first collective and fail there)."""
+    refused = ""
+    if take:
+        try:
+            held.enter_context(hold_folder(out, "vlink train"))
+        except DataError as e:
+            refused = str(e)
     if broadcast_float(1.0 if refused else 0.0, dinfo):
         raise DataError(refused or f"{str(out)!r} is in use by another vlink train (rank 0)")
 
@@ -185,7 +182,7 @@ def _train(
     # before its files are judged); the checks that may refuse the run before the folder is
     # made (a refused run leaves none behind); then the folder and its lock
     locked = dinfo.is_main and out.is_dir()
-    share_refusal(try_hold(out, held) if locked else "", out, dinfo)
+    hold_out(out, held, dinfo, take=locked)
     fingerprint = data_fingerprint(train_splits, val_split)
     ckpt = checkpoint_to_resume(cfg, last_path, resume, fingerprint, train_splits, val_split)
     wh = ds.box_sizes(cfg.model.input_size) if ckpt is None else None
@@ -193,12 +190,12 @@ def _train(
         raise DataError("the training split has no (non-crowd) boxes to learn from")
     if dinfo.is_main and not locked:
         ensure_writable_dir(out)
-    share_refusal(try_hold(out, held) if dinfo.is_main and not locked else "", out, dinfo)
+    hold_out(out, held, dinfo, take=dinfo.is_main and not locked)
     if ckpt is not None:
         anchors = np.asarray(ckpt["anchors"].tolist())
     else:
         anchors = kmeans_anchors(wh, cfg.model.num_anchors, np.random.default_rng(cfg.anchor_seed))
-    anchor_fit = mean_best_iou(ds.box_sizes(cfg.model.input_size), anchors) if not resume else 0.0
+    anchor_fit = mean_best_iou(wh, anchors) if not resume else 0.0  # not resume: wh is set
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
