@@ -18,7 +18,9 @@ split is complete. Python::
 
 from __future__ import annotations
 
+import math
 import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -37,6 +39,7 @@ from vlink.data.writer import (
     prepare_output,
     read_dataset_config,
     remove_tmp_of,
+    split_counts,
     split_of,
     write_dataset_yaml,
 )
@@ -162,6 +165,24 @@ def _make_frames(
     return "/".join(sorted(renderers))
 
 
+def weights_note(cfg: SynthConfig) -> str | None:
+    """A line for split proportions that do not sum to 1 (None where they do).
+
+    They are then taken as weights (``splits.test=1`` over the default 0.8 / 0.1 gives the test
+    split 1 / 1.9 of the frames, not all of them), which is what the line says, with the counts.
+    """
+    props = {s: getattr(cfg.splits, s) for s in SPLITS}
+    total = sum(props.values())
+    if math.isclose(total, 1.0, rel_tol=1e-9):
+        return None
+    terms = " + ".join(f"{s} {v:g}" for s, v in props.items())
+    counts = " / ".join(f"{n} {s}" for s, n in split_counts(cfg).items())
+    return (
+        f"splits {terms} = {total:g}, not 1: taken as weights, {counts} frames "
+        "(to share them as meant, set all three: splits.train=0 splits.val=0 splits.test=1)"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     p = job_parser("synth", __doc__, DEFAULT_CONFIG)
     p.add_argument("--out", required=True, help="output dataset folder")
@@ -186,6 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers must be at least 1, got {args.workers}")
     shard = parse_shard(args.shard)
+    if note := weights_note(cfg):
+        print(f"vlink synth: {note}", file=sys.stderr)
     res = run(
         cfg, args.out, workers=args.workers, shard=shard, merge_only=args.merge,
         progress=not args.quiet,

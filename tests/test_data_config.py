@@ -9,7 +9,7 @@ from pydantic import BaseModel
 
 from vlink.config import load_config
 from vlink.data.config import SPLITS, SynthConfig
-from vlink.data.synth_job import DEFAULT_CONFIG, parse_shard
+from vlink.data.synth_job import DEFAULT_CONFIG, parse_shard, weights_note
 from vlink.data.writer import split_counts, split_of
 from vlink.errors import ConfigError
 from vlink.jobs import default_path
@@ -55,6 +55,16 @@ def test_split_counts_sum_and_follow_proportions():
     assert split_counts(SynthConfig(frames=1000)) == {"train": 800, "val": 100, "test": 100}
     cfg = SynthConfig(frames=10, splits={"train": 1, "val": 0, "test": 1})
     assert split_counts(cfg) == {"train": 5, "val": 0, "test": 5}
+
+
+def test_split_proportions_that_do_not_sum_to_1_are_named_with_the_counts():
+    assert weights_note(SynthConfig(frames=100)) is None
+    close = {"train": 0.7, "val": 0.2, "test": 0.1}  # sums to 0.9999999999999999
+    assert weights_note(SynthConfig(frames=100, splits=close)) is None
+    note = weights_note(SynthConfig(frames=190, splits={"test": 1}))  # the others stay 0.8, 0.1
+    assert note is not None
+    assert "train 0.8 + val 0.1 + test 1 = 1.9, not 1" in note
+    assert "80 train / 10 val / 100 test frames" in note
 
 
 def test_split_of_is_contiguous_and_complete():

@@ -5,7 +5,8 @@
 
 seed: 0                 # dataset seed; frame i draws all its randomness from rng([seed, i])
 frames: 1000            # total frames over all splits (--frames sets it)
-splits:                 # proportions of the frames per split (contiguous blocks, in this order)
+splits:                 # proportions of the frames per split (contiguous blocks, in this order;
+                        # a sum other than 1 is taken as weights, with a note)
   train: 0.8
   val: 0.1
   test: 0.1
