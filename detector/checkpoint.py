@@ -11,6 +11,8 @@ with ``torch.load(path, weights_only=True)``:
     optimizer, scheduler, ema (state dicts or None), rng (dict of tensors)
     epoch         int (last finished)        best_map      float
     train_config  dict                       metrics       dict
+    train_scenes  dict (vlink.data.scenes: {str(seed): [[start, stop], ...]} of the frames
+                  trained on; absent in checkpoints written before it)
     planned_epochs  int or None (epochs fixed by time_limit's plan or early stop)
     train_seconds   float (wall time so far, across resumes)   val_seconds  float (the last)
 """
@@ -23,6 +25,7 @@ from typing import Any
 
 import torch
 
+from vlink.data.scenes import SceneRecord, check_record
 from vlink.detector.model import ModelConfig, PostConfig, YoloV2, build_model
 from vlink.errors import ModelError
 from vlink.io import atomic_write, not_a_file
@@ -52,6 +55,16 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise ModelError(f"{str(p)!r} is not a vlink checkpoint (expected format {FORMAT})")
     return ckpt
+
+
+def checkpoint_scenes(ckpt: dict[str, Any]) -> SceneRecord | None:
+    """The checkpoint's ``train_scenes`` record (None where it has none); ModelError if bad."""
+    if "train_scenes" not in ckpt:
+        return None
+    try:
+        return check_record(ckpt["train_scenes"])
+    except ValueError as e:
+        raise ModelError(f"checkpoint is inconsistent: train_scenes: {e}") from None
 
 
 def model_from_checkpoint(

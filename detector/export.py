@@ -21,6 +21,7 @@ import numpy as np
 import onnx
 import torch
 
+from vlink.data.scenes import SceneRecord
 from vlink.detector.metadata import ModelMeta
 from vlink.detector.model import DecodedYolo, PostConfig, YoloV2
 from vlink.detector.preprocess import preprocess
@@ -129,6 +130,7 @@ def export_model(
     arch: str = "",
     width: float = 0.0,
     channels: tuple[int, ...] | None = None,
+    train_scenes: SceneRecord | None = None,
 ) -> ExportCheck:
     """Export, check (raises ModelError beyond 1e-4) and atomically write ``out``."""
     meta = ModelMeta(
@@ -142,6 +144,7 @@ def export_model(
         width=width,
         stride=model.coder.stride,
         channels=channels,
+        train_scenes=train_scenes,
     )
     data = to_onnx_bytes(model, meta.input_size, meta)
     check = check_export(model, data, meta.input_size, frames or [], np.random.default_rng(seed))

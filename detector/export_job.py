@@ -14,7 +14,7 @@ from pathlib import Path
 from pydantic import Field, field_validator
 
 from vlink.config import Config
-from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
+from vlink.detector.checkpoint import checkpoint_scenes, load_checkpoint, model_from_checkpoint
 from vlink.detector.export import export_model
 from vlink.jobs import job_parser, print_summary, resolve_config
 
@@ -46,7 +46,8 @@ def run(cfg: ExportConfig) -> dict[str, object]:
 
     check_file_target(cfg.out)
     t0 = time.perf_counter()
-    model, mcfg, pcfg, names = model_from_checkpoint(load_checkpoint(cfg.checkpoint))
+    ckpt = load_checkpoint(cfg.checkpoint)
+    model, mcfg, pcfg, names = model_from_checkpoint(ckpt)
     frames = []
     if cfg.frames_from is not None and cfg.check_frames:
         from vlink.data.dataset import DatasetSplit
@@ -64,6 +65,7 @@ def run(cfg: ExportConfig) -> dict[str, object]:
         mcfg.arch,
         mcfg.width,
         mcfg.channels,
+        checkpoint_scenes(ckpt),
     )
     size_mb = cfg.out.stat().st_size / 1e6
     return {

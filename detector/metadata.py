@@ -4,7 +4,10 @@ Keys: ``vlink_format`` (:data:`FORMAT`), ``class_names`` (JSON list), ``input_si
 (JSON [W, H]), ``anchors`` (JSON [[w, h], ...] in input pixels), ``stride``,
 ``preprocess`` (JSON of :data:`~vlink.detector.preprocess.PREPROCESS_SPEC`),
 ``conf_threshold``, ``nms_iou``, ``max_det``, ``outputs`` (their layout), ``nms``
-(where NMS runs), ``arch``, ``width`` and ``channels`` (the network's shape).
+(where NMS runs), ``arch``, ``width`` and ``channels`` (the network's shape), and
+``train_scenes`` (JSON of :mod:`vlink.data.scenes`: the ``vlink synth`` frames it was trained
+on, so that ``vlink val`` and ``vlink eval-loc`` can say when they score it on them; absent
+where not known).
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
+from vlink.data.scenes import SceneRecord, check_record
 from vlink.detector.preprocess import PREPROCESS_SPEC
 from vlink.detector.strides import STRIDE
 from vlink.errors import ModelError
@@ -32,8 +36,10 @@ class ModelMeta:
     width: float = 0.0
     stride: int = STRIDE
     channels: tuple[int, ...] | None = None  # tiny's conv widths when not Darknet's x width
+    train_scenes: SceneRecord | None = None  # the synth frames trained on (None: not known)
 
     def to_props(self) -> dict[str, str]:
+        known = {} if self.train_scenes is None else {"train_scenes": json.dumps(self.train_scenes)}
         return {
             "vlink_format": FORMAT,
             "class_names": json.dumps(self.class_names),
@@ -50,7 +56,7 @@ class ModelMeta:
             "arch": self.arch,
             "width": repr(self.width),
             "channels": json.dumps(None if self.channels is None else list(self.channels)),
-        }
+        } | known
 
     @classmethod
     def from_props(cls, props: dict[str, str], source: str) -> ModelMeta:
@@ -94,6 +100,8 @@ class ModelMeta:
             key = "channels"
             channels = json.loads(props.get(key, "null"))
             channels = None if channels is None else _positive(channels, 7, int)
+            key = "train_scenes"
+            scenes = None if key not in props else check_record(json.loads(props[key]))
         except (ValueError, TypeError) as e:  # json.JSONDecodeError is a ValueError
             raise ModelError(f"{source}: malformed metadata {key!r}: {e}") from None
         return cls(
@@ -107,6 +115,7 @@ class ModelMeta:
             width=width,
             stride=stride,
             channels=channels,
+            train_scenes=scenes,
         )
 
 

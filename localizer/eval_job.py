@@ -32,6 +32,7 @@ from pydantic import Field, field_validator, model_validator
 from tqdm import tqdm
 
 from vlink.config import Config
+from vlink.data.scenes import warn_if_trained_on
 from vlink.errors import ConfigError, DataError
 from vlink.io import check_can_create, check_not_over_inputs, ensure_writable_dir
 from vlink.jobs import check_job_output, job_parser, print_summary, resolve_config
@@ -147,6 +148,9 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
     check_job_output(cfg.out, EvalLocConfig)
     out = check_can_create(cfg.out)  # made when the report is written: a stopped run leaves none
     det = _detector(cfg, split.class_names)
+    seen = (
+        None if det is None else warn_if_trained_on("vlink eval-loc", split, det.meta.train_scenes)
+    )
     methods = {m: {"method": m, **cfg.method_options.get(m, {})} for m in cfg.methods}
     rng = np.random.default_rng(cfg.seed)
     n_frames = len(split) if cfg.max_frames is None else min(cfg.max_frames, len(split))
@@ -183,6 +187,12 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
             f"detector `{cfg.model}`: boxes matched class-agnostically at IoU >= {cfg.iou:g}; "
             f"{missed} of {balls} balls unmatched (recall {1 - missed / max(balls, 1):.3f}), "
             "left out of the localisation figures"
+            + (
+                f"; {seen} of the split's {len(split)} images are scenes the model was trained "
+                "on, so its boxes there are better than on unseen frames"
+                if seen
+                else ""
+            )
             if det is not None
             else "no --model: ground-truth and jittered boxes only (no detector boxes)"
         ),

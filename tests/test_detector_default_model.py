@@ -8,6 +8,7 @@ pixels) neither counted as missed nor as false positives.
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -55,6 +56,15 @@ def test_shipped_model_is_small_and_described():
     for key in ("class_names", "input_size", "anchors", "preprocess", "conf_threshold"):
         assert key in meta
     assert default_path("models/README.md").is_file()
+    from vlink.data.scenes import check_record, count_in
+
+    # the scenes it was trained on, as the model card says: seed 0's frames 0-3199 (the
+    # training split of `vlink synth --frames 4000`); its test split, 3600-3999, is not among
+    # them, while a `--frames 2500` dataset's test split, 2250-2499, is
+    scenes = check_record(json.loads(meta["train_scenes"]))
+    assert scenes == {"0": [[0, 3200]]}
+    assert count_in(scenes, 0, range(3600, 4000)) == 0
+    assert count_in(scenes, 0, range(2250, 2500)) == 250
 
 
 @pytest.mark.skipif(not MODEL.is_file(), reason="models/yolov2_balls.onnx is not built yet")

@@ -141,10 +141,13 @@ def test_missing_corrupt_and_metadata_less_models_raise_model_error(exported, tm
 
 
 def _with_metadata(src, dst, **props):
+    """A copy of ``src`` with the metadata ``props`` set (replaced, or added where absent)."""
     proto = onnx.load(str(src))
     for p in proto.metadata_props:
         if p.key in props:
-            p.value = props[p.key]
+            p.value = props.pop(p.key)
+    for k, v in props.items():
+        proto.metadata_props.add(key=k, value=v)
     onnx.save(proto, str(dst))
     return dst
 
@@ -164,6 +167,10 @@ def _with_metadata(src, dst, **props):
         ("nms_iou", "nan", "'nms_iou': expected an IoU in (0, 1]"),
         ("max_det", "0", "'max_det': expected a positive integer"),
         ("channels", "[8, 16]", "'channels': expected 7 positive integers"),
+        ("train_scenes", "[[0, 3200]]", "'train_scenes': expected an object of seed"),
+        ("train_scenes", '{"-1": [[0, 10]]}', "'train_scenes': seed '-1' is not a whole"),
+        ("train_scenes", '{"0": [[10, 10]]}', "'train_scenes': seed 0: [10, 10] is not a range"),
+        ("train_scenes", '{"0": [[0, 1.5]]}', "'train_scenes': seed 0: [0, 1.5] is not a range"),
         # well-formed, but not this graph's
         ("input_size", "[128, 160]", "input is ['batch', 3, 128, 160], the metadata's input_size"),
         (
@@ -237,6 +244,12 @@ def test_checkpoint_with_wrongly_typed_fields_raises_model_error(exported):
     ]:
         with pytest.raises(ModelError, match=says):
             model_from_checkpoint({**good, key: value})
+    from vlink.detector.checkpoint import checkpoint_scenes
+
+    assert checkpoint_scenes(good) is None  # written before the record: not known
+    assert checkpoint_scenes({**good, "train_scenes": {"3": [[0, 8]]}}) == {"3": [[0, 8]]}
+    with pytest.raises(ModelError, match=r"train_scenes: seed 3: \[0\] is not a range"):
+        checkpoint_scenes({**good, "train_scenes": {"3": [[0]]}})
 
 
 def test_int8_quantised_model_keeps_metadata_and_runs(exported, tmp_path):

@@ -169,3 +169,18 @@ def test_the_headline_says_how_many_boxes_the_best_median_leaves_out(tmp_path):
     assert headline_best(metrics, "gt") == {
         "most accurate (median, gt boxes)": "sphere (1.0 mm; no estimate for 25.0 % of the boxes)"
     }
+
+
+def test_eval_loc_says_when_the_model_was_trained_on_the_frames(split, tmp_path, capsys):
+    """This split is seed 0's frames 0-23, which the shipped model trained on (its
+    train_scenes: seed 0 frames 0-3199): the job says so, and so does its report."""
+    model = default_path("models/yolov2_balls.onnx")
+    cfg = EvalLocConfig(
+        data=str(split), out=str(tmp_path / "loc"), methods=["bbox_center"], jitter=[],
+        model=str(model), max_frames=2,
+    )  # fmt: skip
+    res = eval_loc(cfg, progress=False)
+    err = capsys.readouterr().err
+    assert f"{FRAMES} of the {FRAMES} images" in err and "seed 0 frames 0-3199" in err
+    report = "\n".join(p.read_text() for p in res.outputs.values() if p.suffix == ".md")
+    assert f"{FRAMES} of the split's {FRAMES} images are scenes the model was trained on" in report

@@ -115,3 +115,25 @@ def test_only_splits_that_hold_samples_of_the_join_count_as_used(tmp_path):
     assert BallDataset([a, b]).n_splits_used == 2
     assert BallDataset([a, b], limit=5).n_splits_used == 1  # limit_train cut b off
     assert BallDataset([a], limit=3).n_splits_used == 1
+
+
+def test_the_scenes_a_run_trains_on_are_recorded_and_recognised_in_another_folder(tmp_path):
+    """The record a checkpoint keeps (vlink.data.scenes) holds the (seed, frame index) of
+    exactly the images trained on, ``limit_train`` cutting the join as BallDataset does, and
+    a split of another folder holding some of those scenes is counted."""
+    from vlink.data.scenes import scenes_seen, trained_scenes
+
+    a = _split(tmp_path / "s0" / "train", 5, 1, frame0=0, dataset_seed=0)
+    b = _split(tmp_path / "s2" / "train", 4, 2, frame0=10, dataset_seed=2)
+    plain = _split(tmp_path / "plain" / "train", 3, 3)  # not synth's: names no scene
+    assert trained_scenes([a, b, plain]) == {"0": [[0, 5]], "2": [[10, 14]]}
+    record = trained_scenes([a, b, plain], limit=7)  # a's 5, then b's first 2
+    assert record == {"0": [[0, 5]], "2": [[10, 12]]}
+    assert trained_scenes([a, b], limit=3) == {"0": [[0, 3]]}
+    # a smaller dataset of seed 2 made elsewhere: its frames 11-13, two of them trained on
+    again = _split(tmp_path / "s2b" / "test", 3, 4, frame0=11, dataset_seed=2)
+    assert scenes_seen(again, record) == 1
+    assert scenes_seen(again, trained_scenes([a, b])) == 3
+    other_seed = _split(tmp_path / "s5" / "test", 3, 4, frame0=0, dataset_seed=5)
+    assert scenes_seen(other_seed, record) == 0
+    assert scenes_seen(plain, record) is None and scenes_seen(a, None) is None

@@ -33,7 +33,9 @@ def synth_root(tmp_path_factory):
 _cfg = smoke_config  # the shipped default config, shrunk to a smoke test
 
 
-def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path, assert_same_detections):
+def test_train_val_export_onnxruntime_end_to_end(
+    synth_root, tmp_path, assert_same_detections, capsys
+):
     from vlink.data.dataset import DatasetSplit
     from vlink.detector import OnnxDetector, TorchDetector
     from vlink.detector.export_job import ExportConfig
@@ -50,6 +52,7 @@ def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path, assert_sa
     ckpt = torch.load(res.best, map_location="cpu", weights_only=True)  # plain data only
     assert ckpt["class_names"] == ["blue_ball", "red_ball", "yellow_ball", "white_ball"]
     assert tuple(ckpt["anchors"].shape) == (5, 2)
+    assert ckpt["train_scenes"] == {"5": [[0, 8]]}  # limit_train=8 of seed 5's frames 0-15
 
     onnx_path = tmp_path / "m.onnx"
     figures = export(
@@ -58,6 +61,7 @@ def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path, assert_sa
         )
     )
     assert figures["max |raw diff|"] <= 1e-4 and figures["checked inputs"] == 4
+    assert OnnxDetector(onnx_path).meta.train_scenes == {"5": [[0, 8]]}
 
     # one validator, two backends: the same numbers
     (tmp_path / "a-errors.png").write_bytes(b"an earlier report's sheet")
@@ -71,6 +75,20 @@ def test_train_val_export_onnxruntime_end_to_end(synth_root, tmp_path, assert_sa
         progress=False,
     )
     assert v_ox.result.map50_95 == pytest.approx(v_pt.result.map50_95, abs=1e-3)
+    assert v_pt.seen_in_training == v_ox.seen_in_training == 0  # test: frames 18-19
+    assert json.loads(v_ox.report.read_text())["seen_in_training"] == 0
+    assert "trained on" not in capsys.readouterr().err
+    # scored on the frames it trained on, it says so, and its report records how many
+    v_seen = val(
+        ValConfig(model=onnx_path, data=synth_root / "train", out=tmp_path / "t.json", errors=0),
+        progress=False,
+    )
+    err = capsys.readouterr().err
+    assert (
+        v_seen.seen_in_training == 8
+        and json.loads(v_seen.report.read_text())["seen_in_training"] == 8
+    )
+    assert "8 of the 16 images" in err and "seed 5 frames 0-7" in err and "flatter" in err
     assert v_ox.report == tmp_path / "b.json" and v_ox.report.is_file()
     assert v_ox.sheet == tmp_path / "b-errors.png" and v_ox.sheet.stat().st_size > 1000
     assert json.loads(v_ox.report.read_text())["errors"]["fp_counts"].keys() == {

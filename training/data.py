@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 from torch.utils.data import Dataset
 
 from vlink.data.dataset import DatasetSplit
+from vlink.data.scenes import dataset_seed
 from vlink.detector.preprocess import letterbox_info, preprocess
 from vlink.errors import DataError
 from vlink.training.augment import AugmentConfig, augment, build_augment
@@ -118,27 +118,6 @@ class BallDataset(Dataset):
                     b = info.to_input(lb.box_xyxy[None])[0]
                     out.append([b[2] - b[0], b[3] - b[1]])
         return np.array(out, dtype=np.float64).reshape(-1, 2)
-
-
-def dataset_seed(split: DatasetSplit) -> int | None:
-    """The seed of the ``vlink synth`` run that made ``split`` (None where none is recorded).
-
-    Read from the ``dataset.yaml`` beside the split, else from the run's ``config.yaml``
-    (written when the run starts, so an unfinished or sharded run has it too). A symlinked
-    split is read where it lives, so a root assembled of links to the splits of several runs
-    (one run's ``train``, another's ``val``) keeps each split's own seed.
-    """
-    for name in ("dataset.yaml", "config.yaml"):
-        meta = split.root.resolve().parent / name
-        if not meta.is_file():
-            continue
-        try:
-            seed = yaml.safe_load(meta.read_text(encoding="utf-8")).get("seed")
-        except (OSError, UnicodeDecodeError, yaml.YAMLError, AttributeError) as e:
-            raise DataError(f"cannot read the dataset seed from {str(meta)!r}: {e}") from None
-        if isinstance(seed, int):
-            return seed
-    return None
 
 
 def _scenes(split: DatasetSplit) -> set[tuple[object, int]]:

@@ -26,6 +26,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
 from vlink.data.dataset import DatasetSplit
+from vlink.data.scenes import SceneRecord, trained_scenes
 from vlink.detector.checkpoint import save_checkpoint
 from vlink.detector.model import PostConfig, YoloV2, build_model
 from vlink.detector.torch_detector import TorchDetector
@@ -260,7 +261,8 @@ def _train(
                 "compiling the network's forward and backward at the first step "
                 "(20-60 s on 2 cores, again for each new input shape)"
             )
-    run_meta = _run_meta(cfg, fingerprint, names, anchors)  # every checkpoint's first keys
+    scenes = trained_scenes(train_splits, cfg.limit_train)
+    run_meta = _run_meta(cfg, fingerprint, scenes, names, anchors)  # every checkpoint's first keys
     ev: EvalResult | None = None
     first_loss = last_loss = float("nan")
     epochs_run, stopped_early = 0, False
@@ -461,16 +463,21 @@ def _diverged(loss: float, epoch: int, step: int, lr: float, last_path: Path) ->
 
 
 def _run_meta(
-    cfg: TrainConfig, fingerprint: dict[str, object], names: list[str], anchors: np.ndarray
+    cfg: TrainConfig,
+    fingerprint: dict[str, object],
+    scenes: SceneRecord,
+    names: list[str],
+    anchors: np.ndarray,
 ) -> dict:
     """What every checkpoint of the run holds first: the configs, the data's fingerprint
-    (training/resume.py), the class names and the anchors [input px], all loadable with
-    ``torch.load(..., weights_only=True)``."""
+    (training/resume.py), the scenes it trains on (vlink.data.scenes), the class names and
+    the anchors [input px], all loadable with ``torch.load(..., weights_only=True)``."""
     return {
         "model_config": cfg.model.model_dump(mode="json"),
         "post_config": cfg.post.model_dump(mode="json"),
         "train_config": cfg.model_dump(mode="json"),
         "data": fingerprint,
+        "train_scenes": scenes,
         "class_names": names,
         "anchors": torch.tensor(anchors, dtype=torch.float32),
     }

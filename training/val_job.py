@@ -87,13 +87,18 @@ def default_report(model: Path, data: Path) -> Path:
 
 
 def load_detector(path: Path, eval_conf: float, threads: int | None = None):
-    """(detector at ``eval_conf``, the model's operating threshold) of a .pt or .onnx file."""
+    """(detector at ``eval_conf``, the model's operating threshold, the scenes it was
+    trained on or None) of a .pt or .onnx file."""
     if path.suffix.lower() == ".onnx":
         from vlink.detector.onnx_runtime import OnnxDetector
 
         det = OnnxDetector(path, threads=threads, conf_threshold=eval_conf)
-        return det, det.meta.conf_threshold
-    from vlink.detector.checkpoint import load_checkpoint, model_from_checkpoint
+        return det, det.meta.conf_threshold, det.meta.train_scenes
+    from vlink.detector.checkpoint import (
+        checkpoint_scenes,
+        load_checkpoint,
+        model_from_checkpoint,
+    )
     from vlink.detector.model import PostConfig
     from vlink.detector.torch_detector import TorchDetector
 
@@ -101,9 +106,11 @@ def load_detector(path: Path, eval_conf: float, threads: int | None = None):
         import torch
 
         torch.set_num_threads(threads)
-    model, mcfg, pcfg, names = model_from_checkpoint(load_checkpoint(path))
+    ckpt = load_checkpoint(path)
+    model, mcfg, pcfg, names = model_from_checkpoint(ckpt)
     low = PostConfig(conf_threshold=eval_conf, nms_iou=pcfg.nms_iou, max_det=pcfg.max_det)
-    return TorchDetector(model, names, mcfg.input_size, low), pcfg.conf_threshold
+    det = TorchDetector(model, names, mcfg.input_size, low)
+    return det, pcfg.conf_threshold, checkpoint_scenes(ckpt)
 
 
 @dataclass(frozen=True)
@@ -112,11 +119,14 @@ class ValOutcome:
     errors: ErrorReport  #: what costs them
     report: Path  #: the JSON report (metrics and errors)
     sheet: Path | None  #: the PNG of the worst errors (None: ``errors=0`` or none to show)
+    #: images of the split that are scenes the model trained on (None: cannot be told)
+    seen_in_training: int | None = None
 
 
 def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     """Score ``cfg.model`` on ``cfg.data``; write the JSON report and the errors' sheet."""
     from vlink.data.dataset import DatasetSplit
+    from vlink.data.scenes import warn_if_trained_on
     from vlink.errors import ConfigError
     from vlink.io import check_file_target, check_not_over_inputs, write_json
     from vlink.training.evaluate import check_classes, detect_split, score
@@ -129,7 +139,8 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     for path in (out, errors_sheet(out)):  # refused before the work, not after it
         check_file_target(path)
         check_not_over_inputs(path, [("model", cfg.model), ("dataset split", cfg.data)])
-    det, op_conf = load_detector(cfg.model, cfg.eval_conf, cfg.threads)
+    det, op_conf, scenes = load_detector(cfg.model, cfg.eval_conf, cfg.threads)
+    seen = warn_if_trained_on("vlink val", split, scenes)
     if cfg.conf_threshold is not None:
         op_conf = cfg.conf_threshold
     if op_conf < cfg.eval_conf:  # P and R would count only the detections kept for mAP
@@ -145,13 +156,14 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     out = cfg.out or default_report(cfg.model, cfg.data)  # again: another run may have taken it
     write_json(
         out,
-        {"model": str(cfg.model), "data": str(cfg.data), **result.to_dict()}
+        {"model": str(cfg.model), "data": str(cfg.data), "seen_in_training": seen}
+        | result.to_dict()
         | {"errors": errors.to_dict()},
     )
     sheet = errors_sheet(out)
     sheet.unlink(missing_ok=True)  # an earlier report's sheet would not be this one's
     wrote = cfg.errors > 0 and plot_errors(errors, split, sheet)
-    return ValOutcome(result, errors, out, sheet if wrote else None)
+    return ValOutcome(result, errors, out, sheet if wrote else None, seen)
 
 
 def errors_sheet(report: Path) -> Path:
@@ -186,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
             f"P@{result.conf_threshold:g}": result.precision,
             f"R@{result.conf_threshold:g}": result.recall,
             "images": result.n_images,
-        },
+        }
+        | ({"images seen in training": v.seen_in_training} if v.seen_in_training else {}),
     )
     return 0
