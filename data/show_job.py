@@ -3,8 +3,9 @@
     vlink show data/balls --out sheet.png                # 16 frames of val
     vlink show data/balls --out sheet.png --n 8 --split train
 
-Each tile pairs the colour image (boxes and class names drawn; crowd / barely visible balls
-dashed grey) with the depth, colour-mapped from 0.5 m (blue) to 4.5 m (red), invalid black.
+Each tile pairs the colour image (boxes, class names and visible fractions drawn; crowd
+balls, those with too few visible pixels to count, in grey) with the depth, colour-mapped
+from 0.5 m (blue) to 4.5 m (red), invalid black.
 """
 
 from __future__ import annotations

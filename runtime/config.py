@@ -41,8 +41,9 @@ class PerceptionConfig(Config):
     """The deployed perception: Kinect v2 frame -> detector -> localiser -> world estimate.
 
     ``method`` localises detections of the obstacle classes; ``others_method`` the other
-    balls, which only feed the tracks' class vote (a cheaper method does: about 1 ms a box
-    against about 4 ms for the sphere fit).
+    balls, which only feed the tracks' class vote (a cheaper method does: the default
+    ``bbox_center+bc`` reads the box centre's depth, ``bbox_center`` 0.16 ms a box against
+    1.54 ms for the sphere fit in docs/localizer.md).
 
     ``shadows``: cast shadows in the simulated Kinect's colour image. Off by default: the
     EGL renderer's shadow pass is more than half of a frame (13 against 34 ms on the 2-core
