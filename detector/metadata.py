@@ -70,8 +70,12 @@ class ModelMeta:
             raise ModelError(f"{source}: metadata format {props['vlink_format']!r} != {FORMAT}")
         key = "preprocess"
         try:
-            if json.loads(props[key]) != PREPROCESS_SPEC:
-                raise ModelError(f"{source}: was exported with another preprocessing")
+            theirs = json.loads(props[key])
+            if theirs != PREPROCESS_SPEC:
+                raise ModelError(
+                    f"{source}: was exported with another preprocessing: "
+                    + _differences(theirs, PREPROCESS_SPEC)
+                )
             key = "class_names"
             names = json.loads(props[key])
             if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
@@ -117,6 +121,18 @@ class ModelMeta:
             channels=channels,
             train_scenes=scenes,
         )
+
+
+def _differences(theirs: object, ours: dict) -> str:
+    """``'color_order' 'BGR' (this vlink: 'RGB'); ...``: where a recorded spec differs."""
+    if not isinstance(theirs, dict):
+        return f"{theirs!r} (this vlink: {ours!r})"
+    keys = sorted(set(theirs) | set(ours))
+    return "; ".join(
+        f"{k!r} {theirs.get(k, '(none)')!r} (this vlink: {ours.get(k, '(none)')!r})"
+        for k in keys
+        if theirs.get(k) != ours.get(k)
+    )
 
 
 def _whole(text: str) -> int:

@@ -14,7 +14,7 @@ import numpy as np
 
 from vlink.detector.metadata import ModelMeta
 from vlink.detector.postprocess import RawDetector
-from vlink.errors import ModelError
+from vlink.errors import InputError, ModelError
 from vlink.io import not_a_file
 
 
@@ -23,7 +23,8 @@ class OnnxDetector(RawDetector):
 
     Args:
         path: the .onnx file written by ``vlink export``.
-        providers: onnxruntime execution providers (default: CPU).
+        providers: onnxruntime execution providers (default: CPU); one this onnxruntime
+            lacks is an InputError (onnxruntime would fall back to the CPU with a banner).
         threads: intra-op threads (default: onnxruntime's choice).
         conf_threshold: override of the metadata's operating threshold (e.g. 0.001 for mAP).
         spin: let idle intra-op threads spin-wait for work (onnxruntime's default). Off, they
@@ -47,16 +48,21 @@ class OnnxDetector(RawDetector):
         opts = ort.SessionOptions()
         if threads is not None:
             if threads < 1:
-                raise ValueError(f"threads must be >= 1, got {threads}")
+                raise InputError(f"threads must be >= 1, got {threads}")
             opts.intra_op_num_threads = int(threads)
             opts.inter_op_num_threads = 1
         opts.log_severity_level = 3
         if not spin:
             opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        try:
-            self.session = ort.InferenceSession(
-                str(p), opts, providers=providers or ["CPUExecutionProvider"]
+        providers = list(providers or ["CPUExecutionProvider"])
+        unknown = [x for x in providers if x not in ort.get_available_providers()]
+        if unknown:  # onnxruntime would print a banner and fall back to the CPU
+            raise InputError(
+                f"execution provider(s) {unknown} not available in this onnxruntime "
+                f"(available: {ort.get_available_providers()})"
             )
+        try:
+            self.session = ort.InferenceSession(str(p), opts, providers=providers)
         except Exception as e:  # onnxruntime raises its own exception types
             if _is_torch_checkpoint(p):
                 raise ModelError(
@@ -71,7 +77,7 @@ class OnnxDetector(RawDetector):
         self.class_names = list(self.meta.class_names)
         self.input_size = self.meta.input_size
         if conf_threshold is not None and not 0.0 <= float(conf_threshold) <= 1.0:
-            raise ValueError(f"conf_threshold must be in [0, 1], got {conf_threshold}")
+            raise InputError(f"conf_threshold must be in [0, 1], got {conf_threshold}")
         self.conf_threshold = (
             self.meta.conf_threshold if conf_threshold is None else float(conf_threshold)
         )

@@ -11,7 +11,7 @@ Boxes map between the two as edge coordinates (a pixel's left edge x in the imag
 and :meth:`LetterboxInfo.to_image` are exact inverses.
 
 Accepted images: (H, W, 3) uint8 RGB; (H, W) or (H, W, 1) uint8 grey is replicated to three
-channels (documented fallback for mono cameras). Anything else is a ValueError.
+channels (documented fallback for mono cameras). Anything else is an InputError (a ValueError).
 """
 
 from __future__ import annotations
@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from vlink.errors import InputError
 
 PAD_VALUE = 114
 PREPROCESS_SPEC = {
@@ -63,19 +65,19 @@ class LetterboxInfo:
 
 
 def check_image(rgb: np.ndarray) -> np.ndarray:
-    """Validate an image; return it as (H, W, 3) uint8 (grey replicated). ValueError otherwise."""
+    """Validate an image; return it as (H, W, 3) uint8 (grey replicated). InputError otherwise."""
     if not isinstance(rgb, np.ndarray):
-        raise ValueError(f"image must be a numpy array, got {type(rgb).__name__}")
+        raise InputError(f"image must be a numpy array, got {type(rgb).__name__}")
     if rgb.dtype != np.uint8:
-        raise ValueError(f"image must be uint8 RGB, got dtype {rgb.dtype}")
+        raise InputError(f"image must be uint8 RGB, got dtype {rgb.dtype}")
     if rgb.ndim == 3 and rgb.shape[2] == 1:
         rgb = rgb[:, :, 0]
     if rgb.ndim == 2:
         rgb = np.repeat(rgb[:, :, None], 3, axis=2)
     if rgb.ndim != 3 or rgb.shape[2] != 3:
-        raise ValueError(f"image must have shape (H, W, 3) RGB or (H, W) grey, got {rgb.shape}")
+        raise InputError(f"image must have shape (H, W, 3) RGB or (H, W) grey, got {rgb.shape}")
     if rgb.shape[0] == 0 or rgb.shape[1] == 0:
-        raise ValueError(f"image has size 0: shape {rgb.shape}")
+        raise InputError(f"image has size 0: shape {rgb.shape}")
     return rgb
 
 

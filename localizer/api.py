@@ -11,8 +11,9 @@ Methods (camera frame, metres; docs/design.md, "Python API"):
 
 :func:`localize` returns None when there is no estimate; :func:`localize_ex` returns a
 :class:`~.types.LocalizeResult` that also says why. Malformed arguments (shapes, dtypes, an
-unknown method or option) raise ValueError; bad data (no valid depth, a box outside the
-image, a flat patch, an implausible fit) give None with a reason.
+unknown method or option) raise :class:`~vlink.errors.InputError` (a ValueError and a
+VlinkError); bad data (no valid depth, a box outside the image, a flat patch, an
+implausible fit) give None with a reason.
 
 >>> from vlink.geometry import intrinsics
 >>> K = intrinsics(365.0, 365.0, 255.5, 211.5)
@@ -29,6 +30,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
+from vlink.errors import InputError
 from vlink.geometry import box_center_index, deproject, project
 from vlink.localizer.bbox_center import bbox_center
 from vlink.localizer.bias import box_half_width, radius_from_box
@@ -245,7 +247,7 @@ def _options(method: str) -> tuple[str, ...]:
 
 def _resolve(method: str) -> tuple[Callable[..., LocalizeResult], dict[str, object]]:
     if method not in _IMPL:
-        raise ValueError(f"unknown localisation method {method!r}; methods: {', '.join(METHODS)}")
+        raise InputError(f"unknown localisation method {method!r}; methods: {', '.join(METHODS)}")
     return _IMPL[method]
 
 
@@ -263,14 +265,14 @@ def localize_ex(
         **options: the method's keyword options (:func:`method_options`).
 
     Raises:
-        ValueError: malformed arguments, unknown method or option, or an option's value
+        InputError: malformed arguments, unknown method or option, or an option's value
             out of its range (:mod:`.options`).
     """
     fn, preset = _resolve(method)
     accepted = _options(method)
     unknown = sorted(set(options) - set(accepted))
     if unknown:
-        raise ValueError(
+        raise InputError(
             f"unknown option(s) {', '.join(unknown)} for method {method!r}; "
             f"accepted: {', '.join(accepted)}"
         )

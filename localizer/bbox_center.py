@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vlink.errors import InputError
 from vlink.geometry import box_center_index, deproject
 from vlink.localizer.bias import BOX_CENTER_OFFSET, naive_result, radius_from_box
 from vlink.localizer.crop import crop_box, pixel_range
@@ -38,7 +39,7 @@ def bbox_center(
         flat_ratio: refuse when the near depth in the box is flat (:func:`.crop.flat_reason`).
     """
     if window < 1 or window % 2 == 0:
-        raise ValueError(f"window must be a positive odd number of pixels, got {window}")
+        raise InputError(f"window must be a positive odd number of pixels, got {window}")
     crop = crop_box(depth, box, K)
     if isinstance(crop, str):
         return failure(crop)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from vlink.errors import InputError
 from vlink.geometry import check_K, deproject
 
 
@@ -48,28 +49,28 @@ def check_inputs(
     Returns ``(depth (H, W) floating, box (4,) float64, K (3, 3) float64)``.
 
     Raises:
-        ValueError: depth not a 2-D floating array (uint16 millimetres must be converted to
+        InputError: depth not a 2-D floating array (uint16 millimetres must be converted to
             metres first), a box not 4 finite numbers with ``x1 <= x2`` and ``y1 <= y2``, or
             a malformed ``K``.
     """
     depth = np.asarray(depth_m)
     if depth.ndim != 2 or depth.shape[0] == 0 or depth.shape[1] == 0:
-        raise ValueError(f"depth must have shape (H, W), got {depth.shape}")
+        raise InputError(f"depth must have shape (H, W), got {depth.shape}")
     if not np.issubdtype(depth.dtype, np.floating):
-        raise ValueError(
+        raise InputError(
             f"depth must be floating-point metres, got dtype {depth.dtype} "
             "(convert uint16 millimetres with depth_mm * 0.001)"
         )
     try:
         box = np.asarray(box_xyxy, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"box must be 4 numbers x1, y1, x2, y2, got {box_xyxy!r}") from None
+        raise InputError(f"box must be 4 numbers x1, y1, x2, y2, got {box_xyxy!r}") from None
     if box.shape != (4,):
-        raise ValueError(f"box must have shape (4,) (x1, y1, x2, y2), got {box.shape}")
+        raise InputError(f"box must have shape (4,) (x1, y1, x2, y2), got {box.shape}")
     if not np.all(np.isfinite(box)):
-        raise ValueError(f"box has non-finite coordinates: {box.tolist()}")
+        raise InputError(f"box has non-finite coordinates: {box.tolist()}")
     if box[2] < box[0] or box[3] < box[1]:
-        raise ValueError(f"box must be xyxy with x1 <= x2 and y1 <= y2, got {box.tolist()}")
+        raise InputError(f"box must be xyxy with x1 <= x2 and y1 <= y2, got {box.tolist()}")
     return depth, box, check_K(K)
 
 

@@ -14,6 +14,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
+from vlink.errors import InputError
 from vlink.localizer.irls import LOSSES
 
 
@@ -149,9 +150,9 @@ RULES: dict[str, Callable[[object], str | None]] = {
 
 
 def check_options(method: str, options: Mapping[str, object]) -> None:
-    """ValueError naming the first option of ``method`` whose value it cannot take."""
+    """InputError naming the first option of ``method`` whose value it cannot take."""
     for name, value in options.items():
         rule = RULES.get(name)
         why = rule(value) if rule is not None else None
         if why is not None:
-            raise ValueError(f"{method} option {name}={value!r}: expected {why}")
+            raise InputError(f"{method} option {name}={value!r}: expected {why}")

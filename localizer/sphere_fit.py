@@ -44,7 +44,7 @@ from functools import cached_property
 import numpy as np
 from scipy.optimize import least_squares
 
-from vlink.errors import VlinkError
+from vlink.errors import InputError, VlinkError
 from vlink.localizer.irls import LOSSES, robust_gauss_newton
 from vlink.localizer.lateral import depth_bias, kinect_sigma
 from vlink.localizer.silhouette import SilhouettePrior
@@ -232,28 +232,28 @@ def fit_sphere(
         The accepted :class:`SphereFit`.
 
     Raises:
-        ValueError: malformed arguments (shape, non-finite points, bad ranges).
+        InputError: malformed arguments (shape, non-finite points, bad ranges).
         SphereFitRefused: no acceptable sphere; the message names the failed check.
     """
     P = np.asarray(points, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3:
-        raise ValueError(f"points must have shape (N, 3), got {P.shape}")
+        raise InputError(f"points must have shape (N, 3), got {P.shape}")
     if not np.all(np.isfinite(P)):
-        raise ValueError("points contain non-finite values")
+        raise InputError("points contain non-finite values")
     r_lo, r_hi = radius_range
     if not 0 < r_lo < r_hi:
-        raise ValueError(f"radius_range must be 0 < lo < hi, got {radius_range}")
+        raise InputError(f"radius_range must be 0 < lo < hi, got {radius_range}")
     if radius is not None and not radius > 0:
-        raise ValueError(f"radius must be positive, got {radius}")
+        raise InputError(f"radius must be positive, got {radius}")
     if inlier_tol <= 0 or n_hypotheses < 1 or max_points < 4:
-        raise ValueError("inlier_tol must be > 0, n_hypotheses >= 1, max_points >= 4")
+        raise InputError("inlier_tol must be > 0, n_hypotheses >= 1, max_points >= 4")
     if loss not in LOSSES or solver not in ("irls", "scipy"):
-        raise ValueError(
+        raise InputError(
             f"loss must be one of {sorted(LOSSES)} and solver 'irls' or 'scipy', "
             f"got {loss!r}, {solver!r}"
         )
     if not 0 < max_incidence_deg <= 90:
-        raise ValueError(f"max_incidence_deg must be in (0, 90], got {max_incidence_deg}")
+        raise InputError(f"max_incidence_deg must be in (0, 90], got {max_incidence_deg}")
     cos_max = float(np.cos(np.deg2rad(max_incidence_deg)))
     n = len(P)
     need = max(min_inliers, 4 if radius is None else 3)

@@ -9,8 +9,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from vlink.geometry import transform_points
+from vlink.errors import InputError
+from vlink.geometry import check_rigid, transform_points
 
 
 @dataclass(frozen=True)
@@ -63,7 +65,7 @@ def failure(reason: str) -> LocalizeResult:
     return LocalizeResult(None, reason)
 
 
-def to_world(est: Estimate, T_world_cam: np.ndarray) -> Estimate:
+def to_world(est: Estimate, T_world_cam: ArrayLike) -> Estimate:
     """The estimate in the world frame: ``c_w = R c + t`` and ``Σ_w = R Σ Rᵀ``.
 
     Args:
@@ -71,13 +73,18 @@ def to_world(est: Estimate, T_world_cam: np.ndarray) -> Estimate:
         T_world_cam: (4, 4) camera pose in the world (maps camera points to world points).
 
     Raises:
-        ValueError: ``T_world_cam`` is not (4, 4) or ``est`` is already in the world frame.
+        InputError: ``est`` is None (:func:`~vlink.localizer.localize` found no estimate) or
+            already in the world frame, or ``T_world_cam`` is not a finite rigid (4, 4)
+            transform (:func:`vlink.geometry.check_rigid`).
     """
-    T = np.asarray(T_world_cam, dtype=np.float64)
-    if T.shape != (4, 4):
-        raise ValueError(f"T_world_cam must have shape (4, 4), got {T.shape}")
+    if not isinstance(est, Estimate):
+        raise InputError(
+            f"to_world needs an Estimate, got {type(est).__name__}"
+            + (": localize found none (check for None first)" if est is None else "")
+        )
+    T = check_rigid(T_world_cam, "T_world_cam")
     if est.frame != "cam":
-        raise ValueError(f"estimate is in the {est.frame!r} frame, not the camera frame")
+        raise InputError(f"estimate is in the {est.frame!r} frame, not the camera frame")
     R = T[:3, :3]
     cov = None if est.cov is None else R @ est.cov @ R.T
     return replace(est, center=transform_points(T, est.center), cov=cov, frame="world")

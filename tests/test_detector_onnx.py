@@ -11,7 +11,8 @@ import torch
 
 from vlink.detector import ModelConfig, OnnxDetector, PostConfig, TorchDetector, build_model
 from vlink.detector.export import OPSET, export_model
-from vlink.errors import ModelError
+from vlink.detector.preprocess import PREPROCESS_SPEC
+from vlink.errors import InputError, ModelError, VlinkError
 
 torch.set_num_threads(1)
 NAMES = ["blue_ball", "red_ball"]
@@ -106,10 +107,19 @@ def test_bad_images_are_refused(exported):
         np.zeros((50, 60, 4), np.uint8),
         np.zeros((0, 60, 3), np.uint8),
         np.zeros((5,), np.uint8),
+        [[0, 0, 0]],
     ]:
-        with pytest.raises(ValueError):
+        with pytest.raises(InputError) as err:  # a VlinkError and a ValueError
             det(bad)
+        assert isinstance(err.value, VlinkError) and isinstance(err.value, ValueError)
     assert isinstance(det(np.zeros((50, 60), np.uint8)), list)  # grey: replicated
+    for kwargs, says in [
+        ({"threads": 0}, "threads must be >= 1"),
+        ({"conf_threshold": 2}, r"conf_threshold must be in \[0, 1\]"),
+        ({"providers": ["FooExecutionProvider"]}, "'FooExecutionProvider'.* not available"),
+    ]:  # onnxruntime itself would fall back to the CPU for the unknown provider
+        with pytest.raises(InputError, match=says):
+            OnnxDetector(exported[1], **kwargs)
 
 
 def test_missing_corrupt_and_metadata_less_models_raise_model_error(exported, tmp_path):
@@ -156,6 +166,11 @@ def _with_metadata(src, dst, **props):
     ("key", "value", "says"),
     [
         ("preprocess", "{not json", "'preprocess': Expecting property name"),
+        (
+            "preprocess",
+            json.dumps({**PREPROCESS_SPEC, "color_order": "BGR"}),
+            "another preprocessing: 'color_order' 'BGR' (this vlink: 'RGB')",
+        ),
         ("class_names", '"blue_ball"', "'class_names': expected a JSON list of class names"),
         ("class_names", "[]", "'class_names': expected a JSON list"),
         ("input_size", '{"w": 160, "h": 128}', "'input_size': expected 2 positive integers"),

@@ -7,8 +7,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from vlink.errors import InputError, VlinkError
 from vlink.geometry import intrinsics
-from vlink.localizer import METHODS, localize, localize_ex
+from vlink.localizer import METHODS, localize, localize_ex, to_world
 from vlink.localizer.analytic import add_noise, render_depth, sphere_box
 
 K = intrinsics(365.0, 365.0, 255.5, 211.5)
@@ -80,6 +81,8 @@ def test_box_partly_outside_is_clipped(method):
     [
         ({"K": np.eye(4)}, "K must have shape"),
         ({"K": np.zeros((3, 3))}, "positive fx"),
+        ({"K": K.T}, r"K must be \[\[fx, s, cx\], \[0, fy, cy\], \[0, 0, 1\]\].*transposed"),
+        ({"K": K * [[1], [1], [0]]}, "bottom row|K must be"),  # [0, 0, 0] there
         ({"depth_m": np.zeros((4, 4, 3), np.float32)}, "depth must have shape"),
         ({"depth_m": np.zeros(SHAPE, np.uint16)}, "floating-point metres"),
         ({"box_xyxy": [1, 2, 3]}, "shape"),
@@ -91,10 +94,42 @@ def test_box_partly_outside_is_clipped(method):
     ],
 )
 def test_malformed_arguments_raise_value_error(kwargs, match, ball):
+    """InputError: a ValueError, and a VlinkError, so that `except VlinkError` and the CLI's
+    one-line report catch it."""
     args = {"depth_m": ball[0], "box_xyxy": ball[1], "K": K, "method": "sphere"}
     args.update(kwargs)
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(InputError, match=match) as err:
         localize_ex(**args)
+    assert isinstance(err.value, ValueError) and isinstance(err.value, VlinkError)
+    assert "\n" not in str(err.value)
+
+
+def test_to_world_refuses_no_estimate_and_a_pose_that_is_not_rigid(ball):
+    est = localize(ball[0], ball[1], K, "sphere")
+    assert est is not None
+    T = np.eye(4)
+    T[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    T[:3, 3] = [0.1, 0.2, 0.3]
+    assert np.allclose(to_world(est, T).center, T[:3, :3] @ est.center + T[:3, 3])
+    with pytest.raises(InputError, match="localize found none"):
+        to_world(None, T)
+    scaled, nan, bottom, mirror = T.copy(), T.copy(), T.copy(), T.copy()
+    scaled[:3, :3] *= 2
+    nan[0, 3] = np.nan
+    bottom[3] = [0, 0, 1, 1]
+    mirror[:3, 2] *= -1  # a reflection: orthonormal, determinant -1
+    for bad, says in [
+        (scaled, "not a rotation"),
+        (nan, "non-finite"),
+        (bottom, "bottom row"),
+        (mirror, "det -1"),
+        (np.eye(3), "shape"),
+    ]:
+        with pytest.raises(InputError, match=says):
+            to_world(est, bad)
+    world = to_world(est, T)
+    with pytest.raises(InputError, match="not the camera frame"):
+        to_world(world, T)
 
 
 def test_even_window_is_malformed(ball):

@@ -30,9 +30,10 @@ class TrainConfig(Config):
 
     The defaults here are Darknet's (tiny YOLOv2 at width 0.25 and output stride 32, 416x352,
     30 epochs of batch 16, the affine augmentation on, no compile), not those of the shipped
-    default config: a CONFIG file is read over these, so a config of one's own that names only a few keys gets these for the
-    others. Start one from a copy of ``configs/train/yolov2_tiny.yaml`` (every key given),
-    or override that file's keys on the command line.
+    default config: a CONFIG file is read over these, so a config of one's own that names
+    only a few keys gets these for the others. Start one from a copy of
+    ``configs/train/yolov2_tiny.yaml`` (every key given), or override that file's keys on
+    the command line.
     """
 
     data: Path | None = None  #: dataset root (holds train/ and val/)

@@ -20,6 +20,12 @@ class ConfigError(VlinkError, ValueError):
     """A config file or ``key=value`` override is malformed; names the key's path."""
 
 
+class InputError(VlinkError, ValueError):
+    """An argument of the Python API is malformed (an image's dtype or shape, a box, K, a
+    transform, an option's value); names what was wrong. A ``ValueError`` too, as such
+    arguments have always raised."""
+
+
 class DataError(VlinkError):
     """A dataset, image or file on disk is missing, corrupt or inconsistent."""
 

@@ -17,22 +17,30 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vlink.errors import InputError
+
 F64 = NDArray[np.float64]
 
 
 def check_K(K: ArrayLike) -> F64:
     """Validate a 3x3 pinhole intrinsic matrix; return it as float64.
 
-    Raises ValueError when the shape is not (3, 3), an entry is not finite, or
-    fx, fy are not positive.
+    Raises InputError when the shape is not (3, 3), an entry is not finite, fx, fy are not
+    positive, or K is not upper triangular with bottom row [0, 0, 1] (a transposed K has
+    [cx, cy, 1] there, and would place every point metres off).
     """
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3):
-        raise ValueError(f"K must have shape (3, 3), got {K.shape}")
+        raise InputError(f"K must have shape (3, 3), got {K.shape}")
     if not np.all(np.isfinite(K)):
-        raise ValueError("K has non-finite entries")
+        raise InputError("K has non-finite entries")
     if K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise ValueError(f"K must have positive fx, fy, got fx={K[0, 0]}, fy={K[1, 1]}")
+        raise InputError(f"K must have positive fx, fy, got fx={K[0, 0]}, fy={K[1, 1]}")
+    if K[1, 0] != 0 or K[2].tolist() != [0.0, 0.0, 1.0]:
+        raise InputError(
+            f"K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got rows {K[1].tolist()} and "
+            f"{K[2].tolist()} (a transposed K?)"
+        )
     return K
 
 
@@ -93,12 +101,12 @@ def depth_to_points(
     """
     d = np.asarray(depth_m, dtype=np.float64)
     if d.ndim != 2:
-        raise ValueError(f"depth must have shape (H, W), got {d.shape}")
+        raise InputError(f"depth must have shape (H, W), got {d.shape}")
     valid = np.isfinite(d) & (d > 0)
     if mask is not None:
         m = np.asarray(mask, dtype=bool)
         if m.shape != d.shape:
-            raise ValueError(f"mask shape {m.shape} differs from depth shape {d.shape}")
+            raise InputError(f"mask shape {m.shape} differs from depth shape {d.shape}")
         valid &= m
     v, u = np.nonzero(valid)
     return deproject(u, v, d[v, u], K), v, u
@@ -114,9 +122,30 @@ def transform_points(T_a_b: ArrayLike, p_b: ArrayLike) -> F64:
     """Map (..., 3) points from frame b into frame a with the 4x4 ``T_a_b``."""
     T = np.asarray(T_a_b, dtype=np.float64)
     if T.shape != (4, 4):
-        raise ValueError(f"transform must have shape (4, 4), got {T.shape}")
+        raise InputError(f"transform must have shape (4, 4), got {T.shape}")
     p = np.asarray(p_b, dtype=np.float64)
     return p @ T[:3, :3].T + T[:3, 3]
+
+
+def check_rigid(T: ArrayLike, name: str = "transform") -> F64:
+    """``T`` as a float64 (4, 4) rigid transform; InputError naming ``name`` where it is not
+    one: the shape, a non-finite entry, a bottom row other than [0, 0, 0, 1], or a rotation
+    part that is not orthonormal with determinant +1 (to 1e-6: a scale or a shear)."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise InputError(f"{name} must have shape (4, 4), got {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise InputError(f"{name} has non-finite entries")
+    if T[3].tolist() != [0.0, 0.0, 0.0, 1.0]:
+        raise InputError(f"{name} must have bottom row [0, 0, 0, 1], got {T[3].tolist()}")
+    R = T[:3, :3]
+    off = float(np.abs(R.T @ R - np.eye(3)).max())
+    if off > 1e-6 or np.linalg.det(R) < 0:
+        raise InputError(
+            f"{name}'s rotation part is not a rotation (|R^T R - I| = {off:.2g}, "
+            f"det {np.linalg.det(R):.3g}): a scale, shear or reflection"
+        )
+    return T
 
 
 def invert_transform(T_a_b: ArrayLike) -> F64:
