@@ -18,7 +18,7 @@ import numpy as np
 
 from vlink.data.dataset import DatasetSplit
 from vlink.errors import ConfigError, DataError
-from vlink.io import check_file_target, check_not_over_inputs, write_bytes
+from vlink.io import check_not_over_inputs, check_output_file, write_bytes
 from vlink.jobs import JobParser, print_summary
 
 #: Box colours per class index (RGB), cycling.
@@ -89,7 +89,7 @@ def run(
     return the file, the split and how many frames it shows."""
     if n < 1:
         raise ConfigError(f"--n must be at least 1, got {n}")
-    check_file_target(out)
+    check_output_file(out)
     if Path(out).suffix.lower() != ".png":
         raise ConfigError(f"--out {str(out)!r}: the contact sheet is a PNG, name it *.png")
     sp = find_split(dataset, split)

@@ -16,7 +16,7 @@ from pydantic import Field, field_validator
 from vlink.config import Config
 from vlink.detector.checkpoint import checkpoint_scenes, load_checkpoint, model_from_checkpoint
 from vlink.detector.export import export_model
-from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.jobs import job_parser, path_flags, print_summary, resolve_config
 
 
 class ExportConfig(Config):
@@ -42,9 +42,9 @@ def run(cfg: ExportConfig) -> dict[str, object]:
 
     if cfg.checkpoint is None:
         raise ConfigError("no checkpoint given: use --checkpoint PATH")
-    from vlink.io import check_file_target
+    from vlink.io import check_output_file
 
-    check_file_target(cfg.out)
+    check_output_file(cfg.out)
     t0 = time.perf_counter()
     ckpt = load_checkpoint(cfg.checkpoint)
     model, mcfg, pcfg, names = model_from_checkpoint(ckpt)
@@ -84,15 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, help="the .onnx file to write (default: model.onnx)")
     p.add_argument("--frames-from", type=Path, help="dataset split whose frames check the export")
     args = p.parse_args(argv)
-    extra = [
-        f"{k}={v}"
-        for k, v in (
-            ("checkpoint", args.checkpoint),
-            ("out", args.out),
-            ("frames_from", args.frames_from),
-        )
-        if v is not None
-    ]
+    extra = path_flags(checkpoint=args.checkpoint, out=args.out, frames_from=args.frames_from)
     cfg = resolve_config(ExportConfig, args, extra)
     headline = run(cfg)
     print_summary("vlink export", {"model": cfg.out}, headline)

@@ -22,7 +22,6 @@ Python::
 from __future__ import annotations
 
 import itertools
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +34,7 @@ from vlink.config import Config
 from vlink.data.scenes import warn_if_trained_on
 from vlink.errors import ConfigError, DataError
 from vlink.io import check_can_create, check_not_over_inputs, ensure_writable_dir
-from vlink.jobs import check_job_output, job_parser, print_summary, resolve_config
+from vlink.jobs import check_job_output, job_parser, path_flags, print_summary, resolve_config
 from vlink.localizer.api import METHODS, method_options
 from vlink.localizer.eval import Sample, evaluate_frame, summarize
 from vlink.localizer.options import check_options
@@ -278,10 +277,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-frames", type=int, help="evaluate the first N frames (key: max_frames)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
-    extra = []
-    for key, val in (("data", args.data), ("out", args.out), ("model", args.model)):
-        if val is not None:
-            extra.append(f"{key}={os.fspath(val)}")
+    extra = path_flags(data=args.data, out=args.out, model=args.model)
     if (j := _list("--jitter", args.jitter)) is not None:
         extra.append(f"jitter={j}")
     if (m := _list("--methods", args.methods)) is not None:

@@ -13,7 +13,7 @@ from vlink.cli import main
 from vlink.controller.config import TeleopConfig
 from vlink.data.config import SynthConfig
 from vlink.errors import ConfigError, DataError
-from vlink.io import check_not_over_inputs
+from vlink.io import check_not_over_inputs, check_output_file
 from vlink.jobs import check_job_output
 from vlink.training.toy_data import write_toy_split
 
@@ -36,15 +36,58 @@ def test_a_report_is_not_written_over_the_model_or_into_the_split(split, tmp_pat
     model.write_bytes(MODEL.read_bytes())
     before = model.read_bytes(), (split / "annotations.json").read_bytes()
     base = ["val", "--model", str(model), "--data", str(split), "--out"]
-    _refused([*base, str(model)], capsys, f"output {str(model)!r} is the model")
-    _refused([*base, str(split / "annotations.json")], capsys, "lies inside the dataset split")
+    _refused([*base, str(model)], capsys, "the report is JSON: name it *.json")
+    json_model = tmp_path / "m.json"  # a model named so: the report is still not written on it
+    json_model.write_bytes(MODEL.read_bytes())
+    assert check_not_over_inputs_refuses(json_model, [("model", json_model)], "is the model")
+    _refused([*base, str(split / "annotations.json")], capsys, "is a file of the dataset split")
     assert (model.read_bytes(), (split / "annotations.json").read_bytes()) == before
+
+
+def check_not_over_inputs_refuses(out, inputs, says) -> bool:
+    with pytest.raises(DataError, match=says):
+        check_not_over_inputs(out, inputs)
+    return True
+
+
+def test_no_single_file_output_replaces_a_file_of_any_split(split, tmp_path, capsys):
+    """A report, sheet or export over a frame, a label or the annotations of a split, the
+    one a job reads or another of the dataset, is refused; a new file is allowed."""
+    other = write_toy_split(split.parent / "train", 2, np.random.default_rng(1), size=(96, 80))
+    frame, ann = other / "rgb" / "000000.png", other / "annotations.json"
+    before = frame.read_bytes(), ann.read_bytes()
+    _refused(["show", str(split), "--out", str(frame)], capsys, "is a file of the dataset split")
+    base = ["val", "--model", str(MODEL), "--data", str(split), "--out"]
+    _refused([*base, str(ann)], capsys, f"is a file of the dataset split {str(other)!r}")
+    (other / "rgb" / "old.onnx").write_bytes(b"not a model")
+    export = ["export", "--checkpoint", str(tmp_path / "x.pt"), "--out"]
+    _refused([*export, str(other / "rgb" / "old.onnx")], capsys, "is a file of the dataset")
+    assert (frame.read_bytes(), ann.read_bytes()) == before
+    assert check_output_file(other / "rgb" / "new.png") == other / "rgb" / "new.png"
+
+
+def test_path_flags_are_taken_as_typed_not_read_as_yaml(tmp_path):
+    """``--out "val #1.json"`` had written a report named ``val`` (a YAML comment), ``--out
+    null`` the default report and ``--data 2024-01-01`` a date that no path validator takes."""
+    from vlink.config import load_config
+    from vlink.jobs import path_flags
+    from vlink.training.val_job import ValConfig
+
+    flags = path_flags(model="m #2.onnx", data="2024-01-01", out="val #1.json", none=None)
+    cfg = load_config(ValConfig, None, flags)
+    assert (cfg.model, cfg.data, cfg.out) == (
+        Path("m #2.onnx"),
+        Path("2024-01-01"),
+        Path("val #1.json"),
+    )
+    assert load_config(ValConfig, None, path_flags(out="null.json")).out == Path("null.json")
+    assert load_config(ValConfig, None, path_flags(out='a "b" ü.json')).out == Path('a "b" ü.json')
 
 
 def test_a_contact_sheet_is_not_written_over_a_frame_but_may_sit_beside_them(split, capsys):
     frame = split / "rgb" / "000000.png"
     before = frame.read_bytes()
-    _refused(["show", str(split), "--out", str(frame)], capsys, "lies inside the dataset")
+    _refused(["show", str(split), "--out", str(frame)], capsys, "is a file of the dataset split")
     assert frame.read_bytes() == before
     assert main(["show", str(split.parent), "--out", str(split / "sheet.png")]) == 0  # a new file
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.jobs import job_parser, path_flags, print_summary, resolve_config
 from vlink.training.config import TrainConfig
 
 DEFAULT_CONFIG = "configs/train/yolov2_tiny.yaml"
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, help="output folder")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     args = p.parse_args(argv)
-    extra = [f"{k}={v}" for k, v in (("data", args.data), ("out", args.out)) if v is not None]
+    extra = path_flags(data=args.data, out=args.out)
     cfg = resolve_config(TrainConfig, args, extra)
     r = run(cfg, resume=args.resume)
     if int(os.environ.get("RANK", "0")) == 0:

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 from pydantic import Field, field_validator
 
 from vlink.config import Config
-from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.jobs import job_parser, path_flags, print_summary, resolve_config
 
 if TYPE_CHECKING:
     from vlink.training.evaluate import EvalResult
@@ -63,6 +63,9 @@ class ValConfig(Config):
         # DIR/ and DIR/. lose their ending once the text is a Path: a report named DIR
         if isinstance(v, str) and os.path.basename(v) in ("", ".", ".."):
             raise ValueError("names a folder: give the report's file name, e.g. DIR/val.json")
+        if v is not None and Path(os.fspath(v)).suffix.lower() != ".json":
+            # a report named model.onnx or best.pt would replace the model
+            raise ValueError("the report is JSON: name it *.json, e.g. DIR/val.json")
         return v
 
     @field_validator("bootstrap")
@@ -128,7 +131,7 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     from vlink.data.dataset import DatasetSplit
     from vlink.data.scenes import warn_if_trained_on
     from vlink.errors import ConfigError
-    from vlink.io import check_file_target, check_not_over_inputs, write_json
+    from vlink.io import check_not_over_inputs, check_output_file, write_json
     from vlink.training.evaluate import check_classes, detect_split, score
     from vlink.training.failures import analyse, plot_errors
 
@@ -137,7 +140,7 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     split = DatasetSplit(cfg.data).require_images()
     out = cfg.out or default_report(cfg.model, cfg.data)
     for path in (out, errors_sheet(out)):  # refused before the work, not after it
-        check_file_target(path)
+        check_output_file(path)
         check_not_over_inputs(path, [("model", cfg.model), ("dataset split", cfg.data)])
     det, op_conf, scenes = load_detector(cfg.model, cfg.eval_conf, cfg.threads)
     seen = warn_if_trained_on("vlink val", split, scenes)
@@ -177,11 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", type=Path, help="dataset split folder, e.g. out/balls/test")
     p.add_argument("--out", help="JSON report path")
     args = p.parse_args(argv)
-    extra = [
-        f"{k}={v}"
-        for k, v in (("model", args.model), ("data", args.data), ("out", args.out))
-        if v is not None
-    ]
+    extra = path_flags(model=args.model, data=args.data, out=args.out)
     cfg = resolve_config(ValConfig, args, extra)
     v = run(cfg)
     result = v.result

@@ -78,6 +78,30 @@ def check_file_target(path: str | os.PathLike[str]) -> Path:
     return path
 
 
+def split_holding(path: str | os.PathLike[str]) -> Path | None:
+    """The dataset split that ``path`` is or lies in (resolved): a folder holding
+    ``annotations.json`` and ``rgb/``, as ``vlink synth`` writes them; None where none."""
+    here = Path(path).resolve()
+    for folder in (here, *here.parents):
+        if (folder / "annotations.json").is_file() and (folder / "rgb").is_dir():
+            return folder
+    return None
+
+
+def check_output_file(path: str | os.PathLike[str]) -> Path:
+    """:func:`check_file_target` for a job's one output file, and DataError where ``path`` is
+    an existing file of a dataset split (a frame, a label, its annotations.json): a report or
+    a sheet there would replace the data (another split than the one the job reads too)."""
+    path = check_file_target(path)
+    split = split_holding(path.parent)
+    if split is not None and path.exists():
+        raise DataError(
+            f"output {str(path)!r} is a file of the dataset split {str(split)!r}, and would "
+            "overwrite it: give another path"
+        )
+    return path
+
+
 def check_not_over_inputs(
     out: str | os.PathLike[str],
     inputs: Iterable[tuple[str, str | os.PathLike[str] | None]],

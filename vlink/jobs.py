@@ -8,6 +8,7 @@ command lines, a typed config, a plain ``run(cfg, ...)`` that tests call, and
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
 import multiprocessing.context
 import os
@@ -119,6 +120,14 @@ def split_rest(rest: list[str], default_config: str | None) -> tuple[Path | None
     return config, overrides
 
 
+def path_flags(**flags: object) -> list[str]:
+    """``key="value"`` overrides of the path flags given (None: not given), each value a
+    quoted YAML string, so that it is read back exactly as typed: unquoted, ``--out "val
+    #1.json"`` had become ``val`` (a YAML comment), ``--out null`` the default and ``--out
+    2024-01-01`` a date."""
+    return [f"{k}={json.dumps(os.fspath(v))}" for k, v in flags.items() if v is not None]
+
+
 def resolve_config(cls: type[C], args: argparse.Namespace, extra: list[str] | None = None) -> C:
     """Load the job's config from ``args.rest``, then apply ``extra`` overrides (from flags).
 
@@ -191,13 +200,13 @@ def check_job_output(out: str | os.PathLike[str], cls: type[Config]) -> None:
     import yaml
     from pydantic import ValidationError
 
-    here = Path(out).resolve()
-    for folder in (here, *here.parents):
-        if (folder / "annotations.json").is_file() and (folder / "rgb").is_dir():
-            raise ConfigError(
-                f"{str(out)!r} is in the dataset split {str(folder)!r} (its annotations.json), "
-                "not this job's output folder: give another --out"
-            )
+    from vlink.io import split_holding
+
+    if (folder := split_holding(out)) is not None:
+        raise ConfigError(
+            f"{str(out)!r} is in the dataset split {str(folder)!r} (its annotations.json), "
+            "not this job's output folder: give another --out"
+        )
     path = Path(out) / "config.yaml"
     if not path.is_file():
         return
