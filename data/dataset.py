@@ -12,6 +12,7 @@ This module is the one reader that training, evaluation and localisation share.
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -202,7 +203,7 @@ CATEGORY_KEYS = ("id", "name")
 def check_split_schema(coco: object, ann: Path) -> None:
     """DataError naming the first thing in ``coco`` (a parsed annotations.json) that a split
     written by ``vlink synth`` would hold and this one does not: the COCO lists, the keys
-    above, 4-number boxes and category ids that the categories define."""
+    above, and their values (:func:`_check_values`)."""
     if not isinstance(coco, dict):
         raise DataError(f"{str(ann)!r} holds {type(coco).__name__}, not a COCO object")
     for key in ("images", "annotations", "categories"):
@@ -220,16 +221,94 @@ def check_split_schema(coco: object, ann: Path) -> None:
             missing = [k for k in keys if not isinstance(item, dict) or k not in item]
             if missing:
                 raise DataError(f"{not_vlink} {key}[{n}] lacks {', '.join(map(repr, missing))}")
-    cat_ids = {c["id"] for c in coco["categories"]}
+    _check_values(coco, ann, not_vlink)
+
+
+def _whole(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _finite(v: object, shape: tuple[int, ...]) -> bool:
+    """Whether ``v`` is a finite real number (``shape`` ()) or nested lists of them."""
+    if not shape:
+        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    return (
+        isinstance(v, list) and len(v) == shape[0] and all(_finite(x, shape[1:]) for x in v)
+    )
+
+
+def _check_values(coco: dict, ann: Path, not_vlink: str) -> None:
+    """The values behind the keys: types, shapes, finite numbers, ids that exist once, and
+    boxes of positive size inside their image. A wrong one had surfaced as a TypeError or
+    an IndexError deep in a job, or been scored without a word (a box of negative width)."""
+
+    def bad(where: str, what: str, value: object) -> DataError:
+        return DataError(f"{not_vlink} {where} {what}, got {value!r}"[:300])
+
+    cat_ids: set[int] = set()
+    for n, c in enumerate(coco["categories"]):
+        if not _whole(c["id"]) or c["id"] in cat_ids:
+            raise bad(f"categories[{n}]'s id", "is not a whole number of its own", c["id"])
+        if not isinstance(c["name"], str):
+            raise bad(f"categories[{n}]'s name", "is not a string", c["name"])
+        cat_ids.add(c["id"])
+    sizes: dict[int, tuple[int, int]] = {}
+    for n, im in enumerate(coco["images"]):
+        where = f"images[{n}]'s"
+        if not _whole(im["id"]) or im["id"] in sizes:
+            raise bad(f"{where} id", "is not a whole number of its own", im["id"])
+        for key in ("file_name", "depth_file"):
+            if not isinstance(im[key], str) or not im[key]:
+                raise bad(f"{where} {key}", "is not a file name", im[key])
+        for key in ("width", "height"):
+            if not _whole(im[key]) or im[key] < 1:
+                raise bad(f"{where} {key}", "is not a positive whole number of pixels", im[key])
+        if not _finite(im["K"], (3, 3)):
+            raise bad(f"{where} K", "is not 3x3 finite numbers", im["K"])
+        if not _finite(im["T_world_cam"], (4, 4)):
+            raise bad(f"{where} T_world_cam", "is not 4x4 finite numbers", im["T_world_cam"])
+        if "frame_index" in im and (not _whole(im["frame_index"]) or im["frame_index"] < 0):
+            raise bad(f"{where} frame_index", "is not a whole number >= 0", im["frame_index"])
+        scale = im.get("depth_scale", 0.001)
+        if not (_finite(scale, ()) and scale > 0):
+            raise bad(f"{where} depth_scale", "is not a positive number", scale)
+        sizes[im["id"]] = (im["width"], im["height"])
+    ann_ids: set[int] = set()
     for n, a in enumerate(coco["annotations"]):
-        box = a["bbox"]
-        if not (isinstance(box, list) and len(box) == 4):
-            raise DataError(f"{not_vlink} annotations[{n}]'s bbox is not [x, y, w, h]: {box!r}")
-        if a["category_id"] not in cat_ids:
+        where = f"annotations[{n}]'s"
+        if not _whole(a["id"]) or a["id"] in ann_ids:
+            raise bad(f"{where} id", "is not a whole number of its own", a["id"])
+        ann_ids.add(a["id"])
+        if not _whole(a["image_id"]) or a["image_id"] not in sizes:
+            raise bad(f"{where} image_id", "names no image of the split", a["image_id"])
+        if not _whole(a["category_id"]) or a["category_id"] not in cat_ids:
             raise DataError(
                 f"{str(ann)!r}: annotations[{n}] has category_id {a['category_id']!r}, "
                 f"which no category defines ({sorted(cat_ids)})"
             )
+        box = a["bbox"]
+        if not _finite(box, (4,)):
+            raise bad(f"{where} bbox", "is not [x, y, w, h] of finite numbers", box)
+        x, y, w, h = box
+        width, height = sizes[a["image_id"]]
+        if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > width + 0.5 or y + h > height + 0.5:
+            raise bad(
+                f"{where} bbox",
+                f"is not a box of positive size inside its {width}x{height} image",
+                box,
+            )
+        for key in ("center_cam", "center_world"):
+            if not _finite(a[key], (3,)):
+                raise bad(f"{where} {key}", "is not 3 finite numbers [m]", a[key])
+        if not (_finite(a["radius"], ()) and a["radius"] > 0):
+            raise bad(f"{where} radius", "is not a positive number [m]", a["radius"])
+        if a.get("iscrowd", 0) not in (0, 1):  # True and False are 1 and 0
+            raise bad(f"{where} iscrowd", "is not 0 or 1", a["iscrowd"])
+        for key in ("area", "visible_fraction"):
+            if key in a and not (_finite(a[key], ()) and a[key] >= 0):
+                raise bad(f"{where} {key}", "is not a number >= 0", a[key])
+        if not isinstance(a.get("segmentation") or {}, dict | list):
+            raise bad(f"{where} segmentation", "is not a COCO segmentation", a["segmentation"])
 
 
 def write_depth_png(

@@ -76,6 +76,59 @@ def test_a_box_that_is_not_four_numbers_or_of_an_unknown_class_is_refused(split)
         DatasetSplit(split)
 
 
+def _set(items: str, key: str, value, n: int = 0):
+    def change(coco):
+        coco[items][n][key] = value
+        return coco
+
+    return change
+
+
+def _twice(items: str):
+    def change(coco):
+        coco[items].append(dict(coco[items][0]))
+        return coco
+
+    return change
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (_set("annotations", "bbox", [None, 2, 3, 4]), r"bbox is not \[x, y, w, h\] of finite"),
+        (_set("annotations", "bbox", ["a", 2, 3, 4]), r"bbox is not \[x, y, w, h\] of finite"),
+        (_set("annotations", "bbox", [1, 2, float("nan"), 4]), "of finite numbers"),
+        (_set("annotations", "bbox", [10, 10, -5, 4]), "not a box of positive size inside its"),
+        (_set("annotations", "bbox", [90, 10, 50, 4]), r"inside its 96x80 image"),  # past x
+        (_set("annotations", "bbox", [600, 100, 50, 50]), r"inside its 96x80 image"),  # outside
+        (_set("annotations", "category_id", [1]), "category_id \\[1\\], which no category"),
+        (_set("annotations", "image_id", [0]), r"image_id names no image of the split"),
+        (_set("annotations", "image_id", 999), r"image_id names no image of the split, got 999"),
+        (_set("annotations", "radius", "big"), r"radius is not a positive number \[m\]"),
+        (_set("annotations", "radius", 0), r"radius is not a positive number"),
+        (_set("annotations", "iscrowd", "no"), r"iscrowd is not 0 or 1"),
+        (_set("annotations", "center_cam", [1, 2]), r"center_cam is not 3 finite numbers"),
+        (_set("annotations", "visible_fraction", None), r"visible_fraction is not a number"),
+        (_set("images", "file_name", None), r"images\[0\]'s file_name is not a file name"),
+        (_set("images", "width", "512"), r"width is not a positive whole number of pixels"),
+        (_set("images", "K", [[1, 0, 0], [0, 1, 0]]), r"K is not 3x3 finite numbers"),
+        (_set("images", "T_world_cam", None), r"T_world_cam is not 4x4"),
+        (_set("images", "frame_index", -1), r"frame_index is not a whole number >= 0"),
+        (_set("images", "id", True), r"images\[0\]'s id is not a whole number of its own"),
+        (_twice("images"), r"images\[3\]'s id is not a whole number of its own"),
+        (_twice("annotations"), r"'s id is not a whole number of its own"),
+        (_twice("categories"), r"'s id is not a whole number of its own"),
+    ],
+)
+def test_a_value_of_the_wrong_type_shape_or_range_is_refused_when_opened(split, change, message):
+    """A wrong value had surfaced as a TypeError or an IndexError in show, val or eval-loc,
+    or been scored without a word (a box of negative width, a duplicated image)."""
+    _edit(split, change)
+    with pytest.raises(DataError, match=message) as err:
+        DatasetSplit(split)
+    assert "\n" not in str(err.value)
+
+
 @pytest.mark.parametrize("kind", ["rgb", "depth"])
 def test_an_image_resized_after_labelling_is_refused_when_read(split, kind):
     """Its boxes (pixels of the annotated size) would land on the wrong pixels."""

@@ -331,7 +331,7 @@ def test_empty_splits_and_folder_outputs_are_refused_before_any_work(tmp_path, c
 
     root = write_toy_dataset(tmp_path / "toy", {"train": 2, "val": 2, "test": 0}, seed=3)
     model = shutil.copy(default_path("models/yolov2_balls.onnx"), tmp_path / "m.onnx")
-    folder = tmp_path / "a_folder"
+    folder = tmp_path / "a_folder.json"  # a folder named as a report
     folder.mkdir()
     cases = [
         (["val", "--model", str(model), "--data", str(root / "test")], "has no images"),

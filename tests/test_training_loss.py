@@ -219,7 +219,7 @@ def test_vlink_val_reports_the_deployed_errors_under_either_ranking(tmp_path, mo
     split = DatasetSplit(write_toy_split(tmp_path / "val", 30, np.random.default_rng(2)))
     outcomes = {}
     for every in (False, True):
-        monkeypatch.setattr(val_job, "load_detector", lambda *a: (_RawOracle(split), 0.25))
+        monkeypatch.setattr(val_job, "load_detector", lambda *a: (_RawOracle(split), 0.25, None))
         cfg = val_job.ValConfig(
             model=tmp_path / "m.onnx",
             data=split.root,
