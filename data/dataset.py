@@ -232,9 +232,7 @@ def _finite(v: object, shape: tuple[int, ...]) -> bool:
     """Whether ``v`` is a finite real number (``shape`` ()) or nested lists of them."""
     if not shape:
         return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-    return (
-        isinstance(v, list) and len(v) == shape[0] and all(_finite(x, shape[1:]) for x in v)
-    )
+    return isinstance(v, list) and len(v) == shape[0] and all(_finite(x, shape[1:]) for x in v)
 
 
 def _check_values(coco: dict, ann: Path, not_vlink: str) -> None:

@@ -47,7 +47,15 @@ from vlink.data.dataset import (
     write_rgb_png,
 )
 from vlink.errors import DataError
-from vlink.io import TMP_PREFIX, ensure_writable_dir, remove_stale_tmp, write_json, write_text
+from vlink.io import (
+    TMP_PREFIX,
+    create_text,
+    ensure_writable_dir,
+    remove_stale_tmp,
+    split_holding,
+    write_json,
+    write_text,
+)
 
 DEPTH_SCALE = 0.001
 
@@ -96,18 +104,23 @@ def is_finished(out: Path, split: str, local: int) -> bool:
 def prepare_output(out: Path, cfg: SynthConfig) -> None:
     """Create OUT, remove ``.tmp-*`` leftovers, and pin OUT to this config.
 
-    Raises :class:`DataError` when OUT is unwritable or holds frames of another config.
+    Raises :class:`DataError` when OUT is unwritable, lies in a dataset split or holds frames
+    of another config.
     """
+    if (split := split_holding(out)) is not None:
+        raise DataError(
+            f"--out {str(out)!r} is in the dataset split {str(split)!r}: a dataset there would "
+            "mix its folders with the split's frames; give a new folder"
+        )
     ensure_writable_dir(out)
     cfg_path = out / "config.yaml"
     text = cfg.to_yaml()
-    if cfg_path.is_file():
-        if cfg_path.read_text(encoding="utf-8") != text:
-            why = config_mismatch(cfg_path, cfg)
-            if why:
-                raise DataError(f"{str(out)!r} {why}")
-    else:
-        write_text(cfg_path, text)
+    # made only where none is there, in one step: two runs of other configs started together
+    # into a new folder had both written it, and mixed their frames under one of them
+    if not create_text(cfg_path, text) and cfg_path.read_text(encoding="utf-8") != text:
+        why = config_mismatch(cfg_path, cfg)
+        if why:
+            raise DataError(f"{str(out)!r} {why}")
     for folder in [out, *(out / s / sub for s in SPLITS for sub in ("rgb", "depth", "labels"))]:
         ensure_writable_dir(folder)
         remove_stale_tmp(folder, STALE_TMP_S)

@@ -64,6 +64,31 @@ def test_unwritable_folder_is_refused_even_as_root(tmp_path, monkeypatch, capsys
     assert list(d.iterdir()) == []  # nothing written
 
 
+def _create(args):
+    from vlink.io import create_text
+
+    path, text = args
+    return create_text(path, text)
+
+
+def test_create_text_makes_a_file_once_however_many_race_for_it(tmp_path):
+    """Two synth runs of other configs started together into a new folder had both written
+    its config.yaml (check, then write) and mixed their frames under one of them."""
+    import multiprocessing
+
+    from vlink.io import create_text
+
+    path = tmp_path / "config.yaml"
+    assert create_text(path, "first") and not create_text(path, "second")
+    assert path.read_text() == "first"
+    raced = tmp_path / "raced.yaml"
+    with multiprocessing.get_context("spawn").Pool(4) as pool:
+        made = pool.map(_create, [(raced, f"racer {k}\n" * 1000) for k in range(8)])
+    assert sum(made) == 1
+    assert raced.read_text() == f"racer {made.index(True)}\n" * 1000  # whole, the winner's
+    assert {p.name for p in tmp_path.iterdir()} == {"config.yaml", "raced.yaml"}  # no tmp left
+
+
 def test_json_is_strict_nan_becomes_null(tmp_path):
     import json
     import math

@@ -128,6 +128,7 @@ def test_a_study_is_not_written_into_a_dataset_split(split, where, capsys):
     before = sorted(p.name for p in split.iterdir())
     _refused(["run", "--out", str(out), "--episodes", "1"], capsys, "is in the dataset split")
     _refused(["demo", "--out", str(out / "demo"), "episodes=1"], capsys, "is in the dataset split")
+    _refused(["synth", "--out", str(out), "--frames", "2"], capsys, "is in the dataset split")
     assert sorted(p.name for p in split.iterdir()) == before
     with pytest.raises(ConfigError, match="is in the dataset split"):
         check_job_output(split.parent / "val" / "a" / "b", TeleopConfig)

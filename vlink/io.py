@@ -140,6 +140,35 @@ def write_text(path: str | os.PathLike[str], text: str, *, durable: bool = True)
     write_bytes(path, text.encode("utf-8"), durable=durable)
 
 
+def create_text(path: str | os.PathLike[str], text: str) -> bool:
+    """Write UTF-8 ``text`` to ``path`` whole, only where no file is there: True where this
+    call made it, False where one was there already (another process may have made it a
+    moment before; read it). A temporary file is hard-linked into place, which fails where
+    the name exists, so two processes can never both think they made it."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
+    try:
+        os.fchmod(fd, _FILE_MODE)
+        with os.fdopen(fd, "wb") as f:
+            f.write(text.encode("utf-8"))
+            f.flush()
+            os.fsync(f.fileno())
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            return False
+        except OSError:  # a file system without hard links: an exclusive create instead
+            try:
+                with open(path, "xb") as f:
+                    f.write(text.encode("utf-8"))
+            except FileExistsError:
+                return False
+        return True
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+
+
 def write_json(
     path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2, durable: bool = True
 ) -> None:
