@@ -158,6 +158,15 @@ class TeleopConfig(Config):
     perception_kind: Literal["oracle", "detector"] = "oracle"
     operators: tuple[Literal["direct", "careful"], ...] = Field(("direct",), min_length=1)
     avoidance: tuple[bool, ...] = Field((True,), min_length=1)
+
+    @field_validator("operators", "avoidance")
+    @classmethod
+    def _each_once(cls, v: tuple) -> tuple:
+        # a condition given twice ran twice and was counted as one of twice the episodes
+        if len(set(v)) != len(v):
+            raise ValueError("names a condition twice")
+        return v
+
     episodes: int = Field(4, ge=1, le=100000)
     seed: int = Field(0, ge=0)
     workers: int = Field(0, ge=0, le=64)

@@ -14,6 +14,7 @@ from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
 from vlink.data.workspace import BALL_COLORS
+from vlink.limits import MAX_FRAMES
 
 SPLITS = ("train", "val", "test")
 
@@ -187,7 +188,7 @@ class SynthConfig(Config):
     """Everything that decides a synthesised dataset's bytes (workers and shards do not)."""
 
     seed: int = Field(0, ge=0)
-    frames: int = Field(1000, ge=1)
+    frames: int = Field(1000, ge=1, le=MAX_FRAMES)
     splits: SplitsConfig = SplitsConfig()
     classes: list[BallClass] = Field(default_factory=_default_classes)
     camera: CameraConfig = CameraConfig()

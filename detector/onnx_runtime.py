@@ -16,6 +16,7 @@ from vlink.detector.metadata import ModelMeta
 from vlink.detector.postprocess import RawDetector
 from vlink.errors import InputError, ModelError
 from vlink.io import not_a_file
+from vlink.limits import MAX_THREADS
 
 
 class OnnxDetector(RawDetector):
@@ -47,8 +48,8 @@ class OnnxDetector(RawDetector):
             raise ModelError(f"model file {str(p)!r} {not_a_file(p)}")
         opts = ort.SessionOptions()
         if threads is not None:
-            if threads < 1:
-                raise InputError(f"threads must be >= 1, got {threads}")
+            if not 1 <= threads <= MAX_THREADS:
+                raise InputError(f"threads must be in 1..{MAX_THREADS}, got {threads}")
             opts.intra_op_num_threads = int(threads)
             opts.inter_op_num_threads = 1
         opts.log_severity_level = 3

@@ -35,6 +35,7 @@ from vlink.data.scenes import warn_if_trained_on
 from vlink.errors import ConfigError, DataError
 from vlink.io import check_can_create, check_not_over_inputs, ensure_writable_dir
 from vlink.jobs import check_job_output, job_parser, path_flags, print_summary, resolve_config
+from vlink.limits import MAX_THREADS
 from vlink.localizer.api import METHODS, method_options
 from vlink.localizer.eval import Sample, evaluate_frame, summarize
 from vlink.localizer.options import check_options
@@ -45,7 +46,7 @@ DEFAULT_CONFIG = "configs/loc/eval.yaml"
 
 class DetectorSection(Config):
     conf_threshold: float | None = Field(None, gt=0, lt=1)
-    threads: int = Field(2, ge=1)
+    threads: int = Field(2, ge=1, le=MAX_THREADS)
 
 
 class EvalLocConfig(Config):
@@ -61,7 +62,7 @@ class EvalLocConfig(Config):
     seed: int = Field(0, ge=0)
     max_frames: int | None = Field(None, ge=1)
     min_visible_fraction: float = Field(0.0, ge=0, le=1)
-    classes: list[str] | None = None
+    classes: list[str] | None = Field(None, min_length=1)  #: None: every class
     depth_bands: list[float] = Field(default_factory=lambda: [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.5])
     detector: DetectorSection = DetectorSection()
 

@@ -55,7 +55,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
 
@@ -84,6 +84,16 @@ class TrackingConfig(Config):
         if not 0 < v[0] < v[1]:
             raise ValueError("radius_range must be 0 < min < max")
         return v
+
+    @model_validator(mode="after")
+    def _a_box(self) -> TrackingConfig:
+        # an inverted box gates every estimate out: the study ran blind without a word
+        if not all(a < b for a, b in zip(self.workspace_min, self.workspace_max, strict=True)):
+            raise ValueError(
+                f"workspace_min {list(self.workspace_min)} must be below workspace_max "
+                f"{list(self.workspace_max)} on every axis"
+            )
+        return self
 
 
 @dataclass(frozen=True)

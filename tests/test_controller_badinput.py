@@ -150,6 +150,9 @@ def test_config_errors_name_the_key() -> None:
         ("scene.obstacle_radius_m=[0, 0]", r"scene\.obstacle_radius_m: .* must be > 0 m"),
         ("operators=[]", r"operators: .* at least 1 item"),
         ("avoidance=[]", r"avoidance: .* at least 1 item"),
+        # a condition given twice had run twice, counted as one of twice the episodes
+        ("avoidance=[true, true]", r"avoidance: names a condition twice \(got \[True, True\]"),
+        ("operators=[direct, careful, direct]", r"operators: names a condition twice"),
     ],
 )
 def test_values_that_would_fail_mid_run_are_refused_with_the_key(override, says) -> None:

@@ -90,6 +90,7 @@ def test_split_of_is_contiguous_and_complete():
         ("classes=[{name: a, rgb: [0, 0, 1]}, {name: a, rgb: [1, 0, 0]}]", "unique"),
         ("noise.lateral.sigma=1", "unknown key"),
         ("frames=0", "frames"),
+        ("frames=99999999999999999999", "less than or equal to 10000000"),  # had hung
     ],
 )
 def test_bad_values_name_their_key(override, needle):

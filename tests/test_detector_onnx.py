@@ -114,7 +114,8 @@ def test_bad_images_are_refused(exported):
         assert isinstance(err.value, VlinkError) and isinstance(err.value, ValueError)
     assert isinstance(det(np.zeros((50, 60), np.uint8)), list)  # grey: replicated
     for kwargs, says in [
-        ({"threads": 0}, "threads must be >= 1"),
+        ({"threads": 0}, r"threads must be in 1\.\.256"),
+        ({"threads": 100000}, r"threads must be in 1\.\.256"),  # had started 32,000 threads
         ({"conf_threshold": 2}, r"conf_threshold must be in \[0, 1\]"),
         ({"providers": ["FooExecutionProvider"]}, "'FooExecutionProvider'.* not available"),
     ]:  # onnxruntime itself would fall back to the CPU for the unknown provider

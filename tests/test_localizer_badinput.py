@@ -199,6 +199,10 @@ def test_eval_loc_refuses_a_bad_option_value_before_any_work():
 
     with pytest.raises(ConfigError, match=r"method_options\.kmeans: kmeans option nb_neighbors=0"):
         load_config(EvalLocConfig, None, ["method_options={kmeans: {nb_neighbors: 0}}"])
+    with pytest.raises(ConfigError, match=r"classes: List should have at least 1 item"):
+        load_config(EvalLocConfig, None, ["classes=[]"])  # had scored 0 balls and exited 0
+    with pytest.raises(ConfigError, match=r"detector.threads: .* less than or equal to 256"):
+        load_config(EvalLocConfig, None, ["detector.threads=5000"])
 
 
 def test_bbox_center_reads_its_window_inside_a_box_smaller_than_it():

@@ -293,3 +293,18 @@ def test_sees_through_applies_the_camera_pose():
     depth = np.full((40, 40), 0.95, np.float32)
     depth[8:13, 28:33] = 2.0
     assert sees_through(depth, K, T, ball_world)
+
+
+def test_an_inverted_gate_box_is_refused():
+    """It had refused every estimate: a study with it ran blind and said so only in
+    summary.json's perception_missed."""
+    import pytest
+    from pydantic import ValidationError
+
+    from vlink.runtime.tracking import TrackingConfig
+
+    with pytest.raises(ValidationError, match=r"workspace_min \[2.0, 2.0, 2.0\] must be below"):
+        TrackingConfig(workspace_min=(2, 2, 2))
+    with pytest.raises(ValidationError, match="on every axis"):
+        TrackingConfig(workspace_min=(0, 0, 1.2))  # z equal to the default max
+    TrackingConfig(workspace_min=(0, 0, 0), workspace_max=(1, 1, 1))

@@ -9,6 +9,7 @@ from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
 from vlink.detector.model import ModelConfig, PostConfig
+from vlink.limits import MAX_THREADS
 from vlink.training.augment import AugmentConfig
 from vlink.training.loss import LossConfig
 
@@ -57,7 +58,7 @@ class TrainConfig(Config):
     #: unless a config asks: the tiny model's eager step is 1.19x faster on an AVX2 CPU (its
     #: compiled step the same), Darknet-19's 0.93x (benchmarks/bench_train_step.py)
     channels_last: bool = False
-    threads: int | None = Field(None, ge=1)  #: torch CPU threads (None: torch's default)
+    threads: int | None = Field(None, ge=1, le=MAX_THREADS)  #: torch CPU threads (None: default)
     workers: int = Field(0, ge=0)  #: DataLoader worker processes
     cache_images: bool = True  #: keep decoded training images in memory
     limit_train: int | None = Field(None, ge=1)  #: use only the first N training images

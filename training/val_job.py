@@ -30,6 +30,7 @@ from pydantic import Field, field_validator
 
 from vlink.config import Config
 from vlink.jobs import job_parser, path_flags, print_summary, resolve_config
+from vlink.limits import MAX_THREADS
 
 if TYPE_CHECKING:
     from vlink.training.evaluate import EvalResult
@@ -48,7 +49,7 @@ class ValConfig(Config):
     eval_conf: float = Field(0.001, gt=0, lt=1)  #: threshold of the mAP detections
     conf_threshold: float | None = Field(None, ge=0, le=1)  #: operating point (default: model's)
     limit: int | None = Field(None, ge=1)  #: score the first N images only
-    threads: int | None = Field(None, ge=1)  #: CPU threads of the runtime
+    threads: int | None = Field(None, ge=1, le=MAX_THREADS)  #: CPU threads of the runtime
     errors: int = Field(16, ge=0)  #: list the N worst false positives and misses (0: none)
     #: mAP ranks every class of each box (Darknet's map), not only its best (deployed) class
     every_class: bool = False
