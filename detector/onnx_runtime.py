@@ -71,7 +71,10 @@ class OnnxDetector(RawDetector):
                     f"first (vlink export --checkpoint {p} --out model.onnx)"
                 ) from None
             msg = str(e).splitlines()[0][:200]
-            raise ModelError(f"model file {str(p)!r} cannot be loaded: {msg}") from None
+            raise ModelError(
+                f"model file {str(p)!r} is not an ONNX model that onnxruntime can load "
+                f"(a .onnx of vlink export is): {msg}"
+            ) from None
         props = dict(self.session.get_modelmeta().custom_metadata_map)
         self.meta = ModelMeta.from_props(props, str(p))
         self.path = p

@@ -22,7 +22,7 @@ def bench(script: str, *args: str) -> subprocess.CompletedProcess[str]:
     ("script", "flag", "make", "says"),
     [
         ("benchmarks/bench_detector.py", "--data", None, "val' is not a dataset split"),
-        ("benchmarks/bench_detector.py", "--model", b"not onnx", "cannot be loaded"),
+        ("benchmarks/bench_detector.py", "--model", b"not onnx", "is not an ONNX model that"),
         ("benchmarks/bench_localizer.py", "--data", None, "is not a dataset split"),
         ("benchmarks/bench_train_step.py", "--data", None, "train' is not a dataset split"),
         ("benchmarks/bench_train_step.py", "--config", None, "not found"),

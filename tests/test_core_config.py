@@ -168,3 +168,34 @@ def test_a_shipped_config_named_by_its_repository_path_is_found_from_any_folder(
     assert split_rest(["configs/sim/teleop.yaml"], None)[0] == Path("configs/sim/teleop.yaml")
     with pytest.raises(ConfigError, match=r"'configs/sim/nope\.yaml' not found"):
         load_config(TeleopConfig, split_rest(["configs/sim/nope.yaml"], None)[0], [])
+
+
+@pytest.mark.parametrize(
+    ("job", "config", "whose"),
+    [
+        ("train", "configs/data/kinect2_balls.yaml", "vlink synth"),
+        ("synth", "configs/train/yolov2_tiny.yaml", "vlink train"),
+        ("eval-loc", "configs/sim/teleop.yaml", "vlink run or experiment"),
+        ("run", "configs/loc/eval.yaml", "vlink eval-loc"),
+    ],
+)
+def test_another_job_s_config_is_named_as_such_in_one_line(job, config, whose, tmp_path, capsys):
+    """It had listed every key as unknown, a dozen lines, without naming the mix-up."""
+    from vlink.cli import main
+    from vlink.jobs import default_path
+
+    argv = [job, str(default_path(config)), "--out", str(tmp_path / "o")]
+    argv += ["--data", str(tmp_path)] if job in ("train", "eval-loc") else []
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"is a config of {whose}, not of this job" in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_config_of_this_job_with_a_typo_still_names_the_key(tmp_path, capsys):
+    from vlink.cli import main
+
+    bad = tmp_path / "t.yaml"
+    bad.write_text("batch_sise: 8\n")  # all its keys unknown, but no other job's either
+    assert main(["train", str(bad), "--data", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "batch_sise: unknown key" in capsys.readouterr().err

@@ -133,7 +133,7 @@ def test_missing_corrupt_and_metadata_less_models_raise_model_error(exported, tm
         OnnxDetector(tmp_path / "best.pt")
     bad = tmp_path / "corrupt.onnx"
     bad.write_bytes(b"\x08\x07garbage" * 10)
-    with pytest.raises(ModelError, match="cannot be loaded"):
+    with pytest.raises(ModelError, match="is not an ONNX model that onnxruntime can load"):
         OnnxDetector(bad)
     proto = onnx.load(str(exported[1]))
     del proto.metadata_props[:]

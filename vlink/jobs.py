@@ -144,7 +144,36 @@ def resolve_config(cls: type[C], args: argparse.Namespace, extra: list[str] | No
                 "give one"
             )
     named = [n for n, items in (("key=value overrides", overrides), ("flags", extra)) if items]
-    return load_config(cls, path, overrides + extra, overrides_are=" and ".join(named))
+    try:
+        return load_config(cls, path, overrides + extra, overrides_are=" and ".join(named))
+    except ConfigError:
+        if path is not None and (whose := _whose_config(path, cls)):
+            raise ConfigError(
+                f"CONFIG {str(path)!r} is a config of {whose}, not of this job: give this "
+                "job's own (its --help names the default) or none"
+            ) from None
+        raise
+
+
+def _whose_config(path: Path, cls: type[Config]) -> str | None:
+    """The job whose config ``path`` holds, where most of its top-level keys are not
+    ``cls``'s and all of them are that job's (a synth config given to train, say)."""
+    import importlib
+
+    import yaml
+
+    try:
+        keys = set(yaml.safe_load(path.read_text(encoding="utf-8")) or {})
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, TypeError):
+        return None
+    if not keys or len(keys - set(cls.model_fields)) * 2 < len(keys):
+        return None
+    for name, what in OUTPUT_CONFIGS.items():
+        module, _, qualname = name.partition(":")
+        other = getattr(importlib.import_module(module), qualname)
+        if other is not cls and keys <= set(other.model_fields):
+            return what.removeprefix("a ").rsplit(" ", 1)[0]  # "a vlink synth dataset"
+    return None
 
 
 def _overrides_by_key(items: list[str]) -> dict[str, tuple[str, object]]:
