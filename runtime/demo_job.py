@@ -41,9 +41,12 @@ def check_model(cfg: TeleopConfig) -> Path:
         return Path(rc.detector_kind)
     path = Path(resolve_model(rc.model))
     if not path.is_file():
-        where = str(default_path(rc.model)) if not Path(rc.model).is_absolute() else rc.model
+        given = Path(rc.model)
+        where = repr(str(given)) + (
+            "" if given.is_absolute() else f" (here or as {str(default_path(rc.model))!r})"
+        )
         raise ModelError(
-            f"model file {where!r} {not_a_file(path)}: vlink demo runs the shipped detector "
+            f"model file {where} {not_a_file(path)}: vlink demo runs the shipped detector "
             "(train and export one, or set perception.detector.model=PATH)"
         )
     return path

@@ -160,6 +160,9 @@ def test_missing_model_is_a_one_line_error(tmp_path):
     cfg = TeleopConfig.model_validate({"perception": {"detector": {"model": str(missing)}}})
     with pytest.raises(ModelError, match=r"none\.onnx"):
         check_model(cfg)
+    relative = TeleopConfig.model_validate({"perception": {"detector": {"model": "none.onnx"}}})
+    with pytest.raises(ModelError, match=r"'none\.onnx' \(here or as '/.*/none\.onnx'\) not"):
+        check_model(relative)  # the path as given first, then where a shipped one would be
     out = subprocess.run(
         [sys.executable, "-m", "vlink.cli", "demo", f"perception.detector.model={missing}"],
         capture_output=True, text=True, timeout=120,
