@@ -22,7 +22,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from vlink.errors import DataError
+from vlink.errors import DataError, InputError
+from vlink.geometry import check_K, check_rigid
 
 
 @dataclass(frozen=True)
@@ -225,6 +226,9 @@ def check_split_schema(coco: object, ann: Path) -> None:
 
 
 def _whole(v: object) -> bool:
+    """A whole number: an int, or a float of one (``96.0``, as other JSON writers give)."""
+    if isinstance(v, float):
+        return v.is_integer()
     return isinstance(v, int) and not isinstance(v, bool)
 
 
@@ -265,6 +269,11 @@ def _check_values(coco: dict, ann: Path, not_vlink: str) -> None:
             raise bad(f"{where} K", "is not 3x3 finite numbers", im["K"])
         if not _finite(im["T_world_cam"], (4, 4)):
             raise bad(f"{where} T_world_cam", "is not 4x4 finite numbers", im["T_world_cam"])
+        try:  # what the localiser will ask of them, named here with the image
+            check_K(im["K"])
+            check_rigid(im["T_world_cam"], "T_world_cam")
+        except InputError as e:
+            raise DataError(f"{not_vlink} {where} {e}") from None
         if "frame_index" in im and (not _whole(im["frame_index"]) or im["frame_index"] < 0):
             raise bad(f"{where} frame_index", "is not a whole number >= 0", im["frame_index"])
         scale = im.get("depth_scale", 0.001)
@@ -279,7 +288,9 @@ def _check_values(coco: dict, ann: Path, not_vlink: str) -> None:
         ann_ids.add(a["id"])
         if not _whole(a["image_id"]) or a["image_id"] not in sizes:
             raise bad(f"{where} image_id", "names no image of the split", a["image_id"])
-        if not _whole(a["category_id"]) or a["category_id"] not in cat_ids:
+        if not _whole(a["category_id"]):
+            raise bad(f"{where} category_id", "is not a whole number", a["category_id"])
+        if a["category_id"] not in cat_ids:
             raise DataError(
                 f"{str(ann)!r}: annotations[{n}] has category_id {a['category_id']!r}, "
                 f"which no category defines ({sorted(cat_ids)})"
@@ -289,7 +300,8 @@ def _check_values(coco: dict, ann: Path, not_vlink: str) -> None:
             raise bad(f"{where} bbox", "is not [x, y, w, h] of finite numbers", box)
         x, y, w, h = box
         width, height = sizes[a["image_id"]]
-        if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > width + 0.5 or y + h > height + 0.5:
+        tol = 0.5  # px, on every side
+        if w <= 0 or h <= 0 or min(x, y) < -tol or x + w > width + tol or y + h > height + tol:
             raise bad(
                 f"{where} bbox",
                 f"is not a box of positive size inside its {width}x{height} image",

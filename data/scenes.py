@@ -1,7 +1,9 @@
 """A record of which ``vlink synth`` scenes a model was trained on.
 
 ``vlink synth`` draws frame ``i`` of a dataset from ``default_rng([seed, i])``, so the pair
-``(seed, frame_index)`` names a scene whatever folder, run or split it landed in. A model
+``(seed, frame_index)`` names a scene whatever folder, run or split it landed in (the same
+scene where the datasets' configs agree, one drawn from the same random numbers where they
+differ: either way not a held-out one). A model
 that records the pairs it trained on can tell a user who scores it on those same scenes,
 for instance on the test split of a smaller dataset of the same seed, whose frames lie in
 the larger one's training split. The record is compact: per seed, the sorted half-open
@@ -122,24 +124,35 @@ def trained_scenes(splits: Sequence[DatasetSplit], limit: int | None = None) -> 
     return record_of(pairs)
 
 
-def scenes_seen(split: DatasetSplit, record: SceneRecord | None) -> int | None:
-    """How many images of ``split`` are scenes of ``record`` (a model's ``train_scenes``):
-    None where that cannot be told (no record, or a split that is not ``vlink synth``'s)."""
-    if record is None or not any("frame_index" in im for im in split.images):
+def scenes_seen(
+    split: DatasetSplit, record: SceneRecord | None, limit: int | None = None
+) -> int | None:
+    """How many of the first ``limit`` images of ``split`` (all where None) are scenes of
+    ``record`` (a model's ``train_scenes``): None where that cannot be told (no record, a
+    split that is not ``vlink synth``'s, or one whose dataset.yaml cannot be read)."""
+    images = split.images if limit is None else split.images[:limit]
+    if record is None or not any("frame_index" in im for im in images):
         return None
-    seed = dataset_seed(split)
+    try:
+        seed = dataset_seed(split)
+    except DataError:  # a warning is not worth stopping a job for
+        return None
     if seed is None:
         return None
-    return count_in(record, seed, (int(im["frame_index"]) for im in split.images))
+    return count_in(record, seed, (int(im["frame_index"]) for im in images if "frame_index" in im))
 
 
-def warn_if_trained_on(job: str, split: DatasetSplit, scenes: SceneRecord | None) -> int | None:
-    """How many images of ``split`` the model (its ``train_scenes``) was trained on, with a
-    line on stderr where any are: their figures flatter the model. None: cannot be told."""
-    seen = scenes_seen(split, scenes)
+def warn_if_trained_on(
+    job: str, split: DatasetSplit, scenes: SceneRecord | None, limit: int | None = None
+) -> int | None:
+    """How many of the first ``limit`` images of ``split`` (the ones the job scores) the model
+    (its ``train_scenes``) was trained on, with a line on stderr where any are: their figures
+    flatter the model. None: cannot be told."""
+    seen = scenes_seen(split, scenes, limit)
     if seen:
+        n = len(split) if limit is None else min(limit, len(split))
         print(
-            f"{job}: {seen} of the {len(split)} images in {str(split.root)!r} are scenes the "
+            f"{job}: {seen} of the {n} images scored in {str(split.root)!r} are scenes the "
             f"model was trained on ({describe(scenes)}), so its figures there flatter it: "
             "score it on frames it has not seen (a dataset of another --seed)",
             file=sys.stderr,

@@ -179,7 +179,7 @@ def weights_note(cfg: SynthConfig) -> str | None:
     counts = " / ".join(f"{n} {s}" for s, n in split_counts(cfg).items())
     return (
         f"splits {terms} = {total:g}, not 1: taken as weights, {counts} frames "
-        "(to share them as meant, set all three: splits.train=0 splits.val=0 splits.test=1)"
+        "(to share them otherwise, give all three, summing to 1)"
     )
 
 

@@ -56,7 +56,8 @@ class OnnxDetector(RawDetector):
         if not spin:
             opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         providers = list(providers or ["CPUExecutionProvider"])
-        unknown = [x for x in providers if x not in ort.get_available_providers()]
+        names = [x[0] if isinstance(x, tuple) else x for x in providers]  # or (name, options)
+        unknown = [x for x in names if x not in ort.get_available_providers()]
         if unknown:  # onnxruntime would print a banner and fall back to the CPU
             raise InputError(
                 f"execution provider(s) {unknown} not available in this onnxruntime "

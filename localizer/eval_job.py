@@ -148,12 +148,14 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
     check_job_output(cfg.out, EvalLocConfig)
     out = check_can_create(cfg.out)  # made when the report is written: a stopped run leaves none
     det = _detector(cfg, split.class_names)
+    n_frames = len(split) if cfg.max_frames is None else min(cfg.max_frames, len(split))
     seen = (
-        None if det is None else warn_if_trained_on("vlink eval-loc", split, det.meta.train_scenes)
+        None
+        if det is None
+        else warn_if_trained_on("vlink eval-loc", split, det.meta.train_scenes, n_frames)
     )
     methods = {m: {"method": m, **cfg.method_options.get(m, {})} for m in cfg.methods}
     rng = np.random.default_rng(cfg.seed)
-    n_frames = len(split) if cfg.max_frames is None else min(cfg.max_frames, len(split))
     samples: list[Sample] = []
     balls = missed = 0
     t0 = time.perf_counter()
@@ -188,8 +190,8 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
             f"{missed} of {balls} balls unmatched (recall {1 - missed / max(balls, 1):.3f}), "
             "left out of the localisation figures"
             + (
-                f"; {seen} of the split's {len(split)} images are scenes the model was trained "
-                "on, so its boxes there are better than on unseen frames"
+                f"; {seen} of the {n_frames} frames are scenes the model was trained on, so its "
+                "boxes there are better than on unseen frames"
                 if seen
                 else ""
             )

@@ -64,6 +64,9 @@ def test_no_single_file_output_replaces_a_file_of_any_split(split, tmp_path, cap
     _refused([*export, str(other / "rgb" / "old.onnx")], capsys, "is a file of the dataset")
     assert (frame.read_bytes(), ann.read_bytes()) == before
     assert check_output_file(other / "rgb" / "new.png") == other / "rgb" / "new.png"
+    sheet = other / "sheet.png"  # a file of one's own beside the split's: written again
+    assert main(["show", str(split.parent), "--split", "val", "--out", str(sheet)]) == 0
+    assert main(["show", str(split.parent), "--split", "val", "--out", str(sheet)]) == 0
 
 
 def test_path_flags_are_taken_as_typed_not_read_as_yaml(tmp_path):
@@ -82,6 +85,9 @@ def test_path_flags_are_taken_as_typed_not_read_as_yaml(tmp_path):
     )
     assert load_config(ValConfig, None, path_flags(out="null.json")).out == Path("null.json")
     assert load_config(ValConfig, None, path_flags(out='a "b" ü.json')).out == Path('a "b" ü.json')
+    assert load_config(ValConfig, None, path_flags(out="runs/😀.json")).out == Path("runs/😀.json")
+    with pytest.raises(ConfigError, match="out: Input is not a valid path"):
+        load_config(ValConfig, None, ["out=5"])  # not a string: pydantic's one line, no crash
 
 
 def test_a_contact_sheet_is_not_written_over_a_frame_but_may_sit_beside_them(split, capsys):

@@ -65,6 +65,7 @@ def test_split_proportions_that_do_not_sum_to_1_are_named_with_the_counts():
     assert note is not None
     assert "train 0.8 + val 0.1 + test 1 = 1.9, not 1" in note
     assert "80 train / 10 val / 100 test frames" in note
+    assert note.endswith("(to share them otherwise, give all three, summing to 1)")
 
 
 def test_split_of_is_contiguous_and_complete():

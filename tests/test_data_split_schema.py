@@ -101,7 +101,7 @@ def _twice(items: str):
         (_set("annotations", "bbox", [10, 10, -5, 4]), "not a box of positive size inside its"),
         (_set("annotations", "bbox", [90, 10, 50, 4]), r"inside its 96x80 image"),  # past x
         (_set("annotations", "bbox", [600, 100, 50, 50]), r"inside its 96x80 image"),  # outside
-        (_set("annotations", "category_id", [1]), "category_id \\[1\\], which no category"),
+        (_set("annotations", "category_id", [1]), r"category_id is not a whole number"),
         (_set("annotations", "image_id", [0]), r"image_id names no image of the split"),
         (_set("annotations", "image_id", 999), r"image_id names no image of the split, got 999"),
         (_set("annotations", "radius", "big"), r"radius is not a positive number \[m\]"),
@@ -118,6 +118,13 @@ def _twice(items: str):
         (_twice("images"), r"images\[3\]'s id is not a whole number of its own"),
         (_twice("annotations"), r"'s id is not a whole number of its own"),
         (_twice("categories"), r"'s id is not a whole number of its own"),
+        (_set("annotations", "category_id", "1"), r"category_id is not a whole number"),
+        (_set("annotations", "bbox", [-1, 2, 3, 4]), "not a box of positive size inside"),
+        (_set("images", "K", [[50, 0, 0], [0, 50, 0], [48, 40, 1]]), r"images\[0\]'s K must be"),
+        (
+            _set("images", "T_world_cam", [[2, 0, 0, 0], [0, 2, 0, 0], [0, 0, 2, 0], [0, 0, 0, 1]]),
+            r"images\[0\]'s T_world_cam's rotation part is not a rotation",
+        ),
     ],
 )
 def test_a_value_of_the_wrong_type_shape_or_range_is_refused_when_opened(split, change, message):
@@ -127,6 +134,24 @@ def test_a_value_of_the_wrong_type_shape_or_range_is_refused_when_opened(split, 
     with pytest.raises(DataError, match=message) as err:
         DatasetSplit(split)
     assert "\n" not in str(err.value)
+
+
+def test_whole_numbers_written_as_floats_and_boxes_at_the_border_are_taken(split):
+    """Other JSON writers give 96.0 for 96; a box may reach the border by half a pixel."""
+
+    def floats(coco):
+        im = coco["images"][0]
+        im["width"], im["height"], im["id"] = float(im["width"]), float(im["height"]), im["id"]
+        for a in coco["annotations"]:
+            a["image_id"] = float(a["image_id"])
+        a = coco["annotations"][0]
+        a["category_id"] = float(a["category_id"])
+        a["bbox"] = [-0.4, -0.4, a["bbox"][2], a["bbox"][3]]
+        return coco
+
+    _edit(split, floats)
+    frame = DatasetSplit(split)[0]
+    assert frame.rgb.shape == (80, 96, 3) and frame.labels
 
 
 @pytest.mark.parametrize("kind", ["rgb", "depth"])

@@ -121,6 +121,8 @@ def test_bad_images_are_refused(exported):
     ]:  # onnxruntime itself would fall back to the CPU for the unknown provider
         with pytest.raises(InputError, match=says):
             OnnxDetector(exported[1], **kwargs)
+    # onnxruntime's (name, options) form of a provider is a provider too
+    OnnxDetector(exported[1], providers=[("CPUExecutionProvider", {})])
 
 
 def test_missing_corrupt_and_metadata_less_models_raise_model_error(exported, tmp_path):

@@ -130,6 +130,20 @@ def test_to_world_refuses_no_estimate_and_a_pose_that_is_not_rigid(ball):
     world = to_world(est, T)
     with pytest.raises(InputError, match="not the camera frame"):
         to_world(world, T)
+    # a pose printed to 4 decimals, or read as float32, is a pose: it passes
+    c, s = np.cos(0.3), np.sin(0.3)
+    printed = np.eye(4)
+    printed[:3, :3] = np.round([[c, -s, 0], [s, c, 0], [0, 0, 1]], 4)
+    to_world(est, printed)
+    to_world(est, printed.astype(np.float32))
+
+
+def test_a_k_with_rounding_noise_is_accepted(ball):
+    """A K from a decomposition has K[2, 2] = 1 + 2e-16; only the exact check refused it."""
+    noisy = K.copy()
+    noisy[2, 2] = 1.0000000000000002
+    noisy[1, 0] = 1e-12
+    assert localize(ball[0], ball[1], noisy, "sphere") is not None
 
 
 def test_even_window_is_malformed(ball):

@@ -181,6 +181,6 @@ def test_eval_loc_says_when_the_model_was_trained_on_the_frames(split, tmp_path,
     )  # fmt: skip
     res = eval_loc(cfg, progress=False)
     err = capsys.readouterr().err
-    assert f"{FRAMES} of the {FRAMES} images" in err and "seed 0 frames 0-3199" in err
+    assert "2 of the 2 images scored" in err and "seed 0 frames 0-3199" in err  # max_frames
     report = "\n".join(p.read_text() for p in res.outputs.values() if p.suffix == ".md")
-    assert f"{FRAMES} of the split's {FRAMES} images are scenes the model was trained on" in report
+    assert "2 of the 2 frames are scenes the model was trained on" in report

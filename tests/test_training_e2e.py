@@ -88,7 +88,12 @@ def test_train_val_export_onnxruntime_end_to_end(
         v_seen.seen_in_training == 8
         and json.loads(v_seen.report.read_text())["seen_in_training"] == 8
     )
-    assert "8 of the 16 images" in err and "seed 5 frames 0-7" in err and "flatter" in err
+    assert "8 of the 16 images scored" in err and "seed 5 frames 0-7" in err and "flatter" in err
+    v_limit = val(  # the images scored are counted: frames 0-3 of the 16
+        ValConfig(model=onnx_path, data=synth_root / "train", out=tmp_path / "l.json", limit=4),
+        progress=False,
+    )
+    assert v_limit.seen_in_training == 4 and "4 of the 4 images scored" in capsys.readouterr().err
     assert v_ox.report == tmp_path / "b.json" and v_ox.report.is_file()
     assert v_ox.sheet == tmp_path / "b-errors.png" and v_ox.sheet.stat().st_size > 1000
     assert json.loads(v_ox.report.read_text())["errors"]["fp_counts"].keys() == {

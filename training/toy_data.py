@@ -114,15 +114,14 @@ def smoke_config(data: str | os.PathLike[str], out: str | os.PathLike[str], *ext
     """``configs/train/yolov2_tiny.yaml`` shrunk to a smoke test (one epoch of 8 images at
     256x224, width 0.25, eager, 2 threads) plus the ``key=value`` overrides ``extra``."""
     from vlink.config import load_config
-    from vlink.jobs import default_path
+    from vlink.jobs import default_path, path_flags
     from vlink.training.config import TrainConfig
 
     return load_config(
         TrainConfig,
         default_path("configs/train/yolov2_tiny.yaml"),
         [
-            f"data={data}",
-            f"out={out}",
+            *path_flags(data=data, out=out),
             "epochs=1",
             "batch_size=4",
             "limit_train=8",

@@ -64,7 +64,7 @@ class ValConfig(Config):
         # DIR/ and DIR/. lose their ending once the text is a Path: a report named DIR
         if isinstance(v, str) and os.path.basename(v) in ("", ".", ".."):
             raise ValueError("names a folder: give the report's file name, e.g. DIR/val.json")
-        if v is not None and Path(os.fspath(v)).suffix.lower() != ".json":
+        if isinstance(v, str | os.PathLike) and Path(v).suffix.lower() != ".json":
             # a report named model.onnx or best.pt would replace the model
             raise ValueError("the report is JSON: name it *.json, e.g. DIR/val.json")
         return v
@@ -144,7 +144,7 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
         check_output_file(path)
         check_not_over_inputs(path, [("model", cfg.model), ("dataset split", cfg.data)])
     det, op_conf, scenes = load_detector(cfg.model, cfg.eval_conf, cfg.threads)
-    seen = warn_if_trained_on("vlink val", split, scenes)
+    seen = warn_if_trained_on("vlink val", split, scenes, cfg.limit)
     if cfg.conf_threshold is not None:
         op_conf = cfg.conf_threshold
     if op_conf < cfg.eval_conf:  # P and R would count only the detections kept for mAP

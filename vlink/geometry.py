@@ -22,12 +22,20 @@ from vlink.errors import InputError
 F64 = NDArray[np.float64]
 
 
+#: how far K's zeros and its 1 may be off (relative to fy for K[1, 0])
+K_TOL = 1e-6
+#: how far a rigid transform's R^T R may be from I, and its bottom row from [0, 0, 0, 1]: a
+#: rotation printed to 4 decimals is off by ~1e-4; a scale of 1.001 or a shear of 1e-3 by more
+RIGID_TOL = 1e-3
+
+
 def check_K(K: ArrayLike) -> F64:
     """Validate a 3x3 pinhole intrinsic matrix; return it as float64.
 
     Raises InputError when the shape is not (3, 3), an entry is not finite, fx, fy are not
-    positive, or K is not upper triangular with bottom row [0, 0, 1] (a transposed K has
-    [cx, cy, 1] there, and would place every point metres off).
+    positive, or K is not upper triangular with bottom row [0, 0, 1] to :data:`K_TOL` (a
+    transposed K has [cx, cy, 1] there, and would place every point metres off; a K that a
+    decomposition returns has 1 + 2e-16 and is fine).
     """
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3):
@@ -36,7 +44,7 @@ def check_K(K: ArrayLike) -> F64:
         raise InputError("K has non-finite entries")
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise InputError(f"K must have positive fx, fy, got fx={K[0, 0]}, fy={K[1, 1]}")
-    if K[1, 0] != 0 or K[2].tolist() != [0.0, 0.0, 1.0]:
+    if abs(K[1, 0]) > K_TOL * K[1, 1] or np.abs(K[2] - [0.0, 0.0, 1.0]).max() > K_TOL:
         raise InputError(
             f"K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got rows {K[1].tolist()} and "
             f"{K[2].tolist()} (a transposed K?)"
@@ -130,17 +138,18 @@ def transform_points(T_a_b: ArrayLike, p_b: ArrayLike) -> F64:
 def check_rigid(T: ArrayLike, name: str = "transform") -> F64:
     """``T`` as a float64 (4, 4) rigid transform; InputError naming ``name`` where it is not
     one: the shape, a non-finite entry, a bottom row other than [0, 0, 0, 1], or a rotation
-    part that is not orthonormal with determinant +1 (to 1e-6: a scale or a shear)."""
+    part that is not orthonormal with determinant +1 (to :data:`RIGID_TOL`: a scale, a shear
+    or a reflection; a pose from a calibration file printed to 4-6 decimals passes)."""
     T = np.asarray(T, dtype=np.float64)
     if T.shape != (4, 4):
         raise InputError(f"{name} must have shape (4, 4), got {T.shape}")
     if not np.all(np.isfinite(T)):
         raise InputError(f"{name} has non-finite entries")
-    if T[3].tolist() != [0.0, 0.0, 0.0, 1.0]:
+    if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > RIGID_TOL:
         raise InputError(f"{name} must have bottom row [0, 0, 0, 1], got {T[3].tolist()}")
     R = T[:3, :3]
     off = float(np.abs(R.T @ R - np.eye(3)).max())
-    if off > 1e-6 or np.linalg.det(R) < 0:
+    if off > RIGID_TOL or np.linalg.det(R) < 0:
         raise InputError(
             f"{name}'s rotation part is not a rotation (|R^T R - I| = {off:.2g}, "
             f"det {np.linalg.det(R):.3g}): a scale, shear or reflection"

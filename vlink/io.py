@@ -90,11 +90,17 @@ def split_holding(path: str | os.PathLike[str]) -> Path | None:
 
 def check_output_file(path: str | os.PathLike[str]) -> Path:
     """:func:`check_file_target` for a job's one output file, and DataError where ``path`` is
-    an existing file of a dataset split (a frame, a label, its annotations.json): a report or
-    a sheet there would replace the data (another split than the one the job reads too)."""
+    a file of a dataset split's own (its annotations.json, or one in its rgb/, depth/ or
+    labels/): a report or a sheet there would replace the data (of another split than the one
+    the job reads, too). A file of one's own beside them (a sheet, a report) may be written
+    and written again."""
     path = check_file_target(path)
     split = split_holding(path.parent)
-    if split is not None and path.exists():
+    own = split is not None and (
+        path.resolve() == split / "annotations.json"
+        or path.resolve().relative_to(split).parts[0] in ("rgb", "depth", "labels")
+    )
+    if own and path.exists():
         raise DataError(
             f"output {str(path)!r} is a file of the dataset split {str(split)!r}, and would "
             "overwrite it: give another path"

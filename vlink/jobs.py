@@ -125,7 +125,11 @@ def path_flags(**flags: object) -> list[str]:
     quoted YAML string, so that it is read back exactly as typed: unquoted, ``--out "val
     #1.json"`` had become ``val`` (a YAML comment), ``--out null`` the default and ``--out
     2024-01-01`` a date."""
-    return [f"{k}={json.dumps(os.fspath(v))}" for k, v in flags.items() if v is not None]
+    return [
+        f"{k}={json.dumps(os.fspath(v), ensure_ascii=False)}"  # no surrogate pairs: 😀 as is
+        for k, v in flags.items()
+        if v is not None
+    ]
 
 
 def resolve_config(cls: type[C], args: argparse.Namespace, extra: list[str] | None = None) -> C:
@@ -158,8 +162,6 @@ def resolve_config(cls: type[C], args: argparse.Namespace, extra: list[str] | No
 def _whose_config(path: Path, cls: type[Config]) -> str | None:
     """The job whose config ``path`` holds, where most of its top-level keys are not
     ``cls``'s and all of them are that job's (a synth config given to train, say)."""
-    import importlib
-
     import yaml
 
     try:
@@ -168,12 +170,21 @@ def _whose_config(path: Path, cls: type[Config]) -> str | None:
         return None
     if not keys or len(keys - set(cls.model_fields)) * 2 < len(keys):
         return None
-    for name, what in OUTPUT_CONFIGS.items():
-        module, _, qualname = name.partition(":")
-        other = getattr(importlib.import_module(module), qualname)
+    for other, what in _output_configs():
         if other is not cls and keys <= set(other.model_fields):
             return what.removeprefix("a ").rsplit(" ", 1)[0]  # "a vlink synth dataset"
     return None
+
+
+def _output_configs() -> list[tuple[type[Config], str]]:
+    """:data:`OUTPUT_CONFIGS` as (config class, what its folder is), imported on use."""
+    import importlib
+
+    out = []
+    for name, what in OUTPUT_CONFIGS.items():
+        module, _, qualname = name.partition(":")
+        out.append((getattr(importlib.import_module(module), qualname), what))
+    return out
 
 
 def _overrides_by_key(items: list[str]) -> dict[str, tuple[str, object]]:
@@ -224,7 +235,6 @@ def check_job_output(out: str | os.PathLike[str], cls: type[Config]) -> None:
     writes them, or a folder under one) is refused too: a split keeps no config.yaml of its
     own. A config.yaml that is ``cls``'s, or no job's that vlink knows (an older version's,
     say), is left to be replaced, as a rerun replaces its own."""
-    import importlib
 
     import yaml
     from pydantic import ValidationError
@@ -255,9 +265,7 @@ def check_job_output(out: str | os.PathLike[str], cls: type[Config]) -> None:
 
     if fits(cls):
         return
-    for name, what in OUTPUT_CONFIGS.items():
-        module, _, qualname = name.partition(":")
-        other = getattr(importlib.import_module(module), qualname)
+    for other, what in _output_configs():
         if not issubclass(cls, other) and fits(other):
             raise ConfigError(
                 f"{str(out)!r} is {what} (its config.yaml), not this job's output folder: "
