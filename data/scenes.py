@@ -3,11 +3,10 @@
 ``vlink synth`` draws frame ``i`` of a dataset from ``default_rng([seed, i])``, so the pair
 ``(seed, frame_index)`` names a scene whatever folder, run or split it landed in (the same
 scene where the datasets' configs agree, one drawn from the same random numbers where they
-differ: either way not a held-out one). A model
-that records the pairs it trained on can tell a user who scores it on those same scenes,
-for instance on the test split of a smaller dataset of the same seed, whose frames lie in
-the larger one's training split. The record is compact: per seed, the sorted half-open
-ranges ``[start, stop)`` of frame indices,
+differ: either way not a held-out one). A model that records the pairs it trained on can
+tell a user who scores it on those same scenes, for instance on the test split of a smaller
+dataset of the same seed, whose frames lie in the larger one's training split. The record
+is compact: per seed, the sorted half-open ranges ``[start, stop)`` of frame indices,
 
     {"0": [[0, 3200]], "2": [[0, 3200]]}
 
