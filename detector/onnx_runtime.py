@@ -57,11 +57,12 @@ class OnnxDetector(RawDetector):
             opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         providers = list(providers or ["CPUExecutionProvider"])
         names = [x[0] if isinstance(x, tuple) else x for x in providers]  # or (name, options)
-        unknown = [x for x in names if x not in ort.get_available_providers()]
+        available = ort.get_available_providers()
+        unknown = [x for x in names if x not in available]
         if unknown:  # onnxruntime would print a banner and fall back to the CPU
             raise InputError(
                 f"execution provider(s) {unknown} not available in this onnxruntime "
-                f"(available: {ort.get_available_providers()})"
+                f"(available: {available})"
             )
         try:
             self.session = ort.InferenceSession(str(p), opts, providers=providers)

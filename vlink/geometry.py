@@ -148,11 +148,11 @@ def check_rigid(T: ArrayLike, name: str = "transform") -> F64:
     if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > RIGID_TOL:
         raise InputError(f"{name} must have bottom row [0, 0, 0, 1], got {T[3].tolist()}")
     R = T[:3, :3]
-    off = float(np.abs(R.T @ R - np.eye(3)).max())
-    if off > RIGID_TOL or np.linalg.det(R) < 0:
+    off, det = float(np.abs(R.T @ R - np.eye(3)).max()), float(np.linalg.det(R))
+    if off > RIGID_TOL or det < 0:
         raise InputError(
             f"{name}'s rotation part is not a rotation (|R^T R - I| = {off:.2g}, "
-            f"det {np.linalg.det(R):.3g}): a scale, shear or reflection"
+            f"det {det:.3g}): a scale, shear or reflection"
         )
     return T
 

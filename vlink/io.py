@@ -96,9 +96,11 @@ def check_output_file(path: str | os.PathLike[str]) -> Path:
     and written again."""
     path = check_file_target(path)
     split = split_holding(path.parent)
+    # the folder resolved, not the file: a link there to a file elsewhere is still the split's
+    where = path.parent.resolve() / path.name
     own = split is not None and (
-        path.resolve() == split / "annotations.json"
-        or path.resolve().relative_to(split).parts[0] in ("rgb", "depth", "labels")
+        where == split / "annotations.json"
+        or where.relative_to(split).parts[0] in ("rgb", "depth", "labels")
     )
     if own and path.exists():
         raise DataError(
