@@ -51,17 +51,26 @@ def default_workers() -> int:
     return max(1, min(8, os.cpu_count() or 1))
 
 
-def check_start_reachable(cfg: TeleopConfig) -> None:
+def check_reachable(cfg: TeleopConfig) -> None:
     """ConfigError, before any work, where the arm cannot hold its tool pointing down at
-    ``scene.start`` (every episode starts there, by inverse kinematics)."""
+    ``scene.start`` (every episode starts there, by inverse kinematics) or at one of
+    ``scene.goals`` (the controller holds the start's orientation, so a goal the tool cannot
+    reach pointing down is never reached: its episodes had run to the time limit)."""
     arm = ArmModel(cfg.arm.tool_offset)
+    tool = f"with the tool pointing down (arm.tool_offset={list(cfg.arm.tool_offset)})"
     try:
-        arm.solve_ik(np.asarray(cfg.scene.start, dtype=np.float64), R_TOOL_DOWN)
+        q_start = arm.solve_ik(np.asarray(cfg.scene.start, dtype=np.float64), R_TOOL_DOWN)
     except ValueError:
         raise ConfigError(
-            f"scene.start={list(cfg.scene.start)} is out of the arm's reach with the tool "
-            f"pointing down (arm.tool_offset={list(cfg.arm.tool_offset)})"
+            f"scene.start={list(cfg.scene.start)} is out of the arm's reach {tool}"
         ) from None
+    for name, goal in cfg.scene.goals.items():
+        try:
+            arm.solve_ik(np.asarray(goal, dtype=np.float64), R_TOOL_DOWN, q0=q_start)
+        except ValueError:
+            raise ConfigError(
+                f"scene.goals.{name}={list(goal)} is out of the arm's reach {tool}"
+            ) from None
 
 
 def study_workers(cfg: TeleopConfig) -> int:
@@ -88,7 +97,7 @@ def run_study(
     show_progress: bool = True,
 ) -> StudyResult:
     """Run every condition on ``cfg.episodes`` scenes and write the outputs (module docstring)."""
-    check_start_reachable(cfg)
+    check_reachable(cfg)
     workers = study_workers(cfg)
     check_job_output(out, TeleopConfig)
     out = ensure_writable_dir(out)

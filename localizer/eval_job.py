@@ -200,6 +200,9 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
         ),
         "a failure is a box for which the method gives no estimate (None with a reason)",
     ]
+    if outside := outside_bands(samples, cfg.depth_bands):
+        print(f"note: {outside}")
+        notes.append(outside)
     best_src = "detector" if det is not None else "gt"
     headline = headline_best(metrics, best_src)
     for src in metrics:
@@ -228,6 +231,22 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
         missed if det is not None else None,
         seconds,
         outputs,
+    )
+
+
+def outside_bands(samples: list, bands: list[float]) -> str | None:
+    """A note where balls lie outside ``depth_bands`` (each ball counted once): they are in
+    the overall figures but in no row of the by-depth table, which had come out short, or
+    empty, without a word."""
+    depth = {(s.image_id, s.ann_id): s.depth_m for s in samples}
+    lo, hi = bands[0], bands[-1]
+    out = sum(not lo <= d < hi for d in depth.values())
+    if not out:
+        return None
+    return (
+        f"{out} of {len(depth)} balls lie outside depth_bands [{lo:g}, {hi:g}) m: in the "
+        "overall figures, in no row of the by-depth table"
+        + (" (which is empty)" if out == len(depth) else "")
     )
 
 

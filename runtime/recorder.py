@@ -106,7 +106,9 @@ def check_record_root(
     its parent folder cannot be made or written, or where it is ``study_out`` or holds it
     (the study's own outputs would fill it first)."""
     root = Path(root)
-    if root.exists() and (not root.is_dir() or any(root.iterdir())):
+    if root.exists() and not root.is_dir():
+        raise DataError(f"record folder {str(root)!r} is a file, not a folder")
+    if root.exists() and any(root.iterdir()):
         raise DataError(f"record folder {str(root)!r} exists and is not empty")
     if study_out is not None:
         out = Path(study_out).resolve()

@@ -168,9 +168,13 @@ def test_values_that_would_fail_mid_run_are_refused_with_the_key(override, says)
             r"scene\.start=\[2\.0, 0\.0, 0\.45\] is out of the arm's reach",
         ),
         ("arm.tool_offset=[0, 0, 1e6]", r"arm\.tool_offset=\[0\.0, 0\.0, 1000000\.0\]"),
+        (  # its episodes had run to the time limit, reported as failures
+            "scene.goals={red_ball: [0.5, 0.2, 0.45], far: [1.5, 0.2, 0.45]}",
+            r"scene\.goals\.far=\[1\.5, 0\.2, 0\.45\] is out of the arm's reach",
+        ),
     ],
 )
-def test_an_unreachable_start_is_refused_before_any_work(tmp_path, override, says) -> None:
+def test_an_unreachable_start_or_goal_is_refused_before_any_work(tmp_path, override, says):
     from vlink.controller.study import run_study
 
     cfg = load_config(TeleopConfig, None, [override, "episodes=1", "workers=1"])

@@ -199,3 +199,45 @@ def test_a_config_of_this_job_with_a_typo_still_names_the_key(tmp_path, capsys):
     bad.write_text("batch_sise: 8\n")  # all its keys unknown, but no other job's either
     assert main(["train", str(bad), "--data", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "batch_sise: unknown key" in capsys.readouterr().err
+
+
+class Numbers(Config):
+    n: int = 1
+    x: float | None = None
+    size: tuple[int, int] = (1, 2)
+    many: tuple[float, ...] = ()
+    weights: dict[str, float] = Field(default_factory=dict)
+    flag: bool = False
+    either: int | bool = 0
+
+
+BOOLS_FOR_NUMBERS = [("n=yes", "n"), ("x=on", "x"), ("size=[true, 2]", "size"),
+                     ("many=[1, off]", "many"), ("weights={a: true}", "weights")]  # fmt: skip
+
+
+@pytest.mark.parametrize(("override", "key"), BOOLS_FOR_NUMBERS)
+def test_a_boolean_is_not_taken_for_a_number(override, key) -> None:
+    """pydantic takes True as 1: ``limit=yes`` had meant ``limit=1`` without a word."""
+    with pytest.raises(ConfigError, match=rf"{key}: a number is expected, not a boolean"):
+        load_config(Numbers, None, [override])
+    cfg = load_config(Numbers, None, ["flag=yes", "either=true", "n=3", "x=0", "size=[0, 1]"])
+    assert cfg.flag is True and cfg.either is True and (cfg.n, cfg.x, cfg.size) == (3, 0.0, (0, 1))
+
+
+REPEATS = [
+    ["epochs=2", "epochs=3"],
+    ["epochs=2", "epochs=2"],
+    ["model.width=1", "model={width: 2}"],
+    ["model={width: 2}", "model.width=1"],
+]
+
+
+@pytest.mark.parametrize("items", REPEATS)
+def test_one_key_set_by_two_overrides_is_refused(items) -> None:
+    """The later had silently won; which one the user meant is unknown."""
+    from vlink.jobs import job_parser, resolve_config
+    from vlink.training.config import TrainConfig
+
+    args = job_parser("train", None, "configs/train/yolov2_tiny.yaml").parse_args(items)
+    with pytest.raises(ConfigError, match=r"overrides '.+' and '.+' both set (epochs|model): give"):
+        resolve_config(TrainConfig, args)

@@ -182,3 +182,19 @@ def test_a_report_path_ending_in_a_slash_is_refused_not_written_as_a_file(split,
         _refused(argv, capsys, "names a folder: give the report's file name")
         _refused([*argv[:-2], f"out={out}"], capsys, "names a folder")
     assert not (tmp_path / "reports").exists()
+
+
+def test_a_refused_single_file_job_leaves_no_folder_behind(split, tmp_path, capsys):
+    """The output's folder was made before the job's checks: a refused show, val or export
+    left an empty ``new/deeper`` behind."""
+    empty = tmp_path / "e" / "test"
+    write_toy_split(empty, 0, np.random.default_rng(0), size=(96, 80))
+    new = tmp_path / "new"
+    _refused(["show", str(empty), "--out", str(new / "a" / "s.png")], capsys, "has no images")
+    _refused(["val", "--model", str(MODEL), "--data", str(empty), "--out",
+              str(new / "a" / "r.json")], capsys, "has no images")  # fmt: skip
+    _refused(["export", "--checkpoint", str(tmp_path / "no.pt"), "--out",
+              str(new / "a" / "m.onnx")], capsys, "not found")  # fmt: skip
+    assert not new.exists()
+    assert main(["show", str(split), "--out", str(new / "a" / "s.png")]) == 0  # made when used
+    assert (new / "a" / "s.png").is_file()

@@ -101,6 +101,13 @@ def test_cli_main_and_bad_config(split, tmp_path, capsys):
     from vlink.cli import main as vlink
 
     assert vlink(["eval-loc", "--data", str(tmp_path / "none"), "--out", str(out)]) == 2
+    # bands the balls (1-2 m) are not in: the empty by-depth table is said to be empty
+    rc = main(["--data", str(split), "--out", str(tmp_path / "far"), "--methods", "sphere",
+               "--max-frames", "2", "--quiet", "depth_bands=[3, 4]"])  # fmt: skip
+    said = capsys.readouterr().out
+    assert rc == 0 and "balls lie outside depth_bands [3, 4) m" in said
+    assert "(which is empty)" in said
+    assert "(which is empty)" in (tmp_path / "far" / "report.md").read_text()
 
 
 def test_detector_source_matches_boxes_and_counts_misses(split):
@@ -141,6 +148,17 @@ def _sample(i: int, reason: str = "", err_m: float = 0.002) -> Sample:
         "gt", 0.0, "sphere", i, i, "blue_ball", 1.5, 0.05, 1.0, not reason, reason,
         *((err_m, 0.0, 0.0) if not reason else ()),
     )  # fmt: skip
+
+
+def test_balls_outside_the_depth_bands_are_counted_once_each():
+    from vlink.localizer.eval_job import outside_bands
+
+    near = [_sample(i) for i in range(3)]  # depth 1.5 m
+    far = [Sample(**{**_sample(7).__dict__, "depth_m": 5.0, "method": m}) for m in ("a", "b")]
+    assert outside_bands(near, [0.5, 4.5]) is None
+    assert outside_bands(near + far, [0.5, 2.0, 4.5]).startswith(
+        "1 of 4 balls lie outside depth_bands [0.5, 4.5) m"
+    )
 
 
 def test_failure_reasons_of_one_kind_count_together_and_add_up():

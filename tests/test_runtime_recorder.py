@@ -103,6 +103,9 @@ def test_record_folder_must_be_new(tmp_path):
     (tmp_path / "full" / "x").write_text("x")
     with pytest.raises(DataError, match="not empty"):
         EpisodeRecorder(tmp_path / "full")
+    (tmp_path / "file").write_text("")  # an empty file had been called "not empty"
+    with pytest.raises(DataError, match=r"'.*file' is a file, not a folder"):
+        EpisodeRecorder(tmp_path / "file")
     with pytest.raises(DataError, match="not a recorded"):
         load_dataset(tmp_path / "nothing")
 

@@ -161,6 +161,26 @@ def test_a_resume_with_nothing_to_resume_leaves_no_folder_behind(toy, tmp_path):
     assert not (tmp_path / "never").exists()
 
 
+def test_a_corrupt_validation_image_is_refused_before_training(toy, tmp_path):
+    """It had been found at the first validation (``val_every`` epochs into the run)."""
+    import shutil
+
+    from vlink.data.dataset import DatasetSplit
+
+    data = tmp_path / "data"
+    shutil.copytree(toy, data)
+    val = DatasetSplit(data / "val")
+    bad = val.root / val.images[2]["file_name"]
+    bad.write_bytes(bad.read_bytes()[:100])  # a truncated PNG
+    out = tmp_path / "never" / "run"
+    with pytest.raises(DataError, match=rf"^validation split: .*{bad.name}.*before training\)$"):
+        loop.train(_cfg(data, out), progress=False)
+    assert not (tmp_path / "never").exists()
+    with pytest.raises(DataError, match="validation split"):  # the images scored are checked
+        loop.train(_cfg(data, out, "limit_val=3"), progress=False)
+    loop.train(_cfg(data, out, "limit_val=2"), progress=False)  # the first two are whole
+
+
 def test_a_stop_between_checkpoint_and_log_loses_no_row(toy, tmp_path, monkeypatch):
     out = tmp_path / "run"
     real = loop.append_row

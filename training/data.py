@@ -169,6 +169,18 @@ def check_disjoint(train: Sequence[DatasetSplit], held_out: Sequence[DatasetSpli
                 seen.append((split, mine))
 
 
+def check_images_read(split: DatasetSplit, n: int, what: str) -> None:
+    """DataError naming the first of ``split``'s first ``n`` colour images that cannot be
+    decoded (or is not its annotated size), before training starts: the validation images
+    are first read at the first validation, minutes or an hour into a run (400 frames:
+    1.7 s)."""
+    for i in range(n):
+        try:
+            split.read_rgb(i)
+        except DataError as e:
+            raise DataError(f"{what}: {e} (checked before training)") from None
+
+
 def held_out_splits(root: Path, val: DatasetSplit | None = None) -> list[DatasetSplit]:
     """The ``val`` (``val`` where given, already read) and ``test`` splits under ``root`` that
     exist; ``test`` only where readable: training never reads it otherwise, so a damaged test

@@ -45,7 +45,13 @@ from vlink.training.budget import (
 )
 from vlink.training.config import TrainConfig
 from vlink.training.curves import append_row, plot_curves
-from vlink.training.data import BallDataset, collate, to_network, training_splits
+from vlink.training.data import (
+    BallDataset,
+    check_images_read,
+    collate,
+    to_network,
+    training_splits,
+)
 from vlink.training.distributed import (
     DistInfo,
     all_reduce_mean,
@@ -189,6 +195,7 @@ def _train(
     wh = ds.box_sizes(cfg.model.input_size) if ckpt is None else None
     if wh is not None and len(wh) == 0:
         raise DataError("the training split has no (non-crowd) boxes to learn from")
+    check_images_read(val_split, cfg.val_images(len(val_split)), "validation split")
     if dinfo.is_main and not locked:
         ensure_writable_dir(out)
     hold_out(out, held, dinfo, take=dinfo.is_main and not locked)

@@ -18,11 +18,12 @@ path and what it accepts, before any work starts.
 from __future__ import annotations
 
 import os
+import types
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
 
 import yaml
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError, ValidationInfo, field_validator
 
 from vlink.errors import ConfigError
 from vlink.io import not_a_file, write_text
@@ -37,6 +38,18 @@ class Config(BaseModel):
     model_config = ConfigDict(
         extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False
     )
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_bool_for_number(cls, value: Any, info: ValidationInfo) -> Any:
+        """Refuse a boolean where a number goes: pydantic takes ``True`` as 1, so
+        ``limit=yes`` (a YAML boolean, as are on/off/true/false) had meant ``limit=1``."""
+        field = cls.model_fields.get(info.field_name or "")
+        if field is not None and _bool_for_number(field.annotation, value):
+            raise ValueError(
+                "a number is expected, not a boolean (yes/no/on/off/true/false are YAML booleans)"
+            )
+        return value
 
     def to_yaml(self) -> str:
         """The fully resolved config as YAML (every key, defaults included)."""
@@ -170,6 +183,32 @@ def _fields_at(cls: type[BaseModel], loc: tuple[Any, ...]) -> list[str] | None:
         model = fields[part].annotation
     fields = getattr(model, "model_fields", None)
     return list(fields) if fields else None
+
+
+_NUMBERS = (int, float)
+
+
+def _bool_for_number(tp: Any, value: Any) -> bool:
+    """Whether ``value`` holds a bool where type ``tp`` takes a number and no bool (in a
+    list, tuple or dict of numbers too)."""
+    origin, args = get_origin(tp), get_args(tp)
+    if origin is Annotated:
+        return _bool_for_number(args[0], value)
+    if isinstance(value, bool):
+        if tp in _NUMBERS:
+            return True
+        if origin in (Union, types.UnionType):
+            return any(a in _NUMBERS for a in args) and all(
+                a in _NUMBERS or a is type(None) for a in args
+            )
+        return False
+    if isinstance(value, (list, tuple)) and origin in (list, tuple) and args:
+        if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
+            return any(_bool_for_number(a, v) for a, v in zip(args, value, strict=False))
+        return any(_bool_for_number(args[0], v) for v in value)
+    if isinstance(value, dict) and origin is dict and len(args) == 2:
+        return any(_bool_for_number(args[1], v) for v in value.values())
+    return False
 
 
 def _deepcopy(obj: Any) -> Any:

@@ -93,8 +93,11 @@ def check_output_file(path: str | os.PathLike[str]) -> Path:
     a file of a dataset split's own (its annotations.json, or one in its rgb/, depth/ or
     labels/): a report or a sheet there would replace the data (of another split than the one
     the job reads, too). A file of one's own beside them (a sheet, a report) may be written
-    and written again."""
-    path = check_file_target(path)
+    and written again. Nothing is created: a refused job leaves no empty folder behind."""
+    path = Path(path)
+    if path.is_dir():
+        raise DataError(f"output file {str(path)!r} is a folder: give a file name")
+    check_can_create(path.parent)
     split = split_holding(path.parent)
     # the folder resolved, not the file: a link there to a file elsewhere is still the split's
     where = path.parent.resolve() / path.name

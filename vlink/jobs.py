@@ -140,6 +140,7 @@ def resolve_config(cls: type[C], args: argparse.Namespace, extra: list[str] | No
     """
     path, overrides = split_rest(args.rest, args._default_config)
     extra = list(extra or [])
+    _refuse_repeats(overrides)
     given = _overrides_by_key(overrides)
     for dotted, (_, value) in _overrides_by_key(extra).items():
         if dotted in given and not _same(given[dotted][1], value):
@@ -194,6 +195,20 @@ def _overrides_by_key(items: list[str]) -> dict[str, tuple[str, object]]:
         key, value = parse_override(item)
         out[".".join(key)] = (item, value)
     return out
+
+
+def _refuse_repeats(items: list[str]) -> None:
+    """ConfigError where two ``key=value`` items set one key, or one sets a key inside
+    another's (``a.b=1`` and ``a={b: 2}``): the later had silently won."""
+    seen: dict[str, str] = {}
+    for item in items:
+        key = ".".join(parse_override(item)[0])
+        for k, first in seen.items():
+            if key == k or key.startswith(k + ".") or k.startswith(key + "."):
+                raise ConfigError(
+                    f"overrides {first!r} and {item!r} both set {min(k, key, key=len)}: give one"
+                )
+        seen[key] = item
 
 
 def _same(a: object, b: object) -> bool:
