@@ -31,7 +31,7 @@ from vlink.controller.experiment import (
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.plots import plot_completion_times, plot_top_view
 from vlink.errors import ConfigError
-from vlink.io import ensure_writable_dir, write_json, write_text
+from vlink.io import ensure_writable_dir, hold_folder, write_json, write_text
 from vlink.jobs import check_job_output
 
 
@@ -101,6 +101,20 @@ def run_study(
     workers = study_workers(cfg)
     check_job_output(out, TeleopConfig)
     out = ensure_writable_dir(out)
+    # a second study into this folder is refused (their files had interleaved: one's
+    # summary.json beside the other's plots)
+    with hold_folder(out, "vlink run or experiment"):
+        return _run_study(cfg, conditions, out, title, show_progress, workers)
+
+
+def _run_study(
+    cfg: TeleopConfig,
+    conditions: list[Condition],
+    out: Path,
+    title: str,
+    show_progress: bool,
+    workers: int,
+) -> StudyResult:
     ran = {  # the saved config says which conditions ran, whatever the job was given
         "operators": tuple(dict.fromkeys(c.operator for c in conditions)),
         "avoidance": tuple(dict.fromkeys(c.avoidance for c in conditions)),

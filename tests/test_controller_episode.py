@@ -79,7 +79,7 @@ def test_results_do_not_depend_on_workers() -> None:
     assert [r.to_dict() for r in one] == [r.to_dict() for r in two]
 
 
-def test_run_job_writes_the_summary(tmp_path) -> None:
+def test_run_job_writes_the_summary_and_a_second_study_waits(tmp_path, capsys) -> None:
     out = tmp_path / "run"
     rc = run_job.main(["--out", str(out), "--episodes", "2", "--seed", "1", "workers=1",
                        "perception.noise_sigma_m=0.003"])  # fmt: skip
@@ -96,6 +96,15 @@ def test_run_job_writes_the_summary(tmp_path) -> None:
         assert ep["operator"] == "direct" and ep["avoidance"] and ep["perception"] == "oracle"
     assert (out / "top_view.png").stat().st_size > 10_000
     assert (out / "config.yaml").is_file()
+    from vlink.cli import main
+    from vlink.io import hold_folder
+
+    capsys.readouterr()
+    with hold_folder(out, "vlink run or experiment"):  # a study still running there
+        assert main(["run", "--out", str(out), "--episodes", "1", "workers=1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "in use by another vlink run or experiment" in err, err
+    assert len(json.loads((out / "summary.json").read_text())["episodes"]) == 2  # untouched
 
 
 def test_experiment_job_table(tmp_path, capsys) -> None:
