@@ -7,16 +7,23 @@ towards it (cos > ``activate_cos``, relative to the obstacle's velocity), a
 robot has m + 3k joints for k active chains. Each control step then solves, with
 q̇_d = M J* K ẋ_M, M = m_gain [I_m; 0_{3k x m}]:
 
-    q̇_o = q̇_d + W⁻¹ J_cᵀ (J_c W⁻¹ J_cᵀ)⁻¹ (ẋ_c − J_c q̇_d)
-        = (I − J_c^# J_c) q̇_d + J_c^# ẋ_c,       J_c^# = W⁻¹ J_cᵀ (J_c W⁻¹ J_cᵀ)⁻¹
+    q̇_o = q̇_d + W⁻¹ J_cᵀ (J_c W⁻¹ J_cᵀ + λ_c² I)⁻¹ (ẋ_c − J_c q̇_d)
+        = (I − J_c^# J_c) q̇_d + J_c^# ẋ_c,       J_c^# = W⁻¹ J_cᵀ (J_c W⁻¹ J_cᵀ + λ_c² I)⁻¹
 
-which is eq. (2) with ΔH = q̇_d (eq. 4) and eq. (5) when ẋ_c = 0. The constrained task
-stacks, per chain, the tip's position (rows of J_o, target ẋ_v = k (p_obs − p_tip) + v_obs,
-the drift correction) and, once, the tool's orientation (rows [J_ω, 0], target the
-orientation-hold ω of eq. 1). Orientation is part of the *projected* task, not of q̇_d
-only: projecting the tip constraint alone lets the null-space motion turn the tool
-(docs/design.md's prototype drifted 14 deg; here 3.4 deg with a joint-space metric); stacking
-holds it to 0.001 deg (``hold_orientation``).
+which is eq. (2) with ΔH = q̇_d (eq. 4) and eq. (5) when ẋ_c = 0. J_c^# is damped as the
+paper's J_o* is, by the singular part of eq. (1)'s schedule, λ_c² = λ² − λ_min²: zero where
+the arm (its locked joints' columns removed) is regular, so that the constraint then holds
+exactly, and up to λ_max² near a singularity, where the undamped projection asked for
+hundreds of rad/s when the drift correction pointed along the direction the arm cannot move
+(the speed limits then scaled the whole step to a crawl, or locked every joint). Damped, the
+tip creeps by λ_c² (J_c W⁻¹ J_cᵀ + λ_c² I)⁻¹ (ẋ_c − J_c q̇_d), which the drift term corrects.
+
+The constrained task stacks, per chain, the tip's position (rows of J_o, target ẋ_v = k
+(p_obs − p_tip) + v_obs, the drift correction) and, once, the tool's orientation (rows [J_ω,
+0], target the orientation-hold ω of eq. 1). Orientation is part of the *projected* task,
+not of q̇_d only: projecting the tip constraint alone lets the null-space motion turn the
+tool (docs/design.md's prototype drifted 14 deg; here 3.4 deg with a joint-space metric);
+stacking holds it to 0.001 deg (``hold_orientation``).
 
 Weighting: W = diag(W_arm, w_v·I_3k), ``virtual_weight`` w_v. The projection is the
 W-orthogonal one, i.e. the step closest to q̇_d in the norm ‖·‖_W that satisfies the
@@ -361,9 +368,12 @@ class SharedController:
             WJt[:m] = J_c[:, :m].T
         WJt[m:] = J_c[:, m:].T * (1.0 / cfg.virtual_weight)
         A = J_c @ WJt
+        # damped as the paper's J_o* of eq. (2), by the singular part of eq. (1)'s λ schedule
+        # (module docstring): exact where the arm is regular, bounded speeds near a singularity
+        A[np.diag_indices(rows)] += max(lam**2 - cfg.lam_min**2, 0.0)
         try:
             y = spd_solve(A, x_c - J_c @ qdot_d)
-        except np.linalg.LinAlgError:  # constraint rank lost (arm singular): damp slightly
+        except np.linalg.LinAlgError:  # lam_min = 0 and the constraint's rank lost
             A[np.diag_indices(rows)] += 1e-8
             y = spd_solve(A, x_c - J_c @ qdot_d)
         qdot_o = qdot_d + WJt @ y

@@ -325,7 +325,7 @@ def test_joints_stopped_at_their_range_keep_the_tip_constraint(monkeypatch) -> N
     monkeypatch.setattr(shared, "joints_to_lock", counted)
     rng = np.random.default_rng(0)
     margin = np.deg2rad(ControllerConfig().joint_limit_margin_deg)
-    n_locked, most_solves = 0, 0
+    n_locked, most_solves, n_damped = 0, 0, 0
     for _ in range(400):
         q = rng.uniform(0.6 * ARM.q_min, 0.6 * ARM.q_max)
         near = rng.choice(7, size=rng.integers(3, 6), replace=False)
@@ -344,9 +344,35 @@ def test_joints_stopped_at_their_range_keep_the_tip_constraint(monkeypatch) -> N
         n_locked += 1
         most_solves = max(most_solves, len(solves))
         assert not res.qdot[res.locked].any()
-        assert np.linalg.norm(res.J_c[:3] @ res.qdot_o) < 1e-9
-        np.testing.assert_allclose(res.J_c[3:] @ res.qdot_o, res.scale * res.twist[3:], atol=1e-9)
+        tip, ori = res.J_c[:3] @ res.qdot_o, res.J_c[3:] @ res.qdot_o - res.scale * res.twist[3:]
+        Jl = res.J.copy()
+        Jl[:, res.locked] = 0.0
+        if ctl._damping(Jl) <= ctl.cfg.lam_min:  # the locked arm is regular: exact
+            assert np.linalg.norm(tip) < 1e-9
+            np.testing.assert_allclose(ori, 0.0, atol=1e-9)
+        else:  # near singular, J_o* is damped (eq. 2): the tip creeps, < 5 % of the command
+            n_damped += 1
+            assert np.linalg.norm(tip) < 0.05 * np.linalg.norm(v)
         q_next = q + res.qdot * DT
         assert not real(q, res.qdot, DT, ARM.q_min, ARM.q_max, margin).any()
         assert ARM.within_limits(q_next, tol=1e-9)
     assert n_locked > 100 and most_solves >= 4  # three lock rounds, then the clean solve
+    assert n_damped > 20 and n_locked - n_damped > 20  # both cases seen (115 and 72 of 187)
+
+
+@pytest.mark.parametrize("elbow", [1e-2, 1e-3, 1e-4])
+def test_near_a_singularity_the_shared_step_moves_on(elbow) -> None:
+    """The elbow almost straight and the drift asking along the direction the arm cannot move
+    (the obstacle 4 mm inside d, there): the undamped projection asked for 20-2000 rad/s,
+    which the speed limits scaled to a crawl, and at 1e-4 rad froze the arm (every joint
+    locked). J_o* damped as in eq. (2) keeps the tool moving."""
+    q = np.array([0.0, 0.6, 0.0, -elbow, 0.0, 1.0, 0.0])
+    p, _, J = ARM.kinematics(q)
+    lost = np.linalg.svd(J)[0][:3, -1]
+    lost /= np.linalg.norm(lost)
+    ctl = SharedController(ARM, ControllerConfig())
+    ctl.reset(q)
+    v = np.array([0.0, 0.1, 0.0]) + 0.1 * lost
+    res = ctl.step(q, v, 0.0, [ObstacleEstimate(p + 0.171 * lost, 0.05, 0.0)], DT)
+    assert res.mode == "shared" and not res.locked.any()
+    assert np.linalg.norm(J[:3] @ res.qdot) > 0.01  # m/s, of a 0.14 m/s command
