@@ -171,3 +171,17 @@ class TeleopConfig(Config):
     seed: int = Field(0, ge=0)
     workers: int = Field(0, ge=0, le=64)
     plot: bool = True
+
+    @model_validator(mode="after")
+    def _threshold_clears_the_ball(self) -> TeleopConfig:
+        # d is measured from the obstacle's centre: at or under its radius plus the tool's,
+        # the virtual link holds the tool in the ball (with avoidance on, every episode hit it)
+        reach = self.scene.obstacle_radius_m[1] + self.arm.tool_radius_m
+        if self.controller.threshold_m <= reach:
+            raise ValueError(
+                f"controller.threshold_m={self.controller.threshold_m:g} m must exceed the "
+                f"largest obstacle's radius plus the tool's ({self.scene.obstacle_radius_m[1]:g}"
+                f" + {self.arm.tool_radius_m:g} m): d is measured from the ball's centre, and "
+                "the virtual link would hold the tool in the ball"
+            )
+        return self

@@ -249,8 +249,12 @@ class SharedController:
         e_ori = orientation_error(self.R_des, R)
         twist = np.empty(6)
         twist[:3], twist[3:] = v_cmd, cfg.k_ori * e_ori
+        # eq. (6) on the master's own velocity: the clip bounds the arm's command, not what the
+        # operator feels (a hand at 0.8 m/s had felt the damper of 0.5 m/s); a rejected
+        # (non-finite) command gives none
+        v_hand = x[:3] if status != "rejected" else v_master
         force = (
-            damper_force(v_master, self._damping_fb, self.fb.f_max) if self.chains else np.zeros(3)
+            damper_force(v_hand, self._damping_fb, self.fb.f_max) if self.chains else np.zeros(3)
         )
         base = dict(
             p_tool=p,

@@ -309,6 +309,20 @@ def test_the_damper_opposes_the_master_only_while_avoiding() -> None:
     assert modes == {"free", "shared"}
 
 
+def test_the_damper_acts_on_the_master_s_velocity_not_on_the_clipped_command() -> None:
+    """The arm's command is clipped to command_max_speed (0.5 m/s); what the operator feels,
+    -K_m ẋ_M, is of the hand's own 0.8 m/s (it had been of 0.5 m/s: 2.5 N, not 4 N)."""
+    q = ARM.solve_ik(START, R_DOWN)
+    ctl = SharedController(ARM, ControllerConfig(), FeedbackConfig(damping=(5.0, 5.0, 5.0)))
+    ctl.reset(q, R_DOWN)
+    u = (GOAL - START) / np.linalg.norm(GOAL - START)
+    res = ctl.step(q, 0.8 * u, 0.0, [ObstacleEstimate(START + 0.17 * u, 0.06, 0.0)], DT)
+    assert res.mode == "shared" and res.command_status == "clipped"
+    np.testing.assert_allclose(res.force, -5.0 * 0.8 * u, atol=1e-12)
+    bad = ctl.step(q, [np.nan, 0, 0], 0.0, [ObstacleEstimate(START + 0.17 * u, 0.06, 0.0)], DT)
+    assert bad.command_status == "rejected" and not bad.force.any()
+
+
 def test_joints_stopped_at_their_range_keep_the_tip_constraint(monkeypatch) -> None:
     """Joints that would enter their limit band are locked and the law solved again until no
     new joint locks: the locked joints stand still and J_o q̇_o = ẋ_v (0 here) still holds,
