@@ -40,7 +40,9 @@ ball in head-on approaches). ``arm_metric: joint`` keeps W_arm = I_m.
 Deactivation (hysteresis): the chain is dropped when the command points away from the
 obstacle, cos < −``release_cos``, or when the tool is more than ``release_margin_m``
 beyond d (the estimate jumped away). The state between −release_cos and activate_cos
-keeps whatever mode it was in.
+keeps whatever mode it was in. Both tests read the command; after the solve, an obstacle
+within d without a chain that the solved motion J_v q̇ approaches (a joint held at its range
+makes eq. (1) move the tool elsewhere than commanded) gets its chain for the step after all.
 
 Beyond the paper, the command is shaped while a chain is active
 (:mod:`vlink.controller.shaping`): an under-passing guard (``min_elevation_deg``) and a
@@ -245,17 +247,12 @@ class SharedController:
         v = cfg.k_lin * v_master
         if self.avoidance:
             self._update_chains(obs, p, v)
-        v_cmd = self._shape(obs, p, v) if self.chains else v
         e_ori = orientation_error(self.R_des, R)
-        twist = np.empty(6)
-        twist[:3], twist[3:] = v_cmd, cfg.k_ori * e_ori
         # eq. (6) on the master's own velocity: the clip bounds the arm's command, not what the
         # operator feels (a hand at 0.8 m/s had felt the damper of 0.5 m/s); a rejected
         # (non-finite) command gives none
         v_hand = x[:3] if status != "rejected" else v_master
-        force = (
-            damper_force(v_hand, self._damping_fb, self.fb.f_max) if self.chains else np.zeros(3)
-        )
+        twist, force = self._command(obs, p, v, e_ori, v_hand)
         base = dict(
             p_tool=p,
             R_tool=R,
@@ -263,7 +260,7 @@ class SharedController:
             twist=twist,
             force=force,
             lam=lam,
-            bias=v_cmd - v,
+            bias=twist[:3] - v,
             command_status=status,
             ori_err_rad=norm3(e_ori),
             active=tuple(self.chains),
@@ -277,19 +274,16 @@ class SharedController:
                 locked=np.zeros(m, bool),
                 **base,
             )
-        # Lock the joints that would leave their range and solve again, until a solve locks
-        # no new joint: each pass adds one at least, so there are at most m + 1, and the last
-        # solve holds the constraint with every locked column removed (its q̇ there is 0).
-        locked = np.zeros(m, dtype=bool)
-        while True:
-            if self.chains:
-                qdot_o, J_c, N, tips = self._solve_shared(J, twist, lam, obs, p, locked, inspect)
-            else:
-                qdot_o, J_c, N, tips = self._solve_free(J, twist, lam, locked), None, None, ()
-            new = joints_to_lock(q, qdot_o[:m], dt, self.arm.q_min, self.arm.q_max, self._margin)
-            if not (new & ~locked).any():
-                break
-            locked |= new
+        qdot_o, J_c, N, tips, locked = self._solve(q, J, twist, lam, obs, p, dt, inspect)
+        if self.avoidance and (guard := self._approached(obs, p, J[:3] @ qdot_o[:m])):
+            # the arm's own motion (a joint held at its range, the damped law near a
+            # singularity) would take the tool in towards an obstacle within d that the
+            # command leaves alone: the chain holds it at d for this step after all
+            for key in guard:
+                self.chains[key] = VirtualChain(p, obs[key][0], cfg.threshold_m, cfg.reanchor_rad)
+            twist, force = self._command(obs, p, v, e_ori, v_hand)
+            base.update(twist=twist, force=force, bias=twist[:3] - v, active=tuple(self.chains))
+            qdot_o, J_c, N, tips, locked = self._solve(q, J, twist, lam, obs, p, dt, inspect)
         qdot, qv, scale = scale_to_limits(qdot_o[:m], self.arm.qd_max, qdot_o[m:])
         for i, ch in enumerate(self.chains.values()):
             ch.integrate(qv[3 * i : 3 * i + 3], dt)
@@ -307,6 +301,58 @@ class SharedController:
             tips=tips,
             **base,
         )
+
+    def _command(self, obs: Obstacles, p: F64, v: F64, e_ori: F64, v_hand: F64) -> tuple[F64, F64]:
+        """The twist K ẋ_M (6,), shaped while a chain is active, and the master force (3,)."""
+        twist = np.empty(6)
+        twist[:3] = self._shape(obs, p, v) if self.chains else v
+        twist[3:] = self.cfg.k_ori * e_ori
+        if not self.chains:
+            return twist, np.zeros(3)
+        return twist, damper_force(v_hand, self._damping_fb, self.fb.f_max)
+
+    def _solve(
+        self,
+        q: F64,
+        J: F64,
+        twist: F64,
+        lam: float,
+        obs: Obstacles,
+        p: F64,
+        dt: float,
+        inspect: bool,
+    ) -> tuple[F64, F64 | None, F64 | None, tuple[F64, ...], NDArray[np.bool_]]:
+        """Eq. (5) while a chain is active, else eq. (1), with range locks: the joints that
+        would leave their range are locked and the law solved again, until a solve locks no
+        new joint. Each pass adds one at least, so there are at most m + 1, and the last solve
+        holds the constraint with every locked column removed (its q̇ there is 0).
+
+        Returns ``(q̇_o (m+3k,), J_c, N, tips, locked (m,))``."""
+        m = self.arm.nq
+        locked = np.zeros(m, dtype=bool)
+        while True:
+            if self.chains:
+                qdot_o, J_c, N, tips = self._solve_shared(J, twist, lam, obs, p, locked, inspect)
+            else:
+                qdot_o, J_c, N, tips = self._solve_free(J, twist, lam, locked), None, None, ()
+            new = joints_to_lock(q, qdot_o[:m], dt, self.arm.q_min, self.arm.q_max, self._margin)
+            if not (new & ~locked).any():
+                return qdot_o, J_c, N, tips, locked
+            locked |= new
+
+    def _approached(self, obs: Obstacles, p: F64, v_tool: F64) -> list[int]:
+        """The obstacles without a chain within d that the tool's velocity ``v_tool`` (that
+        of the solved q̇, relative to theirs) approaches (cos > ``activate_cos``)."""
+        cfg, out = self.cfg, []
+        for key, (p_obs, v_obs) in obs.items():
+            if key in self.chains:
+                continue
+            v_rel, delta = v_tool - v_obs, p_obs - p
+            speed, dist = norm3(v_rel), norm3(delta)
+            if dist <= cfg.threshold_m and speed > cfg.command_deadband and dist > 1e-9:
+                if float(v_rel @ delta) / (speed * dist) > cfg.activate_cos:
+                    out.append(key)
+        return out
 
     # -- the two laws ---------------------------------------------------------------------
     def _damping(self, J: F64) -> float:

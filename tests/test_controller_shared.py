@@ -390,3 +390,25 @@ def test_near_a_singularity_the_shared_step_moves_on(elbow) -> None:
     res = ctl.step(q, v, 0.0, [ObstacleEstimate(p + 0.171 * lost, 0.05, 0.0)], DT)
     assert res.mode == "shared" and not res.locked.any()
     assert np.linalg.norm(J[:3] @ res.qdot) > 0.01  # m/s, of a 0.14 m/s command
+
+
+def test_a_joint_held_at_its_range_does_not_take_the_tool_inside_d() -> None:
+    """Head-on at a ball from d, near the edge of reach: the bias takes the tool over the
+    ball and the chain is released when the command points away (cos < -0.1); wrist A6 is
+    then held at its range, and eq. (1) without it moved the tool in at 48 mm/s against an
+    outward command, to 3.1 cm inside d. The step now checks the motion it solved, not
+    only the command, and holds the tool at d where that motion approaches the ball."""
+    d = ControllerConfig().threshold_m
+    q = ARM.solve_ik(np.array([0.45, -0.2, 0.45]), R_DOWN)
+    p0, _ = ARM.tool_pose(q)
+    c = p0 + np.array([d, 0.0, 0.0])
+    ctl = SharedController(ARM, ControllerConfig())
+    ctl.reset(q, R_DOWN)
+    closest, locked_a6 = np.inf, 0
+    for k in range(round(6.0 / DT)):
+        res = ctl.step(q, [0.15, 0.0, 0.0], k * DT, [ObstacleEstimate(c, 0.05, 0.0)], DT)
+        locked_a6 += bool(res.locked[5])
+        q = np.clip(q + res.qdot * DT, ARM.q_min, ARM.q_max)
+        closest = min(closest, float(np.linalg.norm(c - ARM.tool_pose(q)[0])))
+    assert locked_a6 > 100  # the case arose
+    assert closest > d - 1e-3, closest
