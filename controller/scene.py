@@ -46,6 +46,40 @@ class Scene:
         )
 
 
+def obstacle_center(start: F64, goal: F64, along, lateral, vertical, radius) -> F64:
+    """The obstacle's centre [m] ``along`` the way from ``start`` to ``goal`` (a fraction),
+    offset ``lateral`` radii horizontally across the path and ``vertical`` radii up; the
+    four may be arrays of one shape (the centres then have that shape + (3,))."""
+    path = goal - start
+    horiz = np.cross([0.0, 0.0, 1.0], path)
+    nh = np.linalg.norm(horiz)
+    horiz = horiz / nh if nh > 1e-9 else np.array([0.0, 1.0, 0.0])
+    a, s, h, r = (np.asarray(x, np.float64)[..., None] for x in (along, lateral, vertical, radius))
+    return start + a * path + s * r * horiz + h * r * np.array([0.0, 0.0, 1.0])
+
+
+def overlap_risk(cfg: SceneConfig, tool_radius_m: float, n: int = 9) -> str | None:
+    """Where an obstacle drawn from ``cfg``'s ranges can touch the tool at the start or at a
+    goal (its surface within ``tool_radius_m`` of the point), as ``"the start"`` or
+    ``"goal NAME"``; None where none can. Checked on an ``n``-point grid of each range
+    (their ends included)."""
+    grid = np.meshgrid(
+        *(np.linspace(lo, hi, n) for lo, hi in (cfg.obstacle_along, cfg.obstacle_lateral,
+                                                 cfg.obstacle_vertical, cfg.obstacle_radius_m)),
+        indexing="ij",
+    )  # fmt: skip
+    start = np.asarray(cfg.start, dtype=np.float64)
+    for name in sorted(cfg.goals):
+        goal = np.asarray(cfg.goals[name], dtype=np.float64)
+        c = obstacle_center(start, goal, *grid)
+        reach = grid[3] + tool_radius_m
+        if (np.linalg.norm(c - start, axis=-1) <= reach).any():
+            return "the start"
+        if (np.linalg.norm(c - goal, axis=-1) <= reach).any():
+            return f"goal {name}"
+    return None
+
+
 def sample_scene(cfg: SceneConfig, rng: np.random.Generator, index: int = 0) -> Scene:
     """Draw one scene from ``rng`` (the same generator state gives the same scene)."""
     names = sorted(cfg.goals)
@@ -56,11 +90,7 @@ def sample_scene(cfg: SceneConfig, rng: np.random.Generator, index: int = 0) -> 
     a = float(rng.uniform(*cfg.obstacle_along))
     s = float(rng.uniform(*cfg.obstacle_lateral))
     h = float(rng.uniform(*cfg.obstacle_vertical))
-    path = goal - start
-    horiz = np.cross([0.0, 0.0, 1.0], path)
-    nh = np.linalg.norm(horiz)
-    horiz = horiz / nh if nh > 1e-9 else np.array([0.0, 1.0, 0.0])
-    center = start + a * path + s * r * horiz + h * r * np.array([0.0, 0.0, 1.0])
+    center = obstacle_center(start, goal, a, s, h, r)
     velocity = np.zeros(3)
     if cfg.obstacle_speed > 0:
         phi = float(rng.uniform(0, 2 * np.pi))

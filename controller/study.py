@@ -30,6 +30,7 @@ from vlink.controller.experiment import (
 )
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.plots import plot_completion_times, plot_top_view
+from vlink.controller.scene import overlap_risk
 from vlink.errors import ConfigError
 from vlink.io import ensure_writable_dir, hold_folder, write_json, write_text
 from vlink.jobs import check_job_output
@@ -55,7 +56,8 @@ def check_reachable(cfg: TeleopConfig) -> None:
     """ConfigError, before any work, where the arm cannot hold its tool pointing down at
     ``scene.start`` (every episode starts there, by inverse kinematics) or at one of
     ``scene.goals`` (the controller holds the start's orientation, so a goal the tool cannot
-    reach pointing down is never reached: its episodes had run to the time limit)."""
+    reach pointing down is never reached: its episodes had run to the time limit), and where
+    an obstacle drawn from the scene's ranges can touch the tool at the start or a goal."""
     arm = ArmModel(cfg.arm.tool_offset)
     tool = f"with the tool pointing down (arm.tool_offset={list(cfg.arm.tool_offset)})"
     try:
@@ -71,6 +73,16 @@ def check_reachable(cfg: TeleopConfig) -> None:
             raise ConfigError(
                 f"scene.goals.{name}={list(goal)} is out of the arm's reach {tool}"
             ) from None
+    if where := overlap_risk(cfg.scene, cfg.arm.tool_radius_m):
+        # such an episode started in the ball (a collision at t = 0), or could not end
+        sc = cfg.scene
+        raise ConfigError(
+            f"an obstacle of scene.obstacle_along={list(sc.obstacle_along)}, "
+            f"obstacle_lateral={list(sc.obstacle_lateral)}, "
+            f"obstacle_vertical={list(sc.obstacle_vertical)} and "
+            f"obstacle_radius_m={list(sc.obstacle_radius_m)} can touch the tool at {where} "
+            f"(tool radius arm.tool_radius_m={cfg.arm.tool_radius_m:g}): narrow the ranges"
+        )
 
 
 def study_workers(cfg: TeleopConfig) -> int:

@@ -174,6 +174,9 @@ def test_values_that_would_fail_mid_run_are_refused_with_the_key(override, says)
             "scene.goals={red_ball: [0.5, 0.2, 0.45], far: [1.5, 0.2, 0.45]}",
             r"scene\.goals\.far=\[1\.5, 0\.2, 0\.45\] is out of the arm's reach",
         ),
+        # such episodes had started in the ball, counted as collisions of the controller
+        ("scene.obstacle_along=[0.05, 0.6]", r"obstacle_along=\[0\.05, 0\.6\].* at the start"),
+        ("scene.obstacle_along=[0.4, 0.95]", r"can touch the tool at goal red_ball"),
     ],
 )
 def test_an_unreachable_start_or_goal_is_refused_before_any_work(tmp_path, override, says):
