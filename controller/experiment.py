@@ -25,7 +25,6 @@ scenes where both succeeded: mean(T_with) / mean(T_without) − 1 with a paired 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 
@@ -39,7 +38,7 @@ from vlink.controller.perception import make_perception
 from vlink.controller.scene import sample_scene
 from vlink.controller.sim import SimWorld
 from vlink.errors import ConfigError
-from vlink.jobs import worker_context
+from vlink.jobs import worker_pool
 
 
 @dataclass(frozen=True)
@@ -129,11 +128,10 @@ def run_conditions(
         finally:
             runner.close()
         return out
-    ctx = worker_context()
     init = (cfg.model_dump(mode="json"), perception)
     out = []
     try:
-        with ProcessPoolExecutor(workers, ctx, _init_worker, init) as pool:
+        with worker_pool(workers, _init_worker, init) as pool:
             for res in pool.map(_run_task, tasks, chunksize=2):
                 out.append(res)
                 if progress:

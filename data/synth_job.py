@@ -22,7 +22,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,7 +43,7 @@ from vlink.data.writer import (
     write_dataset_yaml,
 )
 from vlink.errors import ConfigError, DataError
-from vlink.jobs import job_parser, print_summary, resolve_config, worker_context
+from vlink.jobs import job_parser, print_summary, resolve_config, worker_pool
 
 DEFAULT_CONFIG = "configs/data/kinect2_balls.yaml"
 
@@ -146,11 +145,10 @@ def _make_frames(
                 maker.close()
             renderers.add(maker.renderer)
         else:
-            ctx = worker_context()
             lp = max(1, (os.cpu_count() or 1) // n_workers)
             init = (cfg.model_dump_json(), str(out), lp)
             try:
-                with ProcessPoolExecutor(n_workers, ctx, _init_worker, init) as pool:
+                with worker_pool(n_workers, _init_worker, init) as pool:
                     for _, r, _ in pool.map(_work, todo, chunksize=1):
                         renderers.add(r)
                         bar.update()

@@ -8,7 +8,8 @@ with ``torch.load(path, weights_only=True)``:
     class_names   list[str]                  anchors       tensor (A, 2), input pixels
     model         state_dict (the weights to deploy: the EMA weights when EMA is on)
     raw_model     state_dict (the optimised weights, for resuming)
-    optimizer, scheduler, ema (state dicts or None), rng (dict of tensors)
+    optimizer, scheduler, ema, scaler (state dicts or None; an older checkpoint also holds
+                  an unused ``rng``, the unseeded global torch state, ignored)
     epoch         int (last finished)        best_map      float
     train_config  dict                       metrics       dict
     train_scenes  dict (vlink.data.scenes: {str(seed): [[start, stop], ...]} of the frames

@@ -234,3 +234,49 @@ def test_durable_write_fsyncs_before_the_rename(tmp_path, monkeypatch):
     vio.write_bytes(tmp_path / "b.bin", b"y", durable=False)
     assert calls == ["replace"]
     assert (tmp_path / "a.bin").read_bytes() == b"x"
+
+
+def _pid_gone(pid: int) -> bool:
+    """Ended: no such process, or a zombie that nobody reaps (pid 1 of a container)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def test_the_workers_of_a_killed_job_end_with_it(tmp_path):
+    """A SIGKILLed synth or experiment had left its pool's workers (200-500 MB each, their
+    pybullet clients open) blocked on the task queue for good."""
+    import signal
+    import time
+
+    pids = tmp_path / "pids"
+    (tmp_path / "pidnote.py").write_text(  # the workers' initializer, importable by them
+        "import os\n\ndef note(path):\n    with open(path, 'a') as f:\n"
+        "        f.write(f'{os.getpid()}\\n')\n"
+    )
+    code = (
+        "import time\n"
+        "from pidnote import note\n"
+        "from vlink.jobs import worker_pool\n"
+        "if __name__ == '__main__':\n"
+        f"    with worker_pool(2, note, ({str(pids)!r},)) as pool:\n"
+        "        list(pool.map(time.sleep, [0.1, 0.1]))\n"
+        "        print('ready', flush=True)\n"
+        "        pool.submit(time.sleep, 600)\n"
+        "        time.sleep(600)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+    job = subprocess.Popen(
+        [sys.executable, "-c", code], cwd=tmp_path, env=env, stdout=subprocess.PIPE, text=True
+    )
+    assert job.stdout.readline().strip() == "ready"
+    workers = [int(p) for p in pids.read_text().split()]
+    assert len(workers) == 2 and not any(_pid_gone(p) for p in workers)
+    job.send_signal(signal.SIGKILL)
+    job.wait()
+    deadline = time.monotonic() + 10.0
+    while not all(_pid_gone(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert all(_pid_gone(p) for p in workers)

@@ -135,6 +135,24 @@ def test_seeded_runs_repeat_and_resume_continues_exactly(synth_root, tmp_path):
     a = train(_cfg(synth_root, tmp_path / "a", "epochs=2", "limit_val=1"), progress=False)
     b = train(_cfg(synth_root, tmp_path / "b", "epochs=2", "limit_val=1"), progress=False)
     assert a.first_loss == b.first_loss and a.last_loss == b.last_loss
+    # same seed, same bytes: every tensor of the two checkpoints (an unseeded global torch
+    # RNG state had differed from run to run), wall times and the out folder aside
+    ka, kb = (torch.load(r.last, weights_only=True) for r in (a, b))
+    wall = {"train_seconds", "val_seconds", "metrics", "train_config"}
+    assert ka.keys() == kb.keys() and "rng" not in ka
+
+    def same(x, y) -> bool:
+        if isinstance(x, torch.Tensor):
+            return torch.equal(x, y)
+        if isinstance(x, dict):
+            return x.keys() == y.keys() and all(same(x[k], y[k]) for k in x)
+        if isinstance(x, (list, tuple)):
+            return len(x) == len(y) and all(map(same, x, y))
+        return x == y
+
+    assert all(same(ka[k], kb[k]) for k in ka.keys() - wall), [
+        k for k in ka.keys() - wall if not same(ka[k], kb[k])
+    ]
     c1 = train(_cfg(synth_root, tmp_path / "c", "epochs=1", "limit_val=1"), progress=False)
     assert c1.first_loss == a.first_loss
     c2 = train(

@@ -384,7 +384,6 @@ def _train(
                 "scheduler": scheduler.state_dict(),
                 "ema": ema.state_dict() if ema is not None else None,
                 "scaler": scaler.state_dict(),
-                "rng": {"torch": torch.get_rng_state()},
                 "epoch": epoch,
                 "planned_epochs": fixed_epochs,
                 "train_seconds": row["seconds"],

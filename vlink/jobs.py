@@ -13,6 +13,8 @@ import multiprocessing
 import multiprocessing.context
 import os
 import sys
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TypeVar
 
@@ -31,6 +33,37 @@ def worker_context() -> multiprocessing.context.BaseContext:
     (:mod:`vlink.data.render`)."""
     methods = multiprocessing.get_all_start_methods()
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
+def worker_pool(
+    workers: int, initializer: Callable[..., None], initargs: tuple = ()
+) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes (:func:`worker_context`), each running
+    ``initializer(*initargs)`` first, and each ending itself within a second of this process
+    ending: killed (SIGKILL), the job had left its workers (200-500 MB each, pybullet
+    clients open) blocked on their task queue for good, after writing the frames already
+    given them."""
+    return ProcessPoolExecutor(
+        workers, worker_context(), _start_worker, (os.getpid(), initializer, initargs)
+    )
+
+
+def _start_worker(job_pid: int, initializer: Callable[..., None], initargs: tuple) -> None:
+    import threading
+    import time
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            try:
+                os.kill(job_pid, 0)
+            except ProcessLookupError:  # the job is gone: nobody reads this worker's results
+                os._exit(1)
+            except PermissionError:  # a process of another user has its pid: gone too
+                os._exit(1)
+
+    threading.Thread(target=watch, name="vlink-job-watch", daemon=True).start()
+    initializer(*initargs)
 
 
 def default_path(rel: str) -> Path:
