@@ -57,9 +57,9 @@ def _start_worker(job_pid: int, initializer: Callable[..., None], initargs: tupl
             time.sleep(0.5)
             try:
                 os.kill(job_pid, 0)
-            except ProcessLookupError:  # the job is gone: nobody reads this worker's results
-                os._exit(1)
-            except PermissionError:  # a process of another user has its pid: gone too
+            # the job is gone (or another user's process has its pid): nobody reads this
+            # worker's results
+            except (ProcessLookupError, PermissionError):
                 os._exit(1)
 
     threading.Thread(target=watch, name="vlink-job-watch", daemon=True).start()
