@@ -9,7 +9,7 @@ frames of DATA/val) and scored beside the float model on DATA/test (COCO mAP thr
 same evaluator as ``vlink val``).
 
     .venv/bin/python benchmarks/bench_detector.py                       # shipped model
-    .venv/bin/python benchmarks/bench_detector.py --model m.onnx --data out/balls
+    .venv/bin/python benchmarks/bench_detector.py --model m.onnx --data data/balls
 
 Without --data, a small dataset is synthesised with ``vlink synth`` (seed 123, 300 frames)
 into a temporary folder. Other jobs on a shared machine load the CPU: read the medians and

@@ -1,10 +1,10 @@
 """``vlink train``: train YOLOv2 on a dataset made by ``vlink synth``.
 
 Examples:
-    vlink train --data out/balls --out runs/tiny                  # configs/train/yolov2_tiny.yaml
-    vlink train configs/train/yolov2.yaml --data out/balls --out runs/full epochs=60
-    vlink train --data out/balls --out runs/tiny --resume         # continue from last.pt
-    torchrun --nproc_per_node=2 -m vlink.cli train --data out/balls --out runs/ddp
+    vlink train --data data/balls --out runs/tiny                  # configs/train/yolov2_tiny.yaml
+    vlink train configs/train/yolov2.yaml --data data/balls --out runs/full epochs=60
+    vlink train --data data/balls --out runs/tiny --resume         # continue from last.pt
+    torchrun --nproc_per_node=2 -m vlink.cli train --data data/balls --out runs/ddp
 
 Writes OUT/best.pt, OUT/last.pt (checkpoints loadable with torch.load(weights_only=True)),
 OUT/results.csv, OUT/curves.png and OUT/config.yaml.

@@ -6,11 +6,11 @@ reports the errors behind them by kind (``vlink.training.failures``), with a PNG
 worst: ``<report>-errors.png``.
 
 Examples:
-    vlink val --model models/yolov2_balls.onnx --data out/balls/test
-    vlink val --model runs/tiny/best.pt --data out/balls/val --out runs/tiny/val.json
-    vlink val --model runs/tiny/best.pt --data out/balls/val errors=32   # a longer list
-    vlink val --model models/yolov2_balls.onnx --data out/balls/test every_class=true
-    vlink val --model models/yolov2_balls.onnx --data out/balls/test bootstrap=1000
+    vlink val --model models/yolov2_balls.onnx --data data/balls/test
+    vlink val --model runs/tiny/best.pt --data data/balls/val --out runs/tiny/val.json
+    vlink val --model runs/tiny/best.pt --data data/balls/val errors=32   # a longer list
+    vlink val --model models/yolov2_balls.onnx --data data/balls/test every_class=true
+    vlink val --model models/yolov2_balls.onnx --data data/balls/test bootstrap=1000
 
 mAP ranks each predicted box under its best class, the one label the deployed detector
 reports; ``every_class=true`` ranks every class of each box, as Darknet's ``detector map``
@@ -178,7 +178,7 @@ def errors_sheet(report: Path) -> Path:
 def main(argv: list[str] | None = None) -> int:
     p = job_parser("val", __doc__, None)
     p.add_argument("--model", type=Path, help="checkpoint (.pt) or .onnx")
-    p.add_argument("--data", type=Path, help="dataset split folder, e.g. out/balls/test")
+    p.add_argument("--data", type=Path, help="dataset split folder, e.g. data/balls/test")
     p.add_argument("--out", help="JSON report path")
     args = p.parse_args(argv)
     extra = path_flags(model=args.model, data=args.data, out=args.out)
