@@ -487,9 +487,23 @@ def wait_for_server(rc: RuntimePerceptionConfig) -> None:
     tc = rc.transport
     if tc.connect_wait_s == 0:  # asked not to wait: a study may start before its server
         return
-    if not shared_client(tc).wait_connected(tc.connect_wait_s):
+    client = shared_client(tc)
+    hello = client.wait_greeted(tc.connect_wait_s)
+    where = f"{tc.host}:{tc.port}"
+    if hello is not None and hello.busy:
         raise ConfigError(
-            f"no vlink perceive answered at {tc.host}:{tc.port} within {tc.connect_wait_s:g} s: "
+            f"the vlink perceive at {where} serves another controller (one study at a time): "
+            f"wait for it, or start another with `vlink perceive transport.port=PORT`"
+        )
+    if hello is None and client.connected:  # a listener that accepted and never greeted
+        why = f" ({client.last_error})" if client.last_error else ""
+        raise ConfigError(
+            f"the server at {where} is not a vlink perceive of this version: it did not greet "
+            f"within {tc.connect_wait_s:g} s{why}"
+        )
+    if hello is None:
+        raise ConfigError(
+            f"no vlink perceive answered at {where} within {tc.connect_wait_s:g} s: "
             f"start `vlink perceive transport.port={tc.port}` first (or raise "
             "perception.detector.transport.connect_wait_s)"
         )

@@ -3,6 +3,9 @@
 
 - The ``perception.detector`` section is validated even where the study runs the oracle: a
   misspelt key would otherwise be saved silently with the run's config.
+- A ``mode: tcp`` study reads only the rate, latency and transport keys of
+  ``perception.detector`` (:data:`TCP_CLIENT_KEYS`); the others (model, tracking, faults)
+  are ``vlink perceive``'s, and giving them to the study is refused.
 - A ``mode: tcp`` detector serves one controller process (``workers`` 0 or 1:
   :func:`vlink.controller.study.study_workers`) and needs its ``vlink perceive``
   answering: the study waits up to ``transport.connect_wait_s`` and stops with a
@@ -17,8 +20,9 @@ from typing import Any
 
 from vlink.config import validate_config
 from vlink.controller.study import study_workers
+from vlink.errors import ConfigError
 from vlink.jobs import refuse_overrides
-from vlink.runtime.config import RuntimePerceptionConfig, runtime_config
+from vlink.runtime.config import RuntimePerceptionConfig, TransportConfig, runtime_config
 
 
 def check_study_perception(cfg: Any) -> None:
@@ -31,10 +35,32 @@ def check_study_perception(cfg: Any) -> None:
         return
     rc = runtime_config(cfg.perception)
     if rc.mode == "tcp":
+        if ignored := sorted(_flat(cfg.perception.detector) - TCP_CLIENT_KEYS):
+            raise ConfigError(
+                f"perception.detector.{', perception.detector.'.join(ignored)}: with mode: tcp "
+                "these are the perception server's; give them to `vlink perceive` "
+                "(perception.KEY=...), where they act"
+            )
         study_workers(cfg)
         from vlink.runtime.perception import wait_for_server  # onnxruntime, pybullet: lazily
 
         wait_for_server(rc)
+
+
+#: the perception.detector keys a ``mode: tcp`` study's own process reads; the others act in
+#: ``vlink perceive`` (they had been taken and ignored without a word)
+TCP_CLIENT_KEYS = frozenset({"mode", "rate_hz", "latency_s", "faults.extra_latency_s"}) | {
+    f"transport.{k}" for k in TransportConfig.model_fields
+}
+
+
+def _flat(d: dict, prefix: str = "") -> set[str]:
+    """The dotted keys of a nested mapping's leaves (``{"a": {"b": 1}}``: ``{"a.b"}``)."""
+    out: set[str] = set()
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        out |= _flat(v, key + ".") if isinstance(v, dict) and v else {key}
+    return out
 
 
 def refuse_detector_keys(args: argparse.Namespace, cfg: Any) -> None:

@@ -25,6 +25,12 @@ to render its frame (in a real cell the camera sees the world and this message i
      "q": [7 joint angles, rad],
      "balls": [{"class": "blue_ball", "center_world": [..], "radius": 0.05}]}
 
+``"hello"`` (perception -> controller), :class:`HelloMsg`, the first message on every
+connection: ``vlink perceive`` answers, and says whether it already serves another controller
+(``busy``: it then closes the connection, as the estimates of one scene slot cannot serve two)::
+
+    {"v": 1, "type": "hello", "seq": 0, "episode": 0, "stamp_s": 0.0, "busy": false}
+
 Times are seconds on the sender's simulation clock (``stamp_s``: when the estimate was
 published; ``frame_stamp_s``: when the colour-depth frame it comes from was taken), so
 ``stamp_s - frame_stamp_s`` is the perception latency; an obstacle's ``last_seen_s`` is the
@@ -34,7 +40,8 @@ from the static tracker; optional on the wire, zeros when absent).
 ``episode`` numbers the controller's episodes: the perception restarts its tracks when it
 changes, and an estimate of another episode than the one running is ignored. Positions
 are world (robot base) frame metres; ``sigma`` is the isotropic standard deviation of
-``center_world`` [m].
+``center_world`` [m]. An obstacle's ``last_seen_s`` after its estimate's ``frame_stamp_s`` is
+malformed (a track cannot be seen after the frame; its age would be negative, fresh for ever).
 
 :func:`decode` validates everything (types, finiteness, ranges, sizes) and raises
 :class:`ProtocolError` on the first problem; the transport turns that into a dropout.
@@ -122,7 +129,17 @@ class SceneMsg:
     episode: int = 0
 
 
-Message = EstimateMsg | SceneMsg
+@dataclass(frozen=True)
+class HelloMsg:
+    """The server's greeting on a new connection; ``busy``: it serves another controller."""
+
+    busy: bool = False
+    seq: int = 0
+    stamp_s: float = 0.0
+    episode: int = 0
+
+
+Message = EstimateMsg | SceneMsg | HelloMsg
 
 
 def to_payload(msg: Message) -> dict[str, Any]:
@@ -166,6 +183,9 @@ def to_payload(msg: Message) -> dict[str, Any]:
                 for b in msg.balls
             ],
         }
+    if isinstance(msg, HelloMsg):
+        return {"v": PROTOCOL_VERSION, "type": "hello", "seq": msg.seq, "episode": msg.episode,
+                "stamp_s": msg.stamp_s, "busy": bool(msg.busy)}  # fmt: skip
     raise TypeError(f"not a vlink message: {type(msg).__name__}")
 
 
@@ -202,14 +222,21 @@ def from_payload(obj: Any) -> Message:
     if kind == "estimate":
         frame_stamp = _float(obj, "frame_stamp_s")
         obstacles = tuple(_obstacle(o) for o in _list(obj, "obstacles"))
+        if any(o.last_seen_s > frame_stamp + 1e-9 for o in obstacles):
+            raise ProtocolError(f"an obstacle's last_seen_s is after frame_stamp_s {frame_stamp}")
         return EstimateMsg(seq, stamp, frame_stamp, obstacles, episode)
+    if kind == "hello":
+        busy = obj.get("busy")
+        if not isinstance(busy, bool):
+            raise ProtocolError(f"field 'busy' must be true or false, got {busy!r}")
+        return HelloMsg(busy, seq, stamp, episode)
     if kind == "scene":
         q = _list(obj, "q")
         if len(q) != N_JOINTS or not all(_is_num(x) for x in q):
             raise ProtocolError(f"scene.q must be a list of {N_JOINTS} finite numbers")
         balls = tuple(_ball(b) for b in _list(obj, "balls"))
         return SceneMsg(seq, stamp, tuple(float(x) for x in q), balls, episode)
-    raise ProtocolError(f"unknown message type {kind!r}; expected 'estimate' or 'scene'")
+    raise ProtocolError(f"unknown message type {kind!r}; expected 'estimate', 'scene' or 'hello'")
 
 
 def _obstacle(o: Any) -> ObstacleMsg:

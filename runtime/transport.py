@@ -1,10 +1,15 @@
 """TCP transport of obstacle estimates on the loopback interface, with dropout semantics.
 
 :class:`EstimateServer` is the perception side (``vlink perceive``): it accepts controller
-processes, hands the latest :class:`~vlink.runtime.protocol.SceneMsg` each one sent to the
-perception loop, and publishes :class:`~vlink.runtime.protocol.EstimateMsg` to all of them.
+process, greets it (:class:`~vlink.runtime.protocol.HelloMsg`), hands the latest
+:class:`~vlink.runtime.protocol.SceneMsg` it sent to the perception loop, and publishes
+:class:`~vlink.runtime.protocol.EstimateMsg` to it. It serves one controller: a second one,
+while the first is connected, is greeted ``busy`` and closed (two controllers had shared one
+scene slot, and each took the other's ball for its own obstacle in half the frames).
 :class:`EstimateClient` is the controller side: a background thread connects (and
-reconnects), reads frames and keeps the newest valid estimate.
+reconnects), reads frames and keeps the recent valid estimates, so that the estimate of
+frame k is found when it is asked for even where that of frame k + 1 came first (a server
+faster than the latency had made every frame a dropout).
 
 Dropout semantics (the client never raises on what the peer sends):
 
@@ -14,6 +19,8 @@ Dropout semantics (the client never raises on what the peer sends):
   connection and reconnects;
 - an estimate older than the one held (``frame_stamp_s`` going back), or of another
   episode than :meth:`EstimateClient.start_episode` set, is *late*: dropped;
+- an estimate of a frame later than any scene sent in the episode is malformed (it would
+  have held the newest place, and every real estimate after it been taken for late);
 - a dead peer (connection refused or reset, EOF) is retried every ``reconnect_s``;
 - a missing estimate is simply absent: :meth:`EstimateClient.wait_for` returns ``None`` at
   its timeout and the consumer treats that frame as dropped (staleness is the consumer's
@@ -24,6 +31,7 @@ Only loopback hosts are accepted: estimates are unauthenticated.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import socket
 import threading
@@ -34,6 +42,7 @@ from vlink.errors import VlinkError
 from vlink.runtime.protocol import (
     EstimateMsg,
     FrameReader,
+    HelloMsg,
     ProtocolError,
     SceneMsg,
     decode,
@@ -41,6 +50,8 @@ from vlink.runtime.protocol import (
 )
 
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+#: estimates a client keeps for :meth:`EstimateClient.wait_for` (a second at 30 Hz)
+RECENT = 32
 
 
 class TransportError(VlinkError, OSError):
@@ -65,6 +76,7 @@ class LinkStats:
     disconnects: int = 0
     sent: int = 0
     send_failures: int = 0
+    refused: int = 0  #: connections greeted busy (a second controller) and closed
 
 
 class _Peer:
@@ -123,10 +135,21 @@ class EstimateServer:
                 return
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             conn.settimeout(0.05)
+            with self._lock:
+                busy = any(p.alive for p in self._peers)
+            if busy:
+                with contextlib.suppress(OSError):
+                    conn.settimeout(self.send_timeout_s)
+                    conn.sendall(encode(HelloMsg(busy=True)))
+                with contextlib.suppress(OSError):
+                    conn.close()
+                self.stats.refused += 1
+                continue
             peer = _Peer(conn)
             with self._lock:
                 self._peers.append(peer)
                 self.stats.connects += 1
+            self._send(peer, encode(HelloMsg()), count=False)
             threading.Thread(target=self._read_loop, args=(peer,), daemon=True).start()
 
     def _read_loop(self, peer: _Peer) -> None:
@@ -185,19 +208,20 @@ class EstimateServer:
         """Send bytes as they are to every client (fault injection uses it for garbage)."""
         with self._lock:
             peers = list(self._peers)
-        n = 0
-        for peer in peers:
-            try:
-                with peer.lock:
-                    peer.sock.settimeout(self.send_timeout_s)
-                    peer.sock.sendall(data)
-                    peer.sock.settimeout(0.05)
-                n += 1
-                self.stats.sent += 1
-            except OSError:
-                self.stats.send_failures += 1
-                self._drop(peer)
-        return n
+        return sum(self._send(peer, data) for peer in peers)
+
+    def _send(self, peer: _Peer, data: bytes, count: bool = True) -> bool:
+        try:
+            with peer.lock:
+                peer.sock.settimeout(self.send_timeout_s)
+                peer.sock.sendall(data)
+                peer.sock.settimeout(0.05)
+        except OSError:
+            self.stats.send_failures += 1
+            self._drop(peer)
+            return False
+        self.stats.sent += count
+        return True
 
     def close(self) -> None:
         """Stop accepting, close every connection (idempotent)."""
@@ -244,7 +268,14 @@ class EstimateClient:
         self.stats = LinkStats()
         self._cv = threading.Condition()
         self._latest: EstimateMsg | None = None
+        #: the episode's recent estimates, oldest first (the one asked for may not be newest)
+        self._recent: collections.deque[EstimateMsg] = collections.deque(maxlen=RECENT)
+        self._newest_scene_s: float | None = None  # stamp of the episode's newest scene sent
         self._episode = 0
+        #: the server's greeting on the current connection (None: none yet)
+        self.hello: HelloMsg | None = None
+        #: why the last payload was refused (a server of another protocol version, say)
+        self.last_error: str | None = None
         self._sock: socket.socket | None = None
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
@@ -262,7 +293,8 @@ class EstimateClient:
         """
         with self._cv:
             self._episode = self._episode + 1 if episode is None else int(episode)
-            self._latest = None
+            self._latest, self._newest_scene_s = None, None
+            self._recent.clear()
             return self._episode
 
     def latest(self) -> EstimateMsg | None:
@@ -271,13 +303,17 @@ class EstimateClient:
             return self._latest
 
     def wait_for(self, frame_stamp_s: float, timeout_s: float) -> EstimateMsg | None:
-        """Wait up to ``timeout_s`` for an estimate of a frame taken at or after ``frame_stamp_s``.
+        """Wait up to ``timeout_s`` for an estimate of a frame taken at or after ``frame_stamp_s``:
+        that frame's own where it came (also after a later frame's), else the newest.
 
         Returns it, or None when none came in time (a dropped frame).
         """
         deadline = time.monotonic() + timeout_s
         with self._cv:
             while True:
+                for m in self._recent:
+                    if abs(m.frame_stamp_s - frame_stamp_s) <= 1e-9:
+                        return m
                 m = self._latest
                 if m is not None and m.frame_stamp_s >= frame_stamp_s - 1e-9:
                     return m
@@ -285,6 +321,14 @@ class EstimateClient:
                 if left <= 0:
                     return None
                 self._cv.wait(left)
+
+    def wait_greeted(self, timeout_s: float) -> HelloMsg | None:
+        """Block until the server's greeting came or ``timeout_s`` passed; return it (None:
+        no greeting, from a listener that is not ``vlink perceive``, or none at all)."""
+        deadline = time.monotonic() + timeout_s
+        while self.hello is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return self.hello
 
     def wait_connected(self, timeout_s: float) -> bool:
         """Block until connected or ``timeout_s`` passed; return whether connected."""
@@ -302,6 +346,10 @@ class EstimateClient:
             with self._send_lock:
                 sock.sendall(encode(msg))
             self.stats.sent += 1
+            if msg.episode == self._episode:
+                with self._cv:
+                    newest = self._newest_scene_s
+                    self._newest_scene_s = max(msg.stamp_s, newest or msg.stamp_s)
             return True
         except OSError:
             self.stats.send_failures += 1
@@ -322,6 +370,8 @@ class EstimateClient:
                 self._read(sock)
             finally:
                 self._sock = None
+                if self.hello is not None and not self.hello.busy:  # "busy" stays to be read
+                    self.hello = None
                 self.stats.disconnects += 1
                 with contextlib.suppress(OSError):
                     sock.close()
@@ -367,19 +417,31 @@ class EstimateClient:
     def _accept(self, payload: bytes) -> bool:
         try:
             msg = decode(payload)
-        except Exception:  # ProtocolError, or anything else the bytes cause: the reader
+        except Exception as e:  # ProtocolError, or anything else the bytes cause: the reader
             # thread must not end (it would never deliver an estimate again)
             self.stats.malformed += 1
+            self.last_error = str(e)
             return False
+        if isinstance(msg, HelloMsg):
+            self.hello = msg
+            return True
         if not isinstance(msg, EstimateMsg):
             self.stats.malformed += 1
             return False
         with self._cv:
-            old = self._latest is not None and msg.frame_stamp_s < self._latest.frame_stamp_s
-            if old or msg.episode != self._episode:
+            if msg.episode != self._episode:
+                self.stats.late += 1
+                return True
+            newest = self._newest_scene_s
+            if newest is not None and msg.frame_stamp_s > newest + 1e-9:
+                self.stats.malformed += 1  # a frame that was never sent: from the future
+                self.last_error = f"an estimate of frame {msg.frame_stamp_s}, never sent"
+                return False
+            if self._latest is not None and msg.frame_stamp_s < self._latest.frame_stamp_s:
                 self.stats.late += 1
                 return True
             self._latest = msg
+            self._recent.append(msg)
             self.stats.received += 1
             self._cv.notify_all()
         return True

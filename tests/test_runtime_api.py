@@ -119,6 +119,14 @@ def test_a_study_checks_its_perception_before_the_first_episode(tmp_path, capsys
     assert f"no vlink perceive answered at 127.0.0.1:{port} within 0.3 s" in err, err
     assert len(err.splitlines()) == 1
     assert not (out / "summary.json").exists()
+    # the server's keys given to a tcp study: taken and ignored before
+    assert main(["run", "--perception", "detector", "--episodes", "1", "--out", str(out),
+                 "perception.detector.mode=tcp", "perception.detector.faults.drop_frac=0.3",
+                 "perception.detector.tracking={motion: constant_velocity}"]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert ("perception.detector.faults.drop_frac, perception.detector.tracking.motion: with "
+            "mode: tcp these are the perception server's") in err  # fmt: skip
 
 
 def test_the_oracle_checks_only_the_detector_sections_own_keys() -> None:

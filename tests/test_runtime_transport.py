@@ -282,3 +282,78 @@ def test_a_flowing_stream_whose_reads_end_mid_message_is_not_dropped(link):
         server.send_raw(frames[k][5:] + frames[k + 1][:5])  # 0.8 s in all
     assert client.wait_for(1.0 + 23 / 30, 2.0) is not None
     assert client.stats.disconnects == 0 and client.stats.malformed == 0
+
+
+def test_the_estimate_of_a_frame_is_found_after_the_next_frame_s_came(link):
+    """A server faster than the latency answers frame k + 1 before the controller asks for
+    frame k: only the newest was kept, so every frame had counted as a dropout."""
+    server, client = link
+    for k in range(3):
+        assert client.send_scene(SceneMsg(k, k / 30, (0.0,) * 7))
+    for k in range(3):
+        server.publish(_est(k, k / 30))
+    assert _wait(lambda: client.stats.received == 3)
+    assert [client.wait_for(k / 30, 0.5).frame_stamp_s for k in range(3)] == [0, 1 / 30, 2 / 30]
+
+
+def test_an_estimate_from_the_future_is_malformed_not_the_newest(link):
+    """One estimate of a frame never sent (frame_stamp 1e6) had held the newest place, and
+    every real estimate after it was taken for late; a track seen after its frame had an
+    age below zero, fresh for ever."""
+    server, client = link
+    assert client.send_scene(SceneMsg(0, 0.5, (0.0,) * 7))
+    server.publish(_est(0, 1e6))
+    server.publish(_est(1, 0.5))
+    got = client.wait_for(0.5, 2.0)
+    assert got is not None and got.seq == 1 and client.latest().seq == 1
+    assert client.stats.malformed == 1 and "never sent" in client.last_error
+    future = EstimateMsg(2, 0.6, 0.5, (ObstacleMsg((0, 0, 0), 0.05, 0.0, "b", 0.9, 0, 0.9),))
+    with pytest.raises(ProtocolError, match="last_seen_s is after frame_stamp_s"):
+        decode(encode(future)[4:])
+
+
+def test_a_second_controller_is_greeted_busy_and_the_first_kept(link):
+    """Two controllers on one vlink perceive had shared its scene slot: each took the
+    other's ball for its own obstacle in half the frames."""
+    server, first = link
+    assert first.wait_greeted(2.0) is not None and not first.hello.busy
+    second = EstimateClient(port=server.port, reconnect_s=0.02)
+    try:
+        hello = second.wait_greeted(2.0)
+        assert hello is not None and hello.busy and server.stats.refused >= 1
+        assert server.n_clients == 1
+        server.publish(_est(0, 0.1))
+        assert first.wait_for(0.1, 2.0) is not None and second.latest() is None
+    finally:
+        second.close()
+
+
+def test_the_preflight_tells_a_silent_listener_and_a_busy_server_from_vlink_perceive():
+    """A listener that accepts and never answers had passed the preflight in 0.01 s, and the
+    study then ran blind (0 frames, a collision, exit 0)."""
+    from vlink.errors import ConfigError
+    from vlink.runtime.config import TransportConfig
+    from vlink.runtime.perception import RuntimePerceptionConfig, shared_client, wait_for_server
+
+    with socket.create_server(("127.0.0.1", 0)) as silent:
+        port = silent.getsockname()[1]
+        rc = RuntimePerceptionConfig(
+            mode="tcp", transport=TransportConfig(port=port, connect_wait_s=0.5)
+        )
+        try:
+            with pytest.raises(ConfigError, match=r"is not a vlink perceive of this version"):
+                wait_for_server(rc)
+        finally:
+            shared_client(rc.transport).close()
+    with EstimateServer(port=0) as server:
+        taken = EstimateClient(port=server.port)
+        try:
+            assert taken.wait_greeted(2.0) is not None
+            rc = RuntimePerceptionConfig(
+                mode="tcp", transport=TransportConfig(port=server.port, connect_wait_s=2.0)
+            )
+            with pytest.raises(ConfigError, match=r"serves another controller"):
+                wait_for_server(rc)
+            shared_client(rc.transport).close()
+        finally:
+            taken.close()
