@@ -32,8 +32,9 @@ connection: ``vlink perceive`` answers, and says whether it already serves anoth
     {"v": 1, "type": "hello", "seq": 0, "episode": 0, "stamp_s": 0.0, "busy": false}
 
 Times are seconds on the sender's simulation clock (``stamp_s``: when the estimate was
-published; ``frame_stamp_s``: when the colour-depth frame it comes from was taken), so
-``stamp_s - frame_stamp_s`` is the perception latency; an obstacle's ``last_seen_s`` is the
+published, which ``vlink perceive``, without the simulation's clock, gives as the frame's
+stamp plus the wall seconds its analysis took; ``frame_stamp_s``: when the colour-depth
+frame it comes from was taken), so ``stamp_s - frame_stamp_s`` is the perception latency; an obstacle's ``last_seen_s`` is the
 frame that last saw it (older than ``frame_stamp_s`` while a track is held through misses),
 and ``center_world`` is the centre at that time, moving at ``velocity_world`` [m/s] (zeros
 from the static tracker; optional on the wire, zeros when absent).
