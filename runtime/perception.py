@@ -493,7 +493,7 @@ def wait_for_server(rc: RuntimePerceptionConfig) -> None:
     if hello is not None and hello.busy:
         raise ConfigError(
             f"the vlink perceive at {where} serves another controller (one study at a time): "
-            f"wait for it, or start another with `vlink perceive transport.port=PORT`"
+            "wait for it, or start another with `vlink perceive transport.port=PORT`"
         )
     if hello is None and client.connected:  # a listener that accepted and never greeted
         why = f" ({client.last_error})" if client.last_error else ""

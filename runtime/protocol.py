@@ -34,10 +34,11 @@ connection: ``vlink perceive`` answers, and says whether it already serves anoth
 Times are seconds on the sender's simulation clock (``stamp_s``: when the estimate was
 published, which ``vlink perceive``, without the simulation's clock, gives as the frame's
 stamp plus the wall seconds its analysis took; ``frame_stamp_s``: when the colour-depth
-frame it comes from was taken), so ``stamp_s - frame_stamp_s`` is the perception latency; an obstacle's ``last_seen_s`` is the
-frame that last saw it (older than ``frame_stamp_s`` while a track is held through misses),
-and ``center_world`` is the centre at that time, moving at ``velocity_world`` [m/s] (zeros
-from the static tracker; optional on the wire, zeros when absent).
+frame it comes from was taken), so ``stamp_s - frame_stamp_s`` is the perception latency; an
+obstacle's ``last_seen_s`` is the frame that last saw it (older than ``frame_stamp_s`` while
+a track is held through misses), and ``center_world`` is the centre at that time, moving at
+``velocity_world`` [m/s] (zeros from the static tracker; optional on the wire, zeros when
+absent).
 ``episode`` numbers the controller's episodes: the perception restarts its tracks when it
 changes, and an estimate of another episode than the one running is ignored. Positions
 are world (robot base) frame metres; ``sigma`` is the isotropic standard deviation of
