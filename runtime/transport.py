@@ -349,7 +349,9 @@ class EstimateClient:
             if msg.episode == self._episode:
                 with self._cv:
                     newest = self._newest_scene_s
-                    self._newest_scene_s = max(msg.stamp_s, newest or msg.stamp_s)
+                    self._newest_scene_s = (
+                        msg.stamp_s if newest is None else max(newest, msg.stamp_s)
+                    )
             return True
         except OSError:
             self.stats.send_failures += 1
