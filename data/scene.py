@@ -268,10 +268,13 @@ def randomize_scene(wsp: Workspace, rng: np.random.Generator, cfg: SynthConfig) 
         r = min(b.radius_max, max(b.radius_min, round(r / b.radius_step) * b.radius_step))
         rgb = np.clip(np.asarray(cfg.classes[cls].rgb) + rng.normal(0, b.color_jitter, 3), 0, 1)
         for _try in range(30):
-            ctr = _ball_position(rng, r, cfg)
+            ctr, on_table = _ball_position(rng, r, cfg)
             if any(np.linalg.norm(ctr - o.center_world) < r + o.radius + 0.005 for o in balls):
                 continue
-            if _probe_touches(wsp, ctr, r, [wsp.robot, wsp.table, wsp.pedestal, *distractors]):
+            # a ball on the table rests on it (0.1 mm above): tested against the table too,
+            # the probe had refused every table position, and every ball floated
+            near = [wsp.robot, wsp.pedestal, *distractors, *([] if on_table else [wsp.table])]
+            if _probe_touches(wsp, ctr, r, near):
                 continue
             body = add_ball(wsp.client, ctr, r, [*rgb, 1.0], b.mesh_subdivisions)
             balls.append(BallSpec(cls, ctr, r, body))
@@ -279,17 +282,18 @@ def randomize_scene(wsp: Workspace, rng: np.random.Generator, cfg: SynthConfig) 
     return Scene(balls, distractors, random_camera_pose(rng, cfg), random_light(rng, cfg))
 
 
-def _ball_position(rng: np.random.Generator, r: float, cfg: SynthConfig) -> np.ndarray:
+def _ball_position(rng: np.random.Generator, r: float, cfg: SynthConfig) -> tuple[np.ndarray, bool]:
+    """A candidate centre of a ball of radius ``r``, and whether it rests on the table."""
     t = ws.TABLE
     if rng.random() < cfg.balls.in_air_fraction:
         shoulder = np.array([0.0, 0.0, 0.36])
         for _ in range(100):
             ctr = shoulder + _in_ball(rng) * cfg.balls.reach_m
             if ctr[2] > t.top_z + r + 0.02 and ctr[0] > -0.1:
-                return ctr
+                return ctr, False
     x = rng.uniform(t.x_range[0] + r, t.x_range[1] - r)
     y = rng.uniform(t.y_range[0] + r, t.y_range[1] - r)
-    return np.array([x, y, t.top_z + r + 1e-4])
+    return np.array([x, y, t.top_z + r + 1e-4]), True
 
 
 def _probe_touches(wsp: Workspace, center: np.ndarray, radius: float, others: list[int]) -> bool:

@@ -67,6 +67,23 @@ def test_same_rng_same_scene_and_balls_are_placed_legally(world):
     assert p.getNumBodies(physicsClientId=world.client.id) == n_bodies
 
 
+@pytest.mark.parametrize(("in_air", "lo", "hi"), [(0.35, 0.5, 0.8), (0.0, 1.0, 1.0)])
+def test_balls_lie_on_the_table_as_often_as_in_air_fraction_says(world, in_air, lo, hi):
+    """The placement probe had tested a table ball against the table it rests on, so it
+    refused every table position: every ball floated (0 of 702 on the table), and
+    ``in_air_fraction=0`` gave frames without a ball."""
+    cfg = SynthConfig(balls={"in_air_fraction": in_air})
+    on_table = n = 0
+    for k in range(12):
+        s = randomize_scene(world, np.random.default_rng([5, k]), cfg)
+        n += len(s.balls)
+        on_table += sum(abs(b.center_world[2] - b.radius - ws.TABLE.top_z) < 1e-3 for b in s.balls)
+        for b in s.balls:  # resting on it, not in it
+            assert b.center_world[2] - b.radius >= ws.TABLE.top_z
+        s.clear(world.client)
+    assert n >= 24 and lo <= on_table / n <= hi, (on_table, n)
+
+
 def test_radii_rounded_to_the_step_stay_within_the_range(world):
     """A radius_max off the radius_step grid: rounding used to go up to 0.1 with max 0.095."""
     cfg = SynthConfig(balls={"radius_max": 0.095, "radius_step": 0.02, "count_min": 6})
