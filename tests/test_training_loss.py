@@ -65,8 +65,8 @@ def test_empty_image_costs_only_no_object_and_crowd_is_ignored():
     loss = RegionLoss(LossConfig(prior_images=0), coder)
     raw = torch.zeros(2, 5 * (5 + C), 4, 5)
     total, parts = loss(raw, [torch.zeros(0, 6), torch.zeros(0, 6)])
-    # every prediction has objectness 0.5: 0.5^2 x (4*5*5) per image
-    assert total.item() == pytest.approx(0.25 * 100, rel=1e-6)
+    # every prediction has objectness 0.5: ½ 0.5^2 x (4*5*5) per image
+    assert total.item() == pytest.approx(0.5 * 0.25 * 100, rel=1e-6)
     assert parts["coord"] == parts["cls"] == parts["obj"] == 0.0
     crowd = torch.tensor([[0.0, 40.0, 30.0, 66.0, 58.0, 1.0]])
     _, pc = loss(raw[:1], [crowd])

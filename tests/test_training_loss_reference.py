@@ -63,7 +63,7 @@ def reference(raw, targets, cfg, seen):
                     best = max([_iou(pred, bx[:4]) for bx in boxes], default=0.0)
                     if (i, j, a) in resp:
                         cx, cy, bw, bh, c = resp[(i, j, a)]
-                        scale = cfg.coord_scale * (2 - bw * bh / (W * S * H * S))
+                        scale = 0.5 * cfg.coord_scale * (2 - bw * bh / (W * S * H * S))
                         err = (
                             (sx - (cx / S - j)) ** 2
                             + (sy - (cy / S - i)) ** 2
@@ -71,16 +71,17 @@ def reference(raw, targets, cfg, seen):
                             + (t[3] - math.log(bh / ah)) ** 2
                         )
                         parts["coord"] += scale * err
-                        parts["obj"] += cfg.object_scale * (so - _iou(pred, (cx, cy, bw, bh))) ** 2
+                        rescore = _iou(pred, (cx, cy, bw, bh))
+                        parts["obj"] += 0.5 * cfg.object_scale * (so - rescore) ** 2
                         logits = t[5:]
                         lse = math.log(sum(math.exp(v) for v in logits))
                         parts["cls"] += cfg.class_scale * (lse - logits[c])
                     else:
                         if best <= cfg.ignore_thresh:
-                            parts["noobj"] += cfg.noobject_scale * so**2
+                            parts["noobj"] += 0.5 * cfg.noobject_scale * so**2
                         if seen < cfg.prior_images:
                             dev = (sx - 0.5) ** 2 + (sy - 0.5) ** 2 + t[2] ** 2 + t[3] ** 2
-                            parts["prior"] += cfg.prior_scale * dev
+                            parts["prior"] += 0.5 * cfg.prior_scale * dev
     return {k: v / n for k, v in parts.items()}
 
 

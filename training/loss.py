@@ -3,16 +3,25 @@
 Per image, with predictions p = (t_x, t_y, t_w, t_h, t_o, class logits) for every cell
 (i, j) and anchor a (:class:`~vlink.detector.box_coder.BoxCoder` for the decode):
 
-- no-object:  noobject_scale * sigmoid(t_o)^2 for predictions whose best IoU with any true
+- no-object:  ½ noobject_scale * sigmoid(t_o)^2 for predictions whose best IoU with any true
   box (crowd boxes included) is <= ignore_thresh (0.6) and that are not responsible;
-- prior matching (first ``prior_images`` images seen): prior_scale * [(s(t_x) - .5)^2
+- prior matching (first ``prior_images`` images seen): ½ prior_scale * [(s(t_x) - .5)^2
   + (s(t_y) - .5)^2 + t_w^2 + t_h^2] for the non-responsible predictions;
 - each non-crowd true box is assigned to the cell holding its centre and the anchor of
   best shape IoU; that prediction gets
-    coord:  coord_scale (2 - w h) [(s(t_x) - t_x*)^2 + (s(t_y) - t_y*)^2
+    coord:  ½ coord_scale (2 - w h) [(s(t_x) - t_x*)^2 + (s(t_y) - t_y*)^2
             + (t_w - t_w*)^2 + (t_h - t_h*)^2]   (w, h relative to the input size)
-    object: object_scale (sigmoid(t_o) - IoU(pred, truth))^2   (rescore)
+    object: ½ object_scale (sigmoid(t_o) - IoU(pred, truth))^2   (rescore)
     class:  class_scale * cross-entropy(softmax)  (Darknet's delta = onehot - softmax).
+
+The ½ makes each term's gradient Darknet's delta: ``scale (target - s) s'`` for a squared
+term (``delta_region_box`` and the objectness deltas, times the logistic's derivative in
+the backward pass), ``class_scale (onehot - softmax)`` for the classes, so a scale here
+weighs what it weighs in a Darknet cfg (tests/test_training_loss_darknet.py compares the
+gradients with a port of ``forward_region_layer``). vlink's loss had no ½, so every squared
+term weighed twice its scale against the classes; the shipped config's squared-term scales
+were doubled when the ½ came (configs/train/yolov2_tiny.yaml), so its training is the same
+to the bit (the ½ and the 2 are exact in floating point).
 
 The total is summed over predictions and divided by the batch size N (Darknet divides the
 update by the batch). The batch is handled at once: the true boxes are packed with their
@@ -144,23 +153,23 @@ class RegionLoss:
         resp[key] = True
 
         tgt = self.coder.encode(cxcywh, torch.stack([i, j], -1), a)
-        scale = cfg.coord_scale * (2 - cxcywh[:, 2] * cxcywh[:, 3] / (in_w * in_h))
+        scale = 0.5 * cfg.coord_scale * (2 - cxcywh[:, 2] * cxcywh[:, 3] / (in_w * in_h))
         pa = p.reshape(n * P, -1)[key]  # (M, 5+C)
         err = (sxy[key] - tgt[:, 0:2]).pow(2).sum(-1) + (pa[:, 2:4] - tgt[:, 2:4]).pow(2).sum(-1)
         coord = (scale * err).sum()
         # IoU of each responsible prediction with its own box: a batch of 1 x 1 IoUs
         pb = box_convert(pred.detach().reshape(n * P, 4)[key], "cxcywh", "xyxy")
         rescore = box_iou(pb[:, None], box_convert(cxcywh, "cxcywh", "xyxy")[:, None])[:, 0, 0]
-        objl = cfg.object_scale * (obj[key] - rescore).pow(2).sum()
+        objl = (0.5 * cfg.object_scale) * (obj[key] - rescore).pow(2).sum()
         clsl = cfg.class_scale * torch.nn.functional.cross_entropy(pa[:, 5:], cls, reduction="sum")
         # masked by where(), not by indexing: boolean indexing costs a nonzero() and a scatter
         zero = p.new_zeros(())
-        noobjl = cfg.noobject_scale * torch.where(noobj & ~resp, obj.pow(2), zero).sum()
+        noobjl = (0.5 * cfg.noobject_scale) * torch.where(noobj & ~resp, obj.pow(2), zero).sum()
         prior = p.new_zeros(())
         if seen_images < cfg.prior_images and cfg.prior_scale > 0:
             twh = p[..., 2:4].reshape(n * P, 2)
             dev = (sxy - 0.5).pow(2).sum(-1) + twh.pow(2).sum(-1)
-            prior = cfg.prior_scale * torch.where(resp, zero, dev).sum()
+            prior = (0.5 * cfg.prior_scale) * torch.where(resp, zero, dev).sum()
         total = (coord + objl + noobjl + clsl + prior) / n
         parts = {
             "coord": float(coord.detach()) / n,

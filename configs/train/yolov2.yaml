@@ -60,7 +60,7 @@ optim:
   final_lr_fraction: 0.05  # cosine decay ends at lr x this
   grad_clip: 10.0     # max gradient norm
 
-loss:                 # Darknet region-layer scales (yolov2-tiny defaults)
+loss:                 # Darknet region-layer scales (yolov2-tiny's), weighed as in a Darknet cfg
   coord_scale: 1.0    # box regression, times (2 - w h)
   object_scale: 5.0   # objectness of responsible predictions, target = IoU (rescore)
   noobject_scale: 1.0 # objectness of the others

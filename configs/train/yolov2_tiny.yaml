@@ -89,12 +89,14 @@ optim:
   final_lr_fraction: 0.05  # cosine decay ends at lr x this
   grad_clip: 10.0     # max gradient norm
 
-loss:                 # Darknet region-layer scales (yolov2-tiny defaults)
-  coord_scale: 4.0    # box regression, times (2 - w h); Darknet uses 1, 4 converges in the
-                      # short CPU budget (measured: IoU of boxes lagged the classes at 1)
-  object_scale: 5.0   # objectness of responsible predictions, target = IoU (rescore)
-  noobject_scale: 1.0 # objectness of the others
-  class_scale: 1.0    # softmax cross-entropy of the classes
+loss:                 # Darknet region-layer scales, weighed as in a Darknet cfg (training/loss.py);
+                      # the shipped model's: twice yolov2-tiny's 1, 5, 1, 0.01 on the squared
+                      # terms, which is how vlink's loss weighed them before it took Darknet's ½
+  coord_scale: 8.0    # box regression, times (2 - w h); Darknet uses 1 (measured, in the short
+                      # CPU budget: at a quarter of this the IoU of boxes lagged the classes)
+  object_scale: 10.0  # objectness of responsible predictions, target = IoU (rescore); Darknet 5
+  noobject_scale: 2.0 # objectness of the others; Darknet 1
+  class_scale: 1.0    # softmax cross-entropy of the classes; Darknet 1
   ignore_thresh: 0.6  # no no-object loss where the prediction's IoU with a true box > this
-  prior_scale: 0.01   # pull towards the anchors during the first prior_images images
+  prior_scale: 0.02   # pull towards the anchors during the first prior_images images; Darknet 0.01
   prior_images: 12800
