@@ -1,7 +1,8 @@
 """The shipped model (models/yolov2_balls.onnx) on frames synthesised now, never seen before.
 
-Fresh frames come from ``vlink synth`` with the default config but every ball in the air
-(the scenes the shipped model was trained on) and a seed no shipped dataset used (777);
+Fresh frames come from ``vlink synth`` with the default config (65 % of the balls on the
+table: the model before this one, trained on scenes in which every ball floated, found 14 of
+these frames' 21 blue balls) and a seed no shipped dataset used (777);
 recall and precision on blue_ball (the paper's obstacle) are counted at the model's
 operating threshold with IoU >= 0.5, balls marked iscrowd (too few visible pixels) neither
 counted as missed nor as false positives."""
@@ -25,11 +26,7 @@ def fresh_split(tmp_path_factory):
     from vlink.data.synth_job import run
 
     out = tmp_path_factory.mktemp("fresh") / "balls"
-    # every ball in the air: the scenes the shipped model was trained on, made before the
-    # synthesis placed balls on the table (models/README.md, "Trained without a ball on the
-    # table"); on these 32 frames of the default scenes, 65 % of the balls on the table, it
-    # finds 14 of 21 blue balls (R 0.67, P 0.93), as measured, not asserted
-    run(SynthConfig(balls={"in_air_fraction": 1.0}), out, frames=40, seed=777, workers=1)
+    run(SynthConfig(), out, frames=40, seed=777, workers=1)
     from vlink.data.dataset import DatasetSplit
 
     return DatasetSplit(out / "train")  # 32 frames: the split name does not matter here
@@ -45,7 +42,7 @@ def test_shipped_model_finds_blue_balls_in_fresh_frames(fresh_split):
     r = evaluate(det, fresh_split, det.conf_threshold)
     blue = r.for_class("blue_ball")
     assert blue.n_true >= 10
-    # floors, not targets: the shipped model measures R 0.97, P 0.92 on blue_ball of its
+    # floors, not targets: the shipped model measures R 0.98, P 0.92 on blue_ball of its
     # 400-frame test split (models/README.md); the floors leave room for this ~20-ball
     # sample (one miss is 5 %) and for the TinyRenderer fallback's pixels
     assert blue.recall >= 0.8, r.table()
