@@ -271,8 +271,8 @@ def randomize_scene(wsp: Workspace, rng: np.random.Generator, cfg: SynthConfig) 
             ctr, on_table = _ball_position(rng, r, cfg)
             if any(np.linalg.norm(ctr - o.center_world) < r + o.radius + 0.005 for o in balls):
                 continue
-            # a ball on the table rests on it (0.1 mm above): tested against the table too,
-            # the probe had refused every table position, and every ball floated
+            # a table ball rests 0.1 mm above the table, inside the probe's 2 mm margin: it is
+            # not tested against the table (that test had refused every table position)
             near = [wsp.robot, wsp.pedestal, *distractors, *([] if on_table else [wsp.table])]
             if _probe_touches(wsp, ctr, r, near):
                 continue
