@@ -67,14 +67,14 @@ def not_a_file(path: str | os.PathLike[str]) -> str:
     return "is a folder, not a file" if Path(path).is_dir() else "not found"
 
 
-def check_file_target(path: str | os.PathLike[str]) -> Path:
+def check_file_target(path: str | os.PathLike[str], *, make_folder: bool = True) -> Path:
     """``path`` as a file to write: DataError naming it where a folder stands there or its
     folder cannot be made or written (call it before a long job, so that the job's result is
-    not lost at the end)."""
+    not lost at the end). ``make_folder=False`` only checks that the folder could be made."""
     path = Path(path)
     if path.is_dir():
         raise DataError(f"output file {str(path)!r} is a folder: give a file name")
-    ensure_writable_dir(path.parent)
+    (ensure_writable_dir if make_folder else check_can_create)(path.parent)
     return path
 
 
@@ -94,10 +94,7 @@ def check_output_file(path: str | os.PathLike[str]) -> Path:
     labels/): a report or a sheet there would replace the data (of another split than the one
     the job reads, too). A file of one's own beside them (a sheet, a report) may be written
     and written again. Nothing is created: a refused job leaves no empty folder behind."""
-    path = Path(path)
-    if path.is_dir():
-        raise DataError(f"output file {str(path)!r} is a folder: give a file name")
-    check_can_create(path.parent)
+    path = check_file_target(path, make_folder=False)
     split = split_holding(path.parent)
     # the folder resolved, not the file: a link there to a file elsewhere is still the split's
     where = path.parent.resolve() / path.name

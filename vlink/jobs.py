@@ -283,7 +283,6 @@ def check_job_output(out: str | os.PathLike[str], cls: type[Config]) -> None:
     writes them, or a folder under one) is refused too: a split keeps no config.yaml of its
     own. A config.yaml that is ``cls``'s, or no job's that vlink knows (an older version's,
     say), is left to be replaced, as a rerun replaces its own."""
-
     import yaml
     from pydantic import ValidationError
 
