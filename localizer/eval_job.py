@@ -30,6 +30,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 from tqdm import tqdm
 
+from vlink.assets import given_or_shipped
 from vlink.config import Config
 from vlink.data.scenes import warn_if_trained_on
 from vlink.errors import ConfigError, DataError
@@ -124,11 +125,17 @@ def _detector(cfg: EvalLocConfig, class_names: list[str]):
     from vlink.detector import OnnxDetector
 
     det = OnnxDetector(
-        cfg.model, threads=cfg.detector.threads, conf_threshold=cfg.detector.conf_threshold
+        given_or_shipped(cfg.model, "model"),
+        threads=cfg.detector.threads,
+        conf_threshold=cfg.detector.conf_threshold,
     )
     if list(det.class_names) != list(class_names):
         print(f"note: model classes {det.class_names} differ from the split's {class_names}")
     return det
+
+
+def _model_path(cfg: EvalLocConfig) -> Path | None:
+    return None if cfg.model is None else given_or_shipped(cfg.model, "model", quiet=True)
 
 
 def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
@@ -144,7 +151,9 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
         unknown = sorted(set(cfg.classes) - set(split.class_names))
         if unknown:
             raise ConfigError(f"classes: {unknown} not in the split's {split.class_names}")
-    check_not_over_inputs(cfg.out, [("dataset split", cfg.data), ("model", cfg.model)], folder=True)
+    check_not_over_inputs(
+        cfg.out, [("dataset split", cfg.data), ("model", _model_path(cfg))], folder=True
+    )
     check_job_output(cfg.out, EvalLocConfig)
     out = check_can_create(cfg.out)  # made when the report is written: a stopped run leaves none
     det = _detector(cfg, split.class_names)

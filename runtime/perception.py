@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from vlink.assets import given_or_shipped
 from vlink.controller.perception import (
     ObstacleEstimate,
     PerceptionFigures,
@@ -51,7 +52,6 @@ from vlink.controller.perception import (
 from vlink.detector import Detector
 from vlink.errors import ConfigError
 from vlink.geometry import project, transform_points
-from vlink.jobs import default_path
 from vlink.runtime.config import (
     PerceptionConfig,
     RuntimePerceptionConfig,
@@ -181,14 +181,9 @@ def load_detector(cfg: PerceptionConfig, kind: str = "onnx") -> Detector:
 
 
 def resolve_model(model: str) -> str:
-    """``model`` as given if it exists, else relative to the repository (shipped models)."""
-    from pathlib import Path
-
-    p = Path(model)
-    if p.is_file() or p.is_absolute():
-        return str(p)
-    shipped = default_path(model)
-    return str(shipped if shipped.is_file() else p)
+    """``model`` as given if it exists, else the shipped file it names
+    (:func:`vlink.assets.given_or_shipped`: ``models/yolov2_balls.onnx`` from any folder)."""
+    return str(given_or_shipped(model, "model", quiet=True))
 
 
 _VIEWS: dict[tuple[str, bool, bool], SceneView] = {}

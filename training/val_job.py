@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 
 from pydantic import Field, field_validator
 
+from vlink.assets import given_or_shipped
 from vlink.config import Config
 from vlink.jobs import job_parser, path_flags, print_summary, resolve_config
 from vlink.limits import MAX_THREADS
@@ -138,12 +139,13 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
 
     if cfg.model is None or cfg.data is None:
         raise ConfigError("vlink val needs --model PATH and --data DIR/split")
+    model = given_or_shipped(cfg.model, "model")  # models/yolov2_balls.onnx from any folder
     split = DatasetSplit(cfg.data).require_images()
-    out = cfg.out or default_report(cfg.model, cfg.data)
+    out = cfg.out or default_report(model, cfg.data)
     for path in (out, errors_sheet(out)):  # refused before the work, not after it
         check_output_file(path)
-        check_not_over_inputs(path, [("model", cfg.model), ("dataset split", cfg.data)])
-    det, op_conf, scenes = load_detector(cfg.model, cfg.eval_conf, cfg.threads)
+        check_not_over_inputs(path, [("model", model), ("dataset split", cfg.data)])
+    det, op_conf, scenes = load_detector(model, cfg.eval_conf, cfg.threads)
     seen = warn_if_trained_on("vlink val", split, scenes, cfg.limit)
     if cfg.conf_threshold is not None:
         op_conf = cfg.conf_threshold
@@ -157,10 +159,10 @@ def run(cfg: ValConfig, progress: bool = True) -> ValOutcome:
     dets = detect_split(det, split, cfg.limit, progress, cfg.every_class)
     result = score(dets, split, op_conf, cfg.bootstrap, cfg.bootstrap_seed)
     errors = analyse(dets.deployed, split, op_conf, top=cfg.errors)
-    out = cfg.out or default_report(cfg.model, cfg.data)  # again: another run may have taken it
+    out = cfg.out or default_report(model, cfg.data)  # again: another run may have taken it
     write_json(
         out,
-        {"model": str(cfg.model), "data": str(cfg.data), "seen_in_training": seen}
+        {"model": str(model), "data": str(cfg.data), "seen_in_training": seen}
         | result.to_dict()
         | {"errors": errors.to_dict()},
     )

@@ -12,19 +12,16 @@ import json
 import multiprocessing
 import multiprocessing.context
 import os
-import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TypeVar
 
+from vlink.assets import given_or_shipped, shipped
 from vlink.config import Config, load_config, parse_override
 from vlink.errors import ConfigError
 
 C = TypeVar("C", bound=Config)
-
-#: Repository root when running from a checkout (configs/ and models/ live there).
-REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
 def worker_context() -> multiprocessing.context.BaseContext:
@@ -67,8 +64,9 @@ def _start_worker(job_pid: int, initializer: Callable[..., None], initargs: tupl
 
 
 def default_path(rel: str) -> Path:
-    """A shipped file (``configs/...``, ``models/...``) by its repository-relative path."""
-    return REPO_ROOT / rel
+    """A shipped file (``configs/...``, ``models/...``) by its repository-relative path,
+    from the installed package data (:func:`vlink.assets.shipped`), from any folder."""
+    return shipped(rel)
 
 
 class JobParser(argparse.ArgumentParser):
@@ -120,18 +118,8 @@ def job_parser(prog: str, doc: str | None, default_config: str | None) -> JobPar
 def shipped_or_given(path: Path) -> Path:
     """``path`` as given; a relative ``configs/...`` one that is not there but names a
     shipped config (``configs/sim/teleop.yaml`` run from outside the repository) is that
-    file, and the job says so in one line."""
-    shipped = default_path(str(path))
-    if (
-        not path.is_absolute()
-        and path.parts[:1] == ("configs",)
-        and ".." not in path.parts
-        and not path.exists()
-        and shipped.is_file()
-    ):
-        print(f"vlink: {str(path)!r} is not here: using the shipped {shipped}", file=sys.stderr)
-        return shipped
-    return path
+    file, and the job says so in one line (:func:`vlink.assets.given_or_shipped`)."""
+    return given_or_shipped(path, "config")
 
 
 def split_rest(rest: list[str], default_config: str | None) -> tuple[Path | None, list[str]]:
