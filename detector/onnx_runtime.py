@@ -70,7 +70,7 @@ class OnnxDetector(RawDetector):
             if _is_torch_checkpoint(p):
                 raise ModelError(
                     f"model file {str(p)!r} is a torch checkpoint, not an ONNX model: export it "
-                    f"first (vlink export --checkpoint {p} --out model.onnx)"
+                    f"first (vlink export --checkpoint {p} writes {p.with_suffix('.onnx')})"
                 ) from None
             msg = str(e).splitlines()[0][:200]
             raise ModelError(

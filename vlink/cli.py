@@ -4,7 +4,7 @@
     vlink show DATASET --out sheet.png
     vlink train [CONFIG] --data DIR --out DIR
     vlink val --model PATH --data DIR/test
-    vlink export --checkpoint PATH --out model.onnx
+    vlink export --checkpoint PATH [--out model.onnx] [--force]
     vlink eval-loc --data DIR/test --out REPORT
     vlink run [CONFIG] --out DIR
     vlink experiment [CONFIG] --episodes N --out DIR
