@@ -1,7 +1,7 @@
 """What ``vlink train --resume`` and a fresh run do with an output folder and a checkpoint.
 
 A resume continues only the run it was made by (same samples, network, optimiser, data),
-float16's loss scale resumes with it, a stop between two writes loses neither the best model
+float16's loss scale and the EMA of the weights (the shipped ones) resume with it, a stop between two writes loses neither the best model
 nor a log row, a fresh run never overwrites an earlier one, a diverged loss stops the run,
 and a run resumed under a time limit times its validation before relying on it.
 """
@@ -318,3 +318,84 @@ def test_a_run_resumed_under_a_time_limit_times_its_validation(toy, tmp_path, mo
         _cfg(toy, out, "epochs=3", "val_every=5", "time_limit=5"), resume=True, progress=False
     )
     assert timed == [1] and seen and all(v > 0 for v in seen)
+
+
+def _tiny_net() -> torch.nn.Module:
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        return torch.nn.Sequential(torch.nn.Conv2d(3, 4, 3), torch.nn.BatchNorm2d(4))
+
+
+def test_model_ema_follows_its_ramp_and_copies_integer_buffers():
+    """theta_ema <- d_t theta_ema + (1 - d_t) theta, d_t = decay (1 - exp(-t / tau)), for
+    parameters and float buffers (BN statistics) alike; integer buffers are copied."""
+    import math
+
+    from vlink.training.ema import ModelEMA
+
+    net = _tiny_net()
+    ema = ModelEMA(net, decay=0.9, tau=2.0)
+    expected = {k: v.clone() for k, v in net.state_dict().items()}
+    net.train()
+    for t in (1, 2, 3):
+        with torch.no_grad():
+            for p in net.parameters():
+                p.add_(0.1 * t)
+        net(torch.randn(2, 3, 5, 5))  # moves running_mean / running_var, counts a batch
+        ema.update(net)
+        d = 0.9 * (1 - math.exp(-t / 2.0))
+        for k, v in net.state_dict().items():
+            if v.dtype.is_floating_point:
+                expected[k] = d * expected[k] + (1 - d) * v
+            else:
+                expected[k] = v.clone()
+        got = ema.ema.state_dict()
+        for k in expected:
+            assert torch.allclose(got[k], expected[k], atol=1e-6), (t, k)
+    assert ema.updates == 3 and int(got["1.num_batches_tracked"]) == 3
+    assert not ema.ema.training and not any(p.requires_grad for p in ema.ema.parameters())
+
+
+def test_model_ema_state_round_trip_continues_exactly():
+    """An EMA loaded from another's state_dict (what --resume does) goes on value for value:
+    the averaged weights and the step count of the ramp both come back."""
+    from vlink.training.ema import ModelEMA
+
+    net = _tiny_net()
+    a = ModelEMA(net, decay=0.99, tau=5.0)
+    for _ in range(4):
+        with torch.no_grad():
+            for p in net.parameters():
+                p.mul_(1.1)
+        a.update(net)
+    b = ModelEMA(_tiny_net(), decay=0.99, tau=5.0)  # a fresh one, as a resumed run builds
+    b.load_state_dict(a.state_dict())
+    for e in (a, b):
+        e.update(net)
+    assert a.updates == b.updates == 5
+    sa, sb = a.ema.state_dict(), b.ema.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_resume_restores_the_ema_so_the_shipped_weights_are_the_uninterrupted_run_s(toy, tmp_path):
+    """The weights a checkpoint ships (``model``: the EMA's, what ``vlink export`` writes)
+    of a run resumed after epoch 1 of 2 are those of the run that was not stopped, bit for
+    bit, and so is the EMA's state (its ramp's step count included). An EMA left at its
+    fresh copy on --resume (its ramp restarted too) differs by up to 4e-3 here while the raw
+    weights match."""
+    args = ("epochs=2", "limit_val=1", "ema_decay=0.998")
+    whole = loop.train(_cfg(toy, tmp_path / "whole", *args), progress=False)
+    loop.train(_cfg(toy, tmp_path / "parts", "epochs=1", "limit_val=1", "ema_decay=0.998"),
+               progress=False)  # fmt: skip
+    parts = loop.train(_cfg(toy, tmp_path / "parts", *args), resume=True, progress=False)
+    assert parts.epochs_run == 1
+    a = torch.load(whole.last, weights_only=True)
+    b = torch.load(parts.last, weights_only=True)
+    assert all(torch.equal(a["raw_model"][k], b["raw_model"][k]) for k in a["raw_model"])
+    assert a["ema"]["updates"] == b["ema"]["updates"] == 4  # 2 epochs of 2 steps
+    differ = [k for k in a["model"] if not torch.equal(a["model"][k], b["model"][k])]
+    assert not differ, differ
+    from vlink.detector.checkpoint import model_from_checkpoint
+
+    shipped_a, shipped_b = (model_from_checkpoint(c)[0].state_dict() for c in (a, b))
+    assert all(torch.equal(shipped_a[k], shipped_b[k]) for k in shipped_a)
