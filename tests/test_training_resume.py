@@ -1,9 +1,10 @@
 """What ``vlink train --resume`` and a fresh run do with an output folder and a checkpoint.
 
 A resume continues only the run it was made by (same samples, network, optimiser, data),
-float16's loss scale and the EMA of the weights (the shipped ones) resume with it, a stop between two writes loses neither the best model
-nor a log row, a fresh run never overwrites an earlier one, a diverged loss stops the run,
-and a run resumed under a time limit times its validation before relying on it.
+float16's loss scale and the EMA of the weights (the shipped ones) resume with it, a stop
+between two writes loses neither the best model nor a log row, a fresh run never overwrites
+an earlier one, a diverged loss stops the run, and a run resumed under a time limit times
+its validation before relying on it.
 """
 
 from __future__ import annotations
