@@ -23,6 +23,33 @@ class ArmConfig(Config):
     control_rate_hz: float = Field(500.0, ge=100, le=5000)
 
 
+class WholeArmConfig(Config):
+    """Whole-arm protection (:mod:`vlink.controller.whole_arm`): a velocity damper per
+    capsule-ball pair, ḋ ≥ −ξ (d − d_s) / (d_i − d_s), solved as a QP after eq. (5)."""
+
+    enabled: bool = True
+    margin_m: float = Field(0.02, ge=0, le=0.2)
+    influence_m: float = Field(0.12, gt=0, le=1.0)
+    approach_speed: float = Field(0.3, gt=0, le=5)
+    sigma_gain: float = Field(3.0, ge=0, le=10)
+    age_speed: float = Field(0.02, ge=0, le=5)
+    speed_uncertainty: float = Field(0.2, ge=0, le=5)
+    max_inflation_m: float = Field(0.05, ge=0, le=1.0)
+    orientation_weight: float = Field(1.0, ge=0, le=100)
+    nullspace_weight: float = Field(1e-3, gt=0, le=10)
+    block_gain: float = Field(30.0, ge=0, le=500)
+    unknown_radius_m: float = Field(0.1, gt=0, le=1.0)
+
+    @model_validator(mode="after")
+    def _band(self) -> WholeArmConfig:
+        if self.influence_m <= self.margin_m:
+            raise ValueError(
+                f"whole_arm.influence_m={self.influence_m:g} must exceed "
+                f"whole_arm.margin_m={self.margin_m:g}: the damper acts between the two"
+            )
+        return self
+
+
 class ControllerConfig(Config):
     """Eq. (1), (5), (6) and everything the paper leaves open (docs/design.md)."""
 
@@ -51,6 +78,8 @@ class ControllerConfig(Config):
     stale_policy: Literal["hold", "stop"] = "hold"
     joint_limit_margin_deg: float = Field(2.0, ge=0, le=20)
     reanchor_rad: float = Field(0.5, gt=0, le=1.2)
+    bias_choice: Literal["roomy", "fixed"] = "roomy"
+    whole_arm: WholeArmConfig = WholeArmConfig()
 
     @model_validator(mode="after")
     def _hysteresis(self) -> ControllerConfig:

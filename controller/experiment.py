@@ -63,7 +63,7 @@ class EpisodeRunner:
 
     def __init__(self, cfg: TeleopConfig, perception: str) -> None:
         self.cfg, self.perception = cfg, perception
-        self.arm = ArmModel(cfg.arm.tool_offset)
+        self.arm = ArmModel(cfg.arm.tool_offset, tool_radius=cfg.arm.tool_radius_m)
         self.world = SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
 
     def __call__(

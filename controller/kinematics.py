@@ -56,6 +56,7 @@ class ArmModel:
         urdf_path: URDF to load (default :func:`iiwa_urdf_path`).
         flange_link: the link the tool is fixed to.
         q_limit_deg, qd_limit_deg: symmetric joint ranges [deg] and speed limits [deg/s].
+        tool_radius: the tool capsule's radius [m] (whole-arm protection's geometry).
     """
 
     def __init__(
@@ -65,6 +66,7 @@ class ArmModel:
         flange_link: str = "lbr_iiwa_link_7",
         q_limit_deg: ArrayLike = IIWA_Q_LIMIT_DEG,
         qd_limit_deg: ArrayLike = IIWA_QD_LIMIT_DEG,
+        tool_radius: float = 0.025,
     ) -> None:
         path = Path(urdf_path) if urdf_path is not None else iiwa_urdf_path()
         if not path.is_file():
@@ -85,12 +87,44 @@ class ArmModel:
         self.flange_frame = parent
         self.data = self.model.createData()
         self.tool_offset = offset
+        self.tool_radius = float(tool_radius)
         q_lim = np.deg2rad(np.asarray(q_limit_deg, dtype=np.float64))
         qd_lim = np.deg2rad(np.asarray(qd_limit_deg, dtype=np.float64))
         if q_lim.shape != (self.nq,) or qd_lim.shape != (self.nq,):
             raise ValueError(f"limits need {self.nq} entries each")
         self.q_min, self.q_max, self.qd_max = -q_lim, q_lim, qd_lim
         self.q_home = np.array(Q_HOME)
+        self.urdf_path = path
+        self._capsules: tuple | None = None
+
+    @property
+    def capsules(self) -> tuple:
+        """The :class:`~vlink.controller.capsules.LinkCapsule` of every link and of the tool
+        (built on first use; the tool's radius is :attr:`tool_radius`)."""
+        if self._capsules is None:
+            from vlink.controller.capsules import arm_capsules
+
+            fr = self.model.frames[self.flange_frame]
+            face = fr.placement.act(np.array([0.0, 0.0, FLANGE_Z]))
+            tip = fr.placement.act(self.tool_offset)
+            self._capsules = arm_capsules(self.urdf_path, int(fr.parentJoint), face, tip,
+                                          self.tool_radius)  # fmt: skip
+        return self._capsules
+
+    def joint_kinematics(self, q: ArrayLike) -> tuple[F64, F64, F64, list, list]:
+        """Tool pose and Jacobian with every joint's placement and Jacobian, in one pass.
+
+        Returns ``(p_tool (3,), R_tool (3, 3), J (6, m), oMi, J_joints)``: ``oMi[j]`` the
+        placement of joint j in the world, ``J_joints[j]`` (6, m) its LOCAL_WORLD_ALIGNED
+        Jacobian (the velocity of joint j's origin and its body's angular velocity).
+        """
+        q = np.asarray(q, dtype=np.float64)
+        pin.computeJointJacobians(self.model, self.data, q)
+        oMf = pin.updateFramePlacement(self.model, self.data, self.tool_frame)
+        J = pin.getFrameJacobian(self.model, self.data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
+        Jj = [pin.getJointJacobian(self.model, self.data, j, pin.LOCAL_WORLD_ALIGNED)
+              for j in range(self.model.njoints)]  # fmt: skip
+        return oMf.translation.copy(), oMf.rotation.copy(), J, [M.copy() for M in self.data.oMi], Jj
 
     def kinematics(self, q: ArrayLike) -> tuple[F64, F64, F64]:
         """Tool pose and Jacobian in one pass.

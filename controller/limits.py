@@ -35,6 +35,25 @@ def scale_to_limits(qdot: ArrayLike, qd_max: ArrayLike, extra: ArrayLike | None 
     return qdot * f, ex, f
 
 
+def priority_scale(a: ArrayLike, b: ArrayLike, limit: ArrayLike) -> tuple[F64, float]:
+    """``(a + s b, s)`` with the largest s in [0, 1] for which |a + s b| ≤ ``limit``
+    elementwise: ``a`` keeps priority and only ``b`` is slowed. Where ``a`` alone exceeds
+    the limit (near a singularity, where the damped constraint asks for more than the arm
+    can give), a + b is scaled as a whole, its direction kept, and s is that factor."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    L = np.asarray(limit, dtype=np.float64)
+    if np.any(np.abs(a) > L):
+        f = float(min(1.0, np.min(L / np.maximum(np.abs(a + b), 1e-300))))
+        return (a + b) * f, f
+    s = 1.0
+    nz = b != 0
+    if nz.any():
+        room = (np.sign(b[nz]) * L[nz] - a[nz]) / b[nz]
+        s = float(np.clip(np.min(room), 0.0, 1.0))
+    return a + s * b, s
+
+
 def joints_to_lock(
     q: ArrayLike, qdot: ArrayLike, dt: float, q_min: ArrayLike, q_max: ArrayLike, margin: float
 ) -> NDArray[np.bool_]:

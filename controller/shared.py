@@ -63,6 +63,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vlink.controller.bias_side import roomy_direction
+from vlink.controller.clearance import Balls
 from vlink.controller.config import ControllerConfig, FeedbackConfig
 from vlink.controller.dls import (
     adaptive_damping,
@@ -73,10 +75,11 @@ from vlink.controller.dls import (
 )
 from vlink.controller.feedback import damper_force
 from vlink.controller.kinematics import ArmModel
-from vlink.controller.limits import joints_to_lock, scale_to_limits
+from vlink.controller.limits import joints_to_lock, priority_scale, scale_to_limits, speed_scale
 from vlink.controller.perception import ObstacleEstimate
 from vlink.controller.shaping import guard_elevation, norm3, sanitize_command, tangential_bias
 from vlink.controller.virtual_chain import VirtualChain
+from vlink.controller.whole_arm import FilterResult, WholeArmFilter
 
 F64 = NDArray[np.float64]
 Obstacles = dict[int, tuple[F64, F64]]  # key -> (p_obs (3,) [m], v_obs (3,) [m/s])
@@ -92,7 +95,11 @@ class StepResult:
     Jacobian (3k+3, m+3k) and ``N`` (m+3k, m+3k) the weighted projector (``inspect=True``
     only); ``active`` the keys of the active chains; ``thetas``/``tips`` their virtual
     joint states [rad] and tips [m]; ``force`` (3,) the master force [N]; ``scale`` the
-    speed-limit factor; ``locked`` (m,) joints held at a range limit.
+    speed-limit factor; ``locked`` (m,) joints held at a range limit. Whole-arm protection
+    (:mod:`vlink.controller.whole_arm`): ``protected`` it changed the command this step,
+    ``relaxed`` no motion met every damper, ``clearance_m`` the least capsule-ball
+    clearance, ``closest`` its (capsule, ball) indices, ``v_lost`` (3,) the tool velocity
+    it took away [m/s].
     """
 
     qdot: F64
@@ -115,6 +122,11 @@ class StepResult:
     tips: tuple[F64, ...] = ()
     bias: F64 = field(default_factory=lambda: np.zeros(3))
     ori_err_rad: float = 0.0
+    protected: bool = False
+    relaxed: bool = False
+    clearance_m: float = math.inf
+    closest: tuple[int, int] | None = None
+    v_lost: F64 = field(default_factory=lambda: np.zeros(3))
 
 
 class SharedController:
@@ -144,20 +156,35 @@ class SharedController:
         self._damping_fb = np.asarray(self.fb.damping, dtype=np.float64)
         self.R_des: F64 = np.eye(3)
         self.chains: dict[int, VirtualChain] = {}
+        self._bias: dict[int, F64] = {}
+        wa = self.cfg.whole_arm
+        self.protect = WholeArmFilter(arm, wa, self._margin) if avoidance and wa.enabled else None
+        self._balls = Balls.empty()
 
     def reset(self, q: ArrayLike, R_des: ArrayLike | None = None) -> None:
         """Start a session at ``q``: hold ``R_des`` (default: the tool's current orientation)."""
         _, R = self.arm.tool_pose(q)
         self.R_des = R if R_des is None else np.asarray(R_des, dtype=np.float64)
         self.chains = {}
+        self._bias = {}
 
     # -- inputs ---------------------------------------------------------------------------
     def _obstacles(
         self, obstacles: list[ObstacleEstimate], t: float, p: F64
-    ) -> tuple[Obstacles, bool]:
-        """Usable estimates by key, extrapolated over their age; and whether a near one is stale."""
+    ) -> tuple[Obstacles, bool, Balls]:
+        """Usable estimates by key, extrapolated over their age; whether a near one is stale;
+        and the same obstacles for whole-arm protection, with their inflation.
+
+        Every estimate, fresh or stale, is extrapolated with its velocity over its age a, and
+        its uncertainty inflates the protection's margin by
+        u = min(u_max, k_σ σ + (σ_v + η |v|) a) (``whole_arm``: ``sigma_gain``, ``age_speed``,
+        ``speed_uncertainty``, ``max_inflation_m``): an old estimate of a moving ball is
+        believed where it should be now, with a margin that grows the older it is.
+        """
         out: Obstacles = {}
         stale_near = False
+        wa = self.cfg.whole_arm
+        rows: list[tuple[F64, float, F64, float]] = []
         for i, est in enumerate(obstacles):
             c = np.asarray(est.center_world, dtype=np.float64)
             if c.shape != (3,) or not np.all(np.isfinite(c)):
@@ -166,15 +193,39 @@ class SharedController:
             if vel.shape != (3,) or not np.all(np.isfinite(vel)):
                 vel = np.zeros(3)
             key = est.track_id if est.track_id is not None else i
-            age = t - est.stamp_s
-            if age <= self.cfg.stale_after_s:
-                out[key] = (c + vel * max(age, 0.0), vel)
-            else:
-                out[key] = (c, np.zeros(3))
-                stale_near |= norm3(c - p) < 2.0 * self.cfg.threshold_m
-        return out, stale_near
+            age = max(t - est.stamp_s, 0.0)
+            c_now = c + vel * age
+            out[key] = (c_now, vel)
+            if t - est.stamp_s > self.cfg.stale_after_s:
+                stale_near |= norm3(c_now - p) < 2.0 * self.cfg.threshold_m
+            r = est.radius
+            known = r is not None and math.isfinite(r) and r > 0
+            radius = float(r) if known else wa.unknown_radius_m
+            sigma = float(est.sigma_m) if math.isfinite(est.sigma_m) else 0.0
+            infl = wa.sigma_gain * sigma + (wa.age_speed + wa.speed_uncertainty * norm3(vel)) * age
+            rows.append((c_now, radius, vel, min(infl, wa.max_inflation_m)))
+        if not rows:
+            return out, stale_near, Balls.empty()
+        balls = Balls(
+            np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+            np.array([r[2] for r in rows]), np.array([r[3] for r in rows]),
+        )  # fmt: skip
+        return out, stale_near, balls
 
-    def _update_chains(self, obs: Obstacles, p: F64, v: F64) -> None:
+    def _attach(self, key: int, q: F64, p: F64, obs: Obstacles) -> None:
+        """A chain for obstacle ``key`` at the tool ``p``, and its side for the bias."""
+        cfg = self.cfg
+        self.chains[key] = VirtualChain(p, obs[key][0], cfg.threshold_m, cfg.reanchor_rad)
+        if cfg.bias_choice == "roomy" and self.protect is not None and cfg.bias_ratio > 0:
+            centers = {k: c for k, (c, _) in obs.items()}
+            self._bias[key] = roomy_direction(
+                self.arm, q, p, key, centers, self._balls, cfg.threshold_m, self._bias_dir,
+                self._min_elev, self._margin,
+            )  # fmt: skip
+        else:
+            self._bias[key] = self._bias_dir
+
+    def _update_chains(self, obs: Obstacles, p: F64, v: F64, q: F64) -> None:
         """Activation and deactivation with hysteresis (module docstring).
 
         The direction test uses the command relative to the obstacle, v − v_obs, so an
@@ -182,7 +233,7 @@ class SharedController:
         """
         cfg, d = self.cfg, self.cfg.threshold_m
         for key in [k for k in self.chains if k not in obs]:
-            del self.chains[key]  # the perception no longer reports it
+            self._drop(key)  # the perception no longer reports it
         for key, (p_obs, v_obs) in obs.items():
             v_rel = v - v_obs
             speed = norm3(v_rel)
@@ -192,16 +243,20 @@ class SharedController:
             cos = float(v_rel @ delta) / (speed * dist) if moving and dist > 1e-9 else 0.0
             if key in self.chains:
                 if (moving and cos < -cfg.release_cos) or dist > d + cfg.release_margin_m:
-                    del self.chains[key]
+                    self._drop(key)
             elif dist <= d and moving and cos > cfg.activate_cos:
-                self.chains[key] = VirtualChain(p, p_obs, d, cfg.reanchor_rad)
+                self._attach(key, q, p, obs)
+
+    def _drop(self, key: int) -> None:
+        del self.chains[key]
+        self._bias.pop(key, None)
 
     def _shape(self, obs: Obstacles, p: F64, v: F64) -> F64:
         """Guard and bias relative to the active obstacles; returns the shaped velocity."""
         for key in self.chains:
             v = guard_elevation(v, p, obs[key][0], self._min_elev)
         key = min(self.chains, key=lambda k: norm3(obs[k][0] - p))
-        bias = tangential_bias(v, p, obs[key][0], self.cfg.bias_ratio, self._bias_dir)
+        bias = tangential_bias(v, p, obs[key][0], self.cfg.bias_ratio, self._bias[key])
         if bias.any():
             w = v + bias
             for k in self.chains:
@@ -241,16 +296,21 @@ class SharedController:
         if x.shape not in ((3,), (6,)):
             raise ValueError(f"master command must have shape (3,) or (6,), got {x.shape}")
         v_master, status = sanitize_command(x, cfg.command_max_speed)
-        p, R, J = self.arm.kinematics(q)
+        if self.protect is not None:
+            p, R, J, oMi, J_joints = self.arm.joint_kinematics(q)
+        else:
+            p, R, J = self.arm.kinematics(q)
         lam = self._damping(J)
-        obs, stale_near = self._obstacles(obstacles, t, p) if self.avoidance else ({}, False)
+        if self.avoidance:
+            obs, stale_near, self._balls = self._obstacles(obstacles, t, p)
+        else:
+            obs, stale_near = {}, False
         v = cfg.k_lin * v_master
         if self.avoidance:
-            self._update_chains(obs, p, v)
+            self._update_chains(obs, p, v, q)
         e_ori = orientation_error(self.R_des, R)
         # eq. (6) on the master's own velocity: the clip bounds the arm's command, not what the
-        # operator feels (a hand at 0.8 m/s had felt the damper of 0.5 m/s); a rejected
-        # (non-finite) command gives none
+        # operator feels; a rejected (non-finite) command gives none
         v_hand = x[:3] if status != "rejected" else v_master
         twist, force = self._command(obs, p, v, e_ori, v_hand)
         base = dict(
@@ -258,20 +318,24 @@ class SharedController:
             R_tool=R,
             J=J,
             twist=twist,
-            force=force,
             lam=lam,
             bias=twist[:3] - v,
             command_status=status,
             ori_err_rad=norm3(e_ori),
-            active=tuple(self.chains),
         )
         if stale_near and cfg.stale_policy == "stop":
+            # the operator's command is ignored; the protection still moves the arm out of
+            # the way of a ball that comes at it
+            fr = self._protect(q, np.zeros(m), J, oMi, J_joints, dt) if self.protect else None
             return StepResult(
-                qdot=np.zeros(m),
+                qdot=fr.qdot if fr else np.zeros(m),
                 mode="stopped",
                 scale=0.0,
                 stale=True,
                 locked=np.zeros(m, bool),
+                active=tuple(self.chains),
+                force=self._with_block(force, fr),
+                **self._filter_fields(fr),
                 **base,
             )
         qdot_o, J_c, N, tips, locked = self._solve(q, J, twist, lam, obs, p, dt, inspect)
@@ -280,11 +344,18 @@ class SharedController:
             # singularity) would take the tool in towards an obstacle within d that the
             # command leaves alone: the chain holds it at d for this step after all
             for key in guard:
-                self.chains[key] = VirtualChain(p, obs[key][0], cfg.threshold_m, cfg.reanchor_rad)
+                self._attach(key, q, p, obs)
             twist, force = self._command(obs, p, v, e_ori, v_hand)
-            base.update(twist=twist, force=force, bias=twist[:3] - v, active=tuple(self.chains))
+            base.update(twist=twist, bias=twist[:3] - v)
             qdot_o, J_c, N, tips, locked = self._solve(q, J, twist, lam, obs, p, dt, inspect)
-        qdot, qv, scale = scale_to_limits(qdot_o[:m], self.arm.qd_max, qdot_o[m:])
+        if len(self.chains) > 1 and (freed := self._free_one(q, J, twist, lam, obs, p, dt)):
+            qdot_o, J_c, N, tips, locked = freed
+            twist, force = self._command(obs, p, v, e_ori, v_hand)
+            base.update(twist=twist, bias=twist[:3] - v)
+        qdot, qv, scale = self._limit_speed(qdot_o, J, twist, lam, obs, p, locked)
+        fr = self._protect(q, qdot, J, oMi, J_joints, dt) if self.protect else None
+        if fr is not None:
+            qdot = fr.qdot
         for i, ch in enumerate(self.chains.values()):
             ch.integrate(qv[3 * i : 3 * i + 3], dt)
         shared = bool(self.chains)
@@ -299,8 +370,77 @@ class SharedController:
             N=N,
             thetas=tuple(c.theta.copy() for c in self.chains.values()),
             tips=tips,
+            active=tuple(self.chains),
+            force=self._with_block(force, fr),
+            **self._filter_fields(fr),
             **base,
         )
+
+    # -- whole-arm protection and speed limits ---------------------------------------------
+    def _protect(self, q: F64, qdot: F64, J: F64, oMi: list, J_joints: list, dt: float):
+        assert self.protect is not None
+        return self.protect(q, qdot, J, oMi, J_joints, self._balls, dt)
+
+    @staticmethod
+    def _filter_fields(fr: FilterResult | None) -> dict:
+        if fr is None:
+            return {}
+        return dict(protected=fr.binding, relaxed=fr.relaxed, clearance_m=fr.min_clearance_m,
+                    closest=fr.closest, v_lost=fr.v_lost)  # fmt: skip
+
+    def _with_block(self, force: F64, fr: FilterResult | None) -> F64:
+        """The master force plus, where the protection held the tool back, a damper against
+        the blocked direction, −K_b v_lost / k_lin, saturated with it to ``f_max``."""
+        if fr is None or not fr.binding:
+            return force
+        F = force - self.cfg.whole_arm.block_gain * fr.v_lost / self.cfg.k_lin
+        n = norm3(F)
+        return F * (self.fb.f_max / n) if n > self.fb.f_max else F
+
+    def _limit_speed(
+        self, qdot_o: F64, J: F64, twist: F64, lam: float, obs: Obstacles, p: F64,
+        locked: NDArray[np.bool_],
+    ) -> tuple[F64, F64, float]:  # fmt: skip
+        """``(q̇ (m,), θ̇ (3k,), factor)`` within the joint speed limits.
+
+        Free motion is scaled as a whole (its direction kept). In shared mode the
+        constraint's own part a = J_c^# ẋ_c (the tip following the obstacle, the drift
+        correction, the orientation hold) keeps priority: q̇ = a + s (q̇_o − a) with the
+        largest s ≤ 1 that the limits allow (:func:`vlink.controller.limits.priority_scale`),
+        so that only the operator's part is slowed; ``factor`` is s.
+        """
+        m = self.arm.nq
+        if not self.chains or speed_scale(qdot_o[:m], self.arm.qd_max) <= 1.0:
+            qdot, qv, scale = scale_to_limits(qdot_o[:m], self.arm.qd_max, qdot_o[m:])
+            return qdot, qv, scale
+        a = self._constraint_part(J, twist, lam, obs, p, locked)
+        out, s = priority_scale(a, qdot_o - a, np.concatenate(
+            [self.arm.qd_max, np.full(len(qdot_o) - m, np.inf)]))  # fmt: skip
+        return out[:m], out[m:], s
+
+    def _free_one(
+        self, q: F64, J: F64, twist: F64, lam: float, obs: Obstacles, p: F64, dt: float
+    ):
+        """With several chains active, the first whose ball the motion solved without its
+        chain leaves (ḋ > 0 relative to the ball): that chain is dropped and the solve
+        without it returned; None where every chain is needed.
+
+        Two chains hold the tool on the circle where their spheres meet; where the operator
+        heads along that circle's axis (two balls in a row), neither chain's command test
+        ever releases, and the tool stalls. The chain that only pulls the tool in is the one
+        to let go."""
+        every = dict(self.chains)
+        for key in every:
+            self.chains = {k: c for k, c in every.items() if k != key}
+            sol = self._solve(q, J, twist, lam, obs, p, dt, False)
+            p_obs, v_obs = obs[key]
+            rel = p - p_obs
+            rate = float((J[:3] @ sol[0][: self.arm.nq] - v_obs) @ rel) / max(norm3(rel), 1e-9)
+            if rate > self.cfg.command_deadband:
+                self._bias.pop(key, None)
+                return sol
+        self.chains = every
+        return None
 
     def _command(self, obs: Obstacles, p: F64, v: F64, e_ori: F64, v_hand: F64) -> tuple[F64, F64]:
         """The twist K ẋ_M (6,), shaped while a chain is active, and the master force (3,)."""
@@ -384,13 +524,33 @@ class SharedController:
         """
         cfg, m, k = self.cfg, self.arm.nq, len(self.chains)
         n = m + 3 * k
-        Jl = J
-        if locked.any():
-            Jl = J.copy()
-            Jl[:, locked] = 0.0
-            lam = self._damping(Jl)
+        Jl, lam = self._locked_jacobian(J, lam, locked)
         qdot_d = np.zeros(n)
         qdot_d[:m] = cfg.m_gain * (dls_inverse(Jl, lam) @ twist)  # ΔH = M J* K ẋ_M, eq. (4)
+        J_c, x_c, WJt, A, tips = self._constraint_system(Jl, twist, lam, obs, p)
+        try:
+            y = spd_solve(A, x_c - J_c @ qdot_d)
+        except np.linalg.LinAlgError:  # lam_min = 0 and the constraint's rank lost
+            A[np.diag_indices(len(x_c))] += 1e-8
+            y = spd_solve(A, x_c - J_c @ qdot_d)
+        qdot_o = qdot_d + WJt @ y
+        N = np.eye(n) - WJt @ spd_solve(A, J_c) if inspect else None
+        return qdot_o, J_c, N, tips
+
+    def _locked_jacobian(self, J: F64, lam: float, locked: NDArray[np.bool_]) -> tuple[F64, float]:
+        """J with the locked joints' columns removed, and its damping."""
+        if not locked.any():
+            return J, lam
+        Jl = J.copy()
+        Jl[:, locked] = 0.0
+        return Jl, self._damping(Jl)
+
+    def _constraint_system(
+        self, Jl: F64, twist: F64, lam: float, obs: Obstacles, p: F64
+    ) -> tuple[F64, F64, F64, F64, tuple[F64, ...]]:
+        """``(J_c, ẋ_c, W⁻¹J_cᵀ, A = J_c W⁻¹ J_cᵀ + λ_c² I, tips)`` of the active chains."""
+        cfg, m, k = self.cfg, self.arm.nq, len(self.chains)
+        n = m + 3 * k
         rows = 3 * k + (3 if cfg.hold_orientation else 0)
         J_c, x_c = np.zeros((rows, n)), np.empty(rows)
         tips = []
@@ -421,11 +581,16 @@ class SharedController:
         # damped as the paper's J_o* of eq. (2), by the singular part of eq. (1)'s λ schedule
         # (module docstring): exact where the arm is regular, bounded speeds near a singularity
         A[np.diag_indices(rows)] += max(lam**2 - cfg.lam_min**2, 0.0)
+        return J_c, x_c, WJt, A, tuple(tips)
+
+    def _constraint_part(
+        self, J: F64, twist: F64, lam: float, obs: Obstacles, p: F64, locked: NDArray[np.bool_]
+    ) -> F64:
+        """a = J_c^# ẋ_c (m+3k,): the part of eq. (5)'s q̇_o that serves the constraint."""
+        Jl, lam = self._locked_jacobian(J, lam, locked)
+        _, x_c, WJt, A, _ = self._constraint_system(Jl, twist, lam, obs, p)
         try:
-            y = spd_solve(A, x_c - J_c @ qdot_d)
-        except np.linalg.LinAlgError:  # lam_min = 0 and the constraint's rank lost
-            A[np.diag_indices(rows)] += 1e-8
-            y = spd_solve(A, x_c - J_c @ qdot_d)
-        qdot_o = qdot_d + WJt @ y
-        N = np.eye(n) - WJt @ spd_solve(A, J_c) if inspect else None
-        return qdot_o, J_c, N, tuple(tips)
+            return WJt @ spd_solve(A, x_c)
+        except np.linalg.LinAlgError:
+            A[np.diag_indices(len(x_c))] += 1e-8
+            return WJt @ spd_solve(A, x_c)

@@ -58,7 +58,7 @@ def check_reachable(cfg: TeleopConfig) -> None:
     ``scene.goals`` (the controller holds the start's orientation, so a goal the tool cannot
     reach pointing down is never reached: its episodes had run to the time limit), and where
     an obstacle drawn from the scene's ranges can touch the tool at the start or a goal."""
-    arm = ArmModel(cfg.arm.tool_offset)
+    arm = ArmModel(cfg.arm.tool_offset, tool_radius=cfg.arm.tool_radius_m)
     tool = f"with the tool pointing down (arm.tool_offset={list(cfg.arm.tool_offset)})"
     try:
         q_start = arm.solve_ik(np.asarray(cfg.scene.start, dtype=np.float64), R_TOOL_DOWN)

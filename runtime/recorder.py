@@ -362,7 +362,7 @@ def record_episodes(
 
     rc = runtime_config(cfg.perception)
     rec = EpisodeRecorder(root, fps=check_recording(cfg, root))
-    arm = ArmModel(cfg.arm.tool_offset)
+    arm = ArmModel(cfg.arm.tool_offset, tool_radius=cfg.arm.tool_radius_m)
     world = SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
     try:
         for i in range(episodes):

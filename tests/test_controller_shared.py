@@ -339,7 +339,7 @@ def test_joints_stopped_at_their_range_keep_the_tip_constraint(monkeypatch) -> N
     monkeypatch.setattr(shared, "joints_to_lock", counted)
     rng = np.random.default_rng(0)
     margin = np.deg2rad(ControllerConfig().joint_limit_margin_deg)
-    n_locked, most_solves, n_damped = 0, 0, 0
+    n_locked, most_solves, n_damped, n_protected = 0, 0, 0, 0
     for _ in range(400):
         q = rng.uniform(0.6 * ARM.q_min, 0.6 * ARM.q_max)
         near = rng.choice(7, size=rng.integers(3, 6), replace=False)
@@ -354,6 +354,9 @@ def test_joints_stopped_at_their_range_keep_the_tip_constraint(monkeypatch) -> N
         solves.clear()
         res = ctl.step(q, v, 0.0, [ObstacleEstimate(p + 0.1749 * u, 0.06, 0.0)], DT)
         if res.mode != "shared" or not res.locked.any():
+            continue
+        if res.protected:  # a link is near the ball too: the whole-arm filter's tests judge it
+            n_protected += 1
             continue
         n_locked += 1
         most_solves = max(most_solves, len(solves))
@@ -372,6 +375,7 @@ def test_joints_stopped_at_their_range_keep_the_tip_constraint(monkeypatch) -> N
         assert ARM.within_limits(q_next, tol=1e-9)
     assert n_locked > 100 and most_solves >= 4  # three lock rounds, then the clean solve
     assert n_damped > 20 and n_locked - n_damped > 20  # both cases seen (115 and 72 of 187)
+    assert n_protected < n_locked  # most of the poses have only the tool near the ball
 
 
 @pytest.mark.parametrize("elbow", [1e-2, 1e-3, 1e-4])
