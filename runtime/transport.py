@@ -342,20 +342,25 @@ class EstimateClient:
         sock = self._sock
         if sock is None:
             return False
+        # the scene counts as sent before its bytes leave: a fast server's estimate of it
+        # can reach the reader thread before sendall returns (it was then refused as an
+        # estimate of a frame never sent, and the frame lost)
+        with self._cv:
+            before = self._newest_scene_s
+            if msg.episode == self._episode:
+                self._newest_scene_s = msg.stamp_s if before is None else max(before, msg.stamp_s)
+            recorded = self._newest_scene_s
         try:
             with self._send_lock:
                 sock.sendall(encode(msg))
-            self.stats.sent += 1
-            if msg.episode == self._episode:
-                with self._cv:
-                    newest = self._newest_scene_s
-                    self._newest_scene_s = (
-                        msg.stamp_s if newest is None else max(newest, msg.stamp_s)
-                    )
-            return True
         except OSError:
             self.stats.send_failures += 1
+            with self._cv:
+                if self._newest_scene_s == recorded:  # no other scene or episode since
+                    self._newest_scene_s = before
             return False
+        self.stats.sent += 1
+        return True
 
     def _run(self) -> None:
         while not self._stop.is_set():

@@ -357,3 +357,40 @@ def test_the_preflight_tells_a_silent_listener_and_a_busy_server_from_vlink_perc
             shared_client(rc.transport).close()
         finally:
             taken.close()
+
+
+class _AnsweredWhileSending:
+    """The client's socket, whose ``sendall`` returns only once the server has answered the
+    scene and the client's reader has taken the answer in: a server faster than the
+    sender's own bookkeeping, made certain instead of left to the scheduler."""
+
+    def __init__(self, sock, server, client):
+        self._sock, self._server, self._client = sock, server, client
+
+    def sendall(self, data):
+        self._sock.sendall(data)
+        scene = self._server.next_scene(2.0)
+        assert scene is not None
+        before = self._client.stats.received + self._client.stats.malformed
+        self._server.publish(_est(scene.seq, scene.stamp_s))
+        assert _wait(lambda: self._client.stats.received + self._client.stats.malformed > before)
+
+    def __getattr__(self, name):
+        return getattr(self._sock, name)
+
+
+def test_an_estimate_back_before_send_scene_returns_is_that_frame_s(link):
+    """The reader had judged the estimate of a scene not yet recorded as sent, called it an
+    estimate of a frame never sent (malformed) and dropped it: with a fast server (one that
+    answers from a cache, or on another core) the frame was lost."""
+    server, client = link
+    client.start_episode(0)
+    assert client.send_scene(SceneMsg(0, 0.5, (0.0,) * 7))  # the episode's first scene
+    assert server.next_scene(2.0) is not None
+    server.publish(_est(0, 0.5))
+    assert client.wait_for(0.5, 2.0) is not None
+    client._sock = _AnsweredWhileSending(client._sock, server, client)
+    assert client.send_scene(SceneMsg(1, 0.6, (0.0,) * 7))
+    got = client.wait_for(0.6, 2.0)
+    assert got is not None and got.frame_stamp_s == 0.6
+    assert client.stats.malformed == 0, client.last_error
