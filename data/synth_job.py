@@ -30,7 +30,6 @@ from tqdm import tqdm
 
 from vlink.config import validate_config
 from vlink.data.config import SPLITS, SynthConfig
-from vlink.data.generate import FrameMaker, _init_worker, _work
 from vlink.data.writer import (
     assemble_split,
     is_finished,
@@ -132,6 +131,8 @@ def _make_frames(
 ) -> str | None:
     if not todo:
         return None
+    from vlink.data.generate import FrameMaker, _init_worker, _work  # pybullet: after the config
+
     bar = tqdm(total=len(todo), unit="frame", disable=not progress, smoothing=0.1)
     renderers: set[str] = set()
     try:

@@ -18,8 +18,6 @@ from pathlib import Path
 from pydantic import Field, field_validator
 
 from vlink.config import Config
-from vlink.detector.checkpoint import checkpoint_scenes, load_checkpoint, model_from_checkpoint
-from vlink.detector.export import export_model
 from vlink.errors import ConfigError, DataError
 from vlink.jobs import job_parser, path_flags, print_summary, resolve_config
 
@@ -73,6 +71,10 @@ def run(cfg: ExportConfig) -> dict[str, object]:
     if cfg.checkpoint is None:
         raise ConfigError("no checkpoint given: use --checkpoint PATH")
     out = check_export_target(cfg)
+    # torch: imported once the config and the target are checked
+    from vlink.detector.checkpoint import checkpoint_scenes, load_checkpoint, model_from_checkpoint
+    from vlink.detector.export import export_model
+
     t0 = time.perf_counter()
     ckpt = load_checkpoint(cfg.checkpoint)
     model, mcfg, pcfg, names = model_from_checkpoint(ckpt)

@@ -42,7 +42,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from vlink.errors import InputError, VlinkError
 from vlink.localizer.irls import LOSSES, robust_gauss_newton
@@ -380,6 +379,8 @@ def _refine(
 
     x0 = np.append(c0, r0) if free_r else c0.copy()
     if solver == "scipy":
+        from scipy.optimize import least_squares  # 0.3-0.5 s of import: only where chosen
+
         sol = least_squares(
             lambda x: fun_jac(x)[0], x0, jac=lambda x: fun_jac(x)[1], loss=loss,
             f_scale=f_scale, method="trf", max_nfev=15, xtol=1e-6, ftol=1e-6,

@@ -15,21 +15,28 @@ DIR/summary.json, report.md, config.yaml and plots (vlink.controller.study).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from vlink.controller.config import TeleopConfig
-from vlink.controller.experiment import Condition
-from vlink.controller.study import StudyResult, headline, run_study
 from vlink.jobs import job_parser, print_summary, refuse_overrides, resolve_config
 from vlink.runtime.preflight import check_study_perception, refuse_detector_keys
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
-CONDITIONS = [Condition(o, a) for o in ("direct", "careful") for a in (True, False)]
+if TYPE_CHECKING:  # the study's modules load pybullet: imported once the config is valid
+    from vlink.controller.study import StudyResult
+
+#: the paper's four conditions, (operator, avoidance)
+CONDITIONS = [(o, a) for o in ("direct", "careful") for a in (True, False)]
 
 
 def run(cfg: TeleopConfig, out: str | Path, show_progress: bool = True) -> StudyResult:
     """All four conditions on ``cfg.episodes`` scenes."""
     check_study_perception(cfg)
-    return run_study(cfg, CONDITIONS, out, "vlink experiment", show_progress)
+    from vlink.controller.experiment import Condition
+    from vlink.controller.study import run_study
+
+    conds = [Condition(o, a) for o, a in CONDITIONS]
+    return run_study(cfg, conds, out, "vlink experiment", show_progress)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,5 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     result = run(cfg, args.out)
     print(result.report)
+    from vlink.controller.study import headline
+
     print_summary("vlink experiment", result.outputs, headline(result))
     return 0

@@ -23,6 +23,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from typing import ClassVar
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -47,6 +48,9 @@ class PerceiveConfig(Config):
     idle_exit_s: float | None = Field(None, gt=0)
     seed: int = Field(0, ge=0)
     progress: bool = True
+    #: keys of the sections that this job does not read, and refuses where given (``vlink
+    #: config perceive`` leaves them out)
+    unread_keys: ClassVar[frozenset[str]] = frozenset({"perception.transport"})
 
     @model_validator(mode="after")
     def _one_address(self) -> PerceiveConfig:

@@ -19,7 +19,6 @@ import argparse
 from typing import Any
 
 from vlink.config import validate_config
-from vlink.controller.study import study_workers
 from vlink.errors import ConfigError
 from vlink.jobs import refuse_overrides
 from vlink.runtime.config import RuntimePerceptionConfig, TransportConfig, runtime_config
@@ -41,6 +40,8 @@ def check_study_perception(cfg: Any) -> None:
                 "these are the perception server's; give them to `vlink perceive` "
                 "(perception.KEY=...), where they act"
             )
+        from vlink.controller.study import study_workers  # pybullet: after the config
+
         study_workers(cfg)
         from vlink.runtime.perception import wait_for_server  # onnxruntime, pybullet: lazily
 

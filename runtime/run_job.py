@@ -5,6 +5,8 @@
     vlink run --out runs/noisy perception.noise_sigma_m=0.003 perception.delay_s=0.033
     vlink run configs/sim/teleop.yaml --perception detector --out runs/detector
     vlink run --perception detector --episodes 2 --record runs/rec --out runs/det
+    vlink run --scenes my_scenes.yaml --operator careful --out runs/mine
+    vlink run configs/sim/clutter.yaml --episodes 500 --out runs/clutter
 
 ``--record DIR`` also writes the episodes of the first (operator, avoidance) condition as a
 LeRobotDataset (v3): Kinect colour, depth (float32 metres), joint state, master twist,
@@ -24,19 +26,24 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from vlink.controller.config import TeleopConfig
-from vlink.controller.experiment import Condition
-from vlink.controller.study import StudyResult, headline, run_study
 from vlink.errors import ConfigError
 from vlink.jobs import job_parser, print_summary, resolve_config
 from vlink.runtime.preflight import check_study_perception, refuse_detector_keys
+
+if TYPE_CHECKING:  # the study's modules load pybullet: imported once the config is valid
+    from vlink.controller.study import StudyResult
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
 
 
 def run(cfg: TeleopConfig, out: str | Path, show_progress: bool = True) -> StudyResult:
     """Every (operator, avoidance) pair of ``cfg`` on ``cfg.episodes`` scenes."""
+    from vlink.controller.experiment import Condition
+    from vlink.controller.study import run_study
+
     conds = [Condition(o, a) for o, a in itertools.product(cfg.operators, cfg.avoidance)]
     check_study_perception(cfg)
     return run_study(cfg, conds, out, "vlink run", show_progress)
@@ -52,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, help="seed of the scenes and the noise")
     p.add_argument("--workers", type=int, help="processes (0: one per core)")
     p.add_argument("--record", metavar="DIR", help="also write a LeRobotDataset of the episodes")
+    p.add_argument("--scenes", metavar="FILE", help="JSON or YAML scenes: one episode each")
     args = p.parse_args(argv)
     extra = []
     if args.perception:
@@ -64,6 +72,12 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, key) is not None:
             extra.append(f"{key}={getattr(args, key)}")
     cfg = resolve_config(TeleopConfig, args, extra)
+    if args.scenes:
+        if args.episodes is not None:
+            raise ConfigError("--scenes runs one episode per scene: leave out --episodes")
+        from vlink.controller.scenes_file import with_scenes
+
+        cfg = with_scenes(cfg, args.scenes)
     refuse_detector_keys(args, cfg)
     if args.record and cfg.perception_kind != "detector":
         raise ConfigError("--record needs --perception detector (it records the Kinect frames)")
@@ -80,5 +94,7 @@ def main(argv: list[str] | None = None) -> int:
             cfg, args.record, cfg.episodes, cfg.operators[0], cfg.avoidance[0], cfg.seed
         )
         outputs["lerobot_dataset"] = f"{args.record} ({rec.n_frames} frames)"
+    from vlink.controller.study import headline
+
     print_summary("vlink run", outputs, headline(result))
     return 0

@@ -1,21 +1,23 @@
 """vlink.training: YOLOv2 region loss, augmentation, training loop, COCO evaluation.
 
 Imports vlink.detector (the model and the checkpoint format), never the other way round.
+The public names are imported on first use (:mod:`vlink.lazy`), so ``vlink val`` and
+``vlink train`` validate their configs before torch is imported.
 """
 
-from vlink.training.anchors import kmeans_anchors
-from vlink.training.config import TrainConfig
-from vlink.training.evaluate import EvalResult, evaluate
-from vlink.training.loop import TrainResult, train
-from vlink.training.loss import LossConfig, RegionLoss
+from __future__ import annotations
 
-__all__ = [
-    "EvalResult",
-    "LossConfig",
-    "RegionLoss",
-    "TrainConfig",
-    "TrainResult",
-    "evaluate",
-    "kmeans_anchors",
-    "train",
-]
+from vlink.lazy import lazy_exports
+
+_EXPORTS = {
+    "EvalResult": "vlink.training.evaluate",
+    "LossConfig": "vlink.training.loss_config",
+    "RegionLoss": "vlink.training.loss",
+    "TrainConfig": "vlink.training.config",
+    "TrainResult": "vlink.training.loop",
+    "evaluate": "vlink.training.evaluate",
+    "kmeans_anchors": "vlink.training.anchors",
+    "train": "vlink.training.loop",
+}
+
+__getattr__, __dir__, __all__ = lazy_exports(__name__, _EXPORTS)

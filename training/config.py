@@ -8,10 +8,10 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
-from vlink.detector.model import ModelConfig, PostConfig
+from vlink.detector.model_config import ModelConfig, PostConfig
 from vlink.limits import MAX_THREADS
-from vlink.training.augment import AugmentConfig
-from vlink.training.loss import LossConfig
+from vlink.training.augment_config import AugmentConfig
+from vlink.training.loss_config import LossConfig
 
 
 class OptimConfig(Config):

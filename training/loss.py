@@ -34,23 +34,10 @@ largest count M. A loop over the images took 23-36 ms, forward and backward, for
 from __future__ import annotations
 
 import torch
-from pydantic import Field
 from torchvision.ops import box_convert, box_iou
 
-from vlink.config import Config
 from vlink.detector.box_coder import BoxCoder
-
-
-class LossConfig(Config):
-    """Scales of the region loss (Darknet's names and yolov2-tiny defaults)."""
-
-    coord_scale: float = Field(1.0, ge=0)
-    object_scale: float = Field(5.0, ge=0)
-    noobject_scale: float = Field(1.0, ge=0)
-    class_scale: float = Field(1.0, ge=0)
-    ignore_thresh: float = Field(0.6, ge=0, le=1)
-    prior_scale: float = Field(0.01, ge=0)
-    prior_images: int = Field(12800, ge=0)
+from vlink.training.loss_config import LossConfig
 
 
 def wh_iou_t(wh: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:

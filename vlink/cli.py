@@ -10,7 +10,9 @@
     vlink experiment [CONFIG] --episodes N --out DIR
     vlink perceive [CONFIG]
     vlink demo
+    vlink config JOB [CONFIG] [key=value ...]   # the job's resolved config, with comments
 
+Overrides take ``key.sub=value`` or LeRobot's ``--key.sub=value``.
 Each job lives in its stage's package and is imported only when called, so
 ``vlink --help`` stays fast. A :class:`~vlink.errors.VlinkError` (a user's mistake)
 prints as one line and exits 2, as does a full or read-only disk; Ctrl-C exits 130.
@@ -18,6 +20,7 @@ prints as one line and exits 2, as does a full or read-only disk; Ctrl-C exits 1
 
 from __future__ import annotations
 
+import difflib
 import errno
 import importlib
 import sys
@@ -37,6 +40,7 @@ JOBS: dict[str, tuple[str, str]] = {
     "experiment": ("vlink.runtime.experiment_job", "the paper's experiment: all conditions"),
     "perceive": ("vlink.runtime.perceive_job", "stream obstacle estimates over TCP"),
     "demo": ("vlink.runtime.demo_job", "short experiment with the shipped detector in the loop"),
+    "config": ("vlink.config_job", "print a job's resolved config, with the comments of its keys"),
 }
 
 
@@ -75,7 +79,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     name, rest = argv[0], argv[1:]
     if name not in JOBS:
-        print(f"vlink: error: unknown job {name!r}; jobs: {', '.join(JOBS)}", file=sys.stderr)
+        near = difflib.get_close_matches(name, JOBS, n=1)
+        hint = f"did you mean `{near[0]}`? " if near else ""
+        print(f"vlink: error: unknown job {name!r}; {hint}jobs: {', '.join(JOBS)}", file=sys.stderr)
         return 2
     try:
         module = importlib.import_module(JOBS[name][0])

@@ -17,6 +17,7 @@ path and what it accepts, before any work starts.
 
 from __future__ import annotations
 
+import difflib
 import os
 import types
 from pathlib import Path
@@ -150,7 +151,8 @@ def format_validation_error(
 ) -> str:
     """One line per problem: ``<source>: key.path: message (got value)``.
 
-    An unknown key lists the keys its section accepts.
+    An unknown key names the nearest key of its section (``did you mean `epochs`?``, a hint:
+    nothing is corrected) and lists the keys the section accepts.
     """
     lines = []
     errors = e.errors()
@@ -162,7 +164,9 @@ def format_validation_error(
         loc = ".".join(str(p) for p in err["loc"])
         if err["type"] == "extra_forbidden":
             known = _fields_at(cls, err["loc"][:-1]) if cls is not None else None
-            msg = "unknown key" + (f"; accepted: {', '.join(known)}" if known else "")
+            near = difflib.get_close_matches(str(err["loc"][-1]), known or [], n=1)
+            msg = "unknown key" + (f" (did you mean `{near[0]}`?)" if near else "")
+            msg += f"; accepted: {', '.join(known)}" if known else ""
         else:
             msg = err["msg"].removeprefix("Value error, ")
         got = err.get("input")

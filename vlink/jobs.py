@@ -12,6 +12,7 @@ import json
 import multiprocessing
 import multiprocessing.context
 import os
+import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -76,7 +77,29 @@ class JobParser(argparse.ArgumentParser):
     ``parse_args`` here is argparse's ``parse_intermixed_args``."""
 
     def parse_args(self, args=None, namespace=None):  # type: ignore[override]
-        return self.parse_intermixed_args(args, namespace)
+        args = list(sys.argv[1:] if args is None else args)
+        return self.parse_intermixed_args(self.lerobot_overrides(args), namespace)
+
+    def lerobot_overrides(self, args: list[str]) -> list[str]:
+        """``args`` with LeRobot's ``--key.sub=value`` form as ``key.sub=value``, where the
+        parser takes overrides and ``--key`` is none of its flags (nor the start of one:
+        argparse's abbreviations stay argparse's). Items after ``--`` are left as they are."""
+        if not any(a.dest == "rest" for a in self._actions):
+            return args
+        out = []
+        for i, item in enumerate(args):
+            if item == "--":
+                return out + args[i:]
+            flag, eq, _ = item.partition("=")
+            if (
+                eq
+                and flag.startswith("--")
+                and len(flag) > 2
+                and not any(o.startswith(flag) for o in self._option_string_actions)
+            ):
+                item = item[2:]
+            out.append(item)
+        return out
 
     def add_argument(self, *names, **kwargs):  # type: ignore[override]
         """A flag's value may not be empty: ``--out "$OUT"`` with OUT unset would otherwise
