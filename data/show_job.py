@@ -5,7 +5,8 @@
 
 Each tile pairs the colour image (boxes, class names and visible fractions drawn; crowd
 balls, those with too few visible pixels to count, in grey) with the depth, colour-mapped
-from 0.5 m (blue) to 4.5 m (red), invalid black.
+from 0.5 m (blue) to 4.5 m (red), invalid black; a colour bar under the tiles gives the
+scale in metres.
 """
 
 from __future__ import annotations
@@ -33,6 +34,35 @@ def depth_colormap(depth_m: np.ndarray, z_min: float = 0.5, z_max: float = 4.5) 
     rgb = bgr[..., ::-1].copy()
     rgb[~(d > 0)] = 0
     return rgb
+
+
+#: the colour bar's height [px]: the gradient, then its tick labels
+BAR_H, _GRADIENT_H = 34, 14
+
+
+def depth_colorbar(width: int, z_min: float = 0.5, z_max: float = 4.5) -> np.ndarray:
+    """(BAR_H, width, 3) uint8 RGB: the scale of :func:`depth_colormap`. Column ``u`` of the
+    gradient (its first ``_GRADIENT_H`` rows) is the colour of depth ``z_min + (z_max -
+    z_min) u / (width - 1)``; under it, ticks every metre from ``z_min`` and what black is."""
+    if width < 2:
+        raise ValueError(f"a colour bar needs at least 2 columns, got {width}")
+    bar = np.full((BAR_H, width, 3), 255, np.uint8)
+    z = np.linspace(z_min, z_max, width)
+    bar[:_GRADIENT_H] = depth_colormap(z[None, :], z_min, z_max)
+    font, black = cv2.FONT_HERSHEY_SIMPLEX, (0, 0, 0)
+    for tick in np.arange(z_min, z_max + 1e-9, 1.0):
+        u = round((tick - z_min) / (z_max - z_min) * (width - 1))
+        cv2.line(bar, (u, _GRADIENT_H), (u, _GRADIENT_H + 3), black, 1)
+        text = f"{tick:g} m"
+        (tw, _), _ = cv2.getTextSize(text, font, 0.4, 1)
+        x = min(max(u - tw // 2, 0), width - tw)
+        cv2.putText(bar, text, (x, BAR_H - 4), font, 0.4, black, 1, cv2.LINE_AA)
+    note = "depth; black: no return"
+    (tw, _), _ = cv2.getTextSize(note, font, 0.4, 1)
+    if width > 4 * tw:  # room between the ticks' labels
+        cv2.putText(bar, note, ((width - tw) // 2 + width // 8, BAR_H - 4), font, 0.4, black, 1,
+                    cv2.LINE_AA)  # fmt: skip
+    return bar
 
 
 def draw_tile(split: DatasetSplit, i: int) -> np.ndarray:
@@ -108,6 +138,7 @@ def run(
     for k, t in enumerate(tiles):
         r, c = divmod(k, cols)
         sheet[r * h : r * h + t.shape[0], c * w : c * w + t.shape[1]] = t
+    sheet = np.concatenate([sheet, depth_colorbar(sheet.shape[1])], axis=0)
     ok, buf = cv2.imencode(".png", sheet[..., ::-1])
     if not ok:
         raise DataError("PNG encoding of the contact sheet failed")

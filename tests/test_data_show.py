@@ -9,7 +9,7 @@ import pytest
 from vlink.cli import main as cli_main
 from vlink.config import load_config
 from vlink.data.config import SynthConfig
-from vlink.data.show_job import depth_colormap
+from vlink.data.show_job import BAR_H, depth_colorbar, depth_colormap
 from vlink.data.synth_job import run
 
 # pycocotools 2.0 calls numpy's __array__ without copy=: numpy 2 warns on every mask
@@ -23,8 +23,10 @@ def test_contact_sheet(tmp_path, capsys):
     sheet = tmp_path / "sheet.png"
     assert cli_main(["show", str(data), "--out", str(sheet), "--split", "train", "--n", "3"]) == 0
     img = cv2.imread(str(sheet))
-    assert img.shape == (2 * 424, 2 * 2 * 512, 3)
+    assert img.shape == (2 * 424 + BAR_H, 2 * 2 * 512, 3)  # the tiles, then the colour bar
     assert img[:424, :512].std() > 10  # colour drawn
+    bar = img[2 * 424 :, :, ::-1]
+    assert np.array_equal(bar, depth_colorbar(2 * 2 * 512))
     assert cli_main(["show", str(data), "--out", str(sheet), "--split", "val"]) == 2
     err = capsys.readouterr().err.strip()
     assert "no images" in err and "--split train" in err and len(err.splitlines()) == 1, err
@@ -70,3 +72,17 @@ def test_depth_colormap_invalid_is_black():
     rgb = depth_colormap(d)
     assert rgb.dtype == np.uint8 and np.all(rgb[0, 0] == 0) and np.all(rgb[0, 3] == 0)
     assert rgb[0, 1].any() and not np.array_equal(rgb[0, 1], rgb[0, 2])
+
+
+def test_the_depth_colour_bar_is_the_colour_map_with_its_range_written_under_it():
+    bar = depth_colorbar(401)
+    assert bar.shape == (BAR_H, 401, 3) and bar.dtype == np.uint8
+    # column u is the colour of depth 0.5 + 4 u / 400 [m]: 0.5 m at the left, 4.5 m at the right
+    z = np.linspace(0.5, 4.5, 401)
+    assert np.array_equal(bar[0], depth_colormap(z[None, :])[0])
+    assert np.array_equal(bar[0, 0], depth_colormap(np.array([[0.5]]))[0, 0])
+    assert np.array_equal(bar[0, -1], depth_colormap(np.array([[4.5]]))[0, 0])
+    labels = bar[BAR_H - 14 :]
+    assert (labels < 128).any()  # the tick labels are drawn (dark text on white)
+    with pytest.raises(ValueError, match="at least 2 columns"):
+        depth_colorbar(1)
