@@ -36,35 +36,50 @@ def read_rows(path: str | os.PathLike[str]) -> list[dict[str, str]]:
 
 
 def plot_curves(csv_path: str | os.PathLike[str], png_path: str | os.PathLike[str]) -> None:
-    """Loss terms and validation mAP against the epoch."""
+    """Loss terms and validation mAP against the epoch (:func:`curves_figure`), as a PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = read_rows(csv_path)
-    if not rows:
+    fig = curves_figure(read_rows(csv_path))
+    if fig is None:
         return
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    write_bytes(png_path, buf.getvalue())
+
+
+def curves_figure(rows: list[dict[str, str]]):
+    """The figure of :func:`plot_curves` from a log's rows (None: no rows): the loss terms
+    [per image, log scale] and the validation mAP [0-1], each against whole epochs."""
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    if not rows:
+        return None
     ep = [int(r["epoch"]) for r in rows]
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     for k in ("loss", "coord", "obj", "noobj", "cls"):
         if k in rows[0]:
             a.plot(ep, [float(r[k]) for r in rows], label=k)
     a.set_yscale("log")
-    a.set_xlabel("epoch")
-    a.set_title("training loss (per image)")
+    a.set_ylabel("loss per image (log scale)")
+    a.set_title("training loss")
     a.legend()
     for k in ("map50", "map50_95"):  # epochs without validation hold NaN: skip them
         pts = [(e, float(r[k])) for e, r in zip(ep, rows, strict=True) if r[k] != "nan"]
         if pts:
             b.plot(*zip(*pts, strict=True), marker="o", label=k)
     b.set_ylim(0, 1)
-    b.set_xlabel("epoch")
+    b.set_ylabel("mAP (COCO, 0-1)")
     b.set_title("validation mAP")
     if b.get_legend_handles_labels()[0]:
         b.legend()
+    for ax in (a, b):  # the same epochs on both, padded: a lone point gets whole ticks too
+        ax.set_xlim(min(ep) - 0.25, max(ep) + 0.25)
+        ax.set_xlabel("epoch")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # no epoch 1.5
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
-    write_bytes(png_path, buf.getvalue())
+    return fig
