@@ -233,11 +233,43 @@ def _crop(rgb: np.ndarray, box, pad: float = 1.0, least: int = 48):
     return rgb[v1:v2, u1:u2], (x1 - u1, y1 - v1, x2 - u1, y2 - v1)
 
 
+def _colour(class_name: str | None) -> str:
+    return (class_name or "").removesuffix("_ball")
+
+
+def caption(e: FalsePositive | Miss, conf_threshold: float) -> str:
+    """Two lines that say what an error of :func:`plot_errors` is, in words: what the model
+    said or missed, then why it counts (the kind of the module docstring)."""
+    if isinstance(e, FalsePositive):
+        why = {
+            "duplicate": "2nd box on a ball",
+            "class": f"on a {_colour(e.other)} ball",
+            "localisation": f"box off (IoU {e.iou:.2f})",
+            "both": f"off, on a {_colour(e.other)} ball",
+            "background": "on no ball",
+        }[e.kind]
+        return f"false {_colour(e.class_name)}, score {e.score:.2f}\n{why}"
+    if e.kind == "missed":
+        why = (
+            f"found at {e.best_score:.2f} < {conf_threshold:g}"
+            if e.best_score > 0
+            else "not found at all"
+        )
+    else:
+        why = {
+            "class": f"taken for {_colour(e.other)}",
+            "merged": "one box for 2 balls",
+            "localisation": "box off the ball",
+        }[e.kind]
+    return f"missed {_colour(e.class_name)} ({e.visible_fraction:.0%} seen)\n{why}"
+
+
 def plot_errors(
     report: ErrorReport, split: DatasetSplit, png_path: str | os.PathLike[str], cols: int = 8
 ) -> bool:
     """A contact sheet: a crop round each listed false positive (top rows, highest score
-    first) and each listed miss (below, largest first), the box drawn, its kind captioned.
+    first) and each listed miss (below, largest first), the box drawn, captioned by
+    :func:`caption`.
     Returns False, writing nothing, where the report lists no error."""
     import matplotlib
 
@@ -264,13 +296,7 @@ def plot_errors(
         ax.imshow(crop, interpolation="nearest")
         colour = "magenta" if what == "FP" else "cyan"
         ax.add_patch(Rectangle((a, b), c - a, d - b, fill=False, ec=colour, lw=1.2))
-        if what == "FP":
-            cap = f"FP {e.class_name.split('_')[0]} {e.score:.2f}\n{e.kind}"
-        else:
-            cap = f"miss {e.class_name.split('_')[0]} {e.visible_fraction:.0%}\n{e.kind}"
-            cap += f" {e.other.split('_')[0]}" if e.other else ""
-            cap += f" {e.best_score:.2f}" if e.kind == "missed" else ""
-        ax.set_title(f"{cap}\n#{e.image_index}", fontsize=7)
+        ax.set_title(f"{caption(e, report.conf_threshold)}\n#{e.image_index}", fontsize=7)
     fig.suptitle(
         f"errors at score >= {report.conf_threshold:g}: false positives (magenta), "
         "missed balls (cyan)",
