@@ -13,6 +13,7 @@ from vlink.detector import ModelConfig, OnnxDetector, PostConfig, TorchDetector,
 from vlink.detector.export import OPSET, export_model
 from vlink.detector.preprocess import PREPROCESS_SPEC
 from vlink.errors import InputError, ModelError, VlinkError
+from vlink.jobs import default_path
 
 torch.set_num_threads(1)
 NAMES = ["blue_ball", "red_ball"]
@@ -283,9 +284,9 @@ def test_int8_quantised_model_keeps_metadata_and_runs(exported, tmp_path):
     assert any(n.op_type == "QuantizeLinear" for n in proto.graph.node)
     x = preprocess_frame(frames[0])
     raw_q, raw_f = det_q.raw(x)[0], det_f.raw(x)[0]
-    # INT8 is an approximation: close to float, not equal
+    # INT8 is an approximation: close to float, not equal (its detections against float's
+    # on rendered frames of the shipped model: test_int8_detections_match_float_on_kinect_frames)
     assert np.abs(raw_q - raw_f).max() < 0.25 * np.abs(raw_f).max() + 0.05
-    assert isinstance(det_q(frames[1]), list)
     # the weights use 7 bits by default (no saturation on CPUs without VNNI), 8 on request
     assert _int8_weight_peak(proto) <= 64
     full = quantize_int8(exported[1], tmp_path / "q8.onnx", frames, reduce_range=False)
@@ -309,3 +310,92 @@ def preprocess_frame(rgb):
     from vlink.detector import preprocess
 
     return preprocess(rgb, SIZE)[0]
+
+
+SHIPPED = default_path("models/yolov2_balls.onnx")
+#: matching INT8 to float detections: same class, box IoU and score difference bounds, and
+#: the band round the operating threshold in which a detection may be on one side only
+INT8_MIN_IOU, INT8_MAX_DSCORE, INT8_BAND = 0.85, 0.08, 0.1
+
+
+def _kinect_frames(n: int, seed: int) -> list[np.ndarray]:
+    """``n`` colour frames of the simulated Kinect on its mount: the workspace, the arm at
+    home, three balls of three of the four classes each, at random spots over the table."""
+    from vlink.controller.kinematics import ArmModel
+    from vlink.data.workspace import BALL_COLORS
+    from vlink.runtime.protocol import BallMsg
+    from vlink.runtime.scene_view import SceneView
+
+    rng = np.random.default_rng(seed)
+    q = ArmModel().q_home
+    view = SceneView(depth_noise=False, shadows=False)
+    frames = []
+    try:
+        for _ in range(n):
+            balls: list[BallMsg] = []
+            for name in rng.choice(list(BALL_COLORS), 3, replace=False):
+                while True:
+                    r = float(rng.uniform(0.035, 0.08))
+                    c = (rng.uniform(0.35, 0.85), rng.uniform(-0.45, 0.45), rng.uniform(r, 0.5))
+                    if all(np.linalg.norm(np.subtract(c, b.center_world)) > r + b.radius + 0.05
+                           for b in balls):  # fmt: skip
+                        break
+                balls.append(BallMsg(str(name), tuple(float(x) for x in c), r))
+            view.set_state(q, balls)
+            frames.append(view.render(None)[0])
+    finally:
+        view.close()
+    return frames
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = w * h
+    return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
+
+
+def _match(a: list, b: list, must_from: float) -> tuple[list, list]:
+    """Pairs (IoU, score difference) of each detection of ``a`` with its best-overlapping
+    one of ``b`` of the same class, and the detections of ``a`` scoring >= ``must_from``
+    that have none."""
+    pairs, unmatched = [], []
+    for x in a:
+        same = [y for y in b if y.class_id == x.class_id]
+        best = max(same, key=lambda y: _iou(x.box_xyxy, y.box_xyxy), default=None)
+        if best is not None and _iou(x.box_xyxy, best.box_xyxy) > 0.5:
+            pairs.append((_iou(x.box_xyxy, best.box_xyxy), abs(x.score - best.score)))
+        elif x.score >= must_from:
+            unmatched.append(x)
+    return pairs, unmatched
+
+
+@pytest.mark.skipif(not SHIPPED.is_file(), reason="models/yolov2_balls.onnx is not built yet")
+def test_int8_detections_match_float_on_kinect_frames(tmp_path):
+    """The shipped model quantised as ``quantize_int8`` does (calibrated on 8 rendered
+    frames), run on 8 other ones: every float detection clear of the operating threshold
+    has an INT8 one of its class on the same ball, and the other way round, with box IoU
+    >= INT8_MIN_IOU and scores within INT8_MAX_DSCORE. The model card's INT8 figures
+    (models/README.md: AP50 unchanged, mAP50-95 0.04 lower) allow boxes a few pixels off,
+    not a lost ball; measured here: IoU >= 0.91, score differences <= 0.04."""
+    from vlink.detector.quantize import quantize_int8
+
+    frames = _kinect_frames(16, seed=11)
+    q = quantize_int8(SHIPPED, tmp_path / "q.onnx", frames[:8])
+    det_f, det_q = OnnxDetector(SHIPPED, threads=1), OnnxDetector(q, threads=1)
+    assert det_q.conf_threshold == det_f.conf_threshold
+    must = det_f.conf_threshold + INT8_BAND
+    pairs, n_float = [], 0
+    for rgb in frames[8:]:
+        a, b = det_f(rgb), det_q(rgb)
+        n_float += len(a)
+        fwd, missed = _match(a, b, must)
+        back, extra = _match(b, a, must)
+        assert not missed, ("INT8 lost", missed)
+        assert not extra, ("INT8 added", extra)
+        pairs += fwd + back
+    assert n_float >= 16  # two or three balls a frame were found by float
+    ious, dscores = np.array(pairs).T
+    print(f"\n[int8] {len(pairs)} pairs: IoU min {ious.min():.3f} mean {ious.mean():.3f}, "
+          f"|d score| max {dscores.max():.3f}")  # fmt: skip
+    assert ious.min() >= INT8_MIN_IOU and dscores.max() <= INT8_MAX_DSCORE
