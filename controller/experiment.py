@@ -259,8 +259,12 @@ def report_markdown(rows: list[dict], changes: list[dict], title: str) -> str:
             f"{ci(tuple(100 * x for x in r['success_ci95']))} | {r['collisions']} "
             f"({100 * r['collision_rate']:.1f} %) | {ts} | {r['min_link_obstacle_m']:.4f} |"
         )
-    lines += ["", "| with | vs without | paired episodes | completion time change (95 % CI) |",
-              "|---|---|---|---|"]  # fmt: skip
+    if not changes:  # one condition, or no operator run both ways: no table to fill
+        lines += ["", "No with-vs-without comparison: that needs an operator run both with and "
+                  "without the avoidance."]  # fmt: skip
+    else:
+        lines += ["", "| with | vs without | paired episodes | completion time change (95 % CI) |",
+                  "|---|---|---|---|"]  # fmt: skip
     for c in changes:
         rc = c["relative_change"]
         txt = "n/a" if rc is None else f"{100 * rc:+.2f} % {ci(tuple(100 * x for x in c['ci95']))}"
