@@ -12,9 +12,10 @@ persistent obstacle tracks:
    tracks) closer than ``max(r1, r2)`` are the same ball (the detector's NMS can leave two
    boxes on one ball): the lower-scored candidate, the younger track, is dropped
    (:func:`dedupe`).
-3. Association: greedy nearest-neighbour on the centre distance, gated at
-   ``max(assoc_gate_m, 3 sigma)``, over *all* ball classes (so a red ball misread as blue
-   in one frame lands on the red ball's track).
+3. Association (:func:`associate`): the assignment of candidates to tracks with the most
+   pairs within their gate, ``max(assoc_gate_m, 3 sigma)``, and of those the least total
+   centre distance (scipy's ``linear_sum_assignment``), over *all* ball classes (so a red
+   ball misread as blue in one frame lands on the red ball's track).
 4. Update: a Kalman filter per track (:func:`predict`, :func:`correct`), isotropic, so
    one 2x2 covariance ``[[P, P_cv], [P_cv, P_vv]]`` ([m^2], [m^2/s], [m^2/s^2]) serves all
    three axes. ``motion: static`` (default; the paper's obstacle stands still): the state is
@@ -58,6 +59,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
+from vlink.errors import InputError
 
 
 class TrackingConfig(Config):
@@ -251,6 +253,33 @@ def gate(c: Candidate, cfg: TrackingConfig) -> str:
     return ""
 
 
+def associate(dist: np.ndarray, gates: np.ndarray) -> list[tuple[int, int]]:
+    """Pairs ``(candidate i, track j)``, each index at most once, with ``dist[i, j] <=
+    gates[i, j]``: as many pairs as the gates allow, and of those the least total distance.
+
+    Args:
+        dist: shape (C, T), candidate-to-track centre distances [m].
+        gates: shape (C, T), the largest distance at which each pair may associate [m].
+
+    An infeasible pair costs more than all feasible ones together, so the optimal
+    assignment (``scipy.optimize.linear_sum_assignment``) takes it only where nothing
+    feasible is left; those are dropped. Where each candidate is within the gate of one
+    track only, this is the greedy nearest-neighbour matching.
+    """
+    dist = np.asarray(dist, dtype=np.float64)
+    gates = np.asarray(gates, dtype=np.float64)
+    if dist.shape != gates.shape or dist.ndim != 2:
+        raise InputError(f"dist {dist.shape} and gates {gates.shape} must be one (C, T) shape")
+    if dist.size == 0:
+        return []
+    from scipy.optimize import linear_sum_assignment  # 0.3-0.5 s of import: on first use
+
+    ok = dist <= gates
+    big = 1.0 + float(dist[ok].sum()) if ok.any() else 1.0
+    rows, cols = linear_sum_assignment(np.where(ok, dist, big))
+    return sorted((int(i), int(j)) for i, j in zip(rows, cols, strict=True) if ok[i, j])
+
+
 class BallTracker:
     """Tracks of balls from per-frame candidates (see the module docstring)."""
 
@@ -290,19 +319,16 @@ class BallTracker:
         P_ahead = [
             predict(t.P, t.P_cv, t.P_vv, max(0.0, stamp_s - t.last_s), cfg)[0] for t in self.tracks
         ]
-        pairs = sorted(
-            (float(np.linalg.norm(c.center_world - ahead[j])), i, j)
-            for i, c in enumerate(good)
-            for j in range(len(self.tracks))
-        )
+        dist = np.array(
+            [[float(np.linalg.norm(c.center_world - a)) for a in ahead] for c in good]
+        ).reshape(len(good), len(self.tracks))  # (candidates, tracks) [m]
+        gates = np.array(
+            [[max(cfg.assoc_gate_m, 3.0 * np.sqrt(P + c.sigma**2)) for P in P_ahead] for c in good]
+        ).reshape(dist.shape)
         used_c: set[int] = set()
         used_t: set[int] = set()
-        for dist, i, j in pairs:
-            if i in used_c or j in used_t:
-                continue
+        for i, j in associate(dist, gates):
             t, c = self.tracks[j], good[i]
-            if dist > max(cfg.assoc_gate_m, 3.0 * np.sqrt(P_ahead[j] + c.sigma**2)):
-                continue
             used_c.add(i)
             used_t.add(j)
             correct(t, np.asarray(c.center_world, dtype=np.float64), max(c.sigma, 1e-4) ** 2,
