@@ -3,9 +3,11 @@
 Self-contained: it never imports vlink.training (the checkpoint flows training -> detector;
 the code depends the other way round).
 
-The torch side (the model, its checkpoints, export, ``TorchDetector``) is imported on
-first use (PEP 562), so the deployed path, ``OnnxDetector`` with numpy, OpenCV and
-onnxruntime, does not import torch (3.3 s of a cold start here). The names whose module
+The torch side (the model, its checkpoints, export, ``TorchDetector``) and
+``OnnxDetector`` (onnxruntime) are imported on first use (PEP 562), so the deployed path,
+``OnnxDetector`` with numpy, OpenCV and onnxruntime, does not import torch (3.3 s of a cold
+start here), and ``vlink.detector.postprocess`` (the one box IoU, which the localiser's
+evaluation shares) imports neither. The names whose module
 shares their name (``preprocess``) are imported here: once ``vlink.detector.preprocess``
 is imported, Python binds the package's attribute to the module.
 """
@@ -16,7 +18,6 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from vlink.detector.detection import Detection, Detector
-from vlink.detector.onnx_runtime import OnnxDetector
 from vlink.detector.preprocess import LetterboxInfo, preprocess
 
 if TYPE_CHECKING:
@@ -27,14 +28,17 @@ if TYPE_CHECKING:
         save_checkpoint,
     )
     from vlink.detector.export import export_model
-    from vlink.detector.model import ModelConfig, PostConfig, YoloV2, build_model
+    from vlink.detector.model import YoloV2, build_model
+    from vlink.detector.model_config import ModelConfig, PostConfig
+    from vlink.detector.onnx_runtime import OnnxDetector
     from vlink.detector.torch_detector import TorchDetector
 
-#: the torch side's public names -> the module that defines each
+#: the names imported on first use (the torch side, and onnxruntime's) -> their module
 _TORCH_SIDE = {
     "BoxCoder": "box_coder",
-    "ModelConfig": "model",
-    "PostConfig": "model",
+    "ModelConfig": "model_config",
+    "OnnxDetector": "onnx_runtime",
+    "PostConfig": "model_config",
     "TorchDetector": "torch_detector",
     "YoloV2": "model",
     "build_model": "model",

@@ -30,11 +30,12 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
+from vlink.detector.postprocess import box_iou_np
 from vlink.errors import InputError
 from vlink.geometry import box_center_index, deproject, project
 from vlink.localizer.bbox_center import bbox_center
 from vlink.localizer.bias import box_half_width, radius_from_box
-from vlink.localizer.crop import check_inputs, crop_box, iou_matrix, plane_rms
+from vlink.localizer.crop import check_inputs, crop_box, plane_rms
 from vlink.localizer.kmeans import kmeans_centroid
 from vlink.localizer.lateral import sphere_depth
 from vlink.localizer.options import check_options
@@ -180,7 +181,7 @@ def sphere(
         uc, vc = project(fit.center, K)
         hh = f * r_b / fit.center[2]
         disc = np.array([uc - hh + 0.5, vc - hh + 0.5, uc + hh + 0.5, vc + hh + 0.5])
-        fill = float(iou_matrix(disc, crop.box_xyxy)[0, 0])
+        fill = float(box_iou_np(disc[None], np.asarray(crop.box_xyxy, np.float64)[None])[0, 0])
         if fill < min_box_fill:
             return failure(f"{e}; a ball of the box radius fills {fill:.2f} of the box")
         if fit.n_inliers < 30:

@@ -26,8 +26,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from vlink.detector.postprocess import box_iou_np
 from vlink.localizer.api import localize_ex
-from vlink.localizer.crop import iou_matrix
 from vlink.localizer.types import to_world
 
 
@@ -61,7 +61,10 @@ def match_boxes(
     out: dict[int, int] = {}
     if len(det_boxes) == 0 or len(gt_boxes) == 0:
         return out
-    M = iou_matrix(gt_boxes, det_boxes)  # (G, D)
+    M = box_iou_np(  # (G, D)
+        np.asarray(gt_boxes, np.float64).reshape(-1, 4),
+        np.asarray(det_boxes, np.float64).reshape(-1, 4),
+    )
     for d in np.argsort(-np.asarray(det_scores), kind="stable"):
         cand = [(M[g, d], g) for g in range(len(gt_boxes)) if g not in out and M[g, d] >= iou]
         if cand:

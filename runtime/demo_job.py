@@ -42,8 +42,9 @@ def check_model(cfg: TeleopConfig) -> Path:
     path = Path(resolve_model(rc.model))
     if not path.is_file():
         given = Path(rc.model)
+        shipped_name = not given.is_absolute() and given.parts[:1] in (("models",), ("configs",))
         where = repr(str(given)) + (
-            "" if given.is_absolute() else f" (here or as {str(default_path(rc.model))!r})"
+            f" (here or as {str(default_path(rc.model))!r})" if shipped_name else ""
         )
         raise ModelError(
             f"model file {where} {not_a_file(path)}: vlink demo runs the shipped detector "

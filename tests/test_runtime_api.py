@@ -169,8 +169,13 @@ def test_missing_model_is_a_one_line_error(tmp_path):
     with pytest.raises(ModelError, match=r"none\.onnx"):
         check_model(cfg)
     relative = TeleopConfig.model_validate({"perception": {"detector": {"model": "none.onnx"}}})
-    with pytest.raises(ModelError, match=r"'none\.onnx' \(here or as '/.*/none\.onnx'\) not"):
-        check_model(relative)  # the path as given first, then where a shipped one would be
+    with pytest.raises(ModelError, match=r"'none\.onnx' not found"):
+        check_model(relative)
+    shipped = {"perception": {"detector": {"model": "models/none.onnx"}}}
+    with pytest.raises(
+        ModelError, match=r"'models/none\.onnx' \(here or as '/.*/none\.onnx'\) not"
+    ):
+        check_model(TeleopConfig.model_validate(shipped))  # as given, then the shipped folder
     out = subprocess.run(
         [sys.executable, "-m", "vlink.cli", "demo", f"perception.detector.model={missing}"],
         capture_output=True, text=True, timeout=120,
