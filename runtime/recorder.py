@@ -11,12 +11,19 @@ key                            dtype/shape  content
 ``observation.state``          float32 m    joint angles q [rad]
 ``observation.obstacles``      float32 N 6  per obstacle ``x y z`` (world) [m], radius
                                             [m], sigma [m], valid (1/0); N fixed
-``action.master``              float32 6    master twist ẋ_M (v [m/s], ω [rad/s])
-``action.joint``               float32 m    joint velocity command q̇ [rad/s]
+``observation.stamp``          float32 1    episode time [s] the frame was taken at
+``action``                     float32 m    joint velocity command q̇ [rad/s], the
+                                            shared controller's output to the arm
+``master.twist``               float32 6    master twist ẋ_M (v [m/s], ω [rad/s]), the
+                                            operator's command before eq. (1) / (5)
 ``feedback.force``             float32 3    force fed back to the master F_m [N]
 ``shared.active``              bool 1       virtual chain active (eq. 5 vs eq. 1)
-``observation.stamp``          float32 1    episode time [s] the frame was taken at
 =============================  ===========  =========================================
+
+These are LeRobot's conventions: its ``dataset_to_policy_features`` reads
+``observation.images.*`` as the cameras, ``observation.*`` as state, and ``action`` as the
+one action a policy outputs; ``master.*``, ``feedback.*`` and ``shared.*`` are kept beside
+them and read by no policy.
 
 plus the task text of each frame (lerobot's ``task``). LeRobot's own ``timestamp`` is
 ``frame_index / fps``: where frames were lost (``faults.drop_frac`` writes no row) it runs
@@ -70,19 +77,19 @@ def features(
             "shape": (max_obstacles, 6),
             "names": ["obstacle", "x_y_z_radius_sigma_valid"],
         },
-        "action.master": {
-            "dtype": f32,
-            "shape": (6,),
-            "names": ["vx", "vy", "vz", "wx", "wy", "wz"],
-        },
-        "action.joint": {
+        "observation.stamp": {"dtype": f32, "shape": (1,), "names": ["t_s"]},
+        "action": {
             "dtype": f32,
             "shape": (n_joints,),
             "names": [f"qd{i + 1}" for i in range(n_joints)],
         },
+        "master.twist": {
+            "dtype": f32,
+            "shape": (6,),
+            "names": ["vx", "vy", "vz", "wx", "wy", "wz"],
+        },
         "feedback.force": {"dtype": f32, "shape": (3,), "names": ["fx", "fy", "fz"]},
         "shared.active": {"dtype": "bool", "shape": (1,), "names": None},
-        "observation.stamp": {"dtype": f32, "shape": (1,), "names": ["t_s"]},
     }
 
 
@@ -211,8 +218,8 @@ class EpisodeRecorder:
                 "observation.obstacles": np.asarray(obstacles, dtype=f32).reshape(
                     self.max_obstacles, 6
                 ),
-                "action.master": np.asarray(master_twist, dtype=f32).reshape(6),
-                "action.joint": np.asarray(qdot_cmd, dtype=f32).reshape(self.n_joints),
+                "action": np.asarray(qdot_cmd, dtype=f32).reshape(self.n_joints),
+                "master.twist": np.asarray(master_twist, dtype=f32).reshape(6),
                 "feedback.force": np.asarray(force, dtype=f32).reshape(3),
                 "shared.active": np.array([bool(active)]),
                 "observation.stamp": np.array([stamp_s], dtype=f32),
