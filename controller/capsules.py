@@ -15,6 +15,11 @@ t_b = max_v (t_v − √(r² − ρ_v²)), t_a = min_v (t_v + √(r² − ρ_v²
 coordinate along û). The axis starts on the principal component and Nelder-Mead moves
 (û, o) to minimise the capsule's volume πr²L + 4/3 πr³; the fit is deterministic.
 
+pybullet's shape for a URDF mesh is its hull grown by Bullet's collision margin (measured at up
+to 0.98 mm outside the vertices' capsule), so each mesh capsule's radius gets
+:data:`HULL_MARGIN_M` more: the controller's geometry then encloses what the simulation's
+collision check sees.
+
 The tool is one more capsule on the flange link: radius ``tool_radius`` from the flange
 face to the tool point (the shape :mod:`vlink.controller.sim` gives pybullet).
 """
@@ -31,6 +36,9 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize
 
 F64 = NDArray[np.float64]
+
+#: Added to each mesh capsule's radius [m]: Bullet's collision margin round a mesh's hull.
+HULL_MARGIN_M = 0.002
 
 
 @dataclass(frozen=True)
@@ -116,7 +124,7 @@ def _mesh_capsules(urdf: str) -> tuple[LinkCapsule, ...]:
         V = V @ M.rotation.T + M.translation
         a, b, r = fit_capsule(V)
         link = model.frames[obj.parentFrame].name
-        out.append(LinkCapsule(link, int(obj.parentJoint), a, b, float(r)))
+        out.append(LinkCapsule(link, int(obj.parentJoint), a, b, float(r) + HULL_MARGIN_M))
     return tuple(out)
 
 

@@ -127,8 +127,59 @@ class PerceptionConfig(Config):
     detector: dict[str, Any] = Field(default_factory=dict)
 
 
+class ClutterConfig(Config):
+    """The wide scene distribution (``scene.kind: clutter``, :func:`vlink.controller.scene.
+    sample_clutter_scene`): several balls anywhere round the arm's route, some moving."""
+
+    balls: tuple[int, int] = (1, 4)
+    radius_m: tuple[float, float] = (0.04, 0.08)
+    height_m: tuple[float, float] = (0.30, 0.60)
+    start_range_m: tuple[float, float] = (0.45, 0.65)
+    start_angle_deg: tuple[float, float] = (-65.0, -35.0)
+    goal_range_m: tuple[float, float] = (0.45, 0.65)
+    goal_angle_deg: tuple[float, float] = (0.0, 30.0)
+    placement_weights: dict[str, float] = Field(
+        default_factory=lambda: {
+            "path": 3.0, "above": 2.0, "below": 1.0, "base": 1.0, "outward": 1.0, "table": 1.0,
+        }
+    )  # fmt: skip
+    offset_m: tuple[float, float] = (0.0, 0.25)
+    moving_fraction: float = Field(0.3, ge=0, le=1)
+    speed_mps: tuple[float, float] = (0.05, 0.3)
+    start_clearance_m: float = Field(0.03, ge=0, le=0.5)
+
+    @field_validator("balls")
+    @classmethod
+    def _counts(cls, v: tuple[int, int]) -> tuple[int, int]:
+        if not 1 <= v[0] <= v[1] <= 8:
+            raise ValueError(f"need 1 <= low <= high <= 8 balls, got {v}")
+        return v
+
+    @field_validator("placement_weights")
+    @classmethod
+    def _placements(cls, v: dict[str, float]) -> dict[str, float]:
+        known = {"path", "above", "below", "base", "outward", "table"}
+        if unknown := set(v) - known:
+            raise ValueError(f"unknown placements {sorted(unknown)}; known: {sorted(known)}")
+        if any(w < 0 for w in v.values()) or not sum(v.values()) > 0:
+            raise ValueError("placement weights must be >= 0 and not all 0")
+        return v
+
+    @field_validator("radius_m", "height_m", "start_range_m", "start_angle_deg", "goal_range_m",
+                     "goal_angle_deg", "offset_m", "speed_mps")  # fmt: skip
+    @classmethod
+    def _range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[0] > v[1]:
+            raise ValueError(f"range must be (low, high) with low <= high, got {v}")
+        return v
+
+
 class SceneConfig(Config):
-    """The Fig. 7 workspace: start, goals and the randomised obstacle."""
+    """The Fig. 7 workspace: start, goals and the randomised obstacle (``kind: paper``), or
+    the wide distribution of ``clutter`` (``kind: clutter``)."""
+
+    kind: Literal["paper", "clutter"] = "paper"
+    clutter: ClutterConfig = ClutterConfig()
 
     start: Vec3 = (0.41, -0.41, 0.45)
     goals: dict[str, Vec3] = Field(
@@ -167,6 +218,24 @@ class SceneConfig(Config):
         return v
 
 
+class ObstacleSpec(Config):
+    """One ball of a scenes file: centre [x, y, z] (world, m), radius (m), velocity (m/s)."""
+
+    center: Vec3
+    radius: float = Field(gt=0, le=1.0)
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+
+
+class SceneSpec(Config):
+    """One scene of a scenes file (``vlink run --scenes FILE``): the tool point's start and
+    goal [x, y, z] (world, m), the obstacles, and a free-form name kept in the results."""
+
+    start: Vec3
+    goal: Vec3
+    obstacles: tuple[ObstacleSpec, ...] = ()
+    name: str = ""
+
+
 class EpisodeConfig(Config):
     """One episode's limits."""
 
@@ -197,6 +266,7 @@ class TeleopConfig(Config):
         return v
 
     episodes: int = Field(4, ge=1, le=100000)
+    scenes: tuple[SceneSpec, ...] = ()
     seed: int = Field(0, ge=0)
     workers: int = Field(0, ge=0, le=64)
     plot: bool = True
@@ -205,12 +275,19 @@ class TeleopConfig(Config):
     def _threshold_clears_the_ball(self) -> TeleopConfig:
         # d is measured from the obstacle's centre: at or under its radius plus the tool's,
         # the virtual link holds the tool in the ball (with avoidance on, every episode hit it)
-        reach = self.scene.obstacle_radius_m[1] + self.arm.tool_radius_m
+        # with whole-arm protection on, also beyond its margin: the chain would hold the tool
+        # where the protection pushes it out, and the two would fight
+        wa = self.controller.whole_arm
+        margin = wa.margin_m if wa.enabled else 0.0
+        r_max = max([self.scene.obstacle_radius_m[1] if self.scene.kind == "paper"
+                     else self.scene.clutter.radius_m[1]]
+                    + [b.radius for sc in self.scenes for b in sc.obstacles])  # fmt: skip
+        reach = r_max + self.arm.tool_radius_m + margin
         if self.controller.threshold_m <= reach:
             raise ValueError(
                 f"controller.threshold_m={self.controller.threshold_m:g} m must exceed the "
-                f"largest obstacle's radius plus the tool's ({self.scene.obstacle_radius_m[1]:g}"
-                f" + {self.arm.tool_radius_m:g} m): d is measured from the ball's centre, and "
-                "the virtual link would hold the tool in the ball"
+                f"largest obstacle's radius plus the tool's plus whole_arm.margin_m ({r_max:g}"
+                f" + {self.arm.tool_radius_m:g} + {margin:g} m): d is measured from the ball's "
+                "centre, and the virtual link would hold the tool in the ball's margin"
             )
         return self

@@ -32,14 +32,12 @@ from vlink.controller.config import TeleopConfig
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.master import SimulatedOperator
 from vlink.controller.perception import ObstaclePerception, WorldState, perception_figures
-from vlink.controller.scene import Scene
+from vlink.controller.scene import R_TOOL_DOWN, Scene
 from vlink.controller.shared import SharedController, StepResult
 from vlink.controller.sim import SimWorld
 
 F64 = NDArray[np.float64]
 
-#: The tool points straight down (its z axis along −z of the world), the paper's pose.
-R_TOOL_DOWN = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
 REACH_RHO_M = 1.3
 QUERY_M = 0.3
 SAFETY_M = 0.005
@@ -83,6 +81,18 @@ class EpisodeResult:
     #: at time t is obstacle_center_m + t * obstacle_velocity_mps
     obstacle_velocity_mps: list[float] = field(default_factory=list)
     trajectory: list[list[float]] = field(default_factory=list, repr=False)
+    #: the scene's index (its entry in a scenes file) and name ("" for drawn ones)
+    scene_index: int = 0
+    scene_name: str = ""
+    #: every obstacle: {"center": [x, y, z] at t = 0, "radius", "velocity"} (world, m, m/s)
+    obstacles: list[dict] = field(default_factory=list)
+    #: the link (or ``vlink_tool``) that came closest to a ball, the point of it that did
+    #: (world, m), and when [s]; None / [] where none came within the query radius
+    closest_link: str | None = None
+    closest_point_m: list[float] = field(default_factory=list)
+    closest_time_s: float = 0.0
+    #: time the whole-arm protection changed the command [s]
+    protected_time_s: float = 0.0
 
     def to_dict(self, with_trajectory: bool = False) -> dict:
         d = asdict(self)
@@ -141,8 +151,10 @@ def run_episode(
     p, _ = arm.tool_pose(q)
     balls = scene.obstacles_at(0.0)
     min_tool = min((float(np.linalg.norm(p - b.center_world)) for b in balls), default=np.inf)
-    min_link, _ = world.link_distance(QUERY_M)
+    min_link, link, point = world.closest(QUERY_M)
+    closest = (link, point, 0.0)
     last_check, budget = min_link, 0.0
+    protected = 0.0
     path = active = peak_ori = peak_speed = dev = 0.0
     rejected = 0
     success, t_done = False, None
@@ -163,6 +175,7 @@ def run_episode(
         path += float(np.linalg.norm(p_new - p))
         p = p_new
         rejected += res.command_status == "rejected"
+        protected += dt * res.protected
         peak_ori = max(peak_ori, res.ori_err_rad)
         peak_speed = max(peak_speed, float(np.max(np.abs(res.qdot) / arm.qd_max)))
         t1 = t + dt
@@ -183,8 +196,9 @@ def run_episode(
             world.set_q(q)
             if moving:
                 world.move_obstacles(balls)
-            last_check, _ = world.link_distance(QUERY_M)
-            min_link = min(min_link, last_check)
+            last_check, link, point = world.closest(QUERY_M)
+            if last_check < min_link:
+                min_link, closest = last_check, (link, point, t1)
             budget = 0.0
         if record_every and (k % record_every == 0 or done):
             traj.append([t1, *p.tolist(), float(res.mode == "shared")])
@@ -214,4 +228,10 @@ def run_episode(
         obstacle_center_m=scene.obstacles[0].center_world.tolist() if scene.obstacles else [],
         obstacle_velocity_mps=scene.obstacles[0].velocity.tolist() if scene.obstacles else [],
         trajectory=traj,
+        scene_index=scene.index, scene_name=scene.name,
+        obstacles=[{"center": b.center_world.tolist(), "radius": float(b.radius),
+                    "velocity": b.velocity.tolist()} for b in scene.obstacles],
+        closest_link=world.link_name(closest[0]),
+        closest_point_m=[] if closest[1] is None else closest[1].tolist(),
+        closest_time_s=closest[2], protected_time_s=protected,
     )  # fmt: skip

@@ -35,7 +35,7 @@ from vlink.controller.config import TeleopConfig
 from vlink.controller.episode import EpisodeResult, run_episode
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import make_perception
-from vlink.controller.scene import sample_scene
+from vlink.controller.scene import draw_scene
 from vlink.controller.sim import SimWorld
 from vlink.errors import ConfigError
 from vlink.jobs import worker_pool
@@ -69,7 +69,7 @@ class EpisodeRunner:
     def __call__(
         self, cond: Condition, seed: int, index: int, record_every: int = 0
     ) -> EpisodeResult:
-        scene = sample_scene(self.cfg.scene, episode_rng(seed, index, 0), index)
+        scene = draw_scene(self.cfg, episode_rng(seed, index, 0), index, self.arm)
         perc = make_perception(self.perception, self.cfg.perception, episode_rng(seed, index, 2))
         return run_episode(
             self.cfg, scene, cond.operator, cond.avoidance, perc, self.perception,

@@ -1,4 +1,5 @@
-"""Randomised teleoperation scenes after the paper's Fig. 7.
+"""Teleoperation scenes: the paper's Fig. 7 distribution, the wide ``clutter`` one, and
+scenes given explicitly (``vlink run --scenes FILE``).
 
 The tool starts at ``start`` (world frame, the robot base is the origin and the table
 lies in front along +x, :mod:`vlink.data.workspace`) and must reach one of the goal balls
@@ -11,6 +12,15 @@ with ĥ the horizontal normal of the path and r ~ U(radius) the obstacle's radiu
 |s| small is a head-on approach and |s| near 1 a glancing one. The obstacle floats at the
 path's height (on a stand, as far as the simulation cares: only the ball collides).
 A moving obstacle (``obstacle_speed`` > 0) drifts horizontally in a random direction.
+
+``clutter`` (:func:`sample_clutter_scene`) draws start and goal on the arm's reachable ring
+at heights of 0.3-0.6 m, and one to four balls round the straight route between them, each
+at a placement drawn by weight: on the path, above it (the wrist's and forearm's route),
+below it, towards the base, outward, or resting on the table; some move at up to 0.3 m/s.
+A ball is drawn again where it would hold the start or the goal inside its threshold
+sphere (the goal would be unreachable by the paper's rule, the start pushed out at once)
+or come within ``start_clearance_m`` of a link's capsule at the start, and a moving one
+whose path meets the arm's fixed column (links 0 and 1, which only turn about the base axis).
 """
 
 from __future__ import annotations
@@ -20,7 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from vlink.controller.config import SceneConfig
+from vlink.controller.clearance import Balls, clearances
+from vlink.controller.config import SceneConfig, SceneSpec, TeleopConfig
+from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import BallState
 from vlink.data.workspace import OBSTACLE_CLASS
 
@@ -37,6 +49,7 @@ class Scene:
     obstacles: tuple[BallState, ...]
     others: tuple[BallState, ...] = ()
     index: int = 0
+    name: str = ""
 
     def obstacles_at(self, t: float) -> tuple[BallState, ...]:
         """The obstacles at time ``t`` [s] (constant velocity)."""
@@ -113,3 +126,135 @@ def custom_scene(
         for (c, r), v in zip(obstacles, vel, strict=True)
     )
     return Scene(np.asarray(start, dtype=float), np.asarray(goal, dtype=float), "goal", balls)
+
+
+#: The tool points straight down (its z axis along −z of the world), the paper's pose.
+R_TOOL_DOWN = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def scene_from_spec(spec: SceneSpec, index: int) -> Scene:
+    """The :class:`Scene` of one scenes-file entry (goal named ``goal``)."""
+    balls = tuple(
+        BallState(np.asarray(b.center, np.float64), float(b.radius),
+                  np.asarray(b.velocity, np.float64), OBSTACLE_CLASS)
+        for b in spec.obstacles
+    )  # fmt: skip
+    return Scene(np.asarray(spec.start, np.float64), np.asarray(spec.goal, np.float64), "goal",
+                 balls, (), index, spec.name)  # fmt: skip
+
+
+def draw_scene(cfg: TeleopConfig, rng: np.random.Generator, index: int, arm: ArmModel) -> Scene:
+    """Episode ``index``'s scene: the scenes file's entry, else one drawn from ``rng``."""
+    if cfg.scenes:
+        return scene_from_spec(cfg.scenes[index], index)
+    if cfg.scene.kind == "clutter":
+        return sample_clutter_scene(cfg.scene, rng, index, arm, cfg.controller.threshold_m,
+                                    cfg.episode.time_limit_s)  # fmt: skip
+    return sample_scene(cfg.scene, rng, index)
+
+
+def _on_ring(rng: np.random.Generator, radius: tuple[float, float], angle_deg: tuple[float, float],
+             height: tuple[float, float]) -> F64:  # fmt: skip
+    rho, phi = rng.uniform(*radius), np.deg2rad(rng.uniform(*angle_deg))
+    return np.array([rho * np.cos(phi), rho * np.sin(phi), rng.uniform(*height)])
+
+
+def start_clearance(arm: ArmModel, q: F64, balls: tuple[BallState, ...]) -> float:
+    """The least capsule-ball clearance [m] of the arm at ``q`` (inf without balls)."""
+    if not balls:
+        return np.inf
+    _, _, _, oMi, _ = arm.joint_kinematics(q)
+    bs = Balls(np.array([b.center_world for b in balls]), np.array([b.radius for b in balls]),
+               np.zeros((len(balls), 3)), np.zeros(len(balls)))  # fmt: skip
+    return float(clearances(arm.capsules, oMi, bs).distance.min())
+
+
+#: The arm's fixed column: links 0 and 1 turn about the base axis only, so nothing the
+#: controller does moves them out of a ball's way. A segment on that axis [m] and a radius
+#: that holds both links' capsules in any turn of joint 1 (the test checks it).
+COLUMN = (np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.36]), 0.19)
+
+
+def _hits_column(ball: BallState, horizon_s: float, n: int = 400) -> bool:
+    """Whether a moving ball's path over ``horizon_s`` comes within 2 cm of the column."""
+    a, b, rho = COLUMN
+    t = np.linspace(0.0, horizon_s, n)
+    c = ball.center_world[None, :] + t[:, None] * ball.velocity[None, :]
+    z = np.clip(c[:, 2], a[2], b[2])
+    gap = np.hypot(c[:, 0], c[:, 1]) ** 2 + (c[:, 2] - z) ** 2
+    return bool(np.sqrt(gap.min()) < rho + ball.radius + 0.02)
+
+
+def sample_clutter_scene(
+    cfg: SceneConfig, rng: np.random.Generator, index: int, arm: ArmModel, d: float,
+    horizon_s: float = 20.0, tries: int = 50,
+) -> Scene:  # fmt: skip
+    """Draw one ``clutter`` scene from ``rng`` (module docstring); ``d`` the threshold [m],
+    ``horizon_s`` the episode's time limit (a moving ball whose path meets the arm's fixed
+    column, :data:`COLUMN`, within it is drawn again: no control can move links 0-1 out of
+    its way)."""
+    c = cfg.clutter
+    for _ in range(tries):
+        start = _on_ring(rng, c.start_range_m, c.start_angle_deg, c.height_m)
+        goal = _on_ring(rng, c.goal_range_m, c.goal_angle_deg, c.height_m)
+        try:
+            q0 = arm.solve_ik(start, R_TOOL_DOWN)
+            arm.solve_ik(goal, R_TOOL_DOWN, q0=q0)
+        except ValueError:
+            continue
+        break
+    else:
+        raise ValueError("no reachable start and goal in the clutter ranges")
+    names = sorted(cfg.goals)
+    goal_name = names[int(rng.integers(len(names)))]
+    kinds = sorted(c.placement_weights)
+    w = np.array([c.placement_weights[k] for k in kinds], dtype=np.float64)
+    balls: list[BallState] = []
+    for _ in range(int(rng.integers(c.balls[0], c.balls[1] + 1))):
+        for _ in range(tries):
+            ball = _clutter_ball(c, rng, kinds[int(rng.choice(len(kinds), p=w / w.sum()))],
+                                 start, goal)  # fmt: skip
+            if min(np.linalg.norm(ball.center_world - start), np.linalg.norm(
+                    ball.center_world - goal)) <= d + 0.03:  # fmt: skip
+                continue
+            if start_clearance(arm, q0, (ball,)) < c.start_clearance_m:
+                continue
+            if np.any(ball.velocity) and _hits_column(ball, horizon_s):
+                continue
+            balls.append(ball)
+            break
+    others = (BallState(goal.copy(), cfg.goal_radius_m, class_name=goal_name),)
+    return Scene(start, goal, goal_name, tuple(balls), others, index, f"clutter-{index}")
+
+
+def _clutter_ball(c, rng: np.random.Generator, kind: str, start: F64, goal: F64) -> BallState:
+    r = float(rng.uniform(*c.radius_m))
+    path = goal - start
+    base = start + rng.uniform(0.2, 0.8) * path
+    horiz = np.cross([0.0, 0.0, 1.0], path)
+    horiz /= max(np.linalg.norm(horiz), 1e-9)
+    out = np.array([base[0], base[1], 0.0])
+    out /= max(np.linalg.norm(out), 1e-9)
+    off = r + float(rng.uniform(*c.offset_m))
+    jitter = rng.uniform(-0.6, 0.6, 2) * r
+    z = np.array([0.0, 0.0, 1.0])
+    if kind == "path":
+        center = base + jitter[0] * horiz + jitter[1] * z
+    elif kind == "above":
+        center = base + off * z + jitter[0] * horiz
+    elif kind == "below":
+        center = base - off * z + jitter[0] * horiz
+        center[2] = max(center[2], r)
+    elif kind == "base":
+        center = base - off * out + jitter[1] * z
+    elif kind == "outward":
+        center = base + off * out + jitter[1] * z
+    else:  # table: resting on the table top (z = 0)
+        center = np.array([base[0] + jitter[0], base[1] + jitter[1], r])
+    velocity = np.zeros(3)
+    if rng.uniform() < c.moving_fraction:
+        phi = float(rng.uniform(0, 2 * np.pi))
+        tilt = 0.0 if kind == "table" else float(rng.uniform(-0.3, 0.3))
+        u = np.array([np.cos(phi), np.sin(phi), tilt])
+        velocity = float(rng.uniform(*c.speed_mps)) * u / np.linalg.norm(u)
+    return BallState(center, r, velocity, OBSTACLE_CLASS)

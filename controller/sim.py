@@ -138,13 +138,27 @@ class SimWorld:
         Exact when below ``query_m``; otherwise ``(query_m, -2)`` (farther than that).
         Negative distances are penetrations (a collision).
         """
-        best, link = float(query_m), -2
+        best, link, _ = self.closest(query_m)
+        return best, link
+
+    def closest(self, query_m: float = 0.3) -> tuple[float, int, F64 | None]:
+        """:meth:`link_distance` with the closest point on the arm (3,) [m] (None: none
+        within ``query_m``)."""
+        best, link, point = float(query_m), -2, None
         for body in self.balls:
             pts = pb.getClosestPoints(self.robot, body, float(query_m), physicsClientId=self.client)
             for pt in pts:
                 if pt[8] < best:
-                    best, link = float(pt[8]), int(pt[3])
-        return best, link
+                    best, link, point = float(pt[8]), int(pt[3]), pt[5]
+        return best, link, None if point is None else np.asarray(point, dtype=np.float64)
+
+    def link_name(self, link: int) -> str | None:
+        """The name of pybullet link index ``link`` (−1 the base; None for −2, no link)."""
+        if link == -2:
+            return None
+        if link == -1:
+            return pb.getBodyInfo(self.robot, physicsClientId=self.client)[0].decode()
+        return pb.getJointInfo(self.robot, link, physicsClientId=self.client)[12].decode()
 
     def link_position(self, link: int) -> F64:
         """World position of a link's frame (for tests against Pinocchio)."""

@@ -18,7 +18,8 @@ import numpy as np
 from tqdm import tqdm
 
 import vlink
-from vlink.controller.config import TeleopConfig
+from vlink.controller.clearance import Balls, clearances
+from vlink.controller.config import SceneConfig, TeleopConfig
 from vlink.controller.episode import R_TOOL_DOWN, EpisodeResult
 from vlink.controller.experiment import (
     Condition,
@@ -30,7 +31,8 @@ from vlink.controller.experiment import (
 )
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.plots import plot_completion_times, plot_top_view
-from vlink.controller.scene import overlap_risk
+from vlink.controller.scene import obstacle_center, overlap_risk, scene_from_spec
+from vlink.controller.sim import SimWorld
 from vlink.errors import ConfigError
 from vlink.io import ensure_writable_dir, hold_folder, write_json, write_text
 from vlink.jobs import check_job_output
@@ -58,6 +60,11 @@ def check_reachable(cfg: TeleopConfig) -> None:
     ``scene.goals`` (the controller holds the start's orientation, so a goal the tool cannot
     reach pointing down is never reached: its episodes had run to the time limit), and where
     an obstacle drawn from the scene's ranges can touch the tool at the start or a goal."""
+    if cfg.scenes:
+        check_scenes(cfg)
+        return
+    if cfg.scene.kind == "clutter":  # the sampler draws reachable starts and clear balls
+        return
     arm = ArmModel(cfg.arm.tool_offset, tool_radius=cfg.arm.tool_radius_m)
     tool = f"with the tool pointing down (arm.tool_offset={list(cfg.arm.tool_offset)})"
     try:
@@ -66,14 +73,18 @@ def check_reachable(cfg: TeleopConfig) -> None:
         raise ConfigError(
             f"scene.start={list(cfg.scene.start)} is out of the arm's reach {tool}"
         ) from None
+    q_goals = {}
     for name, goal in cfg.scene.goals.items():
         try:
-            arm.solve_ik(np.asarray(goal, dtype=np.float64), R_TOOL_DOWN, q0=q_start)
+            q_goals[name] = arm.solve_ik(np.asarray(goal, dtype=np.float64), R_TOOL_DOWN,
+                                         q0=q_start)  # fmt: skip
         except ValueError:
             raise ConfigError(
                 f"scene.goals.{name}={list(goal)} is out of the arm's reach {tool}"
             ) from None
-    if where := overlap_risk(cfg.scene, cfg.arm.tool_radius_m):
+    where = overlap_risk(cfg.scene, cfg.arm.tool_radius_m)
+    where = where or arm_overlap_risk(cfg.scene, arm, q_start, q_goals)
+    if where:
         # such an episode started in the ball (a collision at t = 0), or could not end
         sc = cfg.scene
         raise ConfigError(
@@ -83,6 +94,57 @@ def check_reachable(cfg: TeleopConfig) -> None:
             f"obstacle_radius_m={list(sc.obstacle_radius_m)} can touch the tool at {where} "
             f"(tool radius arm.tool_radius_m={cfg.arm.tool_radius_m:g}): narrow the ranges"
         )
+
+
+def arm_overlap_risk(
+    cfg: SceneConfig, arm: ArmModel, q_start: np.ndarray, q_goals: dict[str, np.ndarray], n: int = 7
+) -> str | None:
+    """Where an obstacle drawn from ``cfg``'s ranges can touch a link of the arm (its
+    enclosing capsules) at the start or at a goal's pose, as in :func:`overlap_risk`."""
+    grid = np.meshgrid(
+        *(np.linspace(lo, hi, n) for lo, hi in (cfg.obstacle_along, cfg.obstacle_lateral,
+                                                 cfg.obstacle_vertical, cfg.obstacle_radius_m)),
+        indexing="ij",
+    )  # fmt: skip
+    start = np.asarray(cfg.start, dtype=np.float64)
+    for name in sorted(cfg.goals):
+        goal = np.asarray(cfg.goals[name], dtype=np.float64)
+        c = obstacle_center(start, goal, *grid).reshape(-1, 3)
+        balls = Balls(c, grid[3].reshape(-1), np.zeros_like(c), np.zeros(len(c)))
+        for where, q in (("the start", q_start), (f"goal {name}", q_goals[name])):
+            _, _, _, oMi, _ = arm.joint_kinematics(q)
+            if (clearances(arm.capsules, oMi, balls).distance <= 0).any():
+                return f"{where} (a link of the arm)"
+    return None
+
+
+def check_scenes(cfg: TeleopConfig) -> None:
+    """ConfigError naming the scene's index, before any episode: a start or goal the tool
+    cannot reach pointing down, or a link (pybullet's exact geometry) touching a ball at the
+    start."""
+    arm = ArmModel(cfg.arm.tool_offset, tool_radius=cfg.arm.tool_radius_m)
+    with SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m) as world:
+        for i, spec in enumerate(cfg.scenes):
+            scene = scene_from_spec(spec, i)
+            label = f"scene {i}" + (f" ({spec.name})" if spec.name else "")
+            try:
+                q = arm.solve_ik(scene.start, R_TOOL_DOWN)
+            except ValueError:
+                raise ConfigError(f"{label}: start {list(spec.start)} is out of the arm's "
+                                  "reach with the tool pointing down") from None  # fmt: skip
+            try:
+                arm.solve_ik(scene.goal, R_TOOL_DOWN, q0=q)
+            except ValueError:
+                raise ConfigError(f"{label}: goal {list(spec.goal)} is out of the arm's "
+                                  "reach with the tool pointing down") from None  # fmt: skip
+            world.set_obstacles(scene.obstacles)
+            world.set_q(q)
+            dist, link, _ = world.closest(0.05)
+            if dist <= 0.0:
+                raise ConfigError(
+                    f"{label}: {world.link_name(link)} touches an obstacle at the start "
+                    f"({1000 * dist:.0f} mm): move the ball or the start"
+                )
 
 
 def study_workers(cfg: TeleopConfig) -> int:
