@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 from vlink.controller.config import TeleopConfig
 from vlink.jobs import job_parser, print_summary, refuse_overrides, resolve_config
 from vlink.runtime.preflight import check_study_perception, refuse_detector_keys
+from vlink.runtime.viewer import FLAG_HELP, parse_viewer, show_study
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
 if TYPE_CHECKING:  # the study's modules load pybullet: imported once the config is valid
@@ -46,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, help="seed of the scenes and the noise")
     p.add_argument("--perception", choices=["oracle", "detector"], help="obstacle perception")
     p.add_argument("--workers", type=int, help="processes (0: one per core)")
+    p.add_argument("--viewer", metavar="rerun[:FILE.rrd]", help=FLAG_HELP)
     args = p.parse_args(argv)
     extra = [f"{k}={getattr(args, k)}" for k in ("episodes", "seed", "workers")
              if getattr(args, k) is not None]  # fmt: skip
@@ -59,9 +61,14 @@ def main(argv: list[str] | None = None) -> int:
         "vlink experiment runs both operators with and without the avoidance; vlink run "
         "takes these keys to run fewer conditions",
     )
+    viewer = parse_viewer(args.viewer)  # before the study, not after it
     result = run(cfg, args.out)
     print(result.report)
+    show_study(viewer, result.episodes, "vlink experiment")
     from vlink.controller.study import headline
 
-    print_summary("vlink experiment", result.outputs, headline(result))
+    outputs = dict(result.outputs)
+    if viewer is not None and viewer.path is not None:
+        outputs["rerun recording"] = viewer.path
+    print_summary("vlink experiment", outputs, headline(result))
     return 0

@@ -35,6 +35,7 @@ from vlink.runtime.config import TransportConfig
 from vlink.runtime.perception import DetectorPerception, RuntimePerceptionConfig
 from vlink.runtime.protocol import HEADER, EstimateMsg, SceneMsg
 from vlink.runtime.transport import EstimateServer
+from vlink.runtime.viewer import FLAG_HELP, RerunView, ViewerSpec, open_view, parse_viewer
 
 DEFAULT_CONFIG = "configs/runtime/perceive.yaml"
 
@@ -82,8 +83,11 @@ def serve(
     rng: np.random.Generator,
     stop: threading.Event | None = None,
     on_frame: Callable[[EstimateMsg], None] | None = None,
+    view: RerunView | None = None,
 ) -> dict[str, float]:
     """The serving loop: scene in, estimate (or a fault) out. Returns its counters.
+
+    ``view``: each analysed frame, with its estimates, goes to that rerun view too.
 
     With ``perception.pipelined`` the frame is rendered here and detected, localised,
     tracked and sent by a worker thread, so frame k+1 renders while frame k is detected;
@@ -109,6 +113,8 @@ def serve(
             server.publish(msg)
         if on_frame is not None:
             on_frame(msg)
+        if view is not None:
+            view.frame(scene.stamp_s, frame[0], frame[1], list(obstacles))
 
     def drain() -> None:
         while pending:
@@ -157,9 +163,12 @@ def run(
     cfg: PerceiveConfig,
     stop: threading.Event | None = None,
     ready: Callable[[int], None] | None = None,
+    viewer: ViewerSpec | None = None,
 ) -> dict[str, object]:
-    """Serve estimates (module docstring); ``ready(port)`` is called once listening."""
+    """Serve estimates (module docstring); ``ready(port)`` is called once listening;
+    ``viewer``: every analysed frame and its estimates go to that rerun view."""
     rng = np.random.default_rng(cfg.seed)
+    view = open_view(viewer, "vlink perceive")
     perception = DetectorPerception(cfg.perception, rng)
     tc = cfg.transport
     server = EstimateServer(tc.host, tc.port)
@@ -168,13 +177,15 @@ def run(
         ready(server.port)
     bar = tqdm(total=cfg.max_frames, unit="frame", disable=not cfg.progress, desc="perceive")
     try:
-        counts = serve(cfg, server, perception, rng, stop, lambda m: bar.update(1))
+        counts = serve(cfg, server, perception, rng, stop, lambda m: bar.update(1), view)
     except KeyboardInterrupt:
         counts = {"frames": perception.stats.frames}
     finally:
         bar.close()
         server.close()
         perception.close()
+        if view is not None:
+            view.close()
     timings = {
         f"{k}_ms_median": 1e3 * float(np.median(v)) for k, v in perception.stats.timings.items()
     }
@@ -183,8 +194,11 @@ def run(
 
 def main(argv: list[str] | None = None) -> int:
     parser = job_parser("perceive", __doc__, DEFAULT_CONFIG)
+    parser.add_argument("--viewer", metavar="rerun[:FILE.rrd]", help=FLAG_HELP)
     args = parser.parse_args(argv)
     cfg = resolve_config(PerceiveConfig, args)
-    out = run(cfg)
-    print_summary("vlink perceive", {}, out)
+    viewer = parse_viewer(args.viewer)
+    out = run(cfg, viewer=viewer)
+    files = {"rerun recording": viewer.path} if viewer is not None and viewer.path else {}
+    print_summary("vlink perceive", files, out)
     return 0

@@ -32,6 +32,7 @@ from vlink.controller.config import TeleopConfig
 from vlink.errors import ConfigError
 from vlink.jobs import job_parser, print_summary, resolve_config
 from vlink.runtime.preflight import check_study_perception, refuse_detector_keys
+from vlink.runtime.viewer import FLAG_HELP, parse_viewer, show_study
 
 if TYPE_CHECKING:  # the study's modules load pybullet: imported once the config is valid
     from vlink.controller.study import StudyResult
@@ -60,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, help="processes (0: one per core)")
     p.add_argument("--record", metavar="DIR", help="also write a LeRobotDataset of the episodes")
     p.add_argument("--scenes", metavar="FILE", help="JSON or YAML scenes: one episode each")
+    p.add_argument("--viewer", metavar="rerun[:FILE.rrd]", help=FLAG_HELP)
     args = p.parse_args(argv)
     extra = []
     if args.perception:
@@ -85,8 +87,12 @@ def main(argv: list[str] | None = None) -> int:
         from vlink.runtime.recorder import check_recording
 
         check_recording(cfg, args.record, args.out)  # before the study, not after it
+    viewer = parse_viewer(args.viewer)  # before the study, not after it
     result = run(cfg, args.out)
     outputs = dict(result.outputs)
+    show_study(viewer, result.episodes, "vlink run")
+    if viewer is not None and viewer.path is not None:
+        outputs["rerun recording"] = viewer.path
     if args.record:
         from vlink.runtime.recorder import record_episodes
 
