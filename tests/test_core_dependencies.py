@@ -15,7 +15,7 @@ FOLDERS = ["vlink", "data", "training", "detector", "localizer", "controller", "
            "scripts", "benchmarks"]  # fmt: skip
 
 #: dependencies whose import name the installed metadata does not give
-IMPORT_NAMES = {"pin": "pinocchio"}
+IMPORT_NAMES = {"pin": "pinocchio", "rerun-sdk": "rerun"}
 #: dependencies that vlink uses without importing them, and how
 USED_UNIMPORTED = {"quadprog": "qpsolvers' solver, chosen by name (controller/whole_arm.py)"}
 
