@@ -36,6 +36,7 @@ import contextlib
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from vlink.errors import VlinkError
@@ -249,6 +250,9 @@ class EstimateClient:
         reconnect_s: wait between connection attempts to a dead peer [s].
         stall_s: a partial frame older than this drops the connection [s].
         max_bad_in_row: this many malformed payloads in a row drop the connection.
+        clock: the seconds a stall is measured in (``time.monotonic``; a test passes its
+            own, so that a stall is judged on the time it sets, not on how busy the
+            machine is).
     """
 
     def __init__(
@@ -259,12 +263,14 @@ class EstimateClient:
         reconnect_s: float = 0.1,
         stall_s: float = 1.0,
         max_bad_in_row: int = 3,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         check_loopback(host)
         if not 0 < port < 65536:
             raise ValueError(f"port must be in 1..65535, got {port}")
         self.host, self.port = host, port
         self.reconnect_s, self.stall_s, self.max_bad_in_row = reconnect_s, stall_s, max_bad_in_row
+        self._clock = clock
         self.stats = LinkStats()
         self._cv = threading.Condition()
         self._latest: EstimateMsg | None = None
@@ -412,9 +418,9 @@ class EstimateClient:
                             return
                 if payloads:  # a message ended: the stream is flowing, whatever is pending
                     partial_since = None
-            now = time.monotonic()
+            now = self._clock()
             if reader.pending:
-                partial_since = partial_since or now
+                partial_since = now if partial_since is None else partial_since
                 if now - partial_since > self.stall_s:
                     self.stats.malformed += 1
                     return

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 import struct
@@ -25,6 +26,14 @@ from vlink.runtime.protocol import (
 from vlink.runtime.transport import EstimateClient, EstimateServer, check_loopback
 
 finite = st.floats(-10, 10, allow_nan=False)
+
+
+def _wait(pred, timeout=10.0):
+    """Poll ``pred`` until it holds; the timeout only ends a wait for what never comes."""
+    deadline = time.monotonic() + timeout
+    while not pred() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return pred()
 
 
 def _est(seq: int, stamp: float, n: int = 1) -> EstimateMsg:
@@ -148,17 +157,35 @@ def test_non_loopback_host_refused():
         EstimateClient("10.0.0.1", 5555)
 
 
+class FakeClock:
+    """A clock that stands still until the test moves it (seconds)."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+@contextlib.contextmanager
+def _connected(clock=time.monotonic):
+    """A server and a client connected to it (both counted), the client's stall measured
+    on ``clock``; every wait is on a condition, bounded only to fail a broken link."""
+    server = EstimateServer(port=0)
+    client = EstimateClient(port=server.port, reconnect_s=0.02, stall_s=0.3, clock=clock)
+    try:
+        assert client.wait_connected(10.0)
+        assert _wait(lambda: server.n_clients > 0)
+        yield server, client
+    finally:
+        client.close()
+        server.close()
+
+
 @pytest.fixture
 def link():
-    server = EstimateServer(port=0)
-    client = EstimateClient(port=server.port, reconnect_s=0.02, stall_s=0.3)
-    assert client.wait_connected(2.0)
-    deadline = time.monotonic() + 2.0
-    while server.n_clients == 0 and time.monotonic() < deadline:
-        time.sleep(0.01)
-    yield server, client
-    client.close()
-    server.close()
+    with _connected() as pair:
+        yield pair
 
 
 def test_estimates_and_scenes_flow_both_ways(link):
@@ -188,13 +215,6 @@ def test_late_message_is_dropped(link):
     assert got is not None and got.episode == 1 and got.seq == 6
 
 
-def _wait(pred, timeout=3.0):
-    deadline = time.monotonic() + timeout
-    while not pred() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    return pred()
-
-
 @pytest.mark.parametrize(
     "garbage",
     [
@@ -208,14 +228,19 @@ def _wait(pred, timeout=3.0):
 def test_garbage_on_socket_then_recovery(link, garbage):
     server, client = link
     server.send_raw(garbage)
-    time.sleep(0.05)
     # whatever the client made of it, it never raises, and a good estimate gets through,
-    # on the same connection or after a reconnect
-    assert _wait(lambda: server.n_clients > 0 and client.connected)
-    for k in range(50):
-        server.publish(_est(10 + k, 2.0 + k))
-        if client.wait_for(2.0, 0.05) is not None:
-            break
+    # on the same connection or after a reconnect: estimates are published until one is
+    # taken (each after the garbage on the stream, so the garbage was read before it)
+    k = 0
+
+    def one_through() -> bool:
+        nonlocal k
+        if server.n_clients > 0:
+            server.publish(_est(10 + k, 2.0 + k))
+            k += 1
+        return client.wait_for(2.0, 0.05) is not None
+
+    assert _wait(one_through, timeout=30.0)
     assert client.latest() is not None and client.latest().frame_stamp_s >= 2.0
     assert client.stats.malformed >= 1 or client.stats.disconnects >= 1
 
@@ -271,17 +296,40 @@ def test_a_peer_sending_a_huge_integer_does_not_silence_the_server():
         server.close()
 
 
-def test_a_flowing_stream_whose_reads_end_mid_message_is_not_dropped(link):
-    """Every send ends part-way into the next message, for longer than stall_s (0.3 s):
+def test_a_flowing_stream_whose_reads_end_mid_message_is_not_dropped():
+    """Every send ends part-way into the next message, for longer than stall_s (0.3 s of
+    the client's clock, moved 1/30 s before each send, each read before the next is sent):
     data keeps coming, so the client must not take it for a stall."""
-    server, client = link
-    frames = [encode(_est(k, 1.0 + k / 30)) for k in range(25)]
-    server.send_raw(frames[0][:5])
-    for k in range(24):
-        time.sleep(1 / 30)
-        server.send_raw(frames[k][5:] + frames[k + 1][:5])  # 0.8 s in all
-    assert client.wait_for(1.0 + 23 / 30, 2.0) is not None
-    assert client.stats.disconnects == 0 and client.stats.malformed == 0
+    clock = FakeClock()
+    with _connected(clock) as (server, client):
+        frames = [encode(_est(k, 1.0 + k / 30)) for k in range(25)]
+        server.send_raw(frames[0][:5])
+        for k in range(24):  # each chunk is read (its message counted) before the next
+            clock.now += 1 / 30
+            server.send_raw(frames[k][5:] + frames[k + 1][:5])  # 0.8 s in all
+            assert _wait(lambda k=k: client.stats.received == k + 1 or client.stats.malformed)
+        assert client.wait_for(1.0 + 23 / 30, 10.0) is not None
+        assert client.stats.disconnects == 0 and client.stats.malformed == 0
+
+
+def test_a_partial_frame_stalls_after_stall_s_of_the_client_s_clock():
+    """A frame cut short and nothing after it: the client drops the connection once
+    stall_s (0.3 s) of its clock has passed since the partial frame came, and not before,
+    however long the machine takes to run its reader."""
+    clock = FakeClock()
+    with _connected(clock) as (server, client):
+        sent_at = clock.now
+        server.send_raw(encode(_est(0, 1.0))[:9])
+        dropped_at = None
+        while dropped_at is None and clock.now - sent_at < 1.0:
+            clock.now += 0.1  # then give the reader (it looks every 0.05 s) time to see it
+            if _wait(lambda: client.stats.malformed > 0, timeout=0.5):
+                dropped_at = clock.now  # at or after the clock's time when it dropped
+        if dropped_at is None and _wait(lambda: client.stats.malformed > 0):  # a slow reader
+            dropped_at = clock.now
+        assert dropped_at is not None, "a stalled frame was never dropped"
+        assert dropped_at - sent_at > client.stall_s
+        assert _wait(lambda: client.stats.disconnects >= 1)
 
 
 def test_the_estimate_of_a_frame_is_found_after_the_next_frame_s_came(link):
