@@ -261,22 +261,50 @@ def test_a_damaged_label_file_is_named_and_remade_once_deleted(clean, tmp_path, 
     assert tree_hash(out) == tree_hash(clean)
 
 
+#: ``vlink synth`` whose third frame stops half-written (colour on disk, depth and label
+#: not) and says "ready": the test kills it there, at a point it chose, not at whatever
+#: point a race against the frames' speed reached
+KILLED_IN_FRAME_3 = """
+import sys, time
+import vlink.data.generate as generate
+from vlink.data import writer
+from vlink.cli import main
+
+real, written = generate.write_frame, []
+
+
+def write_frame(out, split, local, rgb, depth_m, image, annotations):
+    if len(written) == 2:
+        name = writer.frame_name(local)
+        writer.write_rgb_png(out / split / "rgb" / f"{name}.png", rgb, durable=False)
+        print("ready", flush=True)
+        time.sleep(600)
+    real(out, split, local, rgb, depth_m, image, annotations)
+    written.append(local)
+
+
+generate.write_frame = write_frame
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 @pytest.mark.slow
 def test_kill_mid_run_then_resume(clean, tmp_path):
+    """SIGKILL while the third frame is being written: two frames finished, the third with
+    its colour file and no label. Resuming keeps the two, redoes the rest, and ends with
+    the clean run's bytes."""
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "vlink.cli", "synth", "--out", str(out), "--workers", "1",
-           "--quiet", f"frames={FRAMES}", *CLEAN]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    labels = out / "train" / "labels"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and len(list(labels.glob("*.json"))) < 2:
-        time.sleep(0.01)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    done = len(list(labels.glob("*.json")))
-    assert 2 <= done < FRAMES - 1, "the run finished before it could be killed"
+    cmd = [sys.executable, "-c", KILLED_IN_FRAME_3, "synth", "--out", str(out), "--workers",
+           "1", "--quiet", f"frames={FRAMES}", *CLEAN]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready", "vlink synth ended before frame 3"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert len(list(out.glob("*/labels/*.json"))) == 2
     res = run(cfg_of(CLEAN), out, workers=1)
-    assert res.complete and res.made == FRAMES - res.skipped and res.skipped >= 2
+    assert res.complete and res.skipped == 2 and res.made == FRAMES - 2
     assert tree_hash(out) == tree_hash(clean)
 
 
