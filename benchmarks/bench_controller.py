@@ -24,20 +24,33 @@ from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import ObstacleEstimate
 from vlink.controller.shared import SharedController
 
+START, GOAL = np.array([0.41, -0.41, 0.45]), np.array([0.56, 0.15, 0.45])
+MID = 0.5 * (START + GOAL)
+#: one ball on the path; four: that one, one above the wrist's route, one beside the path
+#: towards the base, one beyond the goal side
+SCENES = {
+    "1 obstacle": [MID + np.array([0.03, 0.0, 0.0])],
+    "4 obstacles": [MID + np.array([0.03, 0.0, 0.0]), MID + np.array([-0.05, 0.0, 0.30]),
+                    MID + np.array([-0.25, 0.05, 0.05]), GOAL + np.array([0.1, 0.2, 0.15])],
+}  # fmt: skip
 
-def bench_steps(n: int) -> dict[str, dict[str, np.ndarray]]:
-    """Drive the tool past an obstacle; time every step, split by mode."""
+
+def bench_steps(
+    n: int, centers: list[np.ndarray] | None = None, whole_arm: bool = True
+) -> dict[str, dict[str, np.ndarray]]:
+    """Drive the tool past the obstacles; time every step, split by mode (``protected``
+    where the whole-arm filter changed the command)."""
     arm = ArmModel()
-    start, goal = np.array([0.41, -0.41, 0.45]), np.array([0.56, 0.15, 0.45])
-    c = 0.5 * (start + goal) + np.array([0.03, 0.0, 0.0])
+    start, goal = START, GOAL
+    centers = SCENES["1 obstacle"] if centers is None else centers
     dt = 1 / 500
     out: dict[str, dict[str, list[float]]] = {}
     done = 0
     while done < n:
         q = arm.solve_ik(start, R_TOOL_DOWN)
-        ctl = SharedController(arm, ControllerConfig())
+        ctl = SharedController(arm, ControllerConfig(whole_arm={"enabled": whole_arm}))
         ctl.reset(q, R_TOOL_DOWN)
-        est = [ObstacleEstimate(c, 0.06, 0.0)]
+        est = [ObstacleEstimate(c, 0.06, 0.0, track_id=i) for i, c in enumerate(centers)]
         for k in range(3000):
             p, _ = arm.tool_pose(q)
             e = goal - p
@@ -48,7 +61,8 @@ def bench_steps(n: int) -> dict[str, dict[str, np.ndarray]]:
             res = ctl.step(q, v, k * dt, est, dt)
             w1 = time.perf_counter()
             c1 = time.thread_time()
-            d = out.setdefault(res.mode, {"wall": [], "cpu": []})
+            mode = res.mode + (" protected" if res.protected else "")
+            d = out.setdefault(mode, {"wall": [], "cpu": []})
             d["wall"].append(w1 - w0)
             d["cpu"].append(c1 - c0)
             q = q + res.qdot * dt
@@ -124,15 +138,24 @@ def main() -> None:
     ap.add_argument("--episodes", type=positive_int, default=10)
     args = ap.parse_args()
     print("controller step [ms] (machine shared with other jobs: p99 of wall time suffers)")
-    res = bench_steps(args.steps)
-    for mode, d in sorted(res.items()):
-        w, c = d["wall"], d["cpu"]
-        print(f"  {mode:<7} n={w.size:5d}  wall median {np.median(w):.3f} p99 "
-              f"{np.percentile(w, 99):.3f} | cpu median {np.median(c):.3f} p99 "
-              f"{np.percentile(c, 99):.3f}")  # fmt: skip
-    if "free" in res and "shared" in res:
-        ratio = np.median(res["shared"]["cpu"]) / np.median(res["free"]["cpu"])
-        print(f"  shared / free median cpu ratio: {ratio:.2f}")
+    medians = {}
+    for scene, centers in SCENES.items():
+        for whole_arm in (False, True):
+            res = bench_steps(args.steps, centers, whole_arm)
+            label = f"{scene}, whole-arm {'on' if whole_arm else 'off'}"
+            allw = np.concatenate([d["wall"] for d in res.values()])
+            allc = np.concatenate([d["cpu"] for d in res.values()])
+            medians[label] = np.median(allc)
+            print(f"  {label}: all steps n={allw.size} wall median {np.median(allw):.3f} p99 "
+                  f"{np.percentile(allw, 99):.3f} | cpu median {np.median(allc):.3f} p99 "
+                  f"{np.percentile(allc, 99):.3f}")  # fmt: skip
+            for mode, d in sorted(res.items()):
+                w, c = d["wall"], d["cpu"]
+                print(f"    {mode:<17} n={w.size:5d}  wall median {np.median(w):.3f} p99 "
+                      f"{np.percentile(w, 99):.3f} | cpu median {np.median(c):.3f} p99 "
+                      f"{np.percentile(c, 99):.3f}")  # fmt: skip
+        on, off = medians[f"{scene}, whole-arm on"], medians[f"{scene}, whole-arm off"]
+        print(f"  {scene}: whole-arm on / off median cpu ratio: {on / off:.2f}")
     print("projection (docs/design.md prototype: 15 cm/s, 3 cm off centre, 12 s)")
     for label, (miss, ori, dmin) in bench_projection().items():
         print(f"  {label:<46} {miss:.3f} m from the goal, max orientation error "

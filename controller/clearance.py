@@ -93,17 +93,19 @@ def rows(
 ) -> tuple[F64, F64]:
     """``(a (p, m), n·v_b (p,))`` for the ``pairs`` (p, 2) of (capsule, ball) indices (module
     docstring): the clearance of pair i changes at ḋ_i = a_i q̇ − (n·v_b)_i."""
-    m = J_joints[0].shape[1]
-    a = np.empty((len(pairs), m))
-    nv = np.empty(len(pairs))
-    for i, (k, b) in enumerate(pairs):
-        j = capsules[k].joint
-        n = cl.normals[k, b]
-        if not np.any(n):  # centre on the segment: push away from the joint's origin
-            n = cl.points[k, b] - oMi[j].translation
-            n = n / max(np.linalg.norm(n), 1e-12)
-        r = cl.points[k, b] - oMi[j].translation
-        Jj = J_joints[j]
-        a[i] = n @ Jj[:3] + np.cross(r, n) @ Jj[3:]
-        nv[i] = n @ balls.velocities[b]
+    ks, bs = pairs[:, 0], pairs[:, 1]
+    joints = np.array([capsules[k].joint for k in ks], dtype=np.int64)
+    J_all = np.stack(J_joints)[joints]  # (p, 6, m)
+    origin = np.array([oMi[j].translation for j in joints]).reshape(-1, 3)
+    P = cl.points[ks, bs]
+    n = cl.normals[ks, bs].copy()
+    flat = ~np.any(n, axis=1)
+    if flat.any():  # centre on the segment: push away from the joint's origin
+        away = P[flat] - origin[flat]
+        n[flat] = away / np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-12)
+    r = P - origin
+    a = np.einsum("pi,pim->pm", n, J_all[:, :3]) + np.einsum(
+        "pi,pim->pm", np.cross(r, n), J_all[:, 3:]
+    )
+    nv = np.einsum("pi,pi->p", n, balls.velocities[bs])
     return a, nv

@@ -27,7 +27,7 @@ Where q̇_nom already meets every row and bound, it is returned unchanged, bit f
 filter is the identity wherever only the tool's virtual chain is at work. Where no q̇ meets
 every damper (a ball faster than the arm can flee, a joint at its range), a slack per row
 (weight ρ = 10⁶) gives the motion that violates them least. The QP is solved by quadprog
-through qpsolvers (dense Goldfarb-Idnani: exact, deterministic).
+(dense Goldfarb-Idnani: exact, deterministic), called directly in qpsolvers' problem form.
 
 What the protection took away from the tool, v_lost = J_v (q̇_nom − q̇) [m/s], is what the
 master renders a force against (``block_gain``): the operator feels the blocked direction,
@@ -39,7 +39,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import qpsolvers
+import quadprog
 from numpy.typing import NDArray
 
 from vlink.controller.clearance import Balls, Clearances, clearances, rows
@@ -67,6 +67,19 @@ class FilterResult:
     min_clearance_m: float
     closest: tuple[int, int] | None
     v_lost: F64
+
+
+def solve_qp(P: F64, c: F64, G: F64, h: F64, lb: F64, ub: F64) -> F64 | None:
+    """min ½xᵀPx + cᵀx s.t. Gx ≤ h, lb ≤ x ≤ ub, by quadprog (qpsolvers' problem form); None
+    where infeasible. The bounds are stacked as rows here, as qpsolvers' quadprog interface
+    does, without its per-call conversions (a third of the step's time in clutter)."""
+    n = len(c)
+    C = np.vstack([-G, np.eye(n), -np.eye(n)]).T
+    b = np.concatenate([-h, lb, -ub])
+    try:
+        return np.asarray(quadprog.solve_qp(P, -c, C, b)[0], dtype=np.float64)
+    except ValueError:  # "constraints are inconsistent, no solution"
+        return None
 
 
 class WholeArmFilter:
@@ -119,20 +132,18 @@ class WholeArmFilter:
         ds, di = d_s[near[:, 1]], d_i[near[:, 1]]
         G = -a
         h = cfg.approach_speed * (dist - ds) / (di - ds) - nv
-        if np.all(G @ qdot_nom <= h + TOL) and np.all(qdot_nom >= lb - 1e-9) and np.all(
-            qdot_nom <= ub + 1e-9
+        if (
+            np.all(G @ qdot_nom <= h + TOL)
+            and np.all(qdot_nom >= lb - 1e-9)
+            and np.all(qdot_nom <= ub + 1e-9)
         ):
             return FilterResult(qdot_nom, False, False, d_min, closest, none)
         H = J[:3].T @ J[:3] + cfg.orientation_weight * (J[3:].T @ J[3:])
         H[np.diag_indices(m)] += cfg.nullspace_weight
-        sol = qpsolvers.solve_problem(
-            qpsolvers.Problem(H, -H @ qdot_nom, G, h, lb=lb, ub=ub), solver="quadprog"
-        )
-        relaxed = not sol.found
-        if relaxed:
+        x = solve_qp(H, -H @ qdot_nom, G, h, lb, ub)
+        relaxed = x is None
+        if x is None:
             x = self._relaxed(H, qdot_nom, G, h, lb, ub)
-        else:
-            x = np.asarray(sol.x, dtype=np.float64)
         v_lost = J[:3] @ (qdot_nom - x)
         return FilterResult(x, True, relaxed, d_min, closest, v_lost)
 
@@ -147,8 +158,7 @@ class WholeArmFilter:
         G2 = np.hstack([G, -np.eye(p)])
         lo = np.concatenate([lb, np.zeros(p)])
         hi = np.concatenate([ub, np.full(p, 1e6)])
-        sol = qpsolvers.solve_problem(qpsolvers.Problem(P, c, G2, h, lb=lo, ub=hi),
-                                      solver="quadprog")  # fmt: skip
-        if not sol.found:  # bounds alone are always consistent (lb ≤ 0 ≤ ub): hold still
+        x = solve_qp(P, c, G2, h, lo, hi)
+        if x is None:  # bounds alone are always consistent (lb ≤ 0 ≤ ub): hold still
             return np.zeros(m)
-        return np.asarray(sol.x[:m], dtype=np.float64)
+        return x[:m]
