@@ -69,6 +69,7 @@ class RerunView:
         self._rr = rr
         self.rec = rr.RecordingStream(app_id)
         if spec.path is not None:
+            spec.path.parent.mkdir(parents=True, exist_ok=True)
             self.rec.save(os.fspath(spec.path))
         else:
             self.rec.spawn()
