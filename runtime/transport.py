@@ -312,10 +312,14 @@ class EstimateClient:
         """Wait up to ``timeout_s`` for an estimate of a frame taken at or after ``frame_stamp_s``:
         that frame's own where it came (also after a later frame's), else the newest.
 
-        Returns it, or None when none came in time (a dropped frame).
+        Returns it, or None when none came in time (a dropped frame), and None at once when
+        the connection drops during the wait: the scene went with it, so its estimate
+        cannot come (a dead peer had held the caller, the controller's loop, for the whole
+        timeout).
         """
         deadline = time.monotonic() + timeout_s
         with self._cv:
+            drops = self.stats.disconnects
             while True:
                 for m in self._recent:
                     if abs(m.frame_stamp_s - frame_stamp_s) <= 1e-9:
@@ -324,7 +328,7 @@ class EstimateClient:
                 if m is not None and m.frame_stamp_s >= frame_stamp_s - 1e-9:
                     return m
                 left = deadline - time.monotonic()
-                if left <= 0:
+                if left <= 0 or self.stats.disconnects != drops:
                     return None
                 self._cv.wait(left)
 
@@ -385,7 +389,9 @@ class EstimateClient:
                 self._sock = None
                 if self.hello is not None and not self.hello.busy:  # "busy" stays to be read
                     self.hello = None
-                self.stats.disconnects += 1
+                with self._cv:  # wakes a wait_for: its estimate cannot come any more
+                    self.stats.disconnects += 1
+                    self._cv.notify_all()
                 with contextlib.suppress(OSError):
                     sock.close()
             self._stop.wait(self.reconnect_s)

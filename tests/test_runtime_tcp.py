@@ -94,7 +94,9 @@ def test_garbage_on_the_socket(sim):
     from vlink.runtime.preflight import check_study_perception
 
     proc, port = _spawn("perception.faults.garbage_frac=0.15")
-    remote = _remote(port)
+    # a frame slow to come on a busy machine is late, not lost (a drop or a stall of the
+    # stream, 1 s, ends a wait sooner)
+    remote = _remote(port, timeout=3.0)
     try:
         study = TeleopConfig.model_validate(
             {"perception_kind": "detector", "workers": 1, "perception": {"detector": {
@@ -109,7 +111,11 @@ def test_garbage_on_the_socket(sim):
     assert not res.collided and res.outcome == "success", res
     st = remote.client.stats
     assert st.malformed + st.disconnects > 0, out  # the client saw the garbage and lived
-    assert remote.stats.frames > 0.5 * 30 * res.completion_time_s
+    # of the scenes that reached the server most came back as estimates: lost are the
+    # garbled ones (15 %) and the one or two in flight when a garbled stream is dropped.
+    # Scenes not sent while the client reconnects are not counted: how many there are is
+    # the wall time of a reconnect over the speed of the simulation, not the link's doing
+    assert remote.stats.frames >= 0.5 * st.sent, (remote.stats.frames, st)
 
 
 class _KillAt:

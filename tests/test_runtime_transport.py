@@ -442,3 +442,32 @@ def test_an_estimate_back_before_send_scene_returns_is_that_frame_s(link):
     got = client.wait_for(0.6, 2.0)
     assert got is not None and got.frame_stamp_s == 0.6
     assert client.stats.malformed == 0, client.last_error
+
+
+def test_a_wait_for_an_estimate_ends_when_the_connection_drops(link):
+    """The peer dies while the controller waits for its frame: the wait ends then (the
+    scene went with the connection), not at the timeout, which had frozen the control loop
+    for frame_timeout_s after a perception process died."""
+    import threading
+
+    class Waiting(threading.Condition):
+        """The client's condition, telling when someone waits on it."""
+
+        entered = threading.Event()
+
+        def wait(self, timeout=None):
+            self.entered.set()
+            return super().wait(timeout)
+
+    server, client = link
+    client._cv = cv = Waiting()
+    assert client.send_scene(SceneMsg(0, 0.5, (0.0,) * 7))
+    assert server.next_scene(10.0) is not None  # taken, never answered
+    got: list = []
+    waiter = threading.Thread(target=lambda: got.append(client.wait_for(0.5, 20.0)))
+    waiter.start()
+    assert cv.entered.wait(10.0)  # the waiter is in its wait
+    server.close()
+    waiter.join(timeout=10.0)
+    assert not waiter.is_alive(), "wait_for waited on after the connection dropped"
+    assert got == [None] and client.stats.disconnects >= 1
