@@ -9,6 +9,7 @@ The text is YAML that the job reads back as the same config (``vlink train CONFI
 
 from __future__ import annotations
 
+import argparse
 import difflib
 import importlib
 
@@ -43,8 +44,17 @@ def config_class(job: str) -> type:
 def main(argv: list[str] | None = None) -> int:
     argv = list(argv or [])
     if not argv or argv[0].startswith("-"):
-        p = job_parser("config", __doc__, None)
-        p.add_argument("job", choices=list(CONFIGS), help="the job whose config to print")
+        p = argparse.ArgumentParser(
+            prog="vlink config",
+            description=(__doc__ or "").strip().split("\n\n")[0],
+            epilog=(__doc__ or "").strip().partition("\n\n")[2],
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        p.add_argument(
+            "job",
+            choices=list(CONFIGS),
+            help="the job whose config to print, then its [CONFIG] [key.sub=value ...]",
+        )
         p.parse_args(argv)  # --help, or argparse's one-line usage error
         return 2
     job, rest = argv[0], argv[1:]
