@@ -31,6 +31,7 @@ from vlink.controller.experiment import (
 )
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.plots import plot_completion_times, plot_top_view
+from vlink.controller.safety import safety_markdown, safety_rows
 from vlink.controller.scene import obstacle_center, overlap_risk, scene_from_spec
 from vlink.controller.sim import SimWorld
 from vlink.errors import ConfigError
@@ -211,7 +212,8 @@ def _run_study(
         changes.append(
             relative_change(episodes, Condition("direct", True), Condition("careful", False))
         )
-    report = report_markdown(rows, changes, title)
+    safety = safety_rows(episodes)
+    report = report_markdown(rows, changes, title) + safety_markdown(safety)
     outputs = {"summary": out / "summary.json", "report": out / "report.md",
                "config": out / "config.yaml"}  # fmt: skip
     write_json(
@@ -220,7 +222,7 @@ def _run_study(
             "vlink_version": vlink.__version__, "perception": cfg.perception_kind,
             "seed": cfg.seed, "threshold_m": cfg.controller.threshold_m,
             "episodes": [e.to_dict() for e in episodes], "conditions": rows,
-            "relative_change": changes,
+            "relative_change": changes, "whole_arm_safety": safety,
         },
     )  # fmt: skip
     write_text(outputs["report"], report)
