@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.vlink-installed
 # Tests run on both cores; each test module pins its own torch threads.
 PYTEST_ARGS ?= -n 2 --dist loadfile
 
-.PHONY: demo test lint format bench clean venv
+.PHONY: demo test lint format bench mutate clean venv
 
 venv: $(STAMP)
 
@@ -42,6 +42,12 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# mutation testing of detector/postprocess.py (mutmut, one core, about 5 min): lists the
+# mutants no test killed (docs/testing.md)
+mutate: $(STAMP)
+	$(BIN)/python -m pip install --quiet "mutmut==3.8.1"
+	$(BIN)/python scripts/mutate.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache
