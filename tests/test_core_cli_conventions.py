@@ -37,6 +37,14 @@ def test_lerobot_key_value_form_is_an_override_and_flags_stay_flags(capsys):
     assert "\nmodel: m.onnx\n" in capsys.readouterr().out
 
 
+def test_a_key_given_with_a_space_says_how_keys_are_set(capsys, tmp_path):
+    with pytest.raises(SystemExit) as stop:  # argparse's usage error
+        main(["config", "train", "--epochs", "3"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "unrecognized arguments: --epochs 3" in err and "--key=value" in err
+
+
 def test_a_defined_flag_in_equals_form_and_items_after_double_dash_are_argparses():
     from vlink.jobs import job_parser
 

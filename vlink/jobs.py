@@ -101,6 +101,15 @@ class JobParser(argparse.ArgumentParser):
             out.append(item)
         return out
 
+    def error(self, message: str):  # type: ignore[override]
+        """argparse's one-line usage error; an unrecognised ``--key VALUE`` (a space, not
+        ``=``) is told how a config key is set."""
+        if message.startswith("unrecognized arguments") and any(
+            a.dest == "rest" for a in self._actions
+        ):
+            message += " (a config key is set as key=value or --key=value)"
+        super().error(message)
+
     def add_argument(self, *names, **kwargs):  # type: ignore[override]
         """A flag's value may not be empty: ``--out "$OUT"`` with OUT unset would otherwise
         mean the current folder (``Path("")`` is ``.``)."""
