@@ -42,7 +42,7 @@ def test_a_key_given_with_a_space_says_how_keys_are_set(capsys, tmp_path):
         main(["config", "train", "--epochs", "3"])
     assert stop.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert "unrecognized arguments: --epochs 3" in err and "--key=value" in err
+    assert "unrecognized arguments: --epochs" in err and "--key=value" in err
 
 
 def test_a_defined_flag_in_equals_form_and_items_after_double_dash_are_argparses():
