@@ -104,7 +104,7 @@ def test_torchrun_two_processes_match_one(tmp_path):
 #: batch norm frozen (eval mode for good: per-image outputs, so the global batch's gradient
 #: does not depend on how it is split) and the initial weights saved beside the run
 DRIVER = """
-import sys, types
+import os, sys, types
 import torch
 from vlink.training import loop
 from vlink.training.distributed import shutdown
@@ -120,7 +120,8 @@ def frozen_bn(*args, **kwargs):
         if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
             m.eval()
             m.train = types.MethodType(lambda self, mode=True: self, m)
-    torch.save(model.state_dict(), out + ".w0.pt")
+    if os.environ.get("RANK", "0") == "0":  # one writer
+        torch.save(model.state_dict(), out + ".w0.pt")
     return model
 
 
