@@ -363,7 +363,7 @@ def record_episodes(
     from vlink.controller.episode import run_episode
     from vlink.controller.experiment import episode_rng
     from vlink.controller.kinematics import ArmModel
-    from vlink.controller.scene import sample_scene
+    from vlink.controller.scene import draw_scene
     from vlink.controller.sim import SimWorld
     from vlink.runtime.perception import DetectorPerception, runtime_config
 
@@ -373,7 +373,7 @@ def record_episodes(
     world = SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
     try:
         for i in range(episodes):
-            scene = sample_scene(cfg.scene, episode_rng(seed, i, 0), i)
+            scene = draw_scene(cfg, episode_rng(seed, i, 0), i, arm)
             perc = DetectorPerception(rc, episode_rng(seed, i, 2))
             step = StepRecorder(rec, perc, f"reach the {scene.goal_name.replace('_', ' ')}")
             try:

@@ -153,8 +153,13 @@ def test_config_errors_name_the_key() -> None:
         # a condition given twice had run twice, counted as one of twice the episodes
         ("avoidance=[true, true]", r"avoidance: names a condition twice \(got \[True, True\]"),
         ("operators=[direct, careful, direct]", r"operators: names a condition twice"),
-        # d under the ball's radius plus the tool's: every episode had hit the ball
-        ("controller.threshold_m=0.1", r"threshold_m=0\.1 m must exceed .* \(0\.08 \+ 0\.025 m\)"),
+        # d under the ball's radius plus the tool's: every episode had hit the ball; and
+        # the whole-arm margin on top, where the chain would fight the protection
+        (
+            "controller.threshold_m=0.1",
+            r"threshold_m=0\.1 m must exceed .* \(0\.08 \+ 0\.025 \+ 0\.02 m\)",
+        ),
+        ("controller.threshold_m=0.12", r"threshold_m=0\.12 m must exceed .*whole_arm\.margin_m"),
     ],
 )
 def test_values_that_would_fail_mid_run_are_refused_with_the_key(override, says) -> None:
