@@ -31,7 +31,12 @@ from numpy.typing import NDArray
 from vlink.controller.config import TeleopConfig
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.master import SimulatedOperator
-from vlink.controller.perception import ObstaclePerception, WorldState, perception_figures
+from vlink.controller.perception import (
+    ObstaclePerception,
+    WorldState,
+    has_reported,
+    perception_figures,
+)
 from vlink.controller.scene import R_TOOL_DOWN, Scene
 from vlink.controller.shared import SharedController, StepResult
 from vlink.controller.sim import SimWorld
@@ -166,7 +171,7 @@ def run_episode(
         op.observe(t, p)
         xdot = op.read_twist(t)
         ests = perception.estimates(t, WorldState(t, q, balls, scene.others))
-        res = ctl.step(q, xdot, t, ests, dt)
+        res = ctl.step(q, xdot, t, ests, dt, perceiving=has_reported(perception))
         if on_step is not None:
             on_step(t, q, xdot, res)
         op.apply_force(res.force)

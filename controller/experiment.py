@@ -15,11 +15,12 @@ process got frames that did not show its scenes (a still ball tracked 43 mm off 
 1 mm), and a fresh EGL context in such a child hangs. As with any non-fork pool, a script
 calling this with ``workers > 1`` keeps its own work under ``if __name__ == "__main__":``.
 
-Statistics per condition: success rate and collision rate with Wilson 95 % intervals;
-completion time (successful episodes) as the mean with a Student-t 95 % interval; and the
-relative change of completion time with vs without the avoidance, per operator, over the
-scenes where both succeeded: mean(T_with) / mean(T_without) − 1 with a paired bootstrap
-95 % interval (2000 resamples, seeded). The paper reports −8.64 % (46.27 s vs 50.64 s).
+Statistics per condition: success rate and collision rate with Wilson 95 % intervals
+(scipy's ``binomtest``); completion time (successful episodes) as the mean with a Student-t
+95 % interval; and the relative change of completion time with vs without the avoidance,
+per operator, over the scenes where both succeeded: mean(T_with) / mean(T_without) − 1 with
+scipy's paired BCa bootstrap 95 % interval (2000 resamples, seeded). The paper reports
+−8.64 % (46.27 s vs 50.64 s).
 """
 
 from __future__ import annotations
@@ -146,15 +147,13 @@ def run_conditions(
 
 
 # -- statistics ---------------------------------------------------------------------------
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score 95 % interval of a proportion k/n."""
+def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a proportion k/n (scipy's ``binomtest(k, n).proportion_ci``);
+    (0, 1) without trials."""
     if n == 0:
         return (0.0, 1.0)
-    ph = k / n
-    den = 1 + z * z / n
-    mid = (ph + z * z / (2 * n)) / den
-    half = z * np.sqrt(ph * (1 - ph) / n + z * z / (4 * n * n)) / den
-    return (float(max(0.0, mid - half)), float(min(1.0, mid + half)))
+    ci = stats.binomtest(k, n).proportion_ci(confidence_level=confidence, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
 def mean_ci(x: Sequence[float]) -> tuple[float | None, float | None, float | None]:
@@ -232,14 +231,30 @@ def relative_change(
         return out | {"relative_change": None, "ci95": (None, None)}
     a, b = np.array([tw[i] for i in idx]), np.array([to[i] for i in idx])
     rel = float(a.mean() / b.mean() - 1.0)
-    rng = np.random.default_rng([seed, 99])
-    boot = rng.integers(0, len(idx), size=(2000, len(idx)))
-    rels = a[boot].mean(axis=1) / b[boot].mean(axis=1) - 1.0
-    lo, hi = np.percentile(rels, [2.5, 97.5])
+    lo, hi = ratio_ci(a, b, np.random.default_rng([seed, 99]))
     return out | {
         "relative_change": rel, "ci95": (float(lo), float(hi)),
         "mean_with_s": float(a.mean()), "mean_without_s": float(b.mean()),
     }  # fmt: skip
+
+
+def ratio_ci(
+    a: np.ndarray, b: np.ndarray, rng: np.random.Generator, n_resamples: int = 2000
+) -> tuple[float, float]:
+    """95 % interval of mean(a) / mean(b) − 1 over paired samples: scipy's paired bootstrap,
+    bias-corrected and accelerated (BCa). Where every resample gives the same ratio (too
+    few pairs, or a constant one) the interval is that ratio."""
+    rel = float(a.mean() / b.mean() - 1.0)
+    if len(a) < 3 or np.ptp(a / b) < 1e-12 * max(1.0, abs(rel)):
+        return rel, rel
+    res = stats.bootstrap(
+        (a, b), lambda x, y, axis=-1: x.mean(axis=axis) / y.mean(axis=axis) - 1.0,
+        paired=True, vectorized=True, n_resamples=n_resamples, method="BCa", random_state=rng,
+    )  # fmt: skip
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    if not (np.isfinite(lo) and np.isfinite(hi)):  # a degenerate resampling distribution
+        return rel, rel
+    return lo, hi
 
 
 def report_markdown(rows: list[dict], changes: list[dict], title: str) -> str:

@@ -13,7 +13,8 @@ time its measurement was taken (``stamp_s``), so the controller can judge its ag
   fresh estimate arrives (the operator's command is ignored, the damper still renders);
 - an obstacle missing from the list is not there: a perception that still believes in an
   occluded obstacle reports it again with its old stamp (and so makes it stale).
-  An empty list means free motion, eq. (1).
+  An empty list means free motion, eq. (1), once the perception has reported at all: before
+  its first report (``delivered`` False, :func:`has_reported`) the arm holds still.
 
 :class:`OraclePerception` reports the true obstacles, optionally with Gaussian noise, a
 delay and a rate. The detector-backed perception lives in ``vlink.runtime.perception``
@@ -86,6 +87,13 @@ class ObstaclePerception(Protocol):
         """The estimates current at sim time ``t`` [s]."""
 
 
+def has_reported(perception: object) -> bool:
+    """Whether ``perception`` has released its first report of this episode (its
+    ``delivered``; True for a perception that keeps none). Until then an empty list is no
+    news, not free space, and the controller holds the arm (``step(perceiving=False)``)."""
+    return bool(getattr(perception, "delivered", True))
+
+
 @dataclass(frozen=True)
 class PerceptionFigures:
     """What a perception did in one episode (:func:`perception_figures`).
@@ -150,6 +158,8 @@ class OraclePerception:
         self._next_tick = 0
         self._pending: list[tuple[float, list[ObstacleEstimate]]] = []
         self._current: list[ObstacleEstimate] = []
+        #: whether a measurement has been released yet (before it, [] means "no news")
+        self.delivered = False
 
     def estimates(self, t: float, world: WorldState) -> list[ObstacleEstimate]:
         while self._next_tick / self.rate_hz <= t + 1e-12:
@@ -174,6 +184,7 @@ class OraclePerception:
             self._pending.append((stamp + self.delay_s, out))
         while self._pending and self._pending[0][0] <= t + 1e-12:
             self._current = self._pending.pop(0)[1]
+            self.delivered = True
         return self._current
 
 

@@ -2,9 +2,9 @@
 
 All vectors are world-frame (3,) velocities [m/s] or positions [m].
 
-- :func:`sanitize_command`: a non-finite master command becomes zero (status
-  ``"rejected"``); one faster than the limit is scaled down to it, keeping its direction
-  (``"clipped"``); otherwise ``"ok"``.
+- :func:`sanitize_command`: a non-finite master command, or one beyond
+  :data:`ABSURD_SPEED`, becomes zero (status ``"rejected"``); one faster than the limit is
+  scaled down to it, keeping its direction (``"clipped"``); otherwise ``"ok"``.
 - :func:`guard_elevation`: the virtual link protects the tool point only, and the arm
   hangs above a down-pointing tool, so sliding *under* a ball would bring the tool's body
   and the wrist into it. Below ``min_elevation`` (the tool's elevation angle seen from the
@@ -28,6 +28,9 @@ from numpy.typing import NDArray
 F64 = NDArray[np.float64]
 _DOWN = np.array([0.0, 0.0, -1.0])
 
+#: A master speed [m/s] beyond which a finite reading is a fault, not a fast hand.
+ABSURD_SPEED = 1e6
+
 
 def norm3(v: F64) -> float:
     """Euclidean norm of a (3,) vector (faster than ``np.linalg.norm`` at this size)."""
@@ -39,7 +42,9 @@ def sanitize_command(x: F64, max_speed: float) -> tuple[F64, str]:
     if not np.all(np.isfinite(x)):
         return np.zeros(3), "rejected"
     v = x[:3].copy()
-    n = norm3(v)
+    n = math.hypot(v[0], v[1], v[2])
+    if n > ABSURD_SPEED:  # no device moves a megametre a second: a broken reading
+        return np.zeros(3), "rejected"
     if n > max_speed:
         return v * (max_speed / n), "clipped"
     return v, "ok"

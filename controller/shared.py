@@ -89,8 +89,9 @@ Obstacles = dict[int, tuple[F64, F64]]  # key -> (p_obs (3,) [m], v_obs (3,) [m/
 class StepResult:
     """What one control step decided, and the objects it built (for tests and plots).
 
-    ``qdot`` (m,) is the arm command [rad/s]; ``mode`` "free" (eq. 1), "shared" (eq. 5) or
-    "stopped" (stale estimate, ``stale_policy: stop``); ``qdot_o`` (m+3k,) the augmented
+    ``qdot`` (m,) is the arm command [rad/s]; ``mode`` "free" (eq. 1), "shared" (eq. 5),
+    "stopped" (stale estimate, ``stale_policy: stop``) or "waiting" (no report from the
+    perception yet); ``qdot_o`` (m+3k,) the augmented
     command while shared; ``J`` (6, m) the tool Jacobian; ``J_c`` the stacked constraint
     Jacobian (3k+3, m+3k) and ``N`` (m+3k, m+3k) the weighted projector (``inspect=True``
     only); ``active`` the keys of the active chains; ``thetas``/``tips`` their virtual
@@ -157,6 +158,8 @@ class SharedController:
         self.R_des: F64 = np.eye(3)
         self.chains: dict[int, VirtualChain] = {}
         self._bias: dict[int, F64] = {}
+        self._last_good: dict[int, ObstacleEstimate] = {}
+        self._stale: list[F64] = []
         wa = self.cfg.whole_arm
         self.protect = WholeArmFilter(arm, wa, self._margin) if avoidance and wa.enabled else None
         self._balls = Balls.empty()
@@ -167,6 +170,7 @@ class SharedController:
         self.R_des = R if R_des is None else np.asarray(R_des, dtype=np.float64)
         self.chains = {}
         self._bias = {}
+        self._last_good = {}
 
     # -- inputs ---------------------------------------------------------------------------
     def _obstacles(
@@ -175,34 +179,44 @@ class SharedController:
         """Usable estimates by key, extrapolated over their age; whether a near one is stale;
         and the same obstacles for whole-arm protection, with their inflation.
 
-        Every estimate, fresh or stale, is extrapolated with its velocity over its age a, and
-        its uncertainty inflates the protection's margin by
-        u = min(u_max, k_σ σ + (σ_v + η |v|) a) (``whole_arm``: ``sigma_gain``, ``age_speed``,
-        ``speed_uncertainty``, ``max_inflation_m``): an old estimate of a moving ball is
-        believed where it should be now, with a margin that grows the older it is.
+        An estimate of age a (``t`` − its stamp) is believed at c + v min(a, a_max)
+        (``whole_arm.max_extrapolation_s``), with a margin that grows with its age,
+        u = k_σ σ + (σ_v + η |v|) a (``sigma_gain``, ``age_speed``, ``speed_uncertainty``).
+        A *stale* one (a > ``stale_after_s``: occluded, or a late perception) is believed
+        anywhere between where it was last seen and where its velocity takes it: the sphere
+        round the midpoint of that segment, its half-length added to u. u is capped at
+        ``max_inflation_m``. A broken estimate (a non-finite centre or stamp) is replaced by
+        the last good one of the same key, which then ages; a key never seen well is
+        ignored.
         """
         out: Obstacles = {}
         stale_near = False
-        wa = self.cfg.whole_arm
+        self._stale: list[F64] = []  # where the near stale ones were seen, and are believed
+        wa, d = self.cfg.whole_arm, self.cfg.threshold_m
         rows: list[tuple[F64, float, F64, float]] = []
-        for i, est in enumerate(obstacles):
+        for i, raw in enumerate(obstacles):
+            key = raw.track_id if raw.track_id is not None else i
+            est = self._good(key, raw)
+            if est is None:
+                continue
             c = np.asarray(est.center_world, dtype=np.float64)
-            if c.shape != (3,) or not np.all(np.isfinite(c)):
-                continue  # a broken estimate is ignored
             vel = np.asarray(est.velocity, dtype=np.float64)
             if vel.shape != (3,) or not np.all(np.isfinite(vel)):
                 vel = np.zeros(3)
-            key = est.track_id if est.track_id is not None else i
             age = max(t - est.stamp_s, 0.0)
-            c_now = c + vel * age
-            out[key] = (c_now, vel)
+            c_now = c + vel * min(age, wa.max_extrapolation_s)
+            sigma = float(est.sigma_m) if math.isfinite(est.sigma_m) else 0.0
+            infl = wa.sigma_gain * sigma + (wa.age_speed + wa.speed_uncertainty * norm3(vel)) * age
             if t - est.stamp_s > self.cfg.stale_after_s:
-                stale_near |= norm3(c_now - p) < 2.0 * self.cfg.threshold_m
+                if min(norm3(c_now - p), norm3(c - p)) < 2.0 * d:
+                    stale_near = True
+                    self._stale.extend((c, c_now))
+                half = 0.5 * (c_now - c)
+                c_now, infl = c + half, infl + norm3(half)
+            out[key] = (c_now, vel)
             r = est.radius
             known = r is not None and math.isfinite(r) and r > 0
             radius = float(r) if known else wa.unknown_radius_m
-            sigma = float(est.sigma_m) if math.isfinite(est.sigma_m) else 0.0
-            infl = wa.sigma_gain * sigma + (wa.age_speed + wa.speed_uncertainty * norm3(vel)) * age
             rows.append((c_now, radius, vel, min(infl, wa.max_inflation_m)))
         if not rows:
             return out, stale_near, Balls.empty()
@@ -211,6 +225,17 @@ class SharedController:
             np.array([r[2] for r in rows]), np.array([r[3] for r in rows]),
         )  # fmt: skip
         return out, stale_near, balls
+
+    def _good(self, key: int, est: ObstacleEstimate) -> ObstacleEstimate | None:
+        """``est`` where its centre and stamp are finite, else the last good one of ``key``."""
+        c = np.asarray(est.center_world, dtype=np.float64)
+        stamp = est.stamp_s
+        ok = c.shape == (3,) and bool(np.all(np.isfinite(c)))
+        ok = ok and isinstance(stamp, int | float) and math.isfinite(stamp)
+        if ok:
+            self._last_good[key] = est
+            return est
+        return self._last_good.get(key)
 
     def _attach(self, key: int, q: F64, p: F64, obs: Obstacles) -> None:
         """A chain for obstacle ``key`` at the tool ``p``, and its side for the bias."""
@@ -273,6 +298,7 @@ class SharedController:
         obstacles: list[ObstacleEstimate],
         dt: float,
         inspect: bool = False,
+        perceiving: bool = True,
     ) -> StepResult:
         """One control step: returns the arm's q̇ (the caller integrates q ← q + q̇ dt).
 
@@ -284,6 +310,8 @@ class SharedController:
             obstacles: the perception's current estimates.
             dt: control period [s]; the virtual joints are integrated with it.
             inspect: also build the projector N.
+            perceiving: False while the perception has not reported yet (mode
+                ``waiting``: the arm holds still with the avoidance on).
 
         Raises:
             ValueError: ``q`` or ``xdot_master`` has the wrong shape.
@@ -323,12 +351,26 @@ class SharedController:
             command_status=status,
             ori_err_rad=norm3(e_ori),
         )
+        if not perceiving and self.avoidance:
+            # no report from the perception yet: nothing is known of the world, so the arm
+            # holds still (an empty list later means free space; this one means no news)
+            return StepResult(qdot=np.zeros(m), mode="waiting", scale=0.0, stale=False,
+                              locked=np.zeros(m, bool), force=np.zeros(3), **base)  # fmt: skip
         if stale_near and cfg.stale_policy == "stop":
-            # the operator's command is ignored; the protection still moves the arm out of
-            # the way of a ball that comes at it
-            fr = self._protect(q, np.zeros(m), J, oMi, J_joints, dt) if self.protect else None
+            # the operator's command is ignored unless it backs away from every stale ball
+            # near the tool; the protection still moves the arm out of the way of a ball
+            # that comes at it
+            nominal = np.zeros(m)
+            if all(float(v @ (p - c)) > 0.0 for c in self._stale):
+                nominal = self._solve_free(J, twist, lam, np.zeros(m, bool))
+                lock = joints_to_lock(q, nominal, dt, self.arm.q_min, self.arm.q_max, self._margin)
+                if lock.any():
+                    nominal = self._solve_free(J, twist, lam, lock)
+                    nominal[lock] = 0.0
+                nominal, _, _ = scale_to_limits(nominal, self.arm.qd_max)
+            fr = self._protect(q, nominal, J, oMi, J_joints, dt) if self.protect else None
             return StepResult(
-                qdot=fr.qdot if fr else np.zeros(m),
+                qdot=fr.qdot if fr else nominal,
                 mode="stopped",
                 scale=0.0,
                 stale=True,
@@ -418,9 +460,7 @@ class SharedController:
             [self.arm.qd_max, np.full(len(qdot_o) - m, np.inf)]))  # fmt: skip
         return out[:m], out[m:], s
 
-    def _free_one(
-        self, q: F64, J: F64, twist: F64, lam: float, obs: Obstacles, p: F64, dt: float
-    ):
+    def _free_one(self, q: F64, J: F64, twist: F64, lam: float, obs: Obstacles, p: F64, dt: float):
         """With several chains active, the first whose ball the motion solved without its
         chain leaves (ḋ > 0 relative to the ball): that chain is dropped and the solve
         without it returned; None where every chain is needed.

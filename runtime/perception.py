@@ -268,6 +268,8 @@ class _Ticks:
         #: (release time, estimates or the Future of the worker that makes them)
         self.pending: list[tuple[float, list[ObstacleEstimate] | Future]] = []
         self.current: list[ObstacleEstimate] = []
+        #: whether a frame's estimates have been released yet (before: no news)
+        self.delivered = False
 
     def due(self, t: float) -> list[float]:
         """Stamps of the frames taken up to ``t`` (only the newest if the caller skipped)."""
@@ -286,6 +288,7 @@ class _Ticks:
         while self.pending and self.pending[0][0] <= t + 1e-12:
             est = self.pending.pop(0)[1]
             self.current = est.result() if isinstance(est, Future) else est
+            self.delivered = True
         return self.current
 
     def wait_all(self) -> None:
@@ -394,6 +397,11 @@ class DetectorPerception:
                 self.ticks.release(stamp, self._frame_estimates(*args))
         return self.ticks.current_at(t)
 
+    @property
+    def delivered(self) -> bool:
+        """Whether a frame's estimates have been released this episode."""
+        return self.ticks.delivered
+
     def figures(self) -> PerceptionFigures:
         """This episode's frames, dropouts and localisation error (the episode result's)."""
         self.ticks.wait_all()
@@ -461,7 +469,13 @@ class RemotePerception:
             self.stats.frames += 1
             self.stats.score(truth, got.obstacles)
             self.ticks.current = to_estimates(got.obstacles)
+            self.ticks.delivered = True
         return self.ticks.current
+
+    @property
+    def delivered(self) -> bool:
+        """Whether an estimate has come back this episode."""
+        return self.ticks.delivered
 
     def figures(self) -> PerceptionFigures:
         """This episode's frames, dropouts (timeouts) and localisation error."""

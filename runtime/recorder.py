@@ -311,6 +311,11 @@ class StepRecorder:
         self._estimates = est
         return est
 
+    @property
+    def delivered(self) -> bool:
+        """Whether the wrapped perception has reported this episode."""
+        return bool(getattr(self.perception, "delivered", True))
+
     def figures(self) -> Any:
         """The wrapped perception's episode figures."""
         return self.perception.figures()

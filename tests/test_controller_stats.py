@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from vlink.controller.episode import EpisodeResult
 from vlink.controller.experiment import (
@@ -19,13 +20,27 @@ from vlink.controller.experiment import (
     wilson,
 )
 
-Z = 1.96
+Z = float(stats.norm.ppf(0.975))
+
+
+def _hand_wilson(k: int, n: int, z: float) -> tuple[float, float]:
+    """The closed form vlink computed by hand before scipy's binomtest served it."""
+    ph = k / n
+    den = 1 + z * z / n
+    mid = (ph + z * z / (2 * n)) / den
+    half = z * np.sqrt(ph * (1 - ph) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, mid - half), min(1.0, mid + half))
+
+
+@pytest.mark.parametrize(("k", "n"), [(0, 10), (1, 10), (5, 10), (9, 10), (10, 10), (3, 200)])
+def test_wilson_is_the_closed_form(k: int, n: int) -> None:
+    np.testing.assert_allclose(wilson(k, n), _hand_wilson(k, n, Z), rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize(("k", "n"), [(0, 10), (1, 10), (5, 10), (9, 10), (10, 10), (3, 200)])
 def test_wilson_endpoints_solve_the_score_equation(k: int, n: int) -> None:
     """Wilson's interval is {p : (k/n − p)² ≤ z² p (1 − p) / n}: both ends are its roots."""
-    lo, hi = wilson(k, n, Z)
+    lo, hi = wilson(k, n)
     ph = k / n
     for p in (lo, hi):
         assert (ph - p) ** 2 == pytest.approx(Z * Z * p * (1 - p) / n, abs=1e-12)
@@ -101,6 +116,22 @@ def test_relative_change_interval_brackets_a_noisy_ratio() -> None:
     lo, hi = ch["ci95"]
     assert lo < ch["relative_change"] < hi
     assert lo < 0.1 < hi and hi - lo < 0.05
+
+
+def test_the_bca_interval_agrees_with_the_percentile_bootstrap_where_it_should() -> None:
+    """On many pairs with a near-symmetric ratio, BCa and the plain percentile bootstrap
+    (what vlink computed by hand before) agree to a fraction of the interval's width."""
+    rng = np.random.default_rng(3)
+    base = rng.uniform(4.0, 9.0, size=400)
+    noisy = 1.1 * base * rng.normal(1.0, 0.05, size=400)
+    results = [_result("direct", False, i, float(t)) for i, t in enumerate(base)]
+    results += [_result("direct", True, i, float(t)) for i, t in enumerate(noisy)]
+    lo, hi = relative_change(results, WITH, WITHOUT)["ci95"]
+    boot = np.random.default_rng(7).integers(0, 400, size=(4000, 400))
+    rels = noisy[boot].mean(axis=1) / base[boot].mean(axis=1) - 1.0
+    plo, phi = np.percentile(rels, [2.5, 97.5])
+    width = phi - plo
+    assert abs(lo - plo) < 0.1 * width and abs(hi - phi) < 0.1 * width
 
 
 def test_relative_change_without_pairs() -> None:

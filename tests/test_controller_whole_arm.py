@@ -300,3 +300,106 @@ def test_7_a_sampled_scene_range_that_puts_a_link_in_the_ball_is_refused() -> No
                               "obstacle_vertical": (2.0, 3.0)})  # fmt: skip
     with pytest.raises(ConfigError, match="can touch"):
         check_reachable(cfg)
+
+
+# -- what an adversarial review found (each collided before its fix) ----------------------
+class Pushing(Still):
+    """A master pushing the tool at a constant velocity."""
+
+    def __init__(self, v) -> None:
+        self.v = np.r_[np.asarray(v, dtype=np.float64), 0.0, 0.0, 0.0]
+
+    def read_twist(self, t):
+        return self.v.copy()
+
+
+class Tracker:
+    """A perception that follows the documented contract: the true still ball at 30 Hz with a
+    velocity error; from ``t_occ`` on the ball is hidden and its last estimate is reported
+    again with its old stamp; between ``glitch`` (t0, t1) its centre comes as NaN."""
+
+    delivered = True
+
+    def __init__(self, v_err=(0.0, 0.0, 0.0), t_occ=np.inf, glitch=(np.inf, np.inf)) -> None:
+        self.v_err, self.t_occ, self.glitch = np.asarray(v_err, dtype=np.float64), t_occ, glitch
+        self.reset()
+
+    def reset(self) -> None:
+        self.last, self.next = [], 0.0
+
+    def estimates(self, t, world):
+        from vlink.controller.perception import ObstacleEstimate
+
+        if t < self.t_occ and t >= self.next - 1e-12:
+            self.next += 1 / 30
+            self.last = [ObstacleEstimate(b.center_world.copy(), b.radius, t, 0.003,
+                                          b.velocity + self.v_err, i)
+                         for i, b in enumerate(world.obstacles)]  # fmt: skip
+        if self.glitch[0] <= t < self.glitch[1]:
+            return [ObstacleEstimate(np.full(3, np.nan), e.radius, e.stamp_s, e.sigma_m,
+                                     e.velocity, e.track_id) for e in self.last]  # fmt: skip
+        return self.last
+
+
+def test_the_arm_holds_still_until_the_perception_has_reported(world) -> None:
+    """Estimates 0.3 s late and an operator pushing up at 0.5 m/s into a ball 7.6 cm above
+    the wrist: the empty list before the first report was taken for free space (link 6
+    5.4 cm into the ball)."""
+    sc = custom_scene(START, GOAL, [(START + np.array([0.0, 0.0, 0.456]), 0.06)])
+    cfg = TeleopConfig(plot=False, episode={"time_limit_s": 2.0})
+    r = episode(world, sc, cfg, master=Pushing([0.0, 0.0, 0.5]), delay=0.3)
+    assert not r.collided and r.min_link_obstacle_m > 0.0
+
+
+@pytest.mark.parametrize("policy", ["hold", "stop"])
+@pytest.mark.parametrize("v_err", [(0.05, 0.0, 0.0), (0.0, -0.05, 0.0), (0.0, 0.0, 0.03)])
+def test_a_hidden_ball_is_not_extrapolated_away_from_where_it_is(world, policy, v_err) -> None:
+    """A still ball above the path, hidden from 0.5 s on, its tracker's velocity a few cm/s
+    off: extrapolated without end, the believed ball left the real one (link 6 up to 6.1 cm
+    into it)."""
+    mid = START + 0.5 * (GOAL - START)
+    sc = custom_scene(START, GOAL, [(mid + np.array([0.0, 0.0, 0.26]), 0.06)])
+    cfg = TeleopConfig(plot=False, controller={"stale_policy": policy},
+                       episode={"time_limit_s": 12.0})  # fmt: skip
+    r = run_episode(cfg, sc, "direct", True, Tracker(v_err, t_occ=0.5), "tracker",
+                    np.random.default_rng(0), world, ARM)  # fmt: skip
+    assert not r.collided and r.min_link_obstacle_m > 0.0
+
+
+def test_a_garbled_estimate_keeps_the_last_good_one(world) -> None:
+    """The protection holds link 6 off a ball above the wrist against an upward push; 0.3 s
+    of NaN centres had made the ball vanish (link 5 1.7 cm into it)."""
+    sc = custom_scene(START, GOAL, [(START + np.array([0.0, 0.0, 0.456]), 0.06)])
+    cfg = TeleopConfig(plot=False, episode={"time_limit_s": 4.0})
+    up = Pushing([0.0, 0.0, 0.3])
+    r = run_episode(cfg, sc, "direct", True, Tracker(glitch=(3.0, 3.3)), "tracker",
+                    np.random.default_rng(0), world, ARM, master=up)  # fmt: skip
+    assert not r.collided and r.min_link_obstacle_m > 0.0
+
+
+def test_stale_policy_stop_lets_the_operator_back_away() -> None:
+    """Every estimate stale (0.3 s late): the arm froze near the ball and refused backing out
+    (0.000 m in 2 s); a command away from every stale ball is now followed."""
+    from vlink.controller.perception import ObstacleEstimate
+    from vlink.controller.shared import SharedController
+
+    q = ARM.solve_ik(START, R_TOOL_DOWN)
+    ctl = SharedController(ARM, ControllerConfig(stale_policy="stop"))
+    ctl.reset(q, R_TOOL_DOWN)
+    c = START + np.array([0.0, 0.2, 0.0])
+    ests = [ObstacleEstimate(c, 0.06, 0.0)]
+    into = ctl.step(q, np.array([0.0, 0.1, 0.0]), 1.0, ests, DT)
+    away = ctl.step(q, np.array([0.0, -0.1, 0.0]), 1.0, ests, DT)
+    assert into.mode == away.mode == "stopped"
+    assert not into.qdot.any()
+    np.testing.assert_allclose(away.J[:3] @ away.qdot, [0.0, -0.1, 0.0], atol=2e-3)
+
+
+def test_a_command_whose_norm_overflows_is_rejected() -> None:
+    from vlink.controller.shaping import sanitize_command
+
+    for x in ([1e200, 1e200, 0.0], [2e6, 0.0, 0.0]):
+        v, status = sanitize_command(np.array(x), 0.5)
+        assert status == "rejected" and not v.any()
+    v, status = sanitize_command(np.array([73.0, 0.0, 0.0]), 0.5)
+    assert status == "clipped" and v[0] == pytest.approx(0.5)
