@@ -148,6 +148,7 @@ class ClutterConfig(Config):
     moving_fraction: float = Field(0.3, ge=0, le=1)
     speed_mps: tuple[float, float] = (0.05, 0.3)
     start_clearance_m: float = Field(0.03, ge=0, le=0.5)
+    blind_s: float = Field(0.5, ge=0, le=5)
 
     @field_validator("balls")
     @classmethod

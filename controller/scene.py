@@ -19,7 +19,9 @@ at a placement drawn by weight: on the path, above it (the wrist's and forearm's
 below it, towards the base, outward, or resting on the table; some move at up to 0.3 m/s.
 A ball is drawn again where it would hold the start or the goal inside its threshold
 sphere (the goal would be unreachable by the paper's rule, the start pushed out at once)
-or come within ``start_clearance_m`` of a link's capsule at the start, and a moving one
+or come within ``start_clearance_m`` of a link's capsule at the start (a moving one within
+that plus its speed times ``blind_s``: no perception sees it before its first report, and a
+ball that reaches the arm sooner cannot be avoided by any control), and a moving one
 whose path meets the arm's fixed column (links 0 and 1, which only turn about the base axis).
 """
 
@@ -217,7 +219,8 @@ def sample_clutter_scene(
             if min(np.linalg.norm(ball.center_world - start), np.linalg.norm(
                     ball.center_world - goal)) <= d + 0.03:  # fmt: skip
                 continue
-            if start_clearance(arm, q0, (ball,)) < c.start_clearance_m:
+            speed = float(np.linalg.norm(ball.velocity))
+            if start_clearance(arm, q0, (ball,)) < c.start_clearance_m + speed * c.blind_s:
                 continue
             if np.any(ball.velocity) and _hits_column(ball, horizon_s):
                 continue

@@ -19,5 +19,6 @@ scene:
     moving_fraction: 0.3            # share of balls that move (constant velocity)
     speed_mps: [0.05, 0.3]          # their speed range
     start_clearance_m: 0.03         # a ball closer than this to a link at the start is drawn again
+    blind_s: 0.5                    # ... a moving one closer than that plus speed x blind_s (the perception's first report)
 operators: [direct, careful]
 avoidance: [true]
