@@ -403,3 +403,31 @@ def test_a_command_whose_norm_overflows_is_rejected() -> None:
         assert status == "rejected" and not v.any()
     v, status = sanitize_command(np.array([73.0, 0.0, 0.0]), 0.5)
     assert status == "clipped" and v[0] == pytest.approx(0.5)
+
+
+def test_clutter_scenes_keep_what_the_sampler_promises() -> None:
+    """Drawn scenes: reachable start and goal, 1-4 balls, none whose threshold sphere holds
+    the start or goal, none within its clearance (plus speed x blind_s) of a link at the
+    start, no moving one that runs into the arm's fixed column; and every placement drawn."""
+    from vlink.controller.experiment import episode_rng
+    from vlink.controller.scene import _hits_column, draw_scene, start_clearance
+
+    cfg = TeleopConfig(scene={"kind": "clutter"})
+    c, d = cfg.scene.clutter, cfg.controller.threshold_m
+    n_moving, heights = 0, []
+    for i in range(40):
+        sc = draw_scene(cfg, episode_rng(0, i, 0), i, ARM)
+        q0 = ARM.solve_ik(sc.start, R_TOOL_DOWN)
+        ARM.solve_ik(sc.goal, R_TOOL_DOWN, q0=q0)
+        assert 1 <= len(sc.obstacles) <= 4
+        heights += [sc.start[2], sc.goal[2]]
+        for b in sc.obstacles:
+            speed = float(np.linalg.norm(b.velocity))
+            assert np.linalg.norm(b.center_world - sc.start) > d
+            assert np.linalg.norm(b.center_world - sc.goal) > d
+            assert start_clearance(ARM, q0, (b,)) >= c.start_clearance_m + speed * c.blind_s
+            assert speed <= c.speed_mps[1] + 1e-12
+            if speed:
+                n_moving += 1
+                assert not _hits_column(b, cfg.episode.time_limit_s)
+    assert n_moving > 5 and min(heights) < 0.35 and max(heights) > 0.55
