@@ -73,16 +73,22 @@ def obstacle_center(start: F64, goal: F64, along, lateral, vertical, radius) -> 
     return start + a * path + s * r * horiz + h * r * np.array([0.0, 0.0, 1.0])
 
 
+def range_grid(cfg: SceneConfig, n: int) -> list[F64]:
+    """The ``n``-point grids (ends included) of the obstacle's along, lateral, vertical and
+    radius ranges, as a 4-D mesh (``indexing="ij"``)."""
+    return np.meshgrid(
+        *(np.linspace(lo, hi, n) for lo, hi in (cfg.obstacle_along, cfg.obstacle_lateral,
+                                                 cfg.obstacle_vertical, cfg.obstacle_radius_m)),
+        indexing="ij",
+    )  # fmt: skip
+
+
 def overlap_risk(cfg: SceneConfig, tool_radius_m: float, n: int = 9) -> str | None:
     """Where an obstacle drawn from ``cfg``'s ranges can touch the tool at the start or at a
     goal (its surface within ``tool_radius_m`` of the point), as ``"the start"`` or
     ``"goal NAME"``; None where none can. Checked on an ``n``-point grid of each range
     (their ends included)."""
-    grid = np.meshgrid(
-        *(np.linspace(lo, hi, n) for lo, hi in (cfg.obstacle_along, cfg.obstacle_lateral,
-                                                 cfg.obstacle_vertical, cfg.obstacle_radius_m)),
-        indexing="ij",
-    )  # fmt: skip
+    grid = range_grid(cfg, n)
     start = np.asarray(cfg.start, dtype=np.float64)
     for name in sorted(cfg.goals):
         goal = np.asarray(cfg.goals[name], dtype=np.float64)

@@ -32,7 +32,7 @@ from vlink.controller.experiment import (
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.plots import plot_completion_times, plot_top_view
 from vlink.controller.safety import safety_markdown, safety_rows
-from vlink.controller.scene import obstacle_center, overlap_risk, scene_from_spec
+from vlink.controller.scene import obstacle_center, overlap_risk, range_grid, scene_from_spec
 from vlink.controller.sim import SimWorld
 from vlink.errors import ConfigError
 from vlink.io import ensure_writable_dir, hold_folder, write_json, write_text
@@ -102,11 +102,7 @@ def arm_overlap_risk(
 ) -> str | None:
     """Where an obstacle drawn from ``cfg``'s ranges can touch a link of the arm (its
     enclosing capsules) at the start or at a goal's pose, as in :func:`overlap_risk`."""
-    grid = np.meshgrid(
-        *(np.linspace(lo, hi, n) for lo, hi in (cfg.obstacle_along, cfg.obstacle_lateral,
-                                                 cfg.obstacle_vertical, cfg.obstacle_radius_m)),
-        indexing="ij",
-    )  # fmt: skip
+    grid = range_grid(cfg, n)
     start = np.asarray(cfg.start, dtype=np.float64)
     for name in sorted(cfg.goals):
         goal = np.asarray(cfg.goals[name], dtype=np.float64)
