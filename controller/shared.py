@@ -52,7 +52,8 @@ a moving obstacle's velocity enters ẋ_v.
 
 Bad input: a non-finite command is replaced by zero (status ``rejected``); one faster
 than ``command_max_speed`` is scaled down to it (``clipped``). Non-finite estimates are
-ignored. Stale estimates follow ``stale_policy`` (:mod:`vlink.controller.perception`).
+ignored. What the controller believes of the estimates (aged, extrapolated, inflated, broken
+ones replaced) is :mod:`vlink.controller.beliefs`; stale ones follow ``stale_policy``.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vlink.controller.beliefs import ObstacleBook, Obstacles
 from vlink.controller.bias_side import roomy_direction
 from vlink.controller.clearance import Balls
 from vlink.controller.config import ControllerConfig, FeedbackConfig
@@ -82,7 +84,6 @@ from vlink.controller.virtual_chain import VirtualChain
 from vlink.controller.whole_arm import FilterResult, WholeArmFilter
 
 F64 = NDArray[np.float64]
-Obstacles = dict[int, tuple[F64, F64]]  # key -> (p_obs (3,) [m], v_obs (3,) [m/s])
 
 
 @dataclass
@@ -158,7 +159,7 @@ class SharedController:
         self.R_des: F64 = np.eye(3)
         self.chains: dict[int, VirtualChain] = {}
         self._bias: dict[int, F64] = {}
-        self._last_good: dict[int, ObstacleEstimate] = {}
+        self.book = ObstacleBook(self.cfg)
         self._stale: list[F64] = []
         wa = self.cfg.whole_arm
         self.protect = WholeArmFilter(arm, wa, self._margin) if avoidance and wa.enabled else None
@@ -170,73 +171,9 @@ class SharedController:
         self.R_des = R if R_des is None else np.asarray(R_des, dtype=np.float64)
         self.chains = {}
         self._bias = {}
-        self._last_good = {}
+        self.book.reset()
 
     # -- inputs ---------------------------------------------------------------------------
-    def _obstacles(
-        self, obstacles: list[ObstacleEstimate], t: float, p: F64
-    ) -> tuple[Obstacles, bool, Balls]:
-        """Usable estimates by key, extrapolated over their age; whether a near one is stale;
-        and the same obstacles for whole-arm protection, with their inflation.
-
-        An estimate of age a (``t`` − its stamp) is believed at c + v min(a, a_max)
-        (``whole_arm.max_extrapolation_s``), with a margin that grows with its age,
-        u = k_σ σ + (σ_v + η |v|) a (``sigma_gain``, ``age_speed``, ``speed_uncertainty``).
-        A *stale* one (a > ``stale_after_s``: occluded, or a late perception) is believed
-        anywhere between where it was last seen and where its velocity takes it: the sphere
-        round the midpoint of that segment, its half-length added to u. u is capped at
-        ``max_inflation_m``. A broken estimate (a non-finite centre or stamp) is replaced by
-        the last good one of the same key, which then ages; a key never seen well is
-        ignored.
-        """
-        out: Obstacles = {}
-        stale_near = False
-        self._stale: list[F64] = []  # where the near stale ones were seen, and are believed
-        wa, d = self.cfg.whole_arm, self.cfg.threshold_m
-        rows: list[tuple[F64, float, F64, float]] = []
-        for i, raw in enumerate(obstacles):
-            key = raw.track_id if raw.track_id is not None else i
-            est = self._good(key, raw)
-            if est is None:
-                continue
-            c = np.asarray(est.center_world, dtype=np.float64)
-            vel = np.asarray(est.velocity, dtype=np.float64)
-            if vel.shape != (3,) or not np.all(np.isfinite(vel)):
-                vel = np.zeros(3)
-            age = max(t - est.stamp_s, 0.0)
-            c_now = c + vel * min(age, wa.max_extrapolation_s)
-            sigma = float(est.sigma_m) if math.isfinite(est.sigma_m) else 0.0
-            infl = wa.sigma_gain * sigma + (wa.age_speed + wa.speed_uncertainty * norm3(vel)) * age
-            if t - est.stamp_s > self.cfg.stale_after_s:
-                if min(norm3(c_now - p), norm3(c - p)) < 2.0 * d:
-                    stale_near = True
-                    self._stale.extend((c, c_now))
-                half = 0.5 * (c_now - c)
-                c_now, infl = c + half, infl + norm3(half)
-            out[key] = (c_now, vel)
-            r = est.radius
-            known = r is not None and math.isfinite(r) and r > 0
-            radius = float(r) if known else wa.unknown_radius_m
-            rows.append((c_now, radius, vel, min(infl, wa.max_inflation_m)))
-        if not rows:
-            return out, stale_near, Balls.empty()
-        balls = Balls(
-            np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
-            np.array([r[2] for r in rows]), np.array([r[3] for r in rows]),
-        )  # fmt: skip
-        return out, stale_near, balls
-
-    def _good(self, key: int, est: ObstacleEstimate) -> ObstacleEstimate | None:
-        """``est`` where its centre and stamp are finite, else the last good one of ``key``."""
-        c = np.asarray(est.center_world, dtype=np.float64)
-        stamp = est.stamp_s
-        ok = c.shape == (3,) and bool(np.all(np.isfinite(c)))
-        ok = ok and isinstance(stamp, int | float) and math.isfinite(stamp)
-        if ok:
-            self._last_good[key] = est
-            return est
-        return self._last_good.get(key)
-
     def _attach(self, key: int, q: F64, p: F64, obs: Obstacles) -> None:
         """A chain for obstacle ``key`` at the tool ``p``, and its side for the bias."""
         cfg = self.cfg
@@ -330,7 +267,13 @@ class SharedController:
             p, R, J = self.arm.kinematics(q)
         lam = self._damping(J)
         if self.avoidance:
-            obs, stale_near, self._balls = self._obstacles(obstacles, t, p)
+            seen = self.book.believe(obstacles, t, p)
+            obs, stale_near, self._balls, self._stale = (
+                seen.obs,
+                seen.stale_near,
+                seen.balls,
+                seen.stale,
+            )
         else:
             obs, stale_near = {}, False
         v = cfg.k_lin * v_master
