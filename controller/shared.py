@@ -51,9 +51,9 @@ deterministic tangential bias against the head-on deadlock (``bias_ratio``,
 a moving obstacle's velocity enters ẋ_v.
 
 Bad input: a non-finite command is replaced by zero (status ``rejected``); one faster
-than ``command_max_speed`` is scaled down to it (``clipped``). Non-finite estimates are
-ignored. What the controller believes of the estimates (aged, extrapolated, inflated, broken
-ones replaced) is :mod:`vlink.controller.beliefs`; stale ones follow ``stale_policy``.
+than ``command_max_speed`` is scaled down to it (``clipped``). What the controller believes
+of the estimates (aged, extrapolated, inflated; a non-finite one replaced by the last good
+one of its track) is :mod:`vlink.controller.beliefs`; stale ones follow ``stale_policy``.
 """
 
 from __future__ import annotations
