@@ -191,7 +191,7 @@ def _stop_episode(sim, perception):
 
 def _check_the_arm_stops(cfg, scene, res, steps) -> None:
     """Shared or free while the ball is seen; "stopped" at every step once the held
-    estimate is older than stale_after_s, the tool still and near the ball."""
+    estimate is older than stale_after_s, the tool near the ball and never nearer."""
     t_stale = LAST_SEEN_S + cfg.controller.stale_after_s
     assert not res.collided, res
     before = [m for t, m, _ in steps if t < T_HIDE]
@@ -200,7 +200,11 @@ def _check_the_arm_stops(cfg, scene, res, steps) -> None:
     assert len(late) > 100
     assert {m for _, m, _ in late} == {"stopped"}, sorted({m for _, m, _ in late})
     tool = np.array([p for _, _, p in late])
-    assert np.ptp(tool, axis=0).max() < 1e-6  # the arm holds still
+    # the arm holds still, or moves only away from the ball: the operator's command is
+    # followed only where it backs away from every stale ball, and the whole-arm
+    # protection may open its margin as the estimate ages
+    gap = np.linalg.norm(tool - scene.obstacles[0].center_world, axis=1)
+    assert np.all(np.diff(gap) >= -1e-9)
     near = np.linalg.norm(tool[0] - scene.obstacles[0].center_world)
     assert near < 2 * cfg.controller.threshold_m  # the stop rule concerns near obstacles
 
