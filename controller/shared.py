@@ -195,7 +195,7 @@ class SharedController:
         """
         cfg, d = self.cfg, self.cfg.threshold_m
         for key in [k for k in self.chains if k not in obs]:
-            self._drop(key)  # the perception no longer reports it
+            self._drop(key)  # not in the perception's list: not there
         for key, (p_obs, v_obs) in obs.items():
             v_rel = v - v_obs
             speed = norm3(v_rel)
