@@ -20,6 +20,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -168,6 +169,13 @@ def _remote(port: int) -> RemotePerception:
     )
     remote = RemotePerception(rc)
     assert remote.client.wait_connected(60), "vlink perceive did not start"
+    # the server serves one controller: until the last test's connection is gone it greets
+    # this one busy and closes it; the episode starts once it is greeted as the controller
+    deadline = time.monotonic() + 60
+    while not (remote.client.connected and (h := remote.client.hello) and not h.busy):
+        assert time.monotonic() < deadline, "vlink perceive never greeted this controller"
+        remote.client.wait_connected(1.0)
+        time.sleep(0.02)
     return remote
 
 
