@@ -52,8 +52,6 @@ class Clearances:
     distance: F64
     points: F64
     normals: F64
-    A: F64  # capsule ends (K, 3), world
-    B: F64
 
 
 def segment_points(A: F64, B: F64, C: F64) -> F64:
@@ -80,7 +78,7 @@ def clearances(capsules: tuple[LinkCapsule, ...], oMi: list, balls: Balls) -> Cl
     safe = np.where(norm > 1e-12, norm, 1.0)
     N = D / safe[..., None]
     dist = norm - rad[:, None] - balls.radii[None, :]
-    return Clearances(dist, P, N, A, B)
+    return Clearances(dist, P, N)
 
 
 def rows(

@@ -42,7 +42,7 @@ import numpy as np
 import quadprog
 from numpy.typing import NDArray
 
-from vlink.controller.clearance import Balls, Clearances, clearances, rows
+from vlink.controller.clearance import Balls, clearances, rows
 from vlink.controller.config import WholeArmConfig
 from vlink.controller.kinematics import ArmModel
 
@@ -96,10 +96,6 @@ class WholeArmFilter:
         self.capsules = arm.capsules
         self.margin = float(joint_margin_rad)
 
-    def clearances(self, oMi: list, balls: Balls) -> Clearances:
-        """Every capsule-ball clearance at the placements ``oMi``."""
-        return clearances(self.capsules, oMi, balls)
-
     def __call__(
         self,
         q: F64,
@@ -117,7 +113,7 @@ class WholeArmFilter:
         if not len(balls):
             return FilterResult(qdot_nom, False, False, np.inf, None, none)
         cfg = self.cfg
-        cl = self.clearances(oMi, balls)
+        cl = clearances(self.capsules, oMi, balls)
         k, b = np.unravel_index(int(np.argmin(cl.distance)), cl.distance.shape)
         d_min, closest = float(cl.distance[k, b]), (int(k), int(b))
         d_s = cfg.margin_m + balls.inflation  # (n,)
