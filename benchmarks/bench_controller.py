@@ -17,12 +17,13 @@ import time
 import numpy as np
 from _args import positive_int
 
-from vlink.controller.config import ControllerConfig, TeleopConfig
-from vlink.controller.episode import R_TOOL_DOWN
-from vlink.controller.experiment import Condition, EpisodeRunner
+from vlink.controller.config import ControllerConfig
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import ObstacleEstimate
 from vlink.controller.shared import SharedController
+from vlink.study.config import TeleopConfig
+from vlink.study.episode import R_TOOL_DOWN
+from vlink.study.experiment import Condition, EpisodeRunner
 
 START, GOAL = np.array([0.41, -0.41, 0.45]), np.array([0.56, 0.15, 0.45])
 MID = 0.5 * (START + GOAL)

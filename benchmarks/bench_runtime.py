@@ -30,14 +30,15 @@ import time
 import numpy as np
 from _args import positive_int
 
-from vlink.controller.config import TeleopConfig
-from vlink.controller.episode import run_episode
 from vlink.controller.kinematics import ArmModel
-from vlink.controller.perception import BallState, OraclePerception, WorldState
-from vlink.controller.scene import sample_scene
-from vlink.controller.sim import SimWorld
+from vlink.controller.perception import BallState, WorldState
 from vlink.jobs import default_path
 from vlink.runtime.perception import DetectorPerception, RemotePerception, RuntimePerceptionConfig
+from vlink.study.config import TeleopConfig
+from vlink.study.episode import run_episode
+from vlink.study.perception import OraclePerception
+from vlink.study.scene import sample_scene
+from vlink.study.sim import SimWorld
 
 MODEL = default_path("models/yolov2_balls.onnx")
 KIND = "onnx" if MODEL.is_file() else "color"

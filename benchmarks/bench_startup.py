@@ -35,7 +35,7 @@ BARE, DEPLOYED, TORCH_SIDE = (
 IMPORT_CASES = {
     BARE: "pass",
     DEPLOYED: "import vlink.runtime.perception\nfrom vlink.detector import OnnxDetector",
-    "controller episode runner": "import vlink.controller.experiment",
+    "controller episode runner": "import vlink.study.experiment",
     TORCH_SIDE: "import vlink.detector.model",
 }
 

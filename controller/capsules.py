@@ -21,7 +21,7 @@ to 0.98 mm outside the vertices' capsule), so each mesh capsule's radius gets
 collision check sees.
 
 The tool is one more capsule on the flange link: radius ``tool_radius`` from the flange
-face to the tool point (the shape :mod:`vlink.controller.sim` gives pybullet).
+face to the tool point (the shape :mod:`vlink.study.sim` gives pybullet).
 """
 
 from __future__ import annotations

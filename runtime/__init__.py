@@ -2,7 +2,7 @@
 
 Render the simulated Kinect v2 frame, detect (ONNX), localise (sphere fit), gate and track,
 and hand the controller timestamped obstacle estimates, in process or from ``vlink
-perceive`` over TCP; record episodes as a LeRobotDataset; ``vlink demo``.
+perceive`` over TCP.
 
 Importing this package does not import pybullet, onnxruntime or lerobot: the names below
 are loaded on first use.
@@ -31,9 +31,6 @@ _EXPORTS = {
     "RemotePerception": "vlink.runtime.perception",
     "RuntimePerceptionConfig": "vlink.runtime.perception",
     "make_detector_perception": "vlink.runtime.perception",
-    "EpisodeRecorder": "vlink.runtime.recorder",
-    "StepRecorder": "vlink.runtime.recorder",
-    "load_dataset": "vlink.runtime.recorder",
 }
 
 __getattr__, __dir__, __all__ = lazy_exports(__name__, _EXPORTS)

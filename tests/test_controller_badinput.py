@@ -5,21 +5,20 @@ config values; the detector perception before the runtime stage provides it."""
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 import pytest
 
 from vlink.config import load_config
-from vlink.controller.config import TeleopConfig
-from vlink.controller.episode import run_episode
 from vlink.controller.kinematics import ArmModel
-from vlink.controller.master import SimulatedOperator
-from vlink.controller.perception import ObstacleEstimate, OraclePerception, make_perception
-from vlink.controller.scene import custom_scene
+from vlink.controller.perception import ObstacleEstimate
 from vlink.controller.shared import SharedController
-from vlink.controller.sim import SimWorld
 from vlink.errors import ConfigError
+from vlink.study.config import TeleopConfig
+from vlink.study.episode import run_episode
+from vlink.study.operators import SimulatedOperator
+from vlink.study.perception import OraclePerception, make_perception
+from vlink.study.scene import custom_scene
+from vlink.study.sim import SimWorld
 
 CFG = TeleopConfig(episode={"time_limit_s": 8.0})
 START = np.array(CFG.scene.start)
@@ -185,7 +184,7 @@ def test_values_that_would_fail_mid_run_are_refused_with_the_key(override, says)
     ],
 )
 def test_an_unreachable_start_or_goal_is_refused_before_any_work(tmp_path, override, says):
-    from vlink.controller.study import run_study
+    from vlink.study.study import run_study
 
     cfg = load_config(TeleopConfig, None, [override, "episodes=1", "workers=1"])
     with pytest.raises(ConfigError, match=says):
@@ -193,9 +192,6 @@ def test_an_unreachable_start_or_goal_is_refused_before_any_work(tmp_path, overr
     assert not (tmp_path / "out").exists()  # nothing written
 
 
-def test_detector_perception_missing_is_one_line(monkeypatch) -> None:
-    monkeypatch.setitem(sys.modules, "vlink.runtime.perception", None)
-    with pytest.raises(ConfigError, match="not installed yet"):
-        make_perception("detector", CFG.perception, np.random.default_rng(0))
+def test_an_unknown_perception_is_one_line() -> None:
     with pytest.raises(ConfigError, match="unknown perception"):
         make_perception("lidar", CFG.perception, np.random.default_rng(0))

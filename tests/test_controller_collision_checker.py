@@ -8,13 +8,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vlink.controller.config import TeleopConfig
-from vlink.controller.episode import QUERY_M, SAFETY_M, run_episode
-from vlink.controller.experiment import episode_rng
 from vlink.controller.kinematics import ArmModel
-from vlink.controller.perception import BallState, OraclePerception
-from vlink.controller.scene import draw_scene
-from vlink.controller.sim import SimWorld
+from vlink.controller.perception import BallState
+from vlink.study.config import TeleopConfig
+from vlink.study.episode import QUERY_M, SAFETY_M, run_episode
+from vlink.study.experiment import episode_rng
+from vlink.study.perception import OraclePerception
+from vlink.study.scene import draw_scene
+from vlink.study.sim import SimWorld
 
 CFG = TeleopConfig(plot=False)
 ARM = ArmModel(CFG.arm.tool_offset, tool_radius=CFG.arm.tool_radius_m)

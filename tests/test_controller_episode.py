@@ -13,12 +13,13 @@ import pytest
 import yaml
 
 import vlink.controller as ctl_pkg
-from vlink.controller.config import TeleopConfig
-from vlink.controller.experiment import Condition, run_conditions
-from vlink.controller.perception import OraclePerception, WorldState
-from vlink.controller.scene import sample_scene
+from vlink.controller.perception import WorldState
 from vlink.errors import ConfigError
-from vlink.runtime import experiment_job, run_job
+from vlink.study import experiment_job, run_job
+from vlink.study.config import TeleopConfig
+from vlink.study.experiment import Condition, run_conditions
+from vlink.study.perception import OraclePerception
+from vlink.study.scene import sample_scene
 
 CFG = TeleopConfig(plot=False)
 WITH, WITHOUT = Condition("direct", True), Condition("direct", False)
@@ -181,7 +182,7 @@ def test_a_moving_ball_is_drawn_at_its_start_and_where_the_episodes_end() -> Non
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle
 
-    from vlink.controller.plots import top_view_figure
+    from vlink.study.plots import top_view_figure
 
     def discs(fig) -> list[tuple[float, float, float]]:
         ax = fig.axes[0]

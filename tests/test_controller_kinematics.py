@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from vlink.controller.kinematics import IIWA_QD_LIMIT_DEG, ArmModel
-from vlink.controller.sim import SimWorld
 from vlink.controller.virtual_chain import rotation_between
+from vlink.study.sim import SimWorld
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 

@@ -7,9 +7,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle
 
-from vlink.controller.episode import EpisodeResult
-from vlink.controller.plots import top_view_figure
-from vlink.controller.safety import safety_markdown, safety_rows
+from vlink.study.episode import EpisodeResult
+from vlink.study.plots import top_view_figure
+from vlink.study.safety import safety_markdown, safety_rows
 
 
 def ep(index, operator, avoidance, success, collided, **kw) -> EpisodeResult:

@@ -8,10 +8,10 @@ import json
 
 import pytest
 
-from vlink.controller.config import TeleopConfig
-from vlink.controller.scenes_file import load_scenes, with_scenes
-from vlink.controller.study import check_scenes
 from vlink.errors import ConfigError
+from vlink.study.config import TeleopConfig
+from vlink.study.scenes_file import load_scenes, with_scenes
+from vlink.study.study import check_scenes
 
 GOOD = {
     "scenes": [
@@ -38,8 +38,8 @@ def write(tmp_path, data, name="scenes.json"):
 
 
 def test_a_good_file_gives_one_episode_per_scene_and_condition(tmp_path) -> None:
-    from vlink.controller.experiment import Condition
-    from vlink.controller.study import run_study
+    from vlink.study.experiment import Condition
+    from vlink.study.study import run_study
 
     cfg = with_scenes(TeleopConfig(plot=False, workers=1), write(tmp_path, GOOD))
     assert cfg.episodes == 2 and cfg.scenes[0].name == "above"

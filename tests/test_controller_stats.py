@@ -1,4 +1,4 @@
-"""The experiment's statistics (controller/experiment.py): the figures its report leads with.
+"""The experiment's statistics (study/experiment.py): the figures its report leads with.
 
 Checked against their definitions, not against numbers copied from a run: Wilson's endpoints
 solve his quadratic, the Student-t interval covers the mean 95 % of the time, and the
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from vlink.controller.episode import EpisodeResult
-from vlink.controller.experiment import (
+from vlink.study.episode import EpisodeResult
+from vlink.study.experiment import (
     Condition,
     mean_ci,
     relative_change,

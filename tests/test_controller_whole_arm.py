@@ -11,16 +11,17 @@ import pytest
 
 from vlink.controller.capsules import HULL_MARGIN_M, _mesh_capsules, capsule_excess, read_stl
 from vlink.controller.clearance import Balls, clearances, rows
-from vlink.controller.config import ControllerConfig, TeleopConfig
-from vlink.controller.episode import run_episode
-from vlink.controller.experiment import Condition, run_conditions
+from vlink.controller.config import ControllerConfig
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.limits import priority_scale
-from vlink.controller.perception import OraclePerception
-from vlink.controller.scene import COLUMN, R_TOOL_DOWN, custom_scene
-from vlink.controller.sim import SimWorld
 from vlink.controller.whole_arm import WholeArmFilter
 from vlink.errors import ConfigError
+from vlink.study.config import TeleopConfig
+from vlink.study.episode import run_episode
+from vlink.study.experiment import Condition, run_conditions
+from vlink.study.perception import OraclePerception
+from vlink.study.scene import COLUMN, R_TOOL_DOWN, custom_scene
+from vlink.study.sim import SimWorld
 
 CFG = TeleopConfig(plot=False)
 ARM = ArmModel(CFG.arm.tool_offset, tool_radius=CFG.arm.tool_radius_m)
@@ -294,7 +295,7 @@ def test_7_a_threshold_inside_the_margin_is_refused_and_the_tool_body_is_kept_of
 
 
 def test_7_a_sampled_scene_range_that_puts_a_link_in_the_ball_is_refused() -> None:
-    from vlink.controller.study import check_reachable
+    from vlink.study.study import check_reachable
 
     cfg = TeleopConfig(scene={"obstacle_along": (0.0, 0.1), "obstacle_lateral": (-0.6, 0.6),
                               "obstacle_vertical": (2.0, 3.0)})  # fmt: skip
@@ -409,8 +410,8 @@ def test_clutter_scenes_keep_what_the_sampler_promises() -> None:
     """Drawn scenes: reachable start and goal, 1-4 balls, none whose threshold sphere holds
     the start or goal, none within its clearance (plus speed x blind_s) of a link at the
     start, no moving one that runs into the arm's fixed column; and every placement drawn."""
-    from vlink.controller.experiment import episode_rng
-    from vlink.controller.scene import _hits_column, draw_scene, start_clearance
+    from vlink.study.experiment import episode_rng
+    from vlink.study.scene import _hits_column, draw_scene, start_clearance
 
     cfg = TeleopConfig(scene={"kind": "clutter"})
     c, d = cfg.scene.clutter, cfg.controller.threshold_m

@@ -154,8 +154,8 @@ def test_a_shipped_config_named_by_its_repository_path_is_found_from_any_folder(
     a file of that name in the current folder still wins, and a missing one is still named."""
     from pathlib import Path
 
-    from vlink.controller.config import TeleopConfig
     from vlink.jobs import default_path, split_rest
+    from vlink.study.config import TeleopConfig
 
     monkeypatch.chdir(tmp_path)
     path, rest = split_rest(["configs/sim/teleop.yaml", "episodes=1"], None)

@@ -11,7 +11,9 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-FOLDERS = ["vlink", "data", "training", "detector", "localizer", "controller", "runtime",
+#: every stage folder that pyproject.toml maps to a package, plus the scripts
+_SETUPTOOLS = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+FOLDERS = [*sorted(set(_SETUPTOOLS["package-dir"].values()) - {"models", "configs"}),
            "scripts", "benchmarks"]  # fmt: skip
 
 #: dependencies whose import name the installed metadata does not give

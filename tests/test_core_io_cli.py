@@ -138,7 +138,7 @@ def test_cli_help_and_unknown_job(capsys):
         ("synth", "vlink.data.synth_job", "run the same command again to resume"),
         ("train", "vlink.training.train_job", "add --resume to the same command"),
         ("eval-loc", "vlink.localizer.eval_job", "this job does not resume: run it again"),
-        ("run", "vlink.runtime.run_job", "run it again (a --record folder, new or emptied)"),
+        ("run", "vlink.study.run_job", "run it again (a --record folder, new or emptied)"),
     ],
 )
 def test_ctrl_c_says_how_the_job_goes_on(job, module, says, monkeypatch, capsys):

@@ -13,7 +13,10 @@ ROOT = Path(__file__).resolve().parent.parent
 #: detector/ (model definition, runtime, export) comes before training/ (loss, loop,
 #: evaluation), which builds and scores detector models: the checkpoint flows the other
 #: way, from training to export.
-ORDER = ["vlink", "data", "detector", "training", "localizer", "controller", "runtime"]
+ORDER = [
+    "vlink", "data", "detector", "training", "localizer", "controller", "runtime", "study",
+    "userstudy",
+]  # fmt: skip
 FOLDER = {"vlink": "vlink", **{s: s for s in ORDER[1:]}}
 
 
@@ -70,7 +73,7 @@ def test_modules_stay_small():
 def test_lazy_packages_export_every_listed_name():
     import importlib
 
-    for stage in ("data", "controller", "runtime"):
+    for stage in ("data", "controller", "runtime", "study"):
         pkg = importlib.import_module(f"vlink.{stage}")
         assert pkg.__all__ == sorted(pkg.__all__) and pkg.__all__
         assert set(pkg.__all__) <= set(dir(pkg))

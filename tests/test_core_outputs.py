@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from vlink.cli import main
-from vlink.controller.config import TeleopConfig
 from vlink.data.config import SynthConfig
 from vlink.errors import ConfigError, DataError
 from vlink.io import check_not_over_inputs, check_output_file
 from vlink.jobs import check_job_output
+from vlink.study.config import TeleopConfig
 from vlink.training.toy_data import write_toy_split
 
 MODEL = Path(__file__).resolve().parent.parent / "models" / "yolov2_balls.onnx"

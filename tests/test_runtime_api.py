@@ -26,7 +26,7 @@ def test_every_public_name_imports():
 def test_shipped_configs_load():
     cfg = load_config(PerceiveConfig, default_path("configs/runtime/perceive.yaml"))
     assert cfg.perception.obstacle_classes == ("blue_ball",) and cfg.transport.host == "127.0.0.1"
-    from vlink.controller.config import TeleopConfig
+    from vlink.study.config import TeleopConfig
 
     demo = load_config(TeleopConfig, default_path("configs/runtime/demo.yaml"))
     assert runtime_config(demo.perception).method == "sphere"
@@ -49,7 +49,7 @@ def test_bad_values_name_their_key(override, key):
 
 
 def test_detector_mapping_of_the_controller_config_is_validated():
-    from vlink.controller.config import TeleopConfig
+    from vlink.study.config import TeleopConfig
 
     cfg = TeleopConfig.model_validate({"perception": {"detector": {"latency": 1}}})
     with pytest.raises(ConfigError, match=r"perception\.detector.*latency"):
@@ -62,7 +62,7 @@ def test_detector_mapping_of_the_controller_config_is_validated():
 def test_the_shipped_teleop_config_keeps_the_detectors_latency():
     """teleop.yaml writes the oracle's defaults out (delay_s: 0.0); only a value the user
     changed stands for the detector's latency_s (0.05 by default)."""
-    from vlink.controller.config import TeleopConfig
+    from vlink.study.config import TeleopConfig
 
     teleop = default_path("configs/sim/teleop.yaml")
     assert runtime_config(load_config(TeleopConfig, teleop).perception).latency_s == 0.05
@@ -80,8 +80,8 @@ def test_perceive_refuses_two_addresses():
 
 
 def test_tcp_perception_serves_one_controller_process():
-    from vlink.controller.config import TeleopConfig
-    from vlink.controller.study import study_workers
+    from vlink.study.config import TeleopConfig
+    from vlink.study.study import study_workers
 
     def cfg(workers):
         return TeleopConfig.model_validate(
@@ -133,8 +133,8 @@ def test_the_oracle_checks_only_the_detector_sections_own_keys() -> None:
     """perception.rate_hz may be 200 for the oracle (the detector's own limit is 120): a
     detector section beside it is checked for its keys only. connect_wait_s=0 skips the
     wait for vlink perceive."""
-    from vlink.controller.config import TeleopConfig
-    from vlink.runtime.preflight import check_study_perception
+    from vlink.study.config import TeleopConfig
+    from vlink.study.preflight import check_study_perception
 
     cfg = TeleopConfig.model_validate(
         {"perception": {"rate_hz": 200.0, "detector": {"method": "sphere"}}}
@@ -161,8 +161,8 @@ def test_an_obstacle_class_the_model_lacks_is_refused():
 
 
 def test_missing_model_is_a_one_line_error(tmp_path):
-    from vlink.controller.config import TeleopConfig
-    from vlink.runtime.demo_job import check_model
+    from vlink.study.config import TeleopConfig
+    from vlink.study.demo_job import check_model
 
     missing = tmp_path / "none.onnx"
     cfg = TeleopConfig.model_validate({"perception": {"detector": {"model": str(missing)}}})

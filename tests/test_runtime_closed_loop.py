@@ -16,15 +16,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vlink.controller.config import TeleopConfig
-from vlink.controller.episode import run_episode
 from vlink.controller.kinematics import ArmModel
-from vlink.controller.perception import make_perception
-from vlink.controller.scene import sample_scene
-from vlink.controller.sim import SimWorld
 from vlink.jobs import default_path
 from vlink.runtime.color_detector import ColorDetector
 from vlink.runtime.perception import DetectorPerception, RuntimePerceptionConfig
+from vlink.study.config import TeleopConfig
+from vlink.study.episode import run_episode
+from vlink.study.perception import make_perception
+from vlink.study.scene import sample_scene
+from vlink.study.sim import SimWorld
 
 pytestmark = pytest.mark.slow
 
@@ -175,7 +175,7 @@ def test_a_detector_study_after_the_parent_rendered_does_not_depend_on_workers(p
     """The study's worker processes do not inherit this process's EGL renderer (which the
     ``perception`` fixture has set up and rendered through): with 2 workers the episodes are
     the 1-worker ones, value for value. Forked workers rendered their parent's last frame."""
-    from vlink.controller.experiment import Condition, run_conditions
+    from vlink.study.experiment import Condition, run_conditions
 
     perception.estimates(0.0, _world_for_a_frame())  # a frame rendered in this process
     cfg = TeleopConfig.model_validate(

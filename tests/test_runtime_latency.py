@@ -16,12 +16,13 @@ import threading
 import numpy as np
 import pytest
 
-from vlink.controller.config import TeleopConfig
 from vlink.controller.kinematics import ArmModel
-from vlink.controller.perception import BallState, WorldState, make_perception
+from vlink.controller.perception import BallState, WorldState
 from vlink.runtime.perception import DetectorPerception, RemotePerception
 from vlink.runtime.protocol import EstimateMsg, ObstacleMsg
 from vlink.runtime.transport import EstimateServer
+from vlink.study.config import TeleopConfig
+from vlink.study.perception import make_perception
 
 STEP_S = 1e-3  #: sim time between two reads of the estimates
 BALL = BallState(np.array([0.55, -0.15, 0.30]), 0.06)

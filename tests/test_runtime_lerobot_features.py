@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vlink.runtime.recorder import EpisodeRecorder, features, load_dataset, obstacle_rows
+from vlink.study.recorder import EpisodeRecorder, features, load_dataset, obstacle_rows
 
 H, W = 24, 32
 

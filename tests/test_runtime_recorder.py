@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from vlink.errors import DataError
-from vlink.runtime.recorder import EpisodeRecorder, load_dataset, obstacle_rows
+from vlink.study.recorder import EpisodeRecorder, load_dataset, obstacle_rows
 
 H, W = 24, 32  # tiny frames keep the test fast; the shapes are parameters of the recorder
 
@@ -123,8 +123,8 @@ def test_shape_mismatch_and_a_stamp_that_is_no_time_are_value_errors(tmp_path):
 
 def test_record_real_episodes_with_the_detector_perception(tmp_path):
     """Two short real episodes (colour detector) recorded through the controller's hook."""
-    from vlink.controller.config import TeleopConfig
-    from vlink.runtime.recorder import record_episodes
+    from vlink.study.config import TeleopConfig
+    from vlink.study.recorder import record_episodes
 
     cfg = TeleopConfig.model_validate(
         {"episode": {"time_limit_s": 0.5}, "perception": {"detector": {"detector_kind": "color"}}}
@@ -152,8 +152,8 @@ def test_record_real_episodes_with_the_detector_perception(tmp_path):
 def test_frames_lost_keep_their_time_in_the_stamp(tmp_path):
     """With 30 % of the Kinect frames lost, ``observation.stamp`` keeps the time each frame
     was taken, on the 30 Hz grid with gaps, while LeRobot's ``timestamp`` closes them up."""
-    from vlink.controller.config import TeleopConfig
-    from vlink.runtime.recorder import record_episodes
+    from vlink.study.config import TeleopConfig
+    from vlink.study.recorder import record_episodes
 
     cfg = TeleopConfig.model_validate(
         {
@@ -192,9 +192,9 @@ def test_vlink_run_record_writes_a_loadable_dataset(tmp_path, capsys):
 
 
 def test_an_episode_that_fails_part_way_is_not_saved_and_those_before_it_are(tmp_path, monkeypatch):
-    import vlink.controller.episode as episode_mod
-    from vlink.controller.config import TeleopConfig
-    from vlink.runtime.recorder import record_episodes
+    import vlink.study.episode as episode_mod
+    from vlink.study.config import TeleopConfig
+    from vlink.study.recorder import record_episodes
 
     real = episode_mod.run_episode
     calls = []
@@ -220,9 +220,9 @@ def test_an_episode_that_fails_part_way_is_not_saved_and_those_before_it_are(tmp
 
 
 def test_a_recording_needs_a_whole_frame_rate(tmp_path):
-    from vlink.controller.config import TeleopConfig
     from vlink.errors import ConfigError
-    from vlink.runtime.recorder import record_episodes
+    from vlink.study.config import TeleopConfig
+    from vlink.study.recorder import record_episodes
 
     cfg = TeleopConfig.model_validate(
         {"perception": {"detector": {"detector_kind": "color", "rate_hz": 0.4}}}

@@ -148,7 +148,7 @@ def test_a_process_with_a_shared_view_says_nothing_of_pybullet() -> None:
     job's output holds only vlink's own lines."""
     code = (
         "from vlink.runtime.perception import shared_view\n"
-        "from vlink.controller.sim import SimWorld\n"
+        "from vlink.study.sim import SimWorld\n"
         "shared_view('auto', False).render()\n"
         "SimWorld().close()\n"
     )

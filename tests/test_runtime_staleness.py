@@ -27,15 +27,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vlink.controller.config import TeleopConfig
-from vlink.controller.episode import run_episode
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import BallState, WorldState
-from vlink.controller.scene import sample_scene
-from vlink.controller.sim import SimWorld
 from vlink.data.workspace import kinect_T_world_cam
 from vlink.jobs import default_path
 from vlink.runtime.perception import DetectorPerception, RemotePerception, RuntimePerceptionConfig
+from vlink.study.config import TeleopConfig
+from vlink.study.episode import run_episode
+from vlink.study.scene import sample_scene
+from vlink.study.sim import SimWorld
 
 pytestmark = pytest.mark.slow
 

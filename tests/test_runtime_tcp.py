@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vlink.controller.config import TeleopConfig
-from vlink.controller.episode import run_episode
 from vlink.controller.kinematics import ArmModel
-from vlink.controller.scene import sample_scene
-from vlink.controller.sim import SimWorld
 from vlink.jobs import default_path
 from vlink.runtime.perception import RemotePerception, RuntimePerceptionConfig
+from vlink.study.config import TeleopConfig
+from vlink.study.episode import run_episode
+from vlink.study.scene import sample_scene
+from vlink.study.sim import SimWorld
 
 pytestmark = pytest.mark.slow
 
@@ -91,7 +91,7 @@ def _stop(proc: subprocess.Popen) -> str:
 
 
 def test_garbage_on_the_socket(sim):
-    from vlink.runtime.preflight import check_study_perception
+    from vlink.study.preflight import check_study_perception
 
     proc, port = _spawn("perception.faults.garbage_frac=0.15")
     # a frame slow to come on a busy machine is late, not lost (a drop or a stall of the

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from vlink.controller.experiment import report_markdown
+from vlink.study.experiment import report_markdown
 
 ROW = {
     "condition": "direct, with avoidance", "episodes": 3, "success_rate": 1.0,

@@ -24,10 +24,10 @@ CONFIGS: dict[str, tuple[str, str | None]] = {
     "val": ("vlink.training.val_job:ValConfig", None),
     "export": ("vlink.detector.export_job:ExportConfig", None),
     "eval-loc": ("vlink.localizer.eval_job:EvalLocConfig", "configs/loc/eval.yaml"),
-    "run": ("vlink.controller.config:TeleopConfig", "configs/sim/teleop.yaml"),
-    "experiment": ("vlink.controller.config:TeleopConfig", "configs/sim/teleop.yaml"),
+    "run": ("vlink.study.config:TeleopConfig", "configs/sim/teleop.yaml"),
+    "experiment": ("vlink.study.config:TeleopConfig", "configs/sim/teleop.yaml"),
     "perceive": ("vlink.runtime.perceive_job:PerceiveConfig", "configs/runtime/perceive.yaml"),
-    "demo": ("vlink.controller.config:TeleopConfig", "configs/runtime/demo.yaml"),
+    "demo": ("vlink.study.config:TeleopConfig", "configs/runtime/demo.yaml"),
 }
 
 

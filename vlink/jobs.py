@@ -291,7 +291,7 @@ OUTPUT_CONFIGS: dict[str, str] = {
     "vlink.data.config:SynthConfig": "a vlink synth dataset",
     "vlink.training.config:TrainConfig": "a vlink train run",
     "vlink.localizer.eval_job:EvalLocConfig": "a vlink eval-loc report",
-    "vlink.controller.config:TeleopConfig": "a vlink run or experiment study",
+    "vlink.study.config:TeleopConfig": "a vlink run or experiment study",
 }
 
 

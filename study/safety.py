@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from vlink.controller.episode import EpisodeResult
+from vlink.study.episode import EpisodeResult
 
 
 def has_way(episodes: Sequence[EpisodeResult]) -> dict[int, bool]:

@@ -7,9 +7,9 @@ Without the avoidance the controller never consults the perception (eq. (1) only
 those episodes are run once, with the oracle, and serve as the baseline of both.
 
 Episode ``i`` draws its scene and operator noise from the same streams in every condition
-(:func:`vlink.controller.experiment.episode_rng`), so the with/without pairs and the
+(:func:`vlink.study.experiment.episode_rng`), so the with/without pairs and the
 detector/oracle pairs are the same scenes. Outputs in ``out/``: ``detector/`` and
-``oracle/`` (each a :func:`vlink.controller.study.run_study` folder), and ``report.md`` +
+``oracle/`` (each a :func:`vlink.study.study.run_study` folder), and ``report.md`` +
 ``summary.json`` of the combined comparison.
 """
 
@@ -19,12 +19,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from vlink.controller.config import TeleopConfig
-from vlink.controller.experiment import Condition, relative_change
-from vlink.controller.study import StudyResult, run_study
 from vlink.io import ensure_writable_dir, write_json, write_text
 from vlink.jobs import check_job_output
-from vlink.runtime.preflight import check_study_perception
+from vlink.study.config import TeleopConfig
+from vlink.study.experiment import Condition, relative_change
+from vlink.study.preflight import check_study_perception
+from vlink.study.study import StudyResult, run_study
 
 OPERATORS = ("direct", "careful")
 

@@ -32,14 +32,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from vlink.controller.config import TeleopConfig
-from vlink.controller.episode import EpisodeResult, run_episode
 from vlink.controller.kinematics import ArmModel
-from vlink.controller.perception import make_perception
-from vlink.controller.scene import draw_scene
-from vlink.controller.sim import SimWorld
 from vlink.errors import ConfigError
 from vlink.jobs import worker_pool
+from vlink.study.config import TeleopConfig
+from vlink.study.episode import EpisodeResult, run_episode
+from vlink.study.perception import make_perception
+from vlink.study.scene import draw_scene
+from vlink.study.sim import SimWorld
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@
   ``perception.detector`` (:data:`TCP_CLIENT_KEYS`); the others (model, tracking, faults)
   are ``vlink perceive``'s, and giving them to the study is refused.
 - A ``mode: tcp`` detector serves one controller process (``workers`` 0 or 1:
-  :func:`vlink.controller.study.study_workers`) and needs its ``vlink perceive``
+  :func:`vlink.study.study.study_workers`) and needs its ``vlink perceive``
   answering: the study waits up to ``transport.connect_wait_s`` and stops with a
   ConfigError naming the address otherwise (it would run every episode blind: no frame
   arrives, every estimate is a dropout).
@@ -40,7 +40,7 @@ def check_study_perception(cfg: Any) -> None:
                 "these are the perception server's; give them to `vlink perceive` "
                 "(perception.KEY=...), where they act"
             )
-        from vlink.controller.study import study_workers  # pybullet: after the config
+        from vlink.study.study import study_workers  # pybullet: after the config
 
         study_workers(cfg)
         from vlink.runtime.perception import wait_for_server  # onnxruntime, pybullet: lazily

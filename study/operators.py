@@ -1,8 +1,6 @@
-"""The master device behind an interface, and simulated operators behind it.
+"""Scripted operators: simulated people behind :class:`vlink.controller.protocols.Operator`.
 
-:class:`MasterDevice` is what the controller needs from a haptic device (an Omega.7 in
-the paper): read the handle's 6-D twist, render a force. Hardware drivers implement it;
-the simulation uses :class:`SimulatedOperator`, which also *sees* the tool (the camera
+:class:`SimulatedOperator` is a master device that also *sees* the tool (the camera
 screens of the paper's Fig. 8) through :meth:`SimulatedOperator.observe`.
 
 Operators (velocities [m/s], world frame):
@@ -24,26 +22,15 @@ The simulated hand is stiff: the rendered force is recorded (peak, impulse), not
 from __future__ import annotations
 
 from collections import deque
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vlink.controller.config import OperatorConfig
 from vlink.controller.perception import BallState
+from vlink.controller.protocols import MasterReading
+from vlink.study.config import OperatorConfig
 
 F64 = NDArray[np.float64]
-
-
-@runtime_checkable
-class MasterDevice(Protocol):
-    """A haptic master: a 6-D twist out, a 3-D force in."""
-
-    def read_twist(self, t: float) -> F64:
-        """The handle's twist (6,) at time ``t`` [s]: linear [m/s], angular [rad/s]."""
-
-    def apply_force(self, force: F64) -> None:
-        """Render ``force`` (3,) [N] on the handle."""
 
 
 class SimulatedOperator:
@@ -84,7 +71,21 @@ class SimulatedOperator:
         self.waypoint: F64 | None = None
 
     # -- MasterDevice --------------------------------------------------------------------
+    def connect(self) -> None:
+        """Nothing to open: the operator is simulated."""
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    @property
+    def connected(self) -> bool:
+        return True
+
+    def read(self, t: float) -> MasterReading:
+        return MasterReading(self._twist.copy())
+
     def read_twist(self, t: float) -> F64:
+        """The twist part of :meth:`read`."""
         return self._twist.copy()
 
     def apply_force(self, force: F64) -> None:

@@ -33,10 +33,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vlink.controller.clearance import Balls, clearances
-from vlink.controller.config import SceneConfig, SceneSpec, TeleopConfig
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import BallState
 from vlink.data.workspace import OBSTACLE_CLASS
+from vlink.study.config import SceneConfig, SceneSpec, TeleopConfig
 
 F64 = NDArray[np.float64]
 

@@ -361,16 +361,16 @@ def record_episodes(
     """Run ``episodes`` teleoperation episodes with the detector perception and record them.
 
     ``cfg`` is a :class:`~vlink.controller.config.TeleopConfig`; episode ``i`` uses the
-    scene and noise streams of :func:`vlink.controller.experiment.episode_rng` (the same
+    scene and noise streams of :func:`vlink.study.experiment.episode_rng` (the same
     scenes as ``vlink run`` with that seed); the controller's per-step callback
     ``run_episode(..., on_step=...)`` feeds the recorder.
     """
-    from vlink.controller.episode import run_episode
-    from vlink.controller.experiment import episode_rng
     from vlink.controller.kinematics import ArmModel
-    from vlink.controller.scene import draw_scene
-    from vlink.controller.sim import SimWorld
     from vlink.runtime.perception import DetectorPerception, runtime_config
+    from vlink.study.episode import run_episode
+    from vlink.study.experiment import episode_rng
+    from vlink.study.scene import draw_scene
+    from vlink.study.sim import SimWorld
 
     rc = runtime_config(cfg.perception)
     rec = EpisodeRecorder(root, fps=check_recording(cfg, root))

@@ -19,9 +19,13 @@ from tqdm import tqdm
 
 import vlink
 from vlink.controller.clearance import Balls, clearances
-from vlink.controller.config import SceneConfig, TeleopConfig
-from vlink.controller.episode import R_TOOL_DOWN, EpisodeResult
-from vlink.controller.experiment import (
+from vlink.controller.kinematics import ArmModel
+from vlink.errors import ConfigError
+from vlink.io import ensure_writable_dir, hold_folder, write_json, write_text
+from vlink.jobs import check_job_output
+from vlink.study.config import SceneConfig, TeleopConfig
+from vlink.study.episode import R_TOOL_DOWN, EpisodeResult
+from vlink.study.experiment import (
     Condition,
     EpisodeRunner,
     relative_change,
@@ -29,14 +33,10 @@ from vlink.controller.experiment import (
     run_conditions,
     summarize,
 )
-from vlink.controller.kinematics import ArmModel
-from vlink.controller.plots import plot_completion_times, plot_top_view
-from vlink.controller.safety import safety_markdown, safety_rows
-from vlink.controller.scene import obstacle_center, overlap_risk, range_grid, scene_from_spec
-from vlink.controller.sim import SimWorld
-from vlink.errors import ConfigError
-from vlink.io import ensure_writable_dir, hold_folder, write_json, write_text
-from vlink.jobs import check_job_output
+from vlink.study.plots import plot_completion_times, plot_top_view
+from vlink.study.safety import safety_markdown, safety_rows
+from vlink.study.scene import obstacle_center, overlap_risk, range_grid, scene_from_spec
+from vlink.study.sim import SimWorld
 
 
 @dataclass

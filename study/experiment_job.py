@@ -9,7 +9,7 @@ The same N randomised scenes (and operator noise) in all four conditions: direct
 careful operators, avoidance on and off. Prints the table of success, collisions and
 completion time (mean, 95 % interval) per condition and the relative change of completion
 time with vs without the avoidance (the paper: 8.64 % faster, no collisions); writes
-DIR/summary.json, report.md, config.yaml and plots (vlink.controller.study).
+DIR/summary.json, report.md, config.yaml and plots (vlink.study.study).
 """
 
 from __future__ import annotations
@@ -17,14 +17,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from vlink.controller.config import TeleopConfig
 from vlink.jobs import job_parser, print_summary, refuse_overrides, resolve_config
-from vlink.runtime.preflight import check_study_perception, refuse_detector_keys
 from vlink.runtime.viewer import FLAG_HELP, parse_viewer, show_study
+from vlink.study.config import TeleopConfig
+from vlink.study.preflight import check_study_perception, refuse_detector_keys
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
 if TYPE_CHECKING:  # the study's modules load pybullet: imported once the config is valid
-    from vlink.controller.study import StudyResult
+    from vlink.study.study import StudyResult
 
 #: the paper's four conditions, (operator, avoidance)
 CONDITIONS = [(o, a) for o in ("direct", "careful") for a in (True, False)]
@@ -33,8 +33,8 @@ CONDITIONS = [(o, a) for o in ("direct", "careful") for a in (True, False)]
 def run(cfg: TeleopConfig, out: str | Path, show_progress: bool = True) -> StudyResult:
     """All four conditions on ``cfg.episodes`` scenes."""
     check_study_perception(cfg)
-    from vlink.controller.experiment import Condition
-    from vlink.controller.study import run_study
+    from vlink.study.experiment import Condition
+    from vlink.study.study import run_study
 
     conds = [Condition(o, a) for o, a in CONDITIONS]
     return run_study(cfg, conds, out, "vlink experiment", show_progress)
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     result = run(cfg, args.out)
     print(result.report)
     show_study(viewer, result.episodes, "vlink experiment")
-    from vlink.controller.study import headline
+    from vlink.study.study import headline
 
     outputs = dict(result.outputs)
     if viewer is not None and viewer.path is not None:

@@ -28,18 +28,18 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from vlink.controller.config import TeleopConfig
 from vlink.controller.kinematics import ArmModel
-from vlink.controller.master import SimulatedOperator
 from vlink.controller.perception import (
     ObstaclePerception,
     WorldState,
     has_reported,
     perception_figures,
 )
-from vlink.controller.scene import R_TOOL_DOWN, Scene
 from vlink.controller.shared import SharedController, StepResult
-from vlink.controller.sim import SimWorld
+from vlink.study.config import TeleopConfig
+from vlink.study.operators import SimulatedOperator
+from vlink.study.scene import R_TOOL_DOWN, Scene
+from vlink.study.sim import SimWorld
 
 F64 = NDArray[np.float64]
 

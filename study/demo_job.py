@@ -5,7 +5,7 @@ the obstacle seen by the deployed perception (Kinect v2 frames rendered from the
 world, the ONNX detector, sphere-fit localisation, tracking); the same scenes with the
 oracle perception (the true ball) and without the avoidance (the baseline, where the
 perception is not consulted). Prints the table and the paths of the plots
-(:mod:`vlink.runtime.detector_study`). ``vlink demo episodes=200`` is the full study.
+(:mod:`vlink.study.detector_study`). ``vlink demo episodes=200`` is the full study.
 
 Examples::
 
@@ -22,14 +22,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from vlink.controller.config import TeleopConfig
 from vlink.errors import ModelError
 from vlink.io import not_a_file
 from vlink.jobs import default_path, job_parser, print_summary, refuse_overrides, resolve_config
 from vlink.runtime.perception import resolve_model, runtime_config
+from vlink.study.config import TeleopConfig
 
 if TYPE_CHECKING:
-    from vlink.runtime.detector_study import DetectorStudy
+    from vlink.study.detector_study import DetectorStudy
 
 DEFAULT_CONFIG = "configs/runtime/demo.yaml"
 
@@ -54,9 +54,9 @@ def check_model(cfg: TeleopConfig) -> Path:
 
 
 def run(cfg: TeleopConfig, out: str | Path, show_progress: bool = True) -> DetectorStudy:
-    """The detector study beside the oracle (:mod:`vlink.runtime.detector_study`)."""
+    """The detector study beside the oracle (:mod:`vlink.study.detector_study`)."""
     check_model(cfg)  # before pybullet and the controller's stack are imported
-    from vlink.runtime.detector_study import run_detector_study
+    from vlink.study.detector_study import run_detector_study
 
     return run_detector_study(cfg, out, "vlink demo", show_progress)
 

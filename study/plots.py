@@ -20,9 +20,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from vlink.controller.episode import EpisodeResult
 from vlink.data.workspace import BALL_COLORS
 from vlink.io import write_bytes
+from vlink.study.episode import EpisodeResult
 
 _COLOURS = {("direct", True): "tab:green", ("direct", False): "magenta",
             ("careful", True): "tab:olive", ("careful", False): "tab:purple"}  # fmt: skip

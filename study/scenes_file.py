@@ -11,7 +11,7 @@
 Every problem is one line naming the file and the entry (``scenes[2].obstacles[0].radius``):
 an unreadable or unparsable file, no top-level ``scenes`` list, an empty one, a missing key,
 a NaN, a negative radius. Whether the arm can start each scene is the study's check
-(:func:`vlink.controller.study.check_scenes`), made before any episode runs.
+(:func:`vlink.study.study.check_scenes`), made before any episode runs.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from vlink.controller.config import SceneSpec, TeleopConfig
 from vlink.errors import ConfigError
+from vlink.study.config import SceneSpec, TeleopConfig
 
 
 def read_scenes_file(path: str | os.PathLike[str]) -> list[Any]:

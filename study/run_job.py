@@ -17,7 +17,7 @@ recording needs the detector perception (it stores the frames the detector saw).
 Each episode: a randomised Fig. 7 scene, a simulated operator on the master, the
 perception (oracle: the true obstacle, optionally noisy and late), the shared controller
 at 500 Hz and exact link-to-ball distances. Writes DIR/summary.json, report.md,
-config.yaml, top_view.png (Fig. 9a) and completion_times.png (vlink.controller.study).
+config.yaml, top_view.png (Fig. 9a) and completion_times.png (vlink.study.study).
 With one condition, the top view runs one more episode of the other on the first scene,
 for the comparison (not counted; plot=false skips it).
 """
@@ -28,22 +28,22 @@ import itertools
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from vlink.controller.config import TeleopConfig
 from vlink.errors import ConfigError
 from vlink.jobs import job_parser, print_summary, resolve_config
-from vlink.runtime.preflight import check_study_perception, refuse_detector_keys
 from vlink.runtime.viewer import FLAG_HELP, parse_viewer, show_study
+from vlink.study.config import TeleopConfig
+from vlink.study.preflight import check_study_perception, refuse_detector_keys
 
 if TYPE_CHECKING:  # the study's modules load pybullet: imported once the config is valid
-    from vlink.controller.study import StudyResult
+    from vlink.study.study import StudyResult
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
 
 
 def run(cfg: TeleopConfig, out: str | Path, show_progress: bool = True) -> StudyResult:
     """Every (operator, avoidance) pair of ``cfg`` on ``cfg.episodes`` scenes."""
-    from vlink.controller.experiment import Condition
-    from vlink.controller.study import run_study
+    from vlink.study.experiment import Condition
+    from vlink.study.study import run_study
 
     conds = [Condition(o, a) for o, a in itertools.product(cfg.operators, cfg.avoidance)]
     check_study_perception(cfg)
@@ -77,14 +77,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.scenes:
         if args.episodes is not None:
             raise ConfigError("--scenes runs one episode per scene: leave out --episodes")
-        from vlink.controller.scenes_file import with_scenes
+        from vlink.study.scenes_file import with_scenes
 
         cfg = with_scenes(cfg, args.scenes)
     refuse_detector_keys(args, cfg)
     if args.record and cfg.perception_kind != "detector":
         raise ConfigError("--record needs --perception detector (it records the Kinect frames)")
     if args.record:
-        from vlink.runtime.recorder import check_recording
+        from vlink.study.recorder import check_recording
 
         check_recording(cfg, args.record, args.out)  # before the study, not after it
     viewer = parse_viewer(args.viewer)  # before the study, not after it
@@ -94,13 +94,13 @@ def main(argv: list[str] | None = None) -> int:
     if viewer is not None and viewer.path is not None:
         outputs["rerun recording"] = viewer.path
     if args.record:
-        from vlink.runtime.recorder import record_episodes
+        from vlink.study.recorder import record_episodes
 
         rec = record_episodes(
             cfg, args.record, cfg.episodes, cfg.operators[0], cfg.avoidance[0], cfg.seed
         )
         outputs["lerobot_dataset"] = f"{args.record} ({rec.n_frames} frames)"
-    from vlink.controller.study import headline
+    from vlink.study.study import headline
 
     print_summary("vlink run", outputs, headline(result))
     return 0
