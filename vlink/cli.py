@@ -10,6 +10,7 @@
     vlink experiment [CONFIG] --episodes N --out DIR
     vlink perceive [CONFIG]
     vlink demo
+    vlink teleop [CONFIG] [--device keyboard|gamepad|spacemouse|forcedimension] [--out DIR]
     vlink config JOB [CONFIG] [key=value ...]   # the job's resolved config, with comments
 
 Overrides take ``key.sub=value`` or LeRobot's ``--key.sub=value``.
@@ -36,10 +37,12 @@ JOBS: dict[str, tuple[str, str]] = {
     "val": ("vlink.training.val_job", "COCO mAP of a checkpoint or ONNX model on a split"),
     "export": ("vlink.detector.export_job", "export a checkpoint to ONNX and check it"),
     "eval-loc": ("vlink.localizer.eval_job", "compare obstacle localisation methods on a split"),
-    "run": ("vlink.runtime.run_job", "simulate teleoperation episodes with shared control"),
-    "experiment": ("vlink.runtime.experiment_job", "the paper's experiment: all conditions"),
+    "run": ("vlink.study.run_job", "simulate teleoperation episodes with shared control"),
+    "experiment": ("vlink.study.experiment_job", "the paper's experiment: all conditions"),
     "perceive": ("vlink.runtime.perceive_job", "stream obstacle estimates over TCP"),
-    "demo": ("vlink.runtime.demo_job", "short experiment with the shipped detector in the loop"),
+    "demo": ("vlink.study.demo_job", "short experiment with the shipped detector in the loop"),
+    "study": ("vlink.userstudy.study_job", "the user study: setup, sessions, NASA-TLX, analysis"),
+    "teleop": ("vlink.teleop.teleop_job", "a live session in the browser: a person drives the arm"),
     "config": ("vlink.config_job", "print a job's resolved config, with the comments of its keys"),
 }
 
