@@ -5,19 +5,36 @@
 >>> est.center, est.radius, est.sigma                         # doctest: +SKIP
 """
 
-from vlink.localizer.api import METHODS, localize, localize_ex, method_options
-from vlink.localizer.sphere_fit import SphereFit, SphereFitRefused, fit_sphere
+from vlink.localizer.api import localize, localize_ex
+from vlink.localizer.method import LocalisationMethod
+from vlink.localizer.options import MethodOptions
+from vlink.localizer.registry import (
+    METHODS,
+    REGISTERED,
+    MethodName,
+    get_method,
+    make_options,
+    method_options,
+)
+from vlink.localizer.sphere_fit import FitOptions, SphereFit, SphereFitRefused, fit_sphere
 from vlink.localizer.types import Estimate, LocalizeResult, to_world
 
 __all__ = [
     "METHODS",
+    "REGISTERED",
     "Estimate",
+    "FitOptions",
+    "LocalisationMethod",
     "LocalizeResult",
+    "MethodName",
+    "MethodOptions",
     "SphereFit",
     "SphereFitRefused",
     "fit_sphere",
+    "get_method",
     "localize",
     "localize_ex",
+    "make_options",
     "method_options",
     "to_world",
 ]

@@ -10,36 +10,46 @@ argues against this method; it is kept as the baseline). ``bias_correction`` mov
 
 from __future__ import annotations
 
+from types import MappingProxyType
+from typing import Annotated
+
 import numpy as np
 
-from vlink.errors import InputError
 from vlink.geometry import box_center_index, deproject
 from vlink.localizer.bias import BOX_CENTER_OFFSET, naive_result, radius_from_box
 from vlink.localizer.crop import crop_box, pixel_range
+from vlink.localizer.method import LocalisationMethod
+from vlink.localizer.options import Flag, MethodOptions, NonNegative, RadiusRange, odd_window, rule
 from vlink.localizer.types import LocalizeResult, failure
 
 
+class BBoxCenterOptions(MethodOptions):
+    """Options of ``"bbox_center"`` and ``"bbox_center+bc"``.
+
+    Attributes:
+        window: odd side of the median patch [px].
+        bias_correction: push the estimate ``r_box`` along the ray (fixed to true by
+            ``bbox_center+bc``).
+        radius_range: radii [m] the box may imply; outside it the box is refused.
+        flat_ratio: refuse when the near depth in the box is flat (:func:`.crop.flat_reason`).
+    """
+
+    window: Annotated[int, rule(odd_window)] = 5
+    bias_correction: Flag = False
+    radius_range: RadiusRange = (0.02, 0.15)
+    flat_ratio: NonNegative = 0.1
+
+
 def bbox_center(
-    depth: np.ndarray,
-    box: np.ndarray,
-    K: np.ndarray,
-    *,
-    window: int = 5,
-    bias_correction: bool = False,
-    radius_range: tuple[float, float] = (0.02, 0.15),
-    flat_ratio: float = 0.1,
+    depth: np.ndarray, box: np.ndarray, K: np.ndarray, o: BBoxCenterOptions
 ) -> LocalizeResult:
     """Deprojected median depth at the box centre (checked inputs: :func:`.crop.check_inputs`).
 
     Args:
         depth: (H, W) float depth [m]; box: (4,) edge xyxy [px]; K: (3, 3).
-        window: odd side of the median patch [px].
-        bias_correction: push the estimate ``r_box`` along the ray (method ``bbox_center+bc``).
-        radius_range: radii [m] the box may imply; outside it the box is refused.
-        flat_ratio: refuse when the near depth in the box is flat (:func:`.crop.flat_reason`).
+        o: the options (:class:`BBoxCenterOptions`).
     """
-    if window < 1 or window % 2 == 0:
-        raise InputError(f"window must be a positive odd number of pixels, got {window}")
+    window = o.window
     crop = crop_box(depth, box, K)
     if isinstance(crop, str):
         return failure(crop)
@@ -67,9 +77,24 @@ def bbox_center(
         crop.points[crop.z <= zc + r_box],
         method="bbox_center",
         offset=BOX_CENTER_OFFSET,
-        radius_range=radius_range,
-        flat_ratio=flat_ratio,
-        bias_correction=bias_correction,
+        radius_range=o.radius_range,
+        flat_ratio=o.flat_ratio,
+        bias_correction=o.bias_correction,
         n_points=len(z),
         residual_m=float(np.sqrt(np.mean((z - zc) ** 2))),
     )
+
+
+BBOX_CENTER = LocalisationMethod(
+    "bbox_center",
+    BBoxCenterOptions,
+    bbox_center,
+    summary="the deprojected depth at the box centre, about r in front",
+)
+BBOX_CENTER_BC = LocalisationMethod(
+    "bbox_center+bc",
+    BBoxCenterOptions,
+    bbox_center,
+    preset=MappingProxyType({"bias_correction": True}),
+    summary="the box centre's depth moved back along its ray by r",
+)

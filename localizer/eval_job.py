@@ -37,9 +37,8 @@ from vlink.errors import ConfigError, DataError
 from vlink.io import check_can_create, check_not_over_inputs, ensure_writable_dir
 from vlink.jobs import check_job_output, job_parser, path_flags, print_summary, resolve_config
 from vlink.limits import MAX_THREADS
-from vlink.localizer.api import METHODS, method_options
 from vlink.localizer.eval import Sample, evaluate_frame, summarize
-from vlink.localizer.options import check_options
+from vlink.localizer.registry import METHODS, check_options, method_options
 from vlink.localizer.report import write_report
 
 DEFAULT_CONFIG = "configs/loc/eval.yaml"

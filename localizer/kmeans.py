@@ -7,18 +7,32 @@ stands in front of what it hides); the estimate is its centre of gravity. On a b
 centroid lies about 2r/3 in front of the centre (:mod:`.bias`); ``bias_correction`` moves it
 back along its ray by that much (method ``kmeans+bc``), r estimated from the box size.
 
-open3d and scikit-learn are imported on first use (:func:`load_libraries` ahead of time): the
-runtime localises with ``sphere`` by default, and the two cost about 4 s of a cold start.
+open3d and scikit-learn are imported on first use (:func:`load_libraries` ahead of time), so
+a process that localises with ``sphere`` does not load them.
 """
 
 from __future__ import annotations
 
 import warnings
+from types import MappingProxyType
+from typing import Annotated, Literal
 
 import numpy as np
 
 from vlink.localizer.bias import CENTROID_OFFSET, naive_result, radius_from_box
 from vlink.localizer.crop import crop_box
+from vlink.localizer.method import LocalisationMethod
+from vlink.localizer.options import (
+    Flag,
+    MethodOptions,
+    NonNegative,
+    Positive,
+    RadiusRange,
+    at_least,
+    n_init_check,
+    random_state_check,
+    rule,
+)
 from vlink.localizer.types import LocalizeResult, failure
 
 
@@ -50,27 +64,12 @@ def remove_outliers(points: np.ndarray, nb_neighbors: int, std_ratio: float) -> 
     return points[np.asarray(keep, dtype=np.intp)]
 
 
-def kmeans_centroid(
-    depth: np.ndarray,
-    box: np.ndarray,
-    K: np.ndarray,
-    *,
-    bias_correction: bool = False,
-    random_state: int = 0,
-    n_init: int = 1,
-    max_points: int = 2000,
-    outlier_removal: bool = True,
-    nb_neighbors: int = 16,
-    std_ratio: float = 2.0,
-    min_points: int = 10,
-    radius_range: tuple[float, float] = (0.02, 0.15),
-    flat_ratio: float = 0.1,
-) -> LocalizeResult:
-    """Centre of gravity of the nearer K-means cluster (checked inputs: :func:`.crop.check_inputs`).
+class KMeansOptions(MethodOptions):
+    """Options of ``"kmeans"`` and ``"kmeans+bc"``.
 
-    Args:
-        depth: (H, W) float depth [m]; box: (4,) edge xyxy [px]; K: (3, 3).
-        bias_correction: push the centroid ``(2/3) r_box`` along its ray (``kmeans+bc``).
+    Attributes:
+        bias_correction: push the centroid ``(2/3) r_box`` along its ray (fixed to true by
+            ``kmeans+bc``).
         random_state, n_init: KMeans seed and restarts.
         max_points: points kept (seeded uniform subsample) before clustering.
         outlier_removal, nb_neighbors, std_ratio: open3d statistical outlier removal.
@@ -78,6 +77,29 @@ def kmeans_centroid(
         radius_range: radii [m] the box may imply; outside it the box is refused.
         flat_ratio: refuse a flat obstacle cluster (:func:`.crop.flat_reason`).
     """
+
+    bias_correction: Flag = False
+    random_state: Annotated[int | None, rule(random_state_check)] = 0
+    n_init: Annotated[int | Literal["auto"], rule(n_init_check)] = 1
+    max_points: Annotated[int, rule(at_least(4))] = 2000
+    outlier_removal: Flag = True
+    nb_neighbors: Annotated[int, rule(at_least(1))] = 16
+    std_ratio: Positive = 2.0
+    min_points: Annotated[int, rule(at_least(1))] = 10
+    radius_range: RadiusRange = (0.02, 0.15)
+    flat_ratio: NonNegative = 0.1
+
+
+def kmeans_centroid(
+    depth: np.ndarray, box: np.ndarray, K: np.ndarray, o: KMeansOptions
+) -> LocalizeResult:
+    """Centre of gravity of the nearer K-means cluster (checked inputs: :func:`.crop.check_inputs`).
+
+    Args:
+        depth: (H, W) float depth [m]; box: (4,) edge xyxy [px]; K: (3, 3).
+        o: the options (:class:`KMeansOptions`).
+    """
+    random_state, n_init, max_points = o.random_state, o.n_init, o.max_points
     crop = crop_box(depth, box, K)
     if isinstance(crop, str):
         return failure(crop)
@@ -85,10 +107,10 @@ def kmeans_centroid(
     if len(pts) > max_points:
         rng = np.random.default_rng(random_state)
         pts = pts[rng.choice(len(pts), size=max_points, replace=False)]
-    if outlier_removal and len(pts) > nb_neighbors + 1:
-        pts = remove_outliers(pts, nb_neighbors, std_ratio)
-    if len(pts) < max(min_points, 2):
-        return failure(f"{len(pts)} valid depth pixels in the box, needs {max(min_points, 2)}")
+    if o.outlier_removal and len(pts) > o.nb_neighbors + 1:
+        pts = remove_outliers(pts, o.nb_neighbors, o.std_ratio)
+    if len(pts) < max(o.min_points, 2):
+        return failure(f"{len(pts)} valid depth pixels in the box, needs {max(o.min_points, 2)}")
     obs = pts[obstacle_cluster(pts, random_state=random_state, n_init=n_init)]
     c = obs.mean(axis=0)
     r_box = radius_from_box(crop.box_xyxy, c, K, CENTROID_OFFSET)
@@ -98,9 +120,26 @@ def kmeans_centroid(
         obs,
         method="kmeans",
         offset=CENTROID_OFFSET,
-        radius_range=radius_range,
-        flat_ratio=flat_ratio,
-        bias_correction=bias_correction,
+        radius_range=o.radius_range,
+        flat_ratio=o.flat_ratio,
+        bias_correction=o.bias_correction,
         n_points=len(obs),
         residual_m=float(np.sqrt(np.mean(np.sum((obs - obs.mean(axis=0)) ** 2, axis=1)))),
     )
+
+
+KMEANS = LocalisationMethod(
+    "kmeans",
+    KMeansOptions,
+    kmeans_centroid,
+    summary="the paper's K-means centroid, about 2r/3 in front of the centre",
+    prepare=load_libraries,
+)
+KMEANS_BC = LocalisationMethod(
+    "kmeans+bc",
+    KMeansOptions,
+    kmeans_centroid,
+    preset=MappingProxyType({"bias_correction": True}),
+    summary="the K-means centroid moved back along its ray by 2r/3",
+    prepare=load_libraries,
+)

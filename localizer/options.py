@@ -1,23 +1,66 @@
-"""The values each localisation option accepts, checked once before any work.
+"""A localisation method's options: one frozen pydantic model, every field with its rule.
 
-:func:`check_options` is called by :func:`vlink.localizer.api.localize_ex` and by
-``vlink eval-loc``'s config, so a bad value fails at once with the option's name, never as a
-library's traceback halfway through an evaluation or as a ``None`` whose reason blames the
-data (a radius of 0 used to read "no sphere hypothesis with a radius in [0.02, 0.15] m").
+Each method declares its options as a :class:`MethodOptions` subclass whose fields are
+annotated with a :func:`rule` (or one of the shared field types below). The rule checks a
+value and returns None, or what the value must be; the value itself is kept exactly as
+given (a ``np.float32`` radius stays one, a range given as an array stays an array), so an
+estimate does not depend on how an option was spelt. Defaults are checked too, so a rule a
+default fails is found the first time the class is used.
+
+:func:`vlink.localizer.registry.make_options` builds a method's options from keyword
+values and turns a refused value into an :class:`~vlink.errors.InputError` naming the
+method, the option and what it expects; ``vlink eval-loc``'s config does the same at load.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Sequence
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, WrapValidator
 
-from vlink.errors import InputError
 from vlink.localizer.irls import LOSSES
 
+#: a value -> None where it is fine, else what it must be ("a finite number > 0")
+Check = Callable[[object], str | None]
 
+
+class OptionRule:
+    """The check of one option's value (kept in the field's metadata, read by the tests)."""
+
+    def __init__(self, check: Check) -> None:
+        self.check = check
+
+    def __call__(self, value: Any, handler: Any) -> Any:
+        why = self.check(value)
+        if why is not None:
+            raise ValueError(why)
+        return value  # as given: pydantic's coercion is not run
+
+
+def rule(check: Check) -> WrapValidator:
+    """Annotate a field with ``check``: ``x: Annotated[float, rule(positive)] = 1.0``."""
+    return WrapValidator(OptionRule(check))
+
+
+def field_rule(model: type[BaseModel], name: str) -> OptionRule | None:
+    """The :class:`OptionRule` of ``model``'s field ``name``, or None where it has none."""
+    for meta in model.model_fields[name].metadata:
+        if isinstance(meta, WrapValidator) and isinstance(meta.func, OptionRule):
+            return meta.func
+    return None
+
+
+class MethodOptions(BaseModel):
+    """Base of every method's options: unknown names refused, frozen, defaults checked."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+# -- checks --------------------------------------------------------------------------------
 def _number(v: object) -> bool:
     """A finite real number: Python's or numpy's (both register as numbers.Real)."""
     return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
@@ -27,16 +70,18 @@ def _whole(v: object) -> bool:
     return isinstance(v, numbers.Integral) and not isinstance(v, bool)
 
 
-def _int(lo: int) -> Callable[[object], str | None]:
+def at_least(lo: int) -> Check:
+    """An integer >= ``lo``."""
+
     def check(v: object) -> str | None:
         return None if _whole(v) and v >= lo else f"an integer >= {lo}"
 
     return check
 
 
-def _float(
-    lo: float, hi: float = math.inf, open_lo: bool = False
-) -> Callable[[object], str | None]:
+def number(lo: float, hi: float = math.inf, open_lo: bool = False) -> Check:
+    """A finite number in ``[lo, hi]`` (``(lo, hi]`` with ``open_lo``)."""
+
     def check(v: object) -> str | None:
         ok = _number(v) and (v > lo if open_lo else v >= lo) and v <= hi
         bound = f"> {lo:g}" if open_lo else f">= {lo:g}"
@@ -58,7 +103,7 @@ def _pair(v: object) -> list | None:
     return items if items is not None and len(items) == 2 and all(map(_number, items)) else None
 
 
-def _range(strict_low: bool) -> Callable[[object], str | None]:
+def interval(strict_low: bool) -> Check:
     """(low, high), low < high; low > 0 (``strict_low``) or >= 0."""
 
     def check(v: object) -> str | None:
@@ -70,7 +115,7 @@ def _range(strict_low: bool) -> Callable[[object], str | None]:
     return check
 
 
-def _seed(v: object) -> str | None:
+def seed_check(v: object) -> str | None:
     """What numpy's default_rng takes: a non-negative integer or a sequence of them."""
     if _whole(v) and v >= 0:
         return None
@@ -82,77 +127,36 @@ def _seed(v: object) -> str | None:
     return None if ok else "an integer >= 0, or a list of them"
 
 
-def _bool(v: object) -> str | None:
+def boolean(v: object) -> str | None:
     return None if isinstance(v, bool | np.bool_) else "true or false"
 
 
-def _radius(v: object) -> str | None:
+def known_radius(v: object) -> str | None:
     return None if v is None or (_number(v) and v > 0) else "null (fit it) or a radius > 0 m"
 
 
-def _window(v: object) -> str | None:
+def odd_window(v: object) -> str | None:
     return None if _whole(v) and v >= 1 and v % 2 == 1 else "a positive odd number of pixels"
 
 
-def _one_of(*names: str) -> Callable[[object], str | None]:
+def one_of(*names: str) -> Check:
     return lambda v: None if v in names else f"one of {', '.join(names)}"
 
 
-def _random_state(v: object) -> str | None:
+def random_state_check(v: object) -> str | None:
     return None if v is None or (_whole(v) and v >= 0) else "null or an integer >= 0"
 
 
-def _n_init(v: object) -> str | None:
+def n_init_check(v: object) -> str | None:
     return None if v == "auto" or (_whole(v) and v >= 1) else "auto or an integer >= 1"
 
 
-_SHARE = _float(0.0, 1.0)
-_POSITIVE = _float(0.0, open_lo=True)
-_NON_NEGATIVE = _float(0.0)
-
-#: option name -> its check (None where the value is fine, else what it must be)
-RULES: dict[str, Callable[[object], str | None]] = {
-    # sphere
-    "seed": _seed,
-    "radius": _radius,
-    "radius_range": _range(strict_low=True),
-    "box_ratio_range": _range(strict_low=False),
-    "depth_window": _POSITIVE,
-    "inlier_tol": _POSITIVE,
-    "n_hypotheses": _int(1),
-    "max_points": _int(4),
-    "min_inliers": _int(0),
-    "min_inlier_fraction": _SHARE,
-    "max_residual": _POSITIVE,
-    "max_center_sigma": _POSITIVE,
-    "max_incidence_deg": _float(0.0, 90.0, open_lo=True),
-    "lateral_sigma_px": _NON_NEGATIVE,
-    "lateral_iterations": _int(0),
-    "loss": _one_of(*sorted(LOSSES)),
-    "solver": _one_of("irls", "scipy"),
-    "box_radius_fallback": _bool,
-    "min_box_fill": _SHARE,
-    "flat_ratio": _NON_NEGATIVE,
-    "flat_snr": _NON_NEGATIVE,
-    "min_disc_support": _SHARE,
-    "box_sigma_px": _NON_NEGATIVE,
-    # kmeans
-    "bias_correction": _bool,
-    "random_state": _random_state,
-    "n_init": _n_init,
-    "outlier_removal": _bool,
-    "nb_neighbors": _int(1),
-    "std_ratio": _POSITIVE,
-    "min_points": _int(1),
-    # bbox_center
-    "window": _window,
-}
-
-
-def check_options(method: str, options: Mapping[str, object]) -> None:
-    """InputError naming the first option of ``method`` whose value it cannot take."""
-    for name, value in options.items():
-        rule = RULES.get(name)
-        why = rule(value) if rule is not None else None
-        if why is not None:
-            raise InputError(f"{method} option {name}={value!r}: expected {why}")
+# -- field types shared by the methods ----------------------------------------------------
+Share = Annotated[float, rule(number(0.0, 1.0))]  #: in [0, 1]
+Positive = Annotated[float, rule(number(0.0, open_lo=True))]  #: > 0
+NonNegative = Annotated[float, rule(number(0.0))]  #: >= 0
+Flag = Annotated[bool, rule(boolean)]
+RadiusRange = Annotated[tuple[float, float], rule(interval(strict_low=True))]  #: [m]
+Seed = Annotated[int | Sequence[int], rule(seed_check)]
+Loss = Annotated[str, rule(one_of(*sorted(LOSSES)))]
+Solver = Annotated[Literal["irls", "scipy"], rule(one_of("irls", "scipy"))]

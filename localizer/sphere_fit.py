@@ -40,12 +40,24 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Annotated
 
 import numpy as np
 
 from vlink.errors import InputError, VlinkError
-from vlink.localizer.irls import LOSSES, robust_gauss_newton
+from vlink.localizer.irls import robust_gauss_newton
 from vlink.localizer.lateral import depth_bias, kinect_sigma
+from vlink.localizer.options import (
+    Loss,
+    MethodOptions,
+    Positive,
+    RadiusRange,
+    Share,
+    Solver,
+    at_least,
+    number,
+    rule,
+)
 from vlink.localizer.silhouette import SilhouettePrior
 
 
@@ -76,6 +88,43 @@ class SphereFit:
     @cached_property
     def n_inliers(self) -> int:
         return int(np.count_nonzero(self.inliers))
+
+
+class FitOptions(MethodOptions):
+    """The sphere fit's thresholds (steps 1-4 of the module docstring).
+
+    Attributes:
+        radius_range: accepted radii [m] (hypotheses and final fit).
+        inlier_tol: τ, the residual [m] that separates inliers from outliers.
+        n_hypotheses: RANSAC quadruples drawn.
+        max_points: points scored per hypothesis and used in the refinement (subsampled).
+        min_inliers, min_inlier_fraction: support the fit needs (count; share of N).
+        max_residual: largest accepted RMS residual of the inliers [m].
+        max_center_sigma: largest accepted standard deviation of a centre coordinate [m].
+        max_incidence_deg: largest angle [deg] between a point's ray and the sphere's
+            normal for the point to count as an inlier.
+        lateral_iterations: bias-removal and refinement rounds of the Kinect model.
+        loss: robust loss, as ``scipy.optimize.least_squares`` names them (``"soft_l1"``,
+            ``"huber"``, ``"cauchy"``, ``"linear"``).
+        solver: ``"irls"`` (reweighted Gauss-Newton on the same objective) or ``"scipy"``
+            (``least_squares``, trust region); they agree to micrometres.
+    """
+
+    radius_range: RadiusRange = (0.02, 0.15)
+    inlier_tol: Positive = 0.008
+    n_hypotheses: Annotated[int, rule(at_least(1))] = 64
+    max_points: Annotated[int, rule(at_least(4))] = 250
+    min_inliers: Annotated[int, rule(at_least(0))] = 12
+    min_inlier_fraction: Share = 0.2
+    max_residual: Positive = 0.006
+    max_center_sigma: Positive = 0.01
+    max_incidence_deg: Annotated[float, rule(number(0.0, 90.0, open_lo=True))] = 80.0
+    lateral_iterations: Annotated[int, rule(at_least(0))] = 1
+    loss: Loss = "soft_l1"
+    solver: Solver = "irls"
+
+
+_DEFAULT_FIT = FitOptions()
 
 
 def _hypotheses(Q: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -142,18 +191,15 @@ def _inliers(
 
 
 def ransac_sphere(
-    P: np.ndarray,
-    rng: np.random.Generator,
-    radius: float | None,
-    radius_range: tuple[float, float],
-    inlier_tol: float,
-    n_hypotheses: int,
-    max_points: int,
+    P: np.ndarray, rng: np.random.Generator, radius: float | None, options: FitOptions
 ) -> tuple[np.ndarray, float]:
     """Steps 1-2 only: the best MSAC hypothesis ``(center (3,), radius)`` [m], unrefined.
 
+    Uses ``options.radius_range``, ``inlier_tol``, ``n_hypotheses`` and ``max_points``.
     Raises :class:`SphereFitRefused` when no hypothesis has a radius in ``radius_range``.
     """
+    radius_range, inlier_tol = options.radius_range, options.inlier_tol
+    n_hypotheses, max_points = options.n_hypotheses, options.max_points
     P = np.asarray(P, dtype=np.float64)
     if len(P) < 4:
         raise SphereFitRefused(f"{len(P)} points, a sphere needs at least 4")
@@ -185,84 +231,54 @@ def ransac_sphere(
 def fit_sphere(
     points: np.ndarray,
     rng: np.random.Generator,
+    options: FitOptions | None = None,
     *,
     radius: float | None = None,
-    radius_range: tuple[float, float] = (0.02, 0.15),
-    inlier_tol: float = 0.008,
-    n_hypotheses: int = 64,
-    max_points: int = 250,
-    min_inliers: int = 12,
-    min_inlier_fraction: float = 0.2,
-    max_residual: float = 0.006,
-    max_center_sigma: float = 0.01,
-    max_incidence_deg: float = 80.0,
     lateral: tuple[float, float, float] | None = None,
-    lateral_iterations: int = 1,
     silhouette: SilhouettePrior | None = None,
     init: tuple[np.ndarray, float] | None = None,
-    loss: str = "soft_l1",
-    solver: str = "irls",
 ) -> SphereFit:
     """Fit a sphere robustly to ``points`` (N, 3) [m] seen from the origin (camera frame).
 
     Args:
         points: (N, 3) finite points, camera frame (the camera at the origin).
         rng: seeded generator for the RANSAC samples and subsamples.
+        options: the fit's thresholds (:class:`FitOptions`; its defaults when None).
         radius: known radius [m]; None fits it.
-        radius_range: accepted radii [m] (hypotheses and final fit).
-        inlier_tol: τ, the residual [m] that separates inliers from outliers.
-        n_hypotheses: RANSAC quadruples drawn.
-        max_points: points scored per hypothesis and used in the refinement (subsampled).
-        min_inliers, min_inlier_fraction: support the fit needs (count; share of N).
-        max_residual: largest accepted RMS residual of the inliers [m].
-        max_center_sigma: largest accepted standard deviation of a centre coordinate [m].
         lateral: ``(sigma_px, fx, fy)``: model the sensor's lateral pixel displacement
             (:mod:`.lateral`: expected depth bias removed, points weighted by their σ).
-        lateral_iterations: bias-removal and refinement rounds.
         silhouette: box edges as measurements of the sphere's image (:mod:`.silhouette`),
             added to the final refinement.
         init: ``(center, radius)`` to start from; skips RANSAC (steps 1-2).
-        loss: robust loss, as ``scipy.optimize.least_squares`` names them (``"soft_l1"``,
-            ``"huber"``, ``"cauchy"``, ``"linear"``).
-        solver: ``"irls"`` (reweighted Gauss-Newton on the same objective, fast) or
-            ``"scipy"`` (``least_squares``, trust region); they agree to micrometres.
 
     Returns:
         The accepted :class:`SphereFit`.
 
     Raises:
-        InputError: malformed arguments (shape, non-finite points, bad ranges).
+        InputError: malformed points (shape, non-finite values) or a radius that is not > 0.
         SphereFitRefused: no acceptable sphere; the message names the failed check.
     """
+    o = _DEFAULT_FIT if options is None else options
+    radius_range, inlier_tol, max_points = o.radius_range, o.inlier_tol, o.max_points
+    loss, solver, lateral_iterations = o.loss, o.solver, o.lateral_iterations
     P = np.asarray(points, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3:
         raise InputError(f"points must have shape (N, 3), got {P.shape}")
     if not np.all(np.isfinite(P)):
         raise InputError("points contain non-finite values")
     r_lo, r_hi = radius_range
-    if not 0 < r_lo < r_hi:
-        raise InputError(f"radius_range must be 0 < lo < hi, got {radius_range}")
     if radius is not None and not radius > 0:
         raise InputError(f"radius must be positive, got {radius}")
-    if inlier_tol <= 0 or n_hypotheses < 1 or max_points < 4:
-        raise InputError("inlier_tol must be > 0, n_hypotheses >= 1, max_points >= 4")
-    if loss not in LOSSES or solver not in ("irls", "scipy"):
-        raise InputError(
-            f"loss must be one of {sorted(LOSSES)} and solver 'irls' or 'scipy', "
-            f"got {loss!r}, {solver!r}"
-        )
-    if not 0 < max_incidence_deg <= 90:
-        raise InputError(f"max_incidence_deg must be in (0, 90], got {max_incidence_deg}")
-    cos_max = float(np.cos(np.deg2rad(max_incidence_deg)))
+    cos_max = float(np.cos(np.deg2rad(o.max_incidence_deg)))
     n = len(P)
-    need = max(min_inliers, 4 if radius is None else 3)
+    need = max(o.min_inliers, 4 if radius is None else 3)
     if n < need:
         raise SphereFitRefused(f"{n} points, a sphere fit needs at least {need}")
 
     if init is not None:
         c0, r0 = np.asarray(init[0], dtype=np.float64), float(init[1])
     else:
-        c0, r0 = ransac_sphere(P, rng, radius, radius_range, inlier_tol, n_hypotheses, max_points)
+        c0, r0 = ransac_sphere(P, rng, radius, o)
 
     # 3. robust refinement on the inliers of the best hypothesis
     pp = np.einsum("nk,nk->n", P, P)  # (N,) ||p_i||²
@@ -322,17 +338,19 @@ def fit_sphere(
 
     if not r_lo <= r_fit <= r_hi:
         raise SphereFitRefused(f"fitted radius {r_fit * 100:.1f} cm outside {list(radius_range)} m")
-    if n_inl < max(need, min_inlier_fraction * n):
+    if n_inl < max(need, o.min_inlier_fraction * n):
         raise SphereFitRefused(
             f"sphere supported by {n_inl} of {n} points "
-            f"(needs {max(need, int(np.ceil(min_inlier_fraction * n)))})"
+            f"(needs {max(need, int(np.ceil(o.min_inlier_fraction * n)))})"
         )
-    if rms > max_residual:
-        raise SphereFitRefused(f"sphere residual {rms * 1e3:.1f} mm > {max_residual * 1e3:.1f} mm")
-    sig = float(np.sqrt(max(np.max(np.diag(cov)), 0.0)))
-    if not np.isfinite(sig) or sig > max_center_sigma:
+    if rms > o.max_residual:
         raise SphereFitRefused(
-            f"centre too uncertain: sigma {sig * 1e3:.1f} mm > {max_center_sigma * 1e3:.1f} mm"
+            f"sphere residual {rms * 1e3:.1f} mm > {o.max_residual * 1e3:.1f} mm"
+        )
+    sig = float(np.sqrt(max(np.max(np.diag(cov)), 0.0)))
+    if not np.isfinite(sig) or sig > o.max_center_sigma:
+        raise SphereFitRefused(
+            f"centre too uncertain: sigma {sig * 1e3:.1f} mm > {o.max_center_sigma * 1e3:.1f} mm"
         )
     return SphereFit(center, r_fit, cov, r_sigma, inl, rms)
 
@@ -379,7 +397,7 @@ def _refine(
 
     x0 = np.append(c0, r0) if free_r else c0.copy()
     if solver == "scipy":
-        from scipy.optimize import least_squares  # 0.3-0.5 s of import: only where chosen
+        from scipy.optimize import least_squares  # a heavy import: only where chosen
 
         sol = least_squares(
             lambda x: fun_jac(x)[0], x0, jac=lambda x: fun_jac(x)[1], loss=loss,

@@ -12,10 +12,11 @@ from typing import Any, Literal
 from pydantic import Field, field_validator
 
 from vlink.config import Config, validate_config
+from vlink.localizer.registry import MethodName
 from vlink.runtime.tracking import TrackingConfig
 from vlink.runtime.transport import LOOPBACK_HOSTS
 
-Method = Literal["sphere", "kmeans", "kmeans+bc", "bbox_center", "bbox_center+bc"]
+Method = MethodName  #: a registered localisation method (vlink.localizer.registry)
 
 
 class FaultConfig(Config):

@@ -175,7 +175,7 @@ def test_irls_and_scipy_solvers_agree():
     assert np.linalg.norm(a.center - c) < 0.003
 
 
-@pytest.mark.parametrize("module", ["api", "analytic", "sphere_fit"])
+@pytest.mark.parametrize("module", ["api", "analytic", "sphere", "sphere_fit"])
 def test_docstring_examples(module):
     import doctest
     import importlib

@@ -174,15 +174,15 @@ def test_option_values_out_of_range_are_named(ball, method, option, value):
 
 
 def test_every_option_has_a_rule_its_default_passes():
-    import inspect
-
-    from vlink.localizer.api import _resolve, method_options
-    from vlink.localizer.options import RULES
+    from vlink.localizer.options import field_rule
+    from vlink.localizer.registry import get_method, method_options
 
     for method in METHODS:
-        params = inspect.signature(_resolve(method)[0]).parameters
+        model = get_method(method).options
         for name in method_options(method):
-            assert RULES[name](params[name].default) is None, (method, name)
+            rule = field_rule(model, name)
+            assert rule is not None, (method, name)
+            assert rule.check(model.model_fields[name].default) is None, (method, name)
 
 
 @pytest.mark.parametrize(

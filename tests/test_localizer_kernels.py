@@ -9,7 +9,7 @@ from vlink.geometry import intrinsics
 from vlink.localizer.irls import LOSSES, robust_gauss_newton
 from vlink.localizer.lateral import depth_bias, displacement_law, sphere_depth
 from vlink.localizer.silhouette import SilhouettePrior, silhouette_edges, sphere_box_edges
-from vlink.localizer.sphere_fit import _msac_cost, fit_sphere
+from vlink.localizer.sphere_fit import FitOptions, _msac_cost, fit_sphere
 
 K = intrinsics(365.0, 366.0, 255.5, 211.5)
 
@@ -141,7 +141,7 @@ def _by_hand(P, center, radius, k):
 
 def test_covariance_and_radius_sigma_by_hand():
     P = _points()
-    fit = fit_sphere(P, np.random.default_rng(0), min_inliers=12)
+    fit = fit_sphere(P, np.random.default_rng(0), FitOptions(min_inliers=12))
     assert fit.inliers.all()
     cov = _by_hand(P, fit.center, fit.radius, 4)
     np.testing.assert_allclose(fit.cov, cov[:3, :3], rtol=1e-6)
@@ -151,6 +151,6 @@ def test_covariance_and_radius_sigma_by_hand():
 
 def test_known_radius_has_three_free_parameters():
     P = _points(seed=1)
-    fit = fit_sphere(P, np.random.default_rng(0), radius=0.04, min_inliers=12)
+    fit = fit_sphere(P, np.random.default_rng(0), FitOptions(min_inliers=12), radius=0.04)
     assert fit.inliers.all() and fit.radius_sigma == 0.0
     np.testing.assert_allclose(fit.cov, _by_hand(P, fit.center, 0.04, 3), rtol=1e-6)
