@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: way, from training to export.
 ORDER = [
     "vlink", "data", "detector", "training", "localizer", "controller", "runtime", "study",
-    "userstudy",
+    "teleop", "userstudy",
 ]  # fmt: skip
 FOLDER = {"vlink": "vlink", **{s: s for s in ORDER[1:]}}
 

@@ -1,0 +1,411 @@
+"""A live session: a person's device drives the simulated iiwa through the shared
+controller in real time, the trials are counted and written.
+
+Threads and processes (2 cores): the control loop runs on its own thread at
+``loop.rate_hz`` on the wall clock (:class:`~vlink.teleop.robot.WallClock`): each step
+reads the master, asks the perception, steps the shared controller
+(:class:`~vlink.controller.shared.SharedController`), renders eq. (6)'s force, commands
+the arm (:class:`~vlink.teleop.robot.KinematicArm` behind the Robot seam) and keeps the
+trial's figures (:class:`~vlink.teleop.trial.Trial`). The Kinect and the screens render in
+worker processes (:mod:`vlink.teleop.vision`), paced by :class:`~vlink.teleop.workers.
+WorkerLink` threads that read the loop's latest state.
+
+States: ``idle`` (a trial is set up; the arm holds until Start), ``running`` (the timer
+starts at the first motion), ``done`` (goal reached; Reset sets up the next trial),
+``stopped`` (Stop pressed) and ``fault`` (the arm was stopped: a device fault or
+disconnect, NaN or huge values, the detector process gone, a command that is not finite,
+the loop unable to keep its rate; the message says which). Outside ``running`` the
+arm gets zero velocity every step. A trial that ends (success, stop, fault, time limit)
+is appended to the records at once (:mod:`vlink.teleop.records`).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vlink.controller.kinematics import ArmModel
+from vlink.controller.perception import ObstacleEstimate, WorldState, has_reported
+from vlink.controller.protocols import DeviceError, MasterReading
+from vlink.controller.shared import SharedController
+from vlink.data.workspace import BALL_COLORS
+from vlink.study.scene import R_TOOL_DOWN, Scene, draw_scene, sample_scene
+from vlink.study.sim import SimWorld
+from vlink.teleop.config import SessionConfig
+from vlink.teleop.devices import BrowserInput, make_master_device
+from vlink.teleop.records import TrialRecords
+from vlink.teleop.robot import KinematicArm, WallClock
+from vlink.teleop.trial import Trial
+from vlink.teleop.vision import request
+
+#: the longest a command is held for, in control periods (a loop later than this is
+#: stopped anyway, :attr:`LoopConfig.stop_after_s`)
+MAX_HOLD = 10
+
+
+class LivePerception:
+    """The detector's tracks as they come back from the ``kinect`` worker: the
+    :class:`~vlink.controller.perception.ObstaclePerception` the loop asks."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.reset()
+
+    def reset(self) -> None:
+        with self._lock:
+            self._current: list[ObstacleEstimate] = []
+            self.delivered = False
+
+    def update(self, obstacles: list) -> None:
+        from vlink.runtime.perception import to_estimates
+
+        with self._lock:
+            self._current, self.delivered = to_estimates(obstacles), True
+
+    def estimates(self, t: float, world: WorldState) -> list[ObstacleEstimate]:
+        with self._lock:
+            return self._current
+
+
+def trial_scene(cfg: SessionConfig, rng: np.random.Generator, index: int, arm: ArmModel) -> Scene:
+    """Trial ``index``'s scene: the scenes file's entry (cycled), else a drawn one whose goal
+    is the schedule's (cycled) or a random one."""
+    sim = cfg.sim
+    if sim.scenes:
+        return draw_scene(sim, rng, index % len(sim.scenes), arm)
+    if cfg.trials.schedule and sim.scene.kind == "paper":
+        name = cfg.trials.schedule[index % len(cfg.trials.schedule)]
+        one = sim.scene.model_copy(update={"goals": {name: sim.scene.goals[name]}})
+        sc = sample_scene(one, rng, index)
+        full = sample_scene(sim.scene, np.random.default_rng(0), index)  # the other balls
+        return Scene(sc.start, sc.goal, name, sc.obstacles, full.others, index)
+    return draw_scene(sim, rng, index, arm)
+
+
+class Session:
+    """One live session (module docstring).
+
+    Args:
+        cfg: the session's config.
+        out: folder of the trials table and summary (None: nothing written).
+        inbox: the browser's input (the server writes it); a new one by default.
+        workers: start the rendering workers (a test of the loop alone may not).
+    """
+
+    def __init__(
+        self,
+        cfg: SessionConfig,
+        out: str | Path | None = None,
+        inbox: BrowserInput | None = None,
+        workers: bool = True,
+    ) -> None:
+        self.cfg = cfg
+        sim = cfg.sim
+        self.dt = 1.0 / cfg.loop.rate_hz
+        self.inbox = inbox or BrowserInput()
+        self.arm = ArmModel(tool_offset=sim.arm.tool_offset)
+        self.world = SimWorld(sim.arm.tool_offset, sim.arm.tool_radius_m)
+        self.rng = np.random.default_rng(cfg.trials.seed)
+        self.master = make_master_device(cfg.device, self.inbox, self.dt)
+        self.master.connect()
+        self.clock = WallClock()
+        self.records = (
+            TrialRecords(out, {"device": cfg.device.type, "avoidance": cfg.avoidance,
+                               "perception": sim.perception_kind})
+            if out is not None else None
+        )  # fmt: skip
+        if sim.perception_kind == "detector":
+            self.perception: Any = LivePerception()
+        else:
+            from vlink.study.perception import make_perception
+
+            self.perception = make_perception("oracle", sim.perception, self.rng)
+        self.ctl = SharedController(self.arm, sim.controller, sim.feedback, cfg.avoidance)
+        self._lock = threading.RLock()
+        self.on_screen: Callable[[int, int, float, bytes], None] | None = None
+        self.mode = "idle"
+        self.message = ""
+        self.orbit = (0.6, 0.5, 2.2)
+        self.experimenter = cfg.experimenter_view
+        self.overruns = self.steps = self.late_in_row = 0
+        self.step_s: list[float] = []
+        self.lateness_s: list[float] = []
+        self.kinect_s: list[float] = []
+        self.input_seq = 0
+        self._next_index = len(self.records.rows) if self.records else 0
+        self._trial_t0 = 0.0
+        self._reset_pending = True
+        self._last: dict[str, Any] = {}
+        self._device_ok = False
+        self._late = 0.0
+        self._prev_now = 0.0
+        self._new_trial()
+        # the interpreter hands its lock on every 0.5 ms, not 5: the loop's deadlines are 2 ms
+        sys.setswitchinterval(5e-4)
+        self._stop = threading.Event()
+        self.links: dict[str, Any] = {}
+        if workers:
+            self._start_workers()
+        self._thread = threading.Thread(target=self._loop, name="vlink-teleop-loop", daemon=True)
+        self._thread.start()
+
+    # -- trials ---------------------------------------------------------------------------
+    def _new_trial(self) -> None:
+        sim = self.cfg.sim
+        index = self._next_index
+        self.scene = trial_scene(self.cfg, self.rng, index, self.arm)
+        q = self.arm.solve_ik(self.scene.start, R_TOOL_DOWN)
+        if not hasattr(self, "robot"):
+            self.robot = KinematicArm(self.arm, q)
+            self.robot.connect()
+        self.robot.place(q)
+        self.ctl.reset(q, R_TOOL_DOWN)
+        self.perception.reset()
+        self.world.set_obstacles(self.scene.obstacles)
+        self.world.set_q(q)
+        self.trial = Trial(
+            self.scene, index, self.cfg.avoidance, sim.perception_kind, self.cfg.trials.seed,
+            sim.episode.goal_tolerance_m, self.cfg.trials.motion_mps, sim.controller.threshold_m,
+        )  # fmt: skip
+        self._trial_t0 = self.clock.now()
+        self._reset_pending = True
+        p, R = self.arm.tool_pose(q)
+        self._last = {"q": q, "p": p, "R": R, "res": None, "t": 0.0}
+
+    def _finish(self, outcome: str | None = None, note: str = "") -> None:
+        """End the running trial (its outcome set by the loop, or ``outcome``) and write it."""
+        if outcome is not None:
+            self.trial.stop(outcome, note)
+        if self.records is not None and self.trial.outcome != "running":
+            self.records.append(self.trial.result(), {"device": self.cfg.device.type})
+        self._next_index = self.trial.index + 1
+
+    def command(self, name: str) -> None:
+        """``start``, ``stop`` or ``reset`` (the page's buttons, the device's buttons)."""
+        with self._lock:
+            if name == "start" and self.mode == "idle" and self._device_ok:
+                self.mode, self.message = "running", ""
+                self._trial_t0 = self._prev_now = self.clock.now()  # the trial's t = 0
+                self.perception.reset()
+                self._reset_pending = True
+            elif name == "stop" and self.mode == "running":
+                self.robot.stop()
+                self.mode, self.message = "stopped", "stopped by the operator"
+                self._finish("stopped", "stopped by the operator")
+            elif name == "reset":
+                self.robot.stop()
+                if self.mode == "running":
+                    self._finish("stopped", "reset during the trial")
+                self._new_trial()
+                self.mode, self.message = "idle", ""
+                try:  # a device back after a fault is taken up again
+                    if not self.master.connected:
+                        self.master.connect()
+                except DeviceError as e:
+                    self.mode, self.message = "fault", str(e)
+
+    def fault(self, why: str) -> None:
+        """Stop the arm now and say why (any thread)."""
+        with self._lock:
+            self.robot.stop()
+            with_trial = self.mode == "running"
+            self.mode, self.message = "fault", why
+            if with_trial:
+                self._finish("fault", why)
+
+    # -- the control loop -----------------------------------------------------------------
+    def _loop(self) -> None:
+        dt, k = self.dt, 0
+        late_limit = self.cfg.loop.overrun_periods * dt
+        t_start = self.clock.now()
+        while not self._stop.is_set():
+            tick = t_start + k * dt
+            self.clock.wait_until(tick)
+            now = self.clock.now()
+            late = now - tick
+            k += 1
+            if late > 20 * dt:  # far behind (a pause): skip the missed ticks, count one
+                k = int((now - t_start) / dt) + 1
+            self.lateness_s.append(late)
+            self._late = late
+            if late > late_limit:
+                self.overruns += 1
+                self.late_in_row += 1
+            else:
+                self.late_in_row = 0
+            t0 = time.perf_counter()
+            with self._lock:
+                self._step(now)
+            self.step_s.append(time.perf_counter() - t0)
+            if len(self.step_s) > 20000:
+                del self.step_s[:10000], self.lateness_s[:10000]
+            self.steps += 1
+
+    def _step(self, now: float) -> None:
+        if self.mode == "running" and self._late > self.cfg.loop.stop_after_s:
+            self.fault(f"the control loop ran {1000 * self._late:.0f} ms late: the arm was stopped")
+        try:
+            reading = self.master.read(now)
+        except DeviceError as e:
+            if self.mode == "running":
+                self.fault(str(e))
+            elif self.mode != "fault":
+                self.message = str(e)  # nothing moves: said, and Start waits for the device
+            reading = MasterReading.still()
+            self._device_ok = False
+        else:
+            if not self._device_ok and self.mode != "fault":
+                self.message = ""
+            self._device_ok = True
+        self.input_seq = self.inbox.seq
+        if reading.start:
+            self.command("start" if self.mode == "idle" else "reset")
+        if reading.stop:
+            self.command("stop")
+        if self.mode != "running":
+            self._prev_now = now
+            self.robot.stop()
+            self.master.apply_force(np.zeros(3))
+            return
+        t = now - self._trial_t0
+        q = self.robot.read().q
+        sc = self.scene
+        xdot = reading.twist if reading.clutch else np.zeros(6)
+        balls = sc.obstacles_at(t)
+        ests = self.perception.estimates(t, WorldState(t, q, balls, sc.others))
+        # the period this command holds for: the time since the last step (a late loop
+        # moves the arm as far as the wall clock says, at most MAX_HOLD periods)
+        dt = min(max(now - self._prev_now, self.dt), MAX_HOLD * self.dt)
+        self._prev_now = now
+        res = self.ctl.step(q, xdot, t, ests, dt, perceiving=has_reported(self.perception))
+        try:
+            self.master.apply_force(res.force)
+            self.robot.command_velocity(res.qdot, dt)
+        except DeviceError as e:
+            self.fault(str(e))
+            return
+        q = self.robot.read().q
+        p, R = self.arm.tool_pose(q)
+        self.trial.step(self.world, t, dt, q, p, res, res.force)
+        self._last = {"q": q, "p": p, "R": R, "res": res, "t": t, "ests": ests}
+        if self.trial.outcome == "success":
+            self.robot.stop()
+            self.mode, self.message = "done", "goal reached: Reset for the next trial"
+            self._finish()
+        elif t > self.cfg.sim.episode.time_limit_s:
+            self.robot.stop()
+            self.mode, self.message = "done", "time limit: Reset for the next trial"
+            self._finish("timeout", "time limit")
+
+    # -- what the page and the workers see ------------------------------------------------
+    def balls(self, t: float) -> list[tuple[str, list[float], float]]:
+        """Every ball at trial time ``t``: obstacles, then the goal and the other balls."""
+        sc = self.scene
+        out = [(b.class_name, b.center_world.tolist(), float(b.radius)) for b in sc.obstacles_at(t)]
+        out += [(b.class_name, b.center_world.tolist(), float(b.radius)) for b in sc.others]
+        if not sc.others:  # a scenes-file trial: show the goal as a red ball
+            out.append(("red_ball", sc.goal.tolist(), self.cfg.sim.scene.goal_radius_m))
+        return out
+
+    def _request(self, role: str) -> dict | None:
+        with self._lock:
+            last, reset = self._last, self._reset_pending
+            if role == "kinect":
+                self._reset_pending = False
+            return request(
+                self.steps, last["t"], last["q"], self.balls(last["t"]), last["p"], last["R"],
+                input_seq=self.input_seq, orbit=self.orbit,
+                experimenter=self.experimenter and self.cfg.experimenter_view,
+                reset=reset and role == "kinect",
+            )  # fmt: skip
+
+    def _on_reply(self, reply: dict) -> None:
+        if "obstacles" in reply:
+            self.kinect_s.append(sum(reply["timings"].values()))
+            del self.kinect_s[:-2000]
+            if isinstance(self.perception, LivePerception):
+                self.perception.update(reply["obstacles"])
+        if self.on_screen is not None:
+            for sid, data in reply["jpegs"].items():
+                self.on_screen(sid, reply["input_seq"], reply["t"], data)
+
+    def _on_dead(self, why: str) -> None:
+        if self.cfg.sim.perception_kind == "detector" and "kinect" in why:
+            why = why.replace("kinect", "detector") + ": the arm was stopped"
+        self.fault(why)
+
+    def _start_workers(self) -> None:
+        from vlink.teleop.workers import WorkerLink
+
+        js = self.cfg.model_dump_json()
+        rate = self.cfg.screens.rate_hz
+        k_rate = (
+            self.cfg.sim.perception.rate_hz if self.cfg.sim.perception_kind == "detector" else rate
+        )
+        for role, hz in (("kinect", k_rate), ("screens", rate)):
+            self.links[role] = WorkerLink(
+                role, js, hz, lambda r=role: self._request(r), self._on_reply, self._on_dead
+            )
+
+    def state(self) -> dict[str, Any]:
+        """What the page shows (JSON-ready)."""
+        with self._lock:
+            last, tr, sc = self._last, self.trial, self.scene
+            res = last.get("res")
+            ests = last.get("ests") or []
+            p = last["p"]
+            dist, which = None, None
+            for i, e in enumerate(ests):
+                d = float(np.linalg.norm(p - e.center_world))
+                if dist is None or d < dist:
+                    dist, which = d, (e.track_id if e.track_id is not None else i)
+            force = np.asarray(res.force if res is not None else np.zeros(3))
+            goal_rgb = BALL_COLORS.get(sc.goal_name, BALL_COLORS["red_ball"])
+            return {
+                "mode": self.mode, "message": self.message,
+                "device": self.cfg.device.type, "attached": self.inbox.attached,
+                "avoidance": {
+                    "enabled": self.cfg.avoidance,
+                    "active": bool(res is not None and res.mode == "shared"),
+                    "obstacle": which, "distance_m": dist,
+                    "threshold_m": self.cfg.sim.controller.threshold_m,
+                    "controller_mode": res.mode if res is not None else "held",
+                },
+                "force": force.tolist(), "force_n": float(np.linalg.norm(force)),
+                "f_max_n": self.cfg.sim.feedback.f_max,
+                "trial": {
+                    "index": tr.index, "goal": sc.goal_name,
+                    "goal_rgb": [int(255 * c) for c in goal_rgb],
+                    "elapsed_s": tr.elapsed_s, "collisions": tr.collisions,
+                    "outcome": tr.outcome, "started": tr.started_at is not None,
+                },
+                "tool": p.tolist(), "goal": sc.goal.tolist(),
+                "obstacles": [b.center_world.tolist() for b in sc.obstacles],
+                "loop": {"steps": self.steps, "overruns": self.overruns,
+                         "rate_hz": self.cfg.loop.rate_hz},
+                "perception": self.cfg.sim.perception_kind,
+                "input_seq": self.input_seq,
+                "experimenter_view": self.cfg.experimenter_view,
+            }  # fmt: skip
+
+    def close(self) -> None:
+        """Stop the loop and the workers, the arm and the device; write a running trial."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2)
+        with self._lock:
+            self.robot.stop()
+            if self.mode == "running":
+                self._finish("stopped", "session closed")
+                self.mode = "stopped"
+        for link in self.links.values():
+            link.close()
+        self.master.close()
+        self.robot.close()
+        self.world.close()

@@ -1,0 +1,112 @@
+"""The live session's page in a real headless chromium: screens, keys, avoidance, tabs."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+from browser import chromium, wait_for
+from teleop_helpers import drive_to_goal, served, session_config
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def browser():
+    yield from chromium()
+
+
+def _start(driver, url: str) -> None:
+    driver.get(url)
+    wait_for(driver, "window.vlink.role === 'control' && window.vlink.state")
+    wait_for(driver, "window.vlink.state.message === 'press Start (Enter) to begin' || "
+             "window.vlink.state.mode === 'idle'")  # fmt: skip
+    driver.find_element("id", "start").click()
+    st = wait_for(driver, "window.vlink.state.mode !== 'idle' && window.vlink.state")
+    assert st["mode"] == "running", st["message"]
+
+
+def test_keys_drive_past_the_ball_to_the_goal_and_the_screens_update(browser, tmp_path) -> None:
+    cfg = session_config(tmp_path)
+    with served(cfg, tmp_path / "out") as (_, srv):
+        browser.get(srv.url)
+        wait_for(browser, "window.vlink.role === 'control'")
+        # the three screens and the experimenter's view update
+        f0 = wait_for(browser, "window.vlink.frames[0] > 0 && window.vlink.frames[1] > 0 && "
+                      "window.vlink.frames[2] > 0 && window.vlink.frames[3] > 0 && "
+                      "Object.assign({}, window.vlink.frames)")  # fmt: skip
+        time.sleep(2.0)
+        f1 = browser.execute_script("return Object.assign({}, window.vlink.frames)")
+        assert all(f1[k] > f0[k] + 3 for k in ("0", "1", "2")), (f0, f1)
+        for name, width in (("kinect", 256), ("hand_left", 192), ("hand_right", 192)):
+            wait_for(browser, f"document.getElementById('{name}').naturalWidth === {width}")
+        browser.find_element("id", "start").click()
+        st = wait_for(browser, "window.vlink.state.mode !== 'idle' && window.vlink.state")
+        assert st["mode"] == "running", st["message"]
+        st = drive_to_goal(browser)
+        assert st["avoidance"]["enabled"]
+        assert st["mode"] == "done", (st["mode"], st["message"], st["tool"], st["trial"])
+        st = browser.execute_script("return window.vlink.state")
+        assert st["trial"]["outcome"] == "success" and st["trial"]["collisions"] == 0, (
+            st["tool"],
+            st["message"],
+            st["avoidance"],
+        )
+        assert browser.find_element("id", "collisions").text == "0"
+    rows = json.loads((tmp_path / "out" / "summary.json").read_text())["episodes"]
+    assert len(rows) == 1 and rows[0]["success"] and not rows[0]["collided"]
+    assert rows[0]["active_time_s"] > 0  # the virtual link took the tool round the ball
+    assert rows[0]["min_link_obstacle_m"] > 0 and rows[0]["completion_time_s"] > 1.0
+    table = (tmp_path / "out" / "trials.csv").read_text().splitlines()
+    assert len(table) == 2 and table[0].startswith("operator,avoidance,")
+
+
+def test_without_avoidance_straight_at_the_goal_records_a_collision(browser, tmp_path) -> None:
+    cfg = session_config(tmp_path, avoidance=False)
+    with served(cfg, tmp_path / "out") as (_, srv):
+        _start(browser, srv.url)
+        st = drive_to_goal(browser)
+        assert st["mode"] == "done", (st["mode"], st["message"], st["tool"], st["trial"])
+        wait_for(browser, "document.getElementById('collisions').textContent !== '0'")
+        assert not browser.execute_script("return window.vlink.state.avoidance.enabled")
+    row = json.loads((tmp_path / "out" / "summary.json").read_text())["episodes"][0]
+    assert row["collided"] and row["outcome"] == "collision" and row["min_link_obstacle_m"] < 0
+    assert row["active_time_s"] == 0
+
+
+def test_second_tab_watches_and_closing_the_controlling_tab_stops_the_arm(
+    browser, tmp_path
+) -> None:
+    cfg = session_config(tmp_path)
+    with served(cfg, tmp_path / "out", workers=False) as (session, srv):
+        _start(browser, srv.url)
+        first = browser.current_window_handle
+        browser.switch_to.new_window("tab")
+        browser.get(srv.url)
+        assert wait_for(browser, "window.vlink.role") == "watch"
+        browser.find_element("tag name", "body").send_keys("w")  # a watcher's keys do nothing
+        assert browser.find_element("id", "start").get_attribute("disabled") == "true"
+        browser.switch_to.window(first)
+        from selenium.webdriver.common.action_chains import ActionChains
+        from selenium.webdriver.common.keys import Keys
+
+        ActionChains(browser).key_down(Keys.ARROW_LEFT).perform()
+        time.sleep(0.6)
+        moving = np.array(session.state()["tool"])
+        assert session.mode == "running" and moving[1] > cfg.sim.scenes[0].start[1] + 0.02
+        browser.close()  # the controlling tab, mid-trial, a key held
+        deadline = time.monotonic() + 5
+        while session.mode == "running" and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert session.mode == "fault" and "tab closed" in session.message
+        q0 = session.robot.read().q
+        time.sleep(0.5)
+        assert np.array_equal(session.robot.read().q, q0)  # the arm stays stopped
+        browser.switch_to.window(browser.window_handles[0])
+        st = wait_for(browser, "window.vlink.state && window.vlink.state.mode === 'fault' && "
+                      "window.vlink.state")  # fmt: skip
+        assert st["trial"]["outcome"] == "fault"
+    row = json.loads((tmp_path / "out" / "summary.json").read_text())["episodes"][0]
+    assert row["outcome"] == "fault" and "tab closed" in " ".join(row["notes"])
