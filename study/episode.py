@@ -29,15 +29,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vlink.controller.kinematics import ArmModel
-from vlink.controller.perception import (
-    ObstaclePerception,
-    WorldState,
-    has_reported,
-    perception_figures,
-)
+from vlink.controller.perception import ObstaclePerception, WorldState, perception_figures
+from vlink.controller.protocols import Operator
 from vlink.controller.shared import SharedController, StepResult
 from vlink.study.config import TeleopConfig
-from vlink.study.operators import SimulatedOperator
+from vlink.study.loop import SimClock, Tick, teleop_loop
+from vlink.study.registry import OPERATORS
+from vlink.study.robot_kinematic import KinematicRobot
 from vlink.study.scene import R_TOOL_DOWN, Scene
 from vlink.study.sim import SimWorld
 
@@ -46,6 +44,29 @@ F64 = NDArray[np.float64]
 REACH_RHO_M = 1.3
 QUERY_M = 0.3
 SAFETY_M = 0.005
+
+
+class _Metrics:
+    """An episode's running figures (see :class:`EpisodeResult`), kept by its tick hook."""
+
+    def __init__(self, scene: Scene, world: SimWorld, p_tool: F64) -> None:
+        self.scene = scene
+        self.balls = scene.obstacles_at(0.0)
+        self.min_tool = min((float(np.linalg.norm(p_tool - b.center_world)) for b in self.balls),
+                            default=np.inf)  # fmt: skip
+        self.min_link, link, point = world.closest(QUERY_M)
+        self.closest = (link, point, 0.0)
+        self.last_check, self.budget = self.min_link, 0.0
+        self.protected = self.path = self.active = self.peak_ori = self.peak_speed = 0.0
+        self.dev = self.peak_force = 0.0
+        self.rejected = 0
+        self.success, self.t_done = False, None
+
+    def balls_at(self, t: float) -> tuple:
+        """The scene's balls at ``t`` [s] (moving ones advanced); cached per time."""
+        if getattr(self, "_t", None) != t:
+            self._t, self._at = t, self.scene.obstacles_at(t)
+        return self._at
 
 
 @dataclass
@@ -129,22 +150,26 @@ def run_episode(
     arm: ArmModel,
     seed: int = 0,
     record_every: int = 0,
-    master: SimulatedOperator | None = None,
+    master: Operator | None = None,
     on_step: Callable[[float, np.ndarray, np.ndarray, StepResult], None] | None = None,
 ) -> EpisodeResult:
-    """Run one episode; ``record_every`` > 0 keeps every n-th tool position (for plots).
+    """Run one episode through :func:`vlink.study.loop.teleop_loop` on the simulation clock;
+    ``record_every`` > 0 keeps every n-th tool position (for plots).
 
-    ``master`` replaces the simulated operator named by ``operator`` (anything with
-    ``observe(t, p_tool)`` and the :class:`MasterDevice` methods). ``on_step(t, q,
-    xdot_master, result)``, when given, is called after every control step with the joint
-    state the step started from (a recorder hooks in here).
+    ``master`` replaces the registered operator named by ``operator`` (any
+    :class:`vlink.controller.protocols.Operator`). ``on_step(t, q, xdot_master, result)``,
+    when given, is called after every control step with the joint state the step started
+    from (a recorder hooks in here). A loop stopped by a fault (a device, a perception
+    source that ended) ends the episode with ``outcome: stopped`` and the reason in
+    ``notes``.
     """
     dt = 1.0 / cfg.arm.control_rate_hz
     q = arm.solve_ik(scene.start, R_TOOL_DOWN)
     ctl = SharedController(arm, cfg.controller, cfg.feedback, avoidance)
     ctl.reset(q, R_TOOL_DOWN)
-    op = master or SimulatedOperator(operator, scene.goal, cfg.operator, rng, scene.obstacles,
-                                     cfg.arm.tool_radius_m)  # fmt: skip
+    op = master or OPERATORS.make(OPERATORS.parse(operator), cfg.operator, scene.goal, rng,
+                                  scene.obstacles, cfg.arm.tool_radius_m)  # fmt: skip
+    robot = KinematicRobot(arm, q)
     perception.reset()
     world.set_obstacles(scene.obstacles)
     world.set_q(q)
@@ -154,65 +179,65 @@ def run_episode(
     n_steps = round(cfg.episode.time_limit_s / dt)
 
     p, _ = arm.tool_pose(q)
-    balls = scene.obstacles_at(0.0)
-    min_tool = min((float(np.linalg.norm(p - b.center_world)) for b in balls), default=np.inf)
-    min_link, link, point = world.closest(QUERY_M)
-    closest = (link, point, 0.0)
-    last_check, budget = min_link, 0.0
-    protected = 0.0
-    path = active = peak_ori = peak_speed = dev = 0.0
-    rejected = 0
-    success, t_done = False, None
+    m = _Metrics(scene, world, p)
     traj: list[list[float]] = [[0.0, *p.tolist(), 0.0]] if record_every else []
-    for k in range(n_steps):
-        t = k * dt
-        if moving:
-            balls = scene.obstacles_at(t)
-        op.observe(t, p)
-        xdot = op.read_twist(t)
-        ests = perception.estimates(t, WorldState(t, q, balls, scene.others))
-        res = ctl.step(q, xdot, t, ests, dt, perceiving=has_reported(perception))
+
+    def truth(t: float, q: F64) -> WorldState:
+        return WorldState(t, q, m.balls_at(t) if moving else m.balls, scene.others)
+
+    def tick(k: Tick) -> bool:
+        res, p_new = k.result, k.p_next
         if on_step is not None:
-            on_step(t, q, xdot, res)
-        op.apply_force(res.force)
-        q = np.clip(q + res.qdot * dt, arm.q_min, arm.q_max)
-        p_new, _ = arm.tool_pose(q)
-        path += float(np.linalg.norm(p_new - p))
-        p = p_new
-        rejected += res.command_status == "rejected"
-        protected += dt * res.protected
-        peak_ori = max(peak_ori, res.ori_err_rad)
-        peak_speed = max(peak_speed, float(np.max(np.abs(res.qdot) / arm.qd_max)))
-        t1 = t + dt
-        if moving:
-            balls = scene.obstacles_at(t1)
+            on_step(k.t, k.q, k.twist, res)
+        m.path += float(np.linalg.norm(p_new - k.p_tool))
+        m.peak_force = max(m.peak_force, float(np.linalg.norm(res.force)))
+        m.rejected += res.command_status == "rejected"
+        m.protected += dt * res.protected
+        m.peak_ori = max(m.peak_ori, res.ori_err_rad)
+        m.peak_speed = max(m.peak_speed, float(np.max(np.abs(res.qdot) / arm.qd_max)))
+        t1 = k.t + dt
+        balls = m.balls_at(t1) if moving else m.balls
         for b in balls:
-            dist = float(np.linalg.norm(p - b.center_world))
-            min_tool = min(min_tool, dist)
+            m.min_tool = min(m.min_tool, float(np.linalg.norm(p_new - b.center_world)))
         if res.mode == "shared":
-            active += dt
+            m.active += dt
             # the active chains' balls: the len(res.active) true balls whose distance from
             # the tool is nearest d (a ball far away is not being held at d)
-            devs = sorted(abs(float(np.linalg.norm(p - b.center_world)) - d) for b in balls)
-            dev = max([dev, *devs[: max(1, len(res.active))]])
-        budget += (REACH_RHO_M * float(np.sum(np.abs(res.qdot))) + v_obs_max) * dt
-        done = float(np.linalg.norm(p - scene.goal)) < cfg.episode.goal_tolerance_m
-        if budget >= last_check - SAFETY_M or done:
-            world.set_q(q)
+            devs = sorted(abs(float(np.linalg.norm(p_new - b.center_world)) - d) for b in balls)
+            m.dev = max([m.dev, *devs[: max(1, len(res.active))]])
+        m.budget += (REACH_RHO_M * float(np.sum(np.abs(res.qdot))) + v_obs_max) * dt
+        done = float(np.linalg.norm(p_new - scene.goal)) < cfg.episode.goal_tolerance_m
+        if m.budget >= m.last_check - SAFETY_M or done:
+            world.set_q(k.q_next)
             if moving:
                 world.move_obstacles(balls)
-            last_check, link, point = world.closest(QUERY_M)
-            if last_check < min_link:
-                min_link, closest = last_check, (link, point, t1)
-            budget = 0.0
-        if record_every and (k % record_every == 0 or done):
-            traj.append([t1, *p.tolist(), float(res.mode == "shared")])
+            m.last_check, link, point = world.closest(QUERY_M)
+            if m.last_check < m.min_link:
+                m.min_link, m.closest = m.last_check, (link, point, t1)
+            m.budget = 0.0
+        if record_every and (k.k % record_every == 0 or done):
+            traj.append([t1, *p_new.tolist(), float(res.mode == "shared")])
         if done:
-            success, t_done = True, t1
-            break
+            m.success, m.t_done = True, t1
+        return done
+
+    report = teleop_loop(op, robot, perception, ctl, SimClock(), cfg.arm.control_rate_hz,
+                         world=truth, on_tick=tick, max_ticks=n_steps)  # fmt: skip
+    success, t_done, min_link, min_tool, closest = (
+        m.success,
+        m.t_done,
+        m.min_link,
+        m.min_tool,
+        m.closest,
+    )
+    path, active, peak_ori, peak_speed, dev = m.path, m.active, m.peak_ori, m.peak_speed, m.dev
+    protected, rejected = m.protected, m.rejected
     collided = min_link <= 0.0
     notes = scene_notes(scene, d) if avoidance else []
     outcome = "collision" if collided else ("success" if success else "timeout")
+    if report.safe_stopped:
+        notes.append(f"the arm was stopped: {report.stop_reason}")
+        outcome = "collision" if collided else "stopped"
     fig = perception_figures(perception)
     return EpisodeResult(
         operator=operator, avoidance=avoidance, perception=perception_name, seed=seed,
@@ -220,7 +245,7 @@ def run_episode(
         obstacle_radius_m=float(scene.obstacles[0].radius) if scene.obstacles else 0.0,
         success=success, collided=collided, completion_time_s=t_done,
         min_tool_obstacle_m=float(min_tool), min_link_obstacle_m=float(min_link),
-        path_length_m=path, active_time_s=active, peak_force_n=op.peak_force,
+        path_length_m=path, active_time_s=active, peak_force_n=m.peak_force,
         max_orientation_err_deg=float(np.degrees(peak_ori)), max_speed_ratio=peak_speed,
         active_distance_dev_mm=1000.0 * dev, commands_rejected=rejected, outcome=outcome,
         notes=notes,

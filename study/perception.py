@@ -1,4 +1,4 @@
-"""The study's perceptions: the oracle, and the one factory that picks oracle or detector.
+"""The study's perceptions: the oracle, and the factory that builds any registered one.
 
 :class:`OraclePerception` reports the true obstacles, optionally with Gaussian noise, a
 delay and a rate; the detector-backed perception is :mod:`vlink.runtime.perception`'s. Both
@@ -12,7 +12,6 @@ from typing import Any
 import numpy as np
 
 from vlink.controller.perception import ObstacleEstimate, ObstaclePerception, WorldState
-from vlink.errors import ConfigError
 
 
 class OraclePerception:
@@ -75,20 +74,9 @@ class OraclePerception:
 
 
 def make_perception(name: str, cfg: Any, rng: np.random.Generator) -> ObstaclePerception:
-    """The one factory for perceptions: ``"oracle"`` here, ``"detector"`` from the runtime stage.
+    """The perception registered as ``name`` (:data:`vlink.study.registry.PERCEPTIONS`:
+    ``oracle``, ``detector``), built from the job's ``perception:`` section ``cfg`` with the
+    seeded generator ``rng``; an unknown name is one ConfigError line naming the choices."""
+    from vlink.study.registry import PERCEPTIONS
 
-    Args:
-        name: ``"oracle"`` or ``"detector"``.
-        cfg: the perception section of the job config (:class:`PerceptionConfig`).
-        rng: seeded generator for the perception's randomness.
-
-    ``"detector"`` is :func:`vlink.runtime.perception.make_detector_perception`, imported
-    on first use (it loads onnxruntime and pybullet's renderer).
-    """
-    if name == "oracle":
-        return OraclePerception(cfg.noise_sigma_m, cfg.delay_s, cfg.rate_hz, rng)
-    if name == "detector":
-        from vlink.runtime.perception import make_detector_perception
-
-        return make_detector_perception(cfg, rng)
-    raise ConfigError(f"unknown perception {name!r}; choose oracle or detector")
+    return PERCEPTIONS.make(PERCEPTIONS.parse(name), cfg, rng)

@@ -11,6 +11,7 @@ import pytest
 from vlink.config import load_config
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import ObstacleEstimate
+from vlink.controller.protocols import MasterReading
 from vlink.controller.shared import SharedController
 from vlink.errors import ConfigError
 from vlink.study.config import TeleopConfig
@@ -44,30 +45,33 @@ def episode(world, arm, scene, master=None, cfg=CFG):
 
 
 class CorruptingMaster(SimulatedOperator):
-    """A direct operator whose device glitches: NaN, inf and absurd speeds now and then."""
+    """A direct operator whose device glitches once, at tick ``at``: NaN, inf or 73 m/s."""
 
-    def read_twist(self, t: float) -> np.ndarray:
-        x = super().read_twist(t)
-        k = round(t * 500)
-        if k % 7 == 0:
-            x[0] = np.nan
-        elif k % 11 == 0:
-            x[1] = np.inf
-        elif k % 101 == 0:
-            x[:3] = [50.0, -50.0, 20.0]  # 73 m/s: out of range
-        return x
+    def __init__(self, *args, glitch: str, at: int = 300, **kw) -> None:
+        super().__init__(*args, **kw)
+        self.glitch, self.at = glitch, at
+
+    def read(self, t: float) -> MasterReading:
+        x = super().read(t).twist
+        if round(t * 500) == self.at:
+            x[:3] = {"nan": [np.nan, 0, 0], "inf": [0, np.inf, 0], "fast": [50.0, -50.0, 20.0]}[
+                self.glitch
+            ]
+        return MasterReading(x)
 
 
-def test_nan_inf_and_out_of_range_commands(world, arm) -> None:
+@pytest.mark.parametrize(("glitch", "why"), [("nan", "non-finite"), ("inf", "non-finite"),
+                                             ("fast", "|v| = 73.5 m/s")])  # fmt: skip
+def test_a_nan_inf_or_absurd_master_sample_stops_the_arm(world, arm, glitch, why) -> None:
+    """A device that sends garbage ends the episode with the arm stopped at that tick."""
     mid = 0.5 * (START + GOAL)
     scene = custom_scene(START, GOAL, [(mid, 0.06)])
     master = CorruptingMaster("direct", GOAL, CFG.operator, np.random.default_rng(0),
-                              scene.obstacles)  # fmt: skip
+                              scene.obstacles, glitch=glitch)  # fmt: skip
     r = episode(world, arm, scene, master)
-    assert r.commands_rejected > 100  # NaN / inf replaced by a zero command
-    assert not r.collided and r.min_link_obstacle_m > 0.02
-    assert r.max_speed_ratio <= 1.0 + 1e-12  # 73 m/s clipped, then joint limits
-    assert r.success
+    assert r.outcome == "stopped" and not r.collided and r.min_link_obstacle_m > 0.02
+    assert r.notes[-1].startswith("the arm was stopped: bad twist: ") and why in r.notes[-1]
+    assert r.max_speed_ratio <= 1.0 + 1e-12
 
 
 def test_bad_commands_at_the_api() -> None:
