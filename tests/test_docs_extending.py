@@ -70,3 +70,117 @@ def test_add_a_localisation_method(tmp_path):
         InputError, match=r"known_radius option radius=0: expected a finite number > 0"
     ):
         make_options(method, {"radius": 0})
+
+
+def _drive(robot, master, n_ticks, twist=None):
+    """Run teleop_loop for ``n_ticks`` on the simulation clock, free space, from the paper's
+    start; returns (report, tool displacement (3,) [m])."""
+    from vlink.controller.kinematics import ArmModel
+    from vlink.controller.shared import SharedController
+    from vlink.study.config import TeleopConfig
+    from vlink.study.loop import SimClock, teleop_loop
+    from vlink.study.perception import OraclePerception
+    from vlink.study.scene import R_TOOL_DOWN
+
+    cfg = TeleopConfig(plot=False)
+    arm = robot.arm
+    assert isinstance(arm, ArmModel)
+    q0 = robot.read().q
+    ctl = SharedController(arm, cfg.controller, cfg.feedback, True)
+    ctl.reset(q0, R_TOOL_DOWN)
+    perc = OraclePerception(0.0, 0.0, 30.0, np.random.default_rng(0))
+    rep = teleop_loop(master, robot, perc, ctl, SimClock(), 500.0, max_ticks=n_ticks)
+    return rep, arm.tool_pose(robot.read().q)[0] - arm.tool_pose(q0)[0]
+
+
+class _ConstantMaster:
+    def __init__(self, v) -> None:
+        self.v = np.asarray(v, dtype=np.float64)
+
+    def connect(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    @property
+    def connected(self) -> bool:
+        return True
+
+    def read(self, t):
+        from vlink.controller.protocols import MasterReading
+
+        return MasterReading(np.concatenate([self.v, np.zeros(3)]))
+
+    def apply_force(self, force) -> None: ...
+
+
+def test_add_a_robot(tmp_path):
+    from vlink.controller.kinematics import ArmModel
+    from vlink.controller.protocols import Robot
+    from vlink.errors import ConfigError
+    from vlink.registry import Registry
+    from vlink.study.registry import ROBOTS
+    from vlink.study.robot_kinematic import KinematicRobot, KinematicRobotConfig
+    from vlink.study.scene import R_TOOL_DOWN
+
+    module_src, registration = section_blocks("Add a robot")[:2]
+    mod = import_file(tmp_path, "robot_lagged", module_src)
+    # the registration line, run against a registry shaped like study/registry.py's ROBOTS
+    robots = Registry("robot")
+    robots.register(KinematicRobotConfig, KinematicRobot.from_config)
+    exec(registration, {"ROBOTS": robots, **vars(mod)})
+    assert (
+        robots.names() == ["kinematic_iiwa", "lagged_iiwa"]
+        and ROBOTS.names()[0] == "kinematic_iiwa"
+    )
+    with pytest.raises(
+        ConfigError, match="unknown robot type 'lagged'; registered: kinematic_iiwa, lagged_iiwa"
+    ):
+        robots.parse({"type": "lagged"})
+
+    arm = ArmModel()
+    q0 = arm.solve_ik(np.array([0.55, -0.25, 0.45]), R_TOOL_DOWN)
+    tau, v, T = 0.05, 0.05, 0.5
+    robot = robots.make(robots.parse({"type": "lagged_iiwa", "tau_s": tau}), arm, q0)
+    assert isinstance(robot, Robot)
+    rep, dp = _drive(robot, _ConstantMaster([v, 0, 0]), round(T * 500))
+    assert rep.ticks == 250 and not rep.safe_stopped
+    # a first-order lag behind a constant command: x(T) = v (T - τ (1 - e^{-T/τ}))
+    expected = v * (T - tau * (1 - np.exp(-T / tau)))
+    np.testing.assert_allclose(dp, [expected, 0, 0], atol=1.5e-3)
+    assert abs(dp[0] - v * T) > 0.5 * v * tau  # it lags the kinematic arm by about v·τ
+
+
+def test_add_a_master_device(tmp_path):
+    from vlink.controller.kinematics import ArmModel
+    from vlink.controller.protocols import DeviceError, MasterDevice
+    from vlink.study.robot_kinematic import KinematicRobot
+    from vlink.study.scene import R_TOOL_DOWN
+    from vlink.teleop.devices import DEVICES
+
+    module_src, registration = section_blocks("Add a master device")[:2]
+    mod = import_file(tmp_path, "replay", module_src)
+    devices = dict(DEVICES)
+    exec("devices = {" + registration + "}", ns := {**vars(mod)})
+    devices.update(ns["devices"])
+    assert list(devices)[-1] == "replay"
+
+    csv = tmp_path / "trial.csv"
+    csv.write_text("t,vx,vy,vz\n0.0,0.04,0,0\n0.2,0,0.04,0\n0.4,0,0,0\n", encoding="utf-8")
+    cfg_cls, build = devices["replay"]
+    master = build(cfg_cls(path=str(csv)), None, 0.002)
+    assert isinstance(master, MasterDevice) and not master.connected
+    arm = ArmModel()
+    robot = KinematicRobot(arm, arm.solve_ik(np.array([0.55, -0.25, 0.45]), R_TOOL_DOWN))
+    rep, dp = _drive(robot, master, 1000)
+    # 0.2 s at 4 cm/s along x, then 0.2 s along y; after the file's end the arm is stopped
+    assert (
+        rep.safe_stopped
+        and rep.stop_reason.startswith("device: replay: ")
+        and "ended" in rep.stop_reason
+    )
+    assert rep.ticks == 201
+    np.testing.assert_allclose(dp, [0.008, 0.008, 0.0], atol=1e-3)
+    np.testing.assert_array_equal(master.forces[-1], np.zeros(3))
+    bad = build(cfg_cls(path=str(tmp_path / "missing.csv")), None, 0.002)
+    with pytest.raises(DeviceError, match=r"replay: cannot read .*missing\.csv"):
+        bad.connect()
