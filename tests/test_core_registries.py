@@ -97,3 +97,110 @@ def test_the_perception_config_chooses_among_the_registered_methods():
     from vlink.runtime.config import Method
 
     assert get_args(Method) == METHODS
+
+
+# -- robots, operators, perceptions (study/registry.py) -------------------------------------
+def _study_parts():
+    from vlink.controller.kinematics import ArmModel
+    from vlink.study.config import TeleopConfig
+    from vlink.study.scene import R_TOOL_DOWN
+
+    cfg = TeleopConfig(plot=False)
+    arm = ArmModel(cfg.arm.tool_offset, tool_radius=cfg.arm.tool_radius_m)
+    return cfg, arm, arm.solve_ik(np.array([0.55, -0.25, 0.45]), R_TOOL_DOWN)
+
+
+def _study_registry(kind: str):
+    from vlink.study import registry
+
+    return getattr(registry, kind)
+
+
+@pytest.mark.parametrize("name", _study_registry("ROBOTS").names())
+def test_robot(name):
+    from vlink.controller.protocols import Robot
+    from vlink.study.registry import ROBOTS
+
+    _, arm, q0 = _study_parts()
+    robot = ROBOTS.make(ROBOTS.parse({"type": name}), arm, q0)
+    assert isinstance(robot, Robot)
+    robot.connect()
+    assert robot.connected
+    np.testing.assert_array_equal(robot.read().q, q0)
+    qdot = np.full(7, 0.1)
+    for _ in range(10):
+        robot.command_velocity(qdot, 0.002)
+    moved = robot.read().q - q0
+    assert np.all(moved > 0) and np.all(moved <= 10 * 0.1 * 0.002 + 1e-12)
+    robot.stop()
+    assert not np.any(robot.read().qdot)
+    robot.close()
+
+
+@pytest.mark.parametrize("name", _study_registry("OPERATORS").names())
+def test_operator(name):
+    from vlink.controller.protocols import MasterReading, Operator
+    from vlink.study.registry import OPERATORS
+    from vlink.study.scene import sample_scene
+
+    cfg, _, _ = _study_parts()
+    scene = sample_scene(cfg.scene, np.random.default_rng(0))
+    op = OPERATORS.make(OPERATORS.parse(name), cfg.operator, scene.goal, np.random.default_rng(1),
+                        scene.obstacles, cfg.arm.tool_radius_m)  # fmt: skip
+    assert isinstance(op, Operator)
+    op.connect()
+    p = scene.start.copy()
+    for k in range(200):  # 0.4 s of a tool that follows the operator exactly
+        op.observe(k * 0.002, p)
+        reading = op.read(k * 0.002)
+        assert isinstance(reading, MasterReading) and reading.twist.shape == (6,)
+        p = p + reading.twist[:3] * 0.002
+    # the operator heads for the goal
+    assert np.linalg.norm(scene.goal - p) < np.linalg.norm(scene.goal - scene.start) - 0.01
+
+
+@pytest.mark.parametrize("name", _study_registry("PERCEPTIONS").names())
+def test_perception(name):
+    from vlink.controller.perception import ObstaclePerception, WorldState
+    from vlink.study.registry import PERCEPTIONS
+    from vlink.study.scene import sample_scene
+
+    cfg, _, q0 = _study_parts()
+    perc = PERCEPTIONS.make(PERCEPTIONS.parse(name), cfg.perception, np.random.default_rng(0))
+    assert isinstance(perc, ObstaclePerception)
+    scene = sample_scene(cfg.scene, np.random.default_rng(4))
+    perc.reset()
+    ests = []
+    for k in range(60):  # 0.12 s: past the oracle's first tick and the detector's latency
+        ests = perc.estimates(k * 0.002, WorldState(k * 0.002, q0, scene.obstacles))
+    assert ests, f"{name} gave no estimate of the ball in view"
+    err = min(np.linalg.norm(e.center_world - scene.obstacles[0].center_world) for e in ests)
+    assert err < (1e-12 if name == "oracle" else 0.05)
+    if hasattr(perc, "close"):
+        perc.close()
+
+
+# -- master devices (teleop/devices) --------------------------------------------------------
+def _device_names():
+    from vlink.teleop.devices import DEVICES
+
+    return list(DEVICES)
+
+
+@pytest.mark.parametrize("name", _device_names())
+def test_master_device_is_built_from_its_config_and_refuses_when_absent(name):
+    """Every device builds from its default config and satisfies MasterDevice; a device
+    whose hardware or vendor library is absent says so in one DeviceError line on connect
+    (the browser devices connect once a tab drives them: tests/test_teleop_*.py)."""
+    from vlink.controller.protocols import DeviceError, MasterDevice
+    from vlink.teleop.devices import DEVICES, make_master_device
+
+    cfg_cls, _ = DEVICES[name]
+    dev = make_master_device(cfg_cls())
+    assert isinstance(dev, MasterDevice)
+    if name in ("spacemouse", "forcedimension"):
+        with pytest.raises(DeviceError) as e:
+            dev.connect()
+        assert "\n" not in str(e.value) and name.replace("forcedimension", "force") in str(
+            e.value
+        ).lower().replace(" ", "")
