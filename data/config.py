@@ -14,6 +14,7 @@ from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
 from vlink.data.workspace import BALL_COLORS
+from vlink.errors import ConfigError
 from vlink.limits import MAX_FRAMES
 
 SPLITS = ("train", "val", "test")
@@ -29,7 +30,7 @@ class BallClass(Config):
     @classmethod
     def _rgb_range(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
         if not all(0.0 <= c <= 1.0 for c in v):
-            raise ValueError("colour components must be in [0, 1]")
+            raise ConfigError("colour components must be in [0, 1]")
         return v
 
 
@@ -51,7 +52,7 @@ class CameraConfig(Config):
     @model_validator(mode="after")
     def _near_far(self) -> CameraConfig:
         if self.far <= self.near:
-            raise ValueError(f"far ({self.far}) must exceed near ({self.near})")
+            raise ConfigError(f"far ({self.far}) must exceed near ({self.near})")
         return self
 
 
@@ -76,9 +77,9 @@ class BallsConfig(Config):
     @model_validator(mode="after")
     def _ranges(self) -> BallsConfig:
         if self.count_max < self.count_min:
-            raise ValueError(f"count_max ({self.count_max}) < count_min ({self.count_min})")
+            raise ConfigError(f"count_max ({self.count_max}) < count_min ({self.count_min})")
         if self.radius_max < self.radius_min:
-            raise ValueError(f"radius_max ({self.radius_max}) < radius_min ({self.radius_min})")
+            raise ConfigError(f"radius_max ({self.radius_max}) < radius_min ({self.radius_min})")
         return self
 
 
@@ -92,9 +93,9 @@ class DistractorsConfig(Config):
     @model_validator(mode="after")
     def _ranges(self) -> DistractorsConfig:
         if self.count_max < self.count_min:
-            raise ValueError(f"count_max ({self.count_max}) < count_min ({self.count_min})")
+            raise ConfigError(f"count_max ({self.count_max}) < count_min ({self.count_min})")
         if self.size_max < self.size_min:
-            raise ValueError(f"size_max ({self.size_max}) < size_min ({self.size_min})")
+            raise ConfigError(f"size_max ({self.size_max}) < size_min ({self.size_min})")
         return self
 
 
@@ -119,7 +120,7 @@ class AppearanceConfig(Config):
             ("ambient_min", "ambient_max"),
         ):
             if getattr(self, hi) < getattr(self, lo):
-                raise ValueError(f"{hi} ({getattr(self, hi)}) < {lo} ({getattr(self, lo)})")
+                raise ConfigError(f"{hi} ({getattr(self, hi)}) < {lo} ({getattr(self, lo)})")
         return self
 
 
@@ -149,7 +150,7 @@ class Dropout(Config):
     @model_validator(mode="after")
     def _range(self) -> Dropout:
         if self.max_range_m <= self.min_range_m:
-            raise ValueError(
+            raise ConfigError(
                 f"max_range_m ({self.max_range_m}) must exceed min_range_m ({self.min_range_m}): "
                 "no depth would be valid"
             )
@@ -180,7 +181,7 @@ class SplitsConfig(Config):
     @model_validator(mode="after")
     def _positive_total(self) -> SplitsConfig:
         if self.train + self.val + self.test <= 0:
-            raise ValueError("split proportions must not all be 0")
+            raise ConfigError("split proportions must not all be 0")
         return self
 
 
@@ -203,10 +204,10 @@ class SynthConfig(Config):
     @classmethod
     def _classes(cls, v: list[BallClass]) -> list[BallClass]:
         if not v:
-            raise ValueError("at least one ball class is needed")
+            raise ConfigError("at least one ball class is needed")
         names = [c.name for c in v]
         if len(set(names)) != len(names):
-            raise ValueError(f"class names must be unique, got {names}")
+            raise ConfigError(f"class names must be unique, got {names}")
         return v
 
     @property

@@ -241,8 +241,8 @@ def _finite(v: object, shape: tuple[int, ...]) -> bool:
 
 def _check_values(coco: dict, ann: Path, not_vlink: str) -> None:
     """The values behind the keys: types, shapes, finite numbers, ids that exist once, and
-    boxes of positive size inside their image. A wrong one had surfaced as a TypeError or
-    an IndexError deep in a job, or been scored without a word (a box of negative width)."""
+    boxes of positive size inside their image: a wrong one raises DataError here, before
+    any job reads it."""
 
     def bad(where: str, what: str, value: object) -> DataError:
         return DataError(f"{not_vlink} {where} {what}, got {value!r}"[:300])

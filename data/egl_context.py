@@ -6,9 +6,9 @@ when the client loads the plugin, and never again: its ``startRendering`` draws 
 whichever context is current on the calling thread. EGL keeps one current context per
 thread, so in a process with two EGL clients A and B:
 
-- after B is made, A's calls go through B's context: balls that A swapped for new ones
-  (removed, and others added in their freed body ids) were missing from every later frame
-  of A (``test_data_egl_context.py``; the recorder test's empty frames, after a study);
+- after B is made, A's calls go through B's context: balls that A swaps for new ones
+  (removed, and others added in their freed body ids) are missing from every later frame
+  of A (``test_data_egl_context.py``);
 - after B closes, its ``closeWindow`` leaves no context current, and A's frames are its
   last image again and again, whatever the scene;
 - a client made in one thread and drawn in another has no current context there at all

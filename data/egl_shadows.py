@@ -3,9 +3,8 @@
 pybullet 3.2.x ignores ``getCameraImage(shadow=...)`` under the EGL plugin (bullet3 issue
 #4454): the plugin's ``GLInstancingRenderer`` renders a 2048x2048 shadow map before every
 frame, governed by one process-global C variable of the plugin, ``bool useShadowMap``
-(``GLInstancingRenderer.cpp``). On Mesa's llvmpipe that pass is most of a frame: measured on
-the 2-core CPU VM, one 512x424 frame of the workspace took 25.6 ms with it and 9.9 ms
-without (and 17.3 ms against 2.8 ms at 64x64: the pass does not depend on the image size).
+(``GLInstancingRenderer.cpp``). On Mesa's llvmpipe that pass is most of a frame, whatever the
+image size (docs/decisions.md, "Shadows off by default").
 
 :class:`EglShadowSwitch` finds that variable in the loaded plugin and sets it before each
 EGL frame, so :class:`vlink.data.render.Light`'s ``shadow`` means the same for both

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vlink.data.config import NoiseConfig
+from vlink.errors import InputError
 from vlink.geometry import check_K
 
 F32 = NDArray[np.float32]
@@ -86,7 +87,7 @@ def incidence_angle(depth_m: NDArray[np.floating], K: NDArray[np.float64]) -> ND
     K = check_K(K)
     z = np.asarray(depth_m, dtype=np.float32)
     if z.ndim != 2:
-        raise ValueError(f"depth must have shape (H, W), got {z.shape}")
+        raise InputError(f"depth must have shape (H, W), got {z.shape}")
     H, W = z.shape
     xb, yb, r2 = _ray_tables(K.tobytes(), H, W)
     gu = _grad(z, 1)
@@ -170,12 +171,12 @@ def apply_kinect_noise(
     """
     z = np.array(depth_m, dtype=np.float32)
     if z.ndim != 2:
-        raise ValueError(f"depth must have shape (H, W), got {z.shape}")
+        raise InputError(f"depth must have shape (H, W), got {z.shape}")
     if not cfg.enabled:
         return z
     theta = incidence_angle(z, K) if incidence is None else np.asarray(incidence, np.float32)
     if theta.shape != z.shape:
-        raise ValueError(f"incidence shape {theta.shape} differs from depth shape {z.shape}")
+        raise InputError(f"incidence shape {theta.shape} differs from depth shape {z.shape}")
     H, W = z.shape
     if cfg.lateral.enabled and cfg.lateral.sigma_px > 0:
         z, theta = _lateral(z, theta, cfg.lateral.sigma_px, rng)

@@ -9,9 +9,9 @@ A pixel belongs to ball ``k`` (centre ``c``, radius ``r``, camera frame) when it
 Anything in front of the ball (the arm, another ball, a distractor) puts its own depth on
 the ray and fails the second test, so occlusion comes from the depth buffer itself. Where two
 spheres both pass (at a contact point), the pixel goes to the one with the smaller residual.
-This replaces the renderer's segmentation pass (7 ms of a 40 ms EGL frame), whose rim pixels
-now and then disagree with the depth pass by one pixel (seen: one in eight frames, reading
-the floor 2.7 m behind the ball); the masks are tested against that pass.
+The renderer's segmentation pass is not used (docs/decisions.md, "Labels from depth"): its
+rim pixels can disagree with the depth pass by one pixel; the masks are tested against
+that pass.
 
 For each ball: the tight box of its visible pixels in edge coordinates (pixels ``u0..u1``
 give ``x1 = u0, x2 = u1 + 1``, see :mod:`vlink.geometry`), an RLE mask (pycocotools), the
@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pycocotools import mask as mask_utils
 
+from vlink.errors import InputError
 from vlink.geometry import check_K, invert_transform, transform_points
 
 #: Silhouettes larger than this (per side, px) are counted inside the image only.
@@ -146,7 +147,7 @@ def tight_box(mask: NDArray[np.bool_]) -> tuple[float, float, float, float]:
     rows = np.flatnonzero(mask.any(axis=1))
     cols = np.flatnonzero(mask.any(axis=0))
     if rows.size == 0:
-        raise ValueError("empty mask has no box")
+        raise InputError("empty mask has no box")
     return float(cols[0]), float(rows[0]), float(cols[-1] + 1), float(rows[-1] + 1)
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from vlink.errors import InputError
 from vlink.io import write_text
 
 #: Bumped when the mesh or its file format changes (it is part of the cache file name).
@@ -44,7 +45,7 @@ def icosphere(subdivisions: int) -> tuple[NDArray[np.float64], NDArray[np.int64]
         ``V = 10 * 4**s + 2``, ``F = 20 * 4**s``.
     """
     if not 0 <= int(subdivisions) <= 7:
-        raise ValueError(f"subdivisions must be in 0..7, got {subdivisions}")
+        raise InputError(f"subdivisions must be in 0..7, got {subdivisions}")
     t = (1.0 + 5.0**0.5) / 2.0
     verts = [
         (-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0),
@@ -144,7 +145,7 @@ def ball_mesh_file(
     the renderer's cache small: each distinct radius holds one copy of the mesh in memory.
     """
     if not radius > 0:
-        raise ValueError(f"radius must be positive, got {radius}")
+        raise InputError(f"radius must be positive, got {radius}")
     unit = sphere_mesh_file(subdivisions, cache_dir)
     link = unit.with_name(f"{unit.stem}-r{round(radius * 1e6):07d}um.obj")
     if not link.exists():

@@ -16,13 +16,13 @@ An OpenGL pixel ``u`` spans NDC ``[2u/W - 1, 2(u+1)/W - 1]``, its centre at edge
 and the depth buffer ``d`` in [0, 1] linearises to ``z = f n / (f - d (f - n))``.
 
 Shadows: ``Light.shadow`` switches the shadow map for both renderers; pybullet's EGL plugin
-ignores the flag, so :mod:`vlink.data.egl_shadows` sets the plugin's own switch per frame.
-Without shadows an EGL frame costs less than half (9.9 against 25.6 ms on the 2-core VM).
+ignores the flag, so :mod:`vlink.data.egl_shadows` sets the plugin's own switch per frame
+(the pass's cost: docs/decisions.md, "Shadows off by default").
 
 Depth precision: the EGL plugin's depth buffer resolves only about 2^-16, i.e. a step of
 ``~1.5e-5 z^2 / n`` metres: with the default ``near = 0.4`` m a flat wall reads 0.02 mm off
 at 1 m, 0.05 mm at 2 m, 0.1 mm at 3 m and 0.2 mm at 4.5 m (measured); with ``near = 0.1``
-it was 0.55 mm at 3 m. TinyRenderer's float buffer is exact to 1 um. Nothing nearer than
+0.55 mm at 3 m. TinyRenderer's float buffer is exact to 1 um. Nothing nearer than
 ``near`` is drawn, which the Kinect's 0.5 m minimum range makes harmless.
 
 The two renderers do not sample pixels alike: measured with a sphere fit (tests/
@@ -30,8 +30,9 @@ test_data_render.py), the EGL plugin samples pixel centres as above, while TinyR
 image is shifted by (+1/2, -1/2) pixel. :data:`PIXEL_OFFSET` compensates per renderer, so
 ``K`` holds for whichever renderer is in use.
 
-EGL (Mesa llvmpipe, ``EGL_PLATFORM=surfaceless``) is about 3x faster than TinyRenderer;
-:func:`connect` tries it first and falls back to TinyRenderer cleanly.
+EGL (Mesa llvmpipe, ``EGL_PLATFORM=surfaceless``) is the faster of the two
+(docs/decisions.md, "EGL first"); :func:`connect` tries it first and falls back to
+TinyRenderer cleanly.
 
 Several EGL clients in one process each draw in their own GL context, which the plugin
 makes current only once: :meth:`BulletClient.make_current` makes it current again before
@@ -59,7 +60,7 @@ from vlink.data._bullet import p, quiet_c_output
 from vlink.data.config import CameraConfig
 from vlink.data.egl_context import EglContext
 from vlink.data.egl_shadows import EglShadowSwitch
-from vlink.errors import DataError
+from vlink.errors import DataError, InputError
 from vlink.geometry import check_K, intrinsics
 
 #: Per-renderer shift (du, dv) [px] of the image it renders versus pixel-centre sampling.
@@ -133,7 +134,7 @@ def connect(renderer: str = "auto") -> BulletClient:
     """
     global _EGL_PID
     if renderer not in ("auto", "egl", "tiny"):
-        raise ValueError(f"renderer must be auto, egl or tiny, got {renderer!r}")
+        raise InputError(f"renderer must be auto, egl or tiny, got {renderer!r}")
     if renderer != "tiny":
         _refuse_forked_egl()
     cid = p.connect(p.DIRECT)
@@ -217,9 +218,9 @@ class KinectCamera:
     ) -> None:
         self.K = check_K(K)
         if width <= 0 or height <= 0:
-            raise ValueError(f"image size must be positive, got {width}x{height}")
+            raise InputError(f"image size must be positive, got {width}x{height}")
         if not 0 < near < far:
-            raise ValueError(f"need 0 < near < far, got near={near}, far={far}")
+            raise InputError(f"need 0 < near < far, got near={near}, far={far}")
         self.width, self.height, self.near, self.far = int(width), int(height), near, far
 
     @classmethod
@@ -251,7 +252,7 @@ class KinectCamera:
         """(4, 4) OpenGL view matrix (world -> GL eye) of an OpenCV camera pose."""
         T = np.asarray(T_world_cam, dtype=np.float64)
         if T.shape != (4, 4):
-            raise ValueError(f"T_world_cam must have shape (4, 4), got {T.shape}")
+            raise InputError(f"T_world_cam must have shape (4, 4), got {T.shape}")
         return np.linalg.inv(T @ _CV_TO_GL)
 
     def linearize(self, depth_buffer: NDArray[np.float32]) -> NDArray[np.float32]:

@@ -22,7 +22,7 @@ from collections.abc import Iterable, Mapping, Sequence
 import yaml
 
 from vlink.data.dataset import DatasetSplit
-from vlink.errors import DataError
+from vlink.errors import DataError, InputError
 
 #: ``{str(seed): [[start, stop], ...]}``, ranges sorted, disjoint and not touching
 SceneRecord = dict[str, list[list[int]]]
@@ -56,13 +56,13 @@ def count_in(record: Mapping[str, list[list[int]]], seed: int, frames: Iterable[
 def check_record(obj: object) -> SceneRecord:
     """``obj`` as a record (a parsed JSON value); ValueError naming what is wrong."""
     if not isinstance(obj, dict):
-        raise ValueError(f"expected an object of seed -> [[start, stop], ...], got {obj!r}")
+        raise InputError(f"expected an object of seed -> [[start, stop], ...], got {obj!r}")
     out: SceneRecord = {}
     for seed, ranges in obj.items():
         if not (isinstance(seed, str) and seed.isdigit()):
-            raise ValueError(f"seed {seed!r} is not a whole number")
+            raise InputError(f"seed {seed!r} is not a whole number")
         if not isinstance(ranges, list):
-            raise ValueError(f"seed {seed}: expected a list of [start, stop], got {ranges!r}")
+            raise InputError(f"seed {seed}: expected a list of [start, stop], got {ranges!r}")
         for r in ranges:
             if not (
                 isinstance(r, list)
@@ -70,7 +70,7 @@ def check_record(obj: object) -> SceneRecord:
                 and all(isinstance(x, int) and not isinstance(x, bool) for x in r)
                 and 0 <= r[0] < r[1]
             ):
-                raise ValueError(f"seed {seed}: {r!r} is not a range [start, stop) of frames")
+                raise InputError(f"seed {seed}: {r!r} is not a range [start, stop) of frames")
         out[seed] = [list(r) for r in ranges]
     return out
 

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from vlink.data.dataset import DatasetSplit
-from vlink.errors import ConfigError, DataError
+from vlink.errors import ConfigError, DataError, InputError
 from vlink.io import check_not_over_inputs, check_output_file, write_bytes
 from vlink.jobs import JobParser, print_summary
 
@@ -45,7 +45,7 @@ def depth_colorbar(width: int, z_min: float = 0.5, z_max: float = 4.5) -> np.nda
     gradient (its first ``_GRADIENT_H`` rows) is the colour of depth ``z_min + (z_max -
     z_min) u / (width - 1)``; under it, ticks every metre from ``z_min`` and what black is."""
     if width < 2:
-        raise ValueError(f"a colour bar needs at least 2 columns, got {width}")
+        raise InputError(f"a colour bar needs at least 2 columns, got {width}")
     bar = np.full((BAR_H, width, 3), 255, np.uint8)
     z = np.linspace(z_min, z_max, width)
     bar[:_GRADIENT_H] = depth_colormap(z[None, :], z_min, z_max)

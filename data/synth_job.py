@@ -41,7 +41,7 @@ from vlink.data.writer import (
     split_of,
     write_dataset_yaml,
 )
-from vlink.errors import ConfigError, DataError
+from vlink.errors import ConfigError, DataError, InputError
 from vlink.jobs import job_parser, print_summary, resolve_config, worker_pool
 
 DEFAULT_CONFIG = "configs/data/kinect2_balls.yaml"
@@ -100,9 +100,9 @@ def run(
         cfg = validate_config(SynthConfig, {**cfg.model_dump(), **update}, source="synth arguments")
     i_shard, n_shard = shard
     if not (n_shard >= 1 and 0 <= i_shard < n_shard):
-        raise ValueError(f"shard must be (i, n) with 0 <= i < n, got {shard}")
+        raise InputError(f"shard must be (i, n) with 0 <= i < n, got {shard}")
     if workers is not None and workers < 1:
-        raise ValueError(f"workers must be at least 1, got {workers}")
+        raise InputError(f"workers must be at least 1, got {workers}")
     out = Path(out_dir)
     prepare_output(out, cfg)
     todo = [] if merge_only else [

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vlink.errors import InputError
+
 #: Robot base pose in the world: identity (the world *is* the base frame).
 ROBOT_BASE_XYZ = (0.0, 0.0, 0.0)
 
@@ -67,7 +69,7 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -
     z /= np.linalg.norm(z)
     x = np.cross(z, up)
     if np.linalg.norm(x) < 1e-9:
-        raise ValueError("look_at: viewing direction is parallel to 'up'")
+        raise InputError("look_at: viewing direction is parallel to 'up'")
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     T = np.eye(4)

@@ -46,7 +46,7 @@ from vlink.data.dataset import (
     write_depth_png,
     write_rgb_png,
 )
-from vlink.errors import DataError
+from vlink.errors import DataError, InputError
 from vlink.io import (
     TMP_PREFIX,
     create_text,
@@ -80,7 +80,7 @@ def split_counts(cfg: SynthConfig) -> dict[str, int]:
 def split_of(index: int, cfg: SynthConfig) -> tuple[str, int]:
     """``(split, local index)`` of global frame ``index`` (0 <= index < frames)."""
     if not 0 <= index < cfg.frames:
-        raise ValueError(f"frame index {index} outside 0..{cfg.frames - 1}")
+        raise InputError(f"frame index {index} outside 0..{cfg.frames - 1}")
     start = 0
     for split, n in split_counts(cfg).items():
         if index < start + n:

@@ -20,6 +20,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from vlink.errors import InputError
+
 
 def scaled(channels: int, width: float) -> int:
     """``channels * width`` rounded to a multiple of 8 (at least 8)."""
@@ -76,11 +78,11 @@ class TinyDarknet(nn.Module):
         super().__init__()
         n_down = {8: 3, 16: 4, 32: 5}.get(stride)
         if n_down is None:
-            raise ValueError(f"tiny backbone stride must be 8, 16 or 32, got {stride}")
+            raise InputError(f"tiny backbone stride must be 8, 16 or 32, got {stride}")
         if channels is None:
             c = [scaled(n, width) for n in TINY_CHANNELS]
         elif len(channels) != len(TINY_CHANNELS) or min(channels) < 1:
-            raise ValueError(f"channels must be 7 positive counts, got {list(channels)}")
+            raise InputError(f"channels must be 7 positive counts, got {list(channels)}")
         else:
             c = [int(n) for n in channels]
         layers: list[nn.Module] = []
@@ -162,6 +164,6 @@ def build_backbone(
         return TinyDarknet(width, stride, channels)
     if arch == "darknet19":
         if stride != 32 or channels is not None:
-            raise ValueError("darknet19 has stride 32 and Darknet's channels (times width)")
+            raise InputError("darknet19 has stride 32 and Darknet's channels (times width)")
         return Darknet19(width)
-    raise ValueError(f"unknown backbone {arch!r}; expected 'tiny' or 'darknet19'")
+    raise InputError(f"unknown backbone {arch!r}; expected 'tiny' or 'darknet19'")

@@ -16,6 +16,7 @@ from __future__ import annotations
 import torch
 
 from vlink.detector.strides import STRIDE, STRIDES
+from vlink.errors import InputError
 
 __all__ = ["MAX_LOG_SCALE", "STRIDE", "STRIDES", "BoxCoder"]
 
@@ -34,9 +35,9 @@ class BoxCoder:
     ) -> None:
         a = torch.as_tensor(anchors, dtype=torch.float32)
         if a.ndim != 2 or a.shape[1] != 2 or not bool((a > 0).all()):
-            raise ValueError(f"anchors must be (A, 2) positive pixel sizes, got {tuple(a.shape)}")
+            raise InputError(f"anchors must be (A, 2) positive pixel sizes, got {tuple(a.shape)}")
         if stride not in STRIDES:
-            raise ValueError(f"stride must be one of {list(STRIDES)}, got {stride}")
+            raise InputError(f"stride must be one of {list(STRIDES)}, got {stride}")
         self.anchors = a
         self.num_classes = num_classes
         self.stride = int(stride)
@@ -50,7 +51,7 @@ class BoxCoder:
         n, ch, h, w = raw.shape
         k = 5 + self.num_classes
         if ch != self.num_anchors * k:
-            raise ValueError(f"raw grid has {ch} channels, expected {self.num_anchors}*{k}")
+            raise InputError(f"raw grid has {ch} channels, expected {self.num_anchors}*{k}")
         return raw.view(n, self.num_anchors, k, h, w).permute(0, 3, 4, 1, 2)
 
     def grid_xy(self, h: int, w: int, device: torch.device) -> torch.Tensor:

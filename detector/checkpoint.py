@@ -28,7 +28,7 @@ import torch
 
 from vlink.data.scenes import SceneRecord, check_record
 from vlink.detector.model import ModelConfig, PostConfig, YoloV2, build_model
-from vlink.errors import ModelError
+from vlink.errors import InputError, ModelError
 from vlink.io import atomic_write, not_a_file
 
 FORMAT = "vlink-yolov2-checkpoint/1"
@@ -77,7 +77,7 @@ def model_from_checkpoint(
         pcfg = PostConfig.model_validate(ckpt.get("post_config", {}))
         names = ckpt["class_names"]
         if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
-            raise ValueError(f"class_names must be a list of strings, got {names!r}")
+            raise InputError(f"class_names must be a list of strings, got {names!r}")
         model = build_model(mcfg, len(names), ckpt["anchors"])
         model.load_state_dict(ckpt[key])
     except (KeyError, ValueError, TypeError, RuntimeError) as e:

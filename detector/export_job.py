@@ -37,7 +37,7 @@ class ExportConfig(Config):
     def _onnx_suffix(cls, v: Path | None) -> Path | None:
         # vlink val and OnnxDetector know a model by it
         if v is not None and v.suffix.lower() != ".onnx":
-            raise ValueError("the exported model's file name must end in .onnx")
+            raise ConfigError("the exported model's file name must end in .onnx")
         return v
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from vlink.data.scenes import SceneRecord, check_record
 from vlink.detector.preprocess import PREPROCESS_SPEC
 from vlink.detector.strides import STRIDE
-from vlink.errors import ModelError
+from vlink.errors import InputError, ModelError
 
 FORMAT = "vlink-yolov2-onnx/1"
 REQUIRED = ("vlink_format", "class_names", "input_size", "anchors", "preprocess")
@@ -79,22 +79,22 @@ class ModelMeta:
             key = "class_names"
             names = json.loads(props[key])
             if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
-                raise ValueError(f"expected a JSON list of class names, got {props[key]!r}")
+                raise InputError(f"expected a JSON list of class names, got {props[key]!r}")
             key = "input_size"
             w, h = _positive(json.loads(props[key]), 2, int)
             key = "anchors"
             anchors = json.loads(props[key])
             if not (isinstance(anchors, list) and anchors):
-                raise ValueError(f"expected a JSON list of [w, h] pairs, got {props[key]!r}")
+                raise InputError(f"expected a JSON list of [w, h] pairs, got {props[key]!r}")
             anchors = [list(_positive(a, 2, float)) for a in anchors]
             key = "conf_threshold"
             conf = float(props.get(key, 0.25))
             if not 0.0 <= conf <= 1.0:
-                raise ValueError(f"expected a score in [0, 1], got {conf}")
+                raise InputError(f"expected a score in [0, 1], got {conf}")
             key = "nms_iou"
             nms_iou = float(props.get(key, 0.45))
             if not 0.0 < nms_iou <= 1.0:
-                raise ValueError(f"expected an IoU in (0, 1], got {nms_iou}")
+                raise InputError(f"expected an IoU in (0, 1], got {nms_iou}")
             key = "max_det"
             max_det = _whole(props.get(key, "100"))
             key = "stride"
@@ -139,7 +139,7 @@ def _whole(text: str) -> int:
     """``text`` as a positive integer."""
     v = int(text)
     if v < 1:
-        raise ValueError(f"expected a positive integer, got {v}")
+        raise InputError(f"expected a positive integer, got {v}")
     return v
 
 
@@ -150,5 +150,5 @@ def _positive(values: object, n: int, kind: type) -> tuple:
     ok = ok and all(v > 0 and (kind is float or float(v).is_integer()) for v in values)
     if not ok:  # NaN fails v > 0
         what = "integers" if kind is int else "numbers"
-        raise ValueError(f"expected {n} positive {what}, got {values!r}")
+        raise InputError(f"expected {n} positive {what}, got {values!r}")
     return tuple(kind(v) for v in values)

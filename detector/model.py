@@ -15,6 +15,7 @@ from vlink.detector.backbone import build_backbone
 from vlink.detector.box_coder import STRIDE, BoxCoder
 from vlink.detector.head import YoloHead
 from vlink.detector.model_config import ModelConfig, PostConfig  # noqa: F401 (re-exported)
+from vlink.errors import InputError
 
 
 class YoloV2(nn.Module):
@@ -33,7 +34,7 @@ class YoloV2(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.ndim != 4 or x.shape[1] != 3 or x.shape[2] % STRIDE or x.shape[3] % STRIDE:
-            raise ValueError(f"input must be (N, 3, H, W) with H, W multiples of 32, got {x.shape}")
+            raise InputError(f"input must be (N, 3, H, W) with H, W multiples of 32, got {x.shape}")
         return self.head(self.backbone(x))
 
     def decode(self, raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -59,7 +60,7 @@ def build_model(cfg: ModelConfig, num_classes: int, anchors: torch.Tensor | list
     """A fresh :class:`YoloV2` of ``cfg`` for ``num_classes`` with ``anchors`` (A, 2) pixels."""
     coder = BoxCoder(anchors, num_classes, cfg.stride)
     if coder.num_anchors != cfg.num_anchors:
-        raise ValueError(f"{coder.num_anchors} anchors given, config says {cfg.num_anchors}")
+        raise InputError(f"{coder.num_anchors} anchors given, config says {cfg.num_anchors}")
     backbone = build_backbone(cfg.arch, cfg.width, cfg.stride, cfg.channels)
     head = YoloHead(backbone.out_channels, cfg.num_anchors, num_classes)
     return YoloV2(backbone, head, coder)

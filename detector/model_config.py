@@ -12,6 +12,7 @@ from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
 from vlink.detector.strides import STRIDE
+from vlink.errors import ConfigError
 
 
 class ModelConfig(Config):
@@ -32,15 +33,15 @@ class ModelConfig(Config):
     @classmethod
     def _multiple_of_stride(cls, v: tuple[int, int]) -> tuple[int, int]:
         if any(s <= 0 or s % STRIDE for s in v):
-            raise ValueError(f"must be positive multiples of {STRIDE}, got {list(v)}")
+            raise ConfigError(f"must be positive multiples of {STRIDE}, got {list(v)}")
         return v
 
     @model_validator(mode="after")
     def _darknet19_is_published(self) -> ModelConfig:
         if self.arch == "darknet19" and (self.stride != 32 or self.channels is not None):
-            raise ValueError("darknet19 takes neither stride nor channels (tiny only)")
+            raise ConfigError("darknet19 takes neither stride nor channels (tiny only)")
         if self.channels is not None and min(self.channels) < 1:
-            raise ValueError(f"channels must be positive, got {list(self.channels)}")
+            raise ConfigError(f"channels must be positive, got {list(self.channels)}")
         return self
 
 

@@ -7,9 +7,8 @@ model's metadata is copied over, so an INT8 file is an ordinary OnnxDetector mod
 
 Weights use 7 of their 8 bits by default (``reduce_range``): onnxruntime's u8 x s8 kernels on
 x86 CPUs without VNNI (AVX2, AVX-512 before VNNI) add pairs of products in 16 bits, which
-saturate at full range. On a 2-core AVX2 EPYC the shipped model's test mAP50-95 was 0.693
-at 8 bits and 0.721 at 7 (mAP50 0.949 and 0.971); 8 bits on a Sapphire Rapids (VNNI)
-gave 0.719.
+saturate at full range (the shipped model's scores at 7 and 8 bits: docs/decisions.md,
+"INT8 weights in 7 bits").
 """
 
 from __future__ import annotations
@@ -23,6 +22,7 @@ import onnx
 
 from vlink.detector.metadata import ModelMeta
 from vlink.detector.preprocess import preprocess
+from vlink.errors import InputError
 from vlink.io import write_bytes
 
 
@@ -47,7 +47,7 @@ def quantize_int8(
     props = {p.key: p.value for p in proto.metadata_props}
     meta = ModelMeta.from_props(props, str(float_path))
     if not calibration_frames:
-        raise ValueError("calibration needs at least one frame")
+        raise InputError("calibration needs at least one frame")
 
     class Reader(CalibrationDataReader):
         def __init__(self) -> None:

@@ -18,6 +18,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from vlink.errors import InputError
+
 
 def pixel_rays(K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """(H, W, 3) ray directions with unit z of every pixel index."""
@@ -64,7 +66,7 @@ def sphere_box(
     depth = render_depth(K, shape, [(np.asarray(center), radius)])
     v, u = np.nonzero(depth > 0)
     if len(u) == 0:
-        raise ValueError("the sphere is not in the image")
+        raise InputError("the sphere is not in the image")
     return np.array([u.min(), v.min(), u.max() + 1, v.max() + 1], dtype=np.float64)
 
 

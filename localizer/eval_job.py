@@ -71,38 +71,38 @@ class EvalLocConfig(Config):
     def _methods(cls, v: list[str]) -> list[str]:
         bad = [m for m in v if m not in METHODS]
         if bad or not v:
-            raise ValueError(f"unknown method(s) {bad}; methods: {', '.join(METHODS)}")
+            raise ConfigError(f"unknown method(s) {bad}; methods: {', '.join(METHODS)}")
         return list(dict.fromkeys(v))
 
     @field_validator("jitter")
     @classmethod
     def _jitter(cls, v: list[float]) -> list[float]:
         if any(not 0 <= f < 1 for f in v):
-            raise ValueError(f"jitter fractions must be in [0, 1), got {v}")
+            raise ConfigError(f"jitter fractions must be in [0, 1), got {v}")
         return sorted({float(f) for f in v if f > 0})
 
     @field_validator("depth_bands")
     @classmethod
     def _bands(cls, v: list[float]) -> list[float]:
         if len(v) < 2 or any(b <= a for a, b in itertools.pairwise(v)) or v[0] < 0:
-            raise ValueError(f"depth_bands must be >= 2 increasing depths >= 0, got {v}")
+            raise ConfigError(f"depth_bands must be >= 2 increasing depths >= 0, got {v}")
         return v
 
     @model_validator(mode="after")
     def _options(self) -> EvalLocConfig:
         for m, opts in self.method_options.items():
             if m not in self.methods:
-                raise ValueError(f"method_options.{m}: method not in methods {self.methods}")
+                raise ConfigError(f"method_options.{m}: method not in methods {self.methods}")
             unknown = sorted(set(opts) - set(method_options(m)))
             if unknown:
-                raise ValueError(
+                raise ConfigError(
                     f"method_options.{m}: unknown option(s) {unknown}; "
                     f"accepted: {', '.join(method_options(m))}"
                 )
             try:
                 check_options(m, opts)
             except ValueError as e:
-                raise ValueError(f"method_options.{m}: {e}") from None
+                raise ConfigError(f"method_options.{m}: {e}") from None
         return self
 
 
@@ -244,8 +244,8 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
 
 def outside_bands(samples: list, bands: list[float]) -> str | None:
     """A note where balls lie outside ``depth_bands`` (each ball counted once): they are in
-    the overall figures but in no row of the by-depth table, which had come out short, or
-    empty, without a word."""
+    the overall figures but in no row of the by-depth table, so that table's counts fall
+    short of them."""
     depth = {(s.image_id, s.ann_id): s.depth_m for s in samples}
     lo, hi = bands[0], bands[-1]
     out = sum(not lo <= d < hi for d in depth.values())

@@ -37,7 +37,7 @@ from vlink.localizer.types import LocalizeResult, failure
 
 
 def load_libraries() -> None:
-    """Import scikit-learn's KMeans and open3d now, not inside the first frame's timing."""
+    """Import scikit-learn's KMeans and open3d, so the first frame does not pay for it."""
     import open3d  # noqa: F401
     import sklearn.cluster  # noqa: F401
 

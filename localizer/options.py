@@ -22,6 +22,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, WrapValidator
 
+from vlink.errors import InputError
 from vlink.localizer.irls import LOSSES
 
 #: a value -> None where it is fine, else what it must be ("a finite number > 0")
@@ -37,7 +38,7 @@ class OptionRule:
     def __call__(self, value: Any, handler: Any) -> Any:
         why = self.check(value)
         if why is not None:
-            raise ValueError(why)
+            raise InputError(why)
         return value  # as given: pydantic's coercion is not run
 
 

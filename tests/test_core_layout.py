@@ -176,3 +176,13 @@ def test_lazy_packages_export_every_listed_name():
     import vlink.data
 
     assert vlink.data.synthesize.__name__ == "run"  # "module:attr" alias
+
+
+def test_the_root_package_states_this_order():
+    """vlink/__init__.py's docstring names the stages in ORDER's order."""
+    import re as re_
+
+    import vlink
+
+    named = re_.findall(r"``vlink\.(\w+)``", vlink.__doc__)
+    assert [s for s in named if s in ORDER] == ORDER[1:], named

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from vlink.errors import InputError
+
 
 def wh_iou(wh: np.ndarray, centroids: np.ndarray) -> np.ndarray:
     """Shape IoU of (M, 2) sizes against (K, 2) centroids -> (M, K)."""
@@ -31,7 +33,7 @@ def kmeans_anchors(
     wh = np.asarray(wh, dtype=np.float64).reshape(-1, 2)
     wh = wh[(wh > 0).all(axis=1)]
     if len(wh) == 0:
-        raise ValueError("no boxes to compute anchors from")
+        raise InputError("no boxes to compute anchors from")
     if len(np.unique(wh, axis=0)) < k:
         lo, hi = wh.min(axis=0), wh.max(axis=0) * 1.0001
         t = np.linspace(0, 1, k)[:, None]

@@ -25,6 +25,8 @@ from statistics import NormalDist
 
 import numpy as np
 
+from vlink.errors import InputError
+
 
 def ap_from_precision(precision: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
     """(K,) AP50, (K,) AP50-95, mAP50, mAP50-95 of COCOeval's ``eval["precision"]``.
@@ -135,11 +137,11 @@ def bootstrap_ap(ev, resamples: int, seed: int = 0, level: float = 0.95) -> APIn
     Deterministic for a given ``seed``.
     """
     if resamples < 1:
-        raise ValueError(f"bootstrap needs at least one resample, got {resamples}")
+        raise InputError(f"bootstrap needs at least one resample, got {resamples}")
     if seed < 0:
-        raise ValueError(f"bootstrap seed must be >= 0, got {seed}")
+        raise InputError(f"bootstrap seed must be >= 0, got {seed}")
     if not 0 < level < 1:
-        raise ValueError(f"bootstrap level must be in (0, 1), got {level}")
+        raise InputError(f"bootstrap level must be in (0, 1), got {level}")
     rng = np.random.default_rng(seed)
     n = len(ev._paramsEval.imgIds)
     K = len(ev._paramsEval.catIds)

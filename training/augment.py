@@ -1,10 +1,8 @@
 """Training augmentation: HSV jitter and a cv2 affine, then torchvision.transforms.v2 for the boxes.
 
 HSV jitter (Darknet's hue / saturation / exposure, as look-up tables on uint8 through
-cv2's HSV conversion: about 20x cheaper than v2.ColorJitter's hue on a 2-core CPU); then a
-random affine of scale and translation (what leaves the frame is cropped; grey 114 fills
-what enters it), warped by cv2 (about 1.6 ms a 512x424 frame in all, 0.7 ms of it the warp,
-on a 2-core EPYC; v2.RandomAffine on the uint8 tensor took 11 ms) with its boxes mapped by
+cv2's HSV conversion); then a random affine of scale and translation (what leaves the
+frame is cropped; grey 114 fills what enters it), warped by cv2 with its boxes mapped by
 the same matrix, exactly, as it holds no rotation; then, box-aware with
 tv_tensors.BoundingBoxes, a horizontal flip, boxes clamped to the image and boxes under
 ``min_box`` pixels dropped (v2.SanitizeBoundingBoxes).

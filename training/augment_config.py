@@ -9,6 +9,7 @@ from __future__ import annotations
 from pydantic import Field, field_validator
 
 from vlink.config import Config
+from vlink.errors import ConfigError
 
 
 class AugmentConfig(Config):
@@ -27,5 +28,5 @@ class AugmentConfig(Config):
     @classmethod
     def _scale_range(cls, v: tuple[float, float]) -> tuple[float, float]:
         if not 0 < v[0] <= v[1]:
-            raise ValueError(f"must be 0 < low <= high, got {list(v)}")
+            raise ConfigError(f"must be 0 < low <= high, got {list(v)}")
         return v

@@ -29,6 +29,8 @@ import statistics
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from vlink.errors import InputError
+
 MARGIN = 0.98  #: plan to finish at this fraction of the limit (the process start, imports)
 PLAN_STEPS = 30  #: timed steps (after the first, which compiles) before the plan is made
 EPOCH_OVERHEAD_S = 1.0  #: checkpoints + results.csv + curves.png of one epoch [s]
@@ -105,7 +107,7 @@ class StepClock:
     def step_s(self) -> float:
         """Median seconds of a steady step (the first step's if it is the only one)."""
         if not self.steps:
-            raise ValueError("no step timed yet")
+            raise InputError("no step timed yet")
         return statistics.median(self.steps[1:] or self.steps)
 
 

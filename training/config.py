@@ -9,6 +9,7 @@ from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
 from vlink.detector.model_config import ModelConfig, PostConfig
+from vlink.errors import ConfigError
 from vlink.limits import MAX_THREADS
 from vlink.training.augment_config import AugmentConfig
 from vlink.training.loss_config import LossConfig
@@ -86,7 +87,7 @@ class TrainConfig(Config):
     @model_validator(mode="after")
     def _operating_point_is_scored(self) -> TrainConfig:
         if self.post.conf_threshold < self.eval_conf:
-            raise ValueError(
+            raise ConfigError(
                 f"post.conf_threshold={self.post.conf_threshold:g} is below "
                 f"eval_conf={self.eval_conf:g}, the lowest score validation collects, so P "
                 "and R there cannot be counted"
@@ -96,5 +97,5 @@ class TrainConfig(Config):
     @model_validator(mode="after")
     def _multiscale_fits(self) -> TrainConfig:
         if min(self.model.input_size) - 32 * self.multiscale < 64:
-            raise ValueError(f"multiscale={self.multiscale} shrinks the input below 64 px")
+            raise ConfigError(f"multiscale={self.multiscale} shrinks the input below 64 px")
         return self

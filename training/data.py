@@ -172,8 +172,7 @@ def check_disjoint(train: Sequence[DatasetSplit], held_out: Sequence[DatasetSpli
 def check_images_read(split: DatasetSplit, n: int, what: str) -> None:
     """DataError naming the first of ``split``'s first ``n`` colour images that cannot be
     decoded (or is not its annotated size), before training starts: the validation images
-    are first read at the first validation, minutes or an hour into a run (400 frames:
-    1.7 s)."""
+    are otherwise first read at the first validation, minutes or an hour into a run."""
     for i in range(n):
         try:
             split.read_rgb(i)

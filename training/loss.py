@@ -18,17 +18,15 @@ The ½ makes each term's gradient Darknet's delta: ``scale (target - s) s'`` for
 term (``delta_region_box`` and the objectness deltas, times the logistic's derivative in
 the backward pass), ``class_scale (onehot - softmax)`` for the classes, so a scale here
 weighs what it weighs in a Darknet cfg (tests/test_training_loss_darknet.py compares the
-gradients with a port of ``forward_region_layer``). vlink's loss had no ½, so every squared
-term weighed twice its scale against the classes; the shipped config's squared-term scales
-were doubled when the ½ came (configs/train/yolov2_tiny.yaml), so its training is the same
-to the bit (the ½ and the 2 are exact in floating point).
+gradients with a port of ``forward_region_layer``). The shipped config's squared-term
+scales are set for this ½ (configs/train/yolov2_tiny.yaml; docs/decisions.md, "The
+region loss's ½").
 
 The total is summed over predictions and divided by the batch size N (Darknet divides the
 update by the batch). The batch is handled at once: the true boxes are packed with their
 image's index, the flat key ``image * (h w A) + (i w + j) A + a`` picks the responsible
 predictions, and the no-object IoU is one (N, h w A, M) tensor over the boxes padded to the
-largest count M. A loop over the images took 23-36 ms, forward and backward, for a batch of
-8 at 448x384 on a 2-core EPYC; this takes 10-14 ms (runs paired in one session).
+largest count M (docs/decisions.md, "One batched region loss").
 """
 
 from __future__ import annotations

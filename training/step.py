@@ -34,8 +34,7 @@ def autocast_dtype(cfg: TrainConfig, device: torch.device) -> torch.dtype | None
     """The mixed-precision dtype of the forward pass, or None for float32.
 
     ``amp``: float16 on CUDA (with a gradient scaler); bfloat16 on a CPU whose oneDNN runs
-    it natively (AMX or AVX512-BF16: the tiny model's training step at 416x352 is 1.7-2.2x
-    faster on the 2-core Sapphire Rapids VM, benchmarks/bench_train_step.py), with no
+    it natively (AMX or AVX512-BF16; benchmarks/bench_train_step.py times both), with no
     scaler (bfloat16 has float32's exponent range). Elsewhere float32. Weights, optimiser
     state, loss and validation stay float32 either way. The choice is made per run, so a
     run resumed on another machine continues in that machine's precision.

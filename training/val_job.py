@@ -30,6 +30,7 @@ from pydantic import Field, field_validator
 
 from vlink.assets import given_or_shipped
 from vlink.config import Config
+from vlink.errors import ConfigError
 from vlink.jobs import job_parser, path_flags, print_summary, resolve_config
 from vlink.limits import MAX_THREADS
 
@@ -64,17 +65,17 @@ class ValConfig(Config):
     def _a_file(cls, v: object) -> object:
         # DIR/ and DIR/. lose their ending once the text is a Path: a report named DIR
         if isinstance(v, str) and os.path.basename(v) in ("", ".", ".."):
-            raise ValueError("names a folder: give the report's file name, e.g. DIR/val.json")
+            raise ConfigError("names a folder: give the report's file name, e.g. DIR/val.json")
         if isinstance(v, str | os.PathLike) and Path(v).suffix.lower() != ".json":
             # a report named model.onnx or best.pt would replace the model
-            raise ValueError("the report is JSON: name it *.json, e.g. DIR/val.json")
+            raise ConfigError("the report is JSON: name it *.json, e.g. DIR/val.json")
         return v
 
     @field_validator("bootstrap")
     @classmethod
     def _enough_resamples(cls, v: int) -> int:
         if 0 < v < MIN_RESAMPLES:
-            raise ValueError(f"use 0 (no intervals) or at least {MIN_RESAMPLES} resamples")
+            raise ConfigError(f"use 0 (no intervals) or at least {MIN_RESAMPLES} resamples")
         return v
 
 

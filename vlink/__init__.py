@@ -1,9 +1,11 @@
 """vlink: obstacle-aware shared control for teleoperated arms, driven by RGB-D perception.
 
-The pipeline's stages are subpackages (docs/design.md, "The flow"), imported one way:
-``vlink.data`` -> ``vlink.training`` -> ``vlink.detector`` -> ``vlink.localizer``
--> ``vlink.controller`` -> ``vlink.runtime``. This root package holds only what every
-stage shares: errors, typed configs, atomic file writes and camera geometry.
+The pipeline's stages are subpackages (docs/design.md, "The flow"), imported one way, each
+only from itself and those before it (tests/test_core_layout.py's ``ORDER``): this core
+``vlink`` -> ``vlink.data`` -> ``vlink.detector`` -> ``vlink.training`` ->
+``vlink.localizer`` -> ``vlink.controller`` -> ``vlink.runtime`` -> ``vlink.study`` ->
+``vlink.teleop`` -> ``vlink.userstudy``. This root package holds only what every stage
+shares: errors, typed configs, atomic file writes and camera geometry.
 """
 
 from vlink.errors import ConfigError, DataError, ModelError, VlinkError

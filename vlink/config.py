@@ -44,10 +44,10 @@ class Config(BaseModel):
     @classmethod
     def _no_bool_for_number(cls, value: Any, info: ValidationInfo) -> Any:
         """Refuse a boolean where a number goes: pydantic takes ``True`` as 1, so
-        ``limit=yes`` (a YAML boolean, as are on/off/true/false) had meant ``limit=1``."""
+        ``limit=yes`` (a YAML boolean, as are on/off/true/false) would mean ``limit=1``."""
         field = cls.model_fields.get(info.field_name or "")
         if field is not None and _bool_for_number(field.annotation, value):
-            raise ValueError(
+            raise ConfigError(
                 "a number is expected, not a boolean (yes/no/on/off/true/false are YAML booleans)"
             )
         return value

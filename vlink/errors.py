@@ -22,8 +22,8 @@ class ConfigError(VlinkError, ValueError):
 
 class InputError(VlinkError, ValueError):
     """An argument of the Python API is malformed (an image's dtype or shape, a box, K, a
-    transform, an option's value); names what was wrong. A ``ValueError`` too, as such
-    arguments have always raised."""
+    transform, an option's value); names what was wrong. A ``ValueError`` too, so callers
+    that catch ValueError for a bad argument catch it."""
 
 
 class DataError(VlinkError):

@@ -38,9 +38,8 @@ def worker_pool(
 ) -> ProcessPoolExecutor:
     """A pool of ``workers`` processes (:func:`worker_context`), each running
     ``initializer(*initargs)`` first, and each ending itself within a second of this process
-    ending: killed (SIGKILL), the job had left its workers (200-500 MB each, pybullet
-    clients open) blocked on their task queue for good, after writing the frames already
-    given them."""
+    ending, even when it is killed (SIGKILL): no worker (with its memory and pybullet
+    clients) is left blocked on its task queue."""
     return ProcessPoolExecutor(
         workers, worker_context(), _start_worker, (os.getpid(), initializer, initargs)
     )
@@ -176,7 +175,7 @@ def split_rest(rest: list[str], default_config: str | None) -> tuple[Path | None
 def path_flags(**flags: object) -> list[str]:
     """``key="value"`` overrides of the path flags given (None: not given), each value a
     quoted YAML string, so that it is read back exactly as typed: unquoted, ``--out "val
-    #1.json"`` had become ``val`` (a YAML comment), ``--out null`` the default and ``--out
+    #1.json"`` would read ``val`` (a YAML comment), ``--out null`` the default and ``--out
     2024-01-01`` a date."""
     return [
         f"{k}={json.dumps(os.fspath(v), ensure_ascii=False)}"  # no surrogate pairs: 😀 as is
@@ -189,7 +188,7 @@ def resolve_config(cls: type[C], args: argparse.Namespace, extra: list[str] | No
     """Load the job's config from ``args.rest``, then apply ``extra`` overrides (from flags).
 
     A key set both by a flag and by a ``key=value`` override to different values is a
-    ConfigError (which one the user meant is unknown; the flag used to win silently).
+    ConfigError (which one the user meant is unknown).
     """
     path, overrides = split_rest(args.rest, args._default_config)
     extra = list(extra or [])
@@ -252,7 +251,7 @@ def _overrides_by_key(items: list[str]) -> dict[str, tuple[str, object]]:
 
 def _refuse_repeats(items: list[str]) -> None:
     """ConfigError where two ``key=value`` items set one key, or one sets a key inside
-    another's (``a.b=1`` and ``a={b: 2}``): the later had silently won."""
+    another's (``a.b=1`` and ``a={b: 2}``): which one the user meant is unknown."""
     seen: dict[str, str] = {}
     for item in items:
         key = ".".join(parse_override(item)[0])
