@@ -241,3 +241,53 @@ def test_registries_refuse_an_unknown_type_in_one_line() -> None:
             reg.parse({"type": "nope"})
     with pytest.raises(ValueError, match="unknown operator 'lazy'; registered: direct, careful"):
         TeleopConfig(operators=("lazy",))
+
+
+class SlowPerception:
+    """A perception that takes ``cost_s`` per answer (a camera frame and a detector)."""
+
+    def __init__(self, cost_s: float, fail_at: int | None = None) -> None:
+        self.cost_s, self.fail_at, self.calls, self.delivered = cost_s, fail_at, 0, False
+
+    def reset(self) -> None:
+        self.calls, self.delivered = 0, False
+
+    def estimates(self, t: float, world: WorldState) -> list[ObstacleEstimate]:
+        self.calls += 1
+        if self.fail_at is not None and self.calls >= self.fail_at:
+            raise RuntimeError("camera unplugged")
+        time.sleep(self.cost_s)
+        self.delivered = True
+        return [ObstacleEstimate(np.array([0.6, 0.3, 0.9]), 0.05, t)]
+
+
+def test_a_slow_perception_in_its_thread_keeps_the_wall_clock_schedule(arm) -> None:
+    from vlink.study.perception_thread import BackgroundPerception
+
+    _, ctl, robot = _parts(arm)
+    inner = SlowPerception(0.02)  # 20 ms a frame: ten control periods
+    perc = BackgroundPerception(inner)
+    seen = []
+    clock = WallClock()
+    rep = teleop_loop(ScriptedMaster(), robot, perc, ctl, clock, RATE, max_ticks=200,
+                      on_tick=lambda k: seen.append(perc.delivered) or False)  # fmt: skip
+    perc.close()
+    assert not rep.safe_stopped and rep.ticks == 200, rep.stop_reason
+    # answered at its own rate, not the loop's: inline, 200 answers would take 4 s
+    assert 3 <= inner.calls < 100 and seen[-1]
+    assert clock.now() < 200 * 0.02
+
+
+@pytest.mark.parametrize(
+    ("inner", "why"),
+    [(SlowPerception(0.001, fail_at=3), "perception failed: RuntimeError: camera unplugged"),
+     (SlowPerception(2.0), "perception stalled: no answer for more than 0.1 s")],
+)  # fmt: skip
+def test_a_perception_thread_that_fails_or_stalls_stops_the_arm(arm, inner, why) -> None:
+    from vlink.study.perception_thread import BackgroundPerception
+
+    _, ctl, robot = _parts(arm)
+    perc = BackgroundPerception(inner, stall_s=0.1)
+    rep = teleop_loop(ScriptedMaster(), robot, perc, ctl, WallClock(), RATE, max_ticks=1000)
+    assert rep.safe_stopped and rep.stop_reason == f"device: {why}" and robot.stops == 1
+    perc.close()
