@@ -46,6 +46,24 @@ class PortTaken(VlinkError):
     """The session's port is in use on 127.0.0.1."""
 
 
+def reserve_port(port: int) -> socket.socket:
+    """A listening socket on ``127.0.0.1:port`` (0: a free port), or :class:`PortTaken`:
+    bound before the session starts its workers, so a taken port costs nothing."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        sock.bind((HOST, port))
+    except OSError as e:
+        sock.close()
+        if e.errno == errno.EADDRINUSE:
+            raise PortTaken(
+                f"port {port} on {HOST} is already taken (another vlink teleop?): "
+                "give server.port=PORT, or server.port=0 for any free one"
+            ) from None
+        raise
+    sock.listen(16)
+    return sock
+
+
 def static_dir() -> Any:
     return resources.files("vlink.teleop") / "static"
 
@@ -75,19 +93,9 @@ class TeleopServer:
         self._thread = threading.Thread(target=self._serve, name="vlink-teleop-web", daemon=True)
 
     # -- lifecycle ------------------------------------------------------------------------
-    def start(self) -> TeleopServer:
-        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        try:
-            sock.bind((HOST, self.want_port))
-        except OSError as e:
-            sock.close()
-            if e.errno == errno.EADDRINUSE:
-                raise PortTaken(
-                    f"port {self.want_port} on {HOST} is already taken (another vlink teleop?): "
-                    "give server.port=PORT, or server.port=0 for any free one"
-                ) from None
-            raise
-        sock.listen(16)
+    def start(self, sock: socket.socket | None = None) -> TeleopServer:
+        """Serve on ``sock`` (from :func:`reserve_port`) or on a port bound here."""
+        sock = sock if sock is not None else reserve_port(self.want_port)
         self.port = sock.getsockname()[1]
         self._sock = sock
         self._thread.start()

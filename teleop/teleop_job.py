@@ -32,12 +32,17 @@ def run(cfg: SessionConfig, out: str | Path, duration_s: float | None = None) ->
     import yaml
 
     from vlink.io import write_text
-    from vlink.teleop.server import TeleopServer
+    from vlink.teleop.server import TeleopServer, reserve_port
     from vlink.teleop.session import Session
 
-    session = Session(cfg, out)
+    sock = reserve_port(cfg.server.port)
     try:
-        server = TeleopServer(session, cfg.server.port).start()
+        session = Session(cfg, out)
+    except BaseException:
+        sock.close()
+        raise
+    try:
+        server = TeleopServer(session, cfg.server.port).start(sock)
     except BaseException:
         session.close()
         raise

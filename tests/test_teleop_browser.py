@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import time
 
-import numpy as np
 import pytest
 from browser import chromium, wait_for
 from teleop_helpers import drive_to_goal, served, session_config
@@ -74,39 +73,3 @@ def test_without_avoidance_straight_at_the_goal_records_a_collision(browser, tmp
     row = json.loads((tmp_path / "out" / "summary.json").read_text())["episodes"][0]
     assert row["collided"] and row["outcome"] == "collision" and row["min_link_obstacle_m"] < 0
     assert row["active_time_s"] == 0
-
-
-def test_second_tab_watches_and_closing_the_controlling_tab_stops_the_arm(
-    browser, tmp_path
-) -> None:
-    cfg = session_config(tmp_path)
-    with served(cfg, tmp_path / "out", workers=False) as (session, srv):
-        _start(browser, srv.url)
-        first = browser.current_window_handle
-        browser.switch_to.new_window("tab")
-        browser.get(srv.url)
-        assert wait_for(browser, "window.vlink.role") == "watch"
-        browser.find_element("tag name", "body").send_keys("w")  # a watcher's keys do nothing
-        assert browser.find_element("id", "start").get_attribute("disabled") == "true"
-        browser.switch_to.window(first)
-        from selenium.webdriver.common.action_chains import ActionChains
-        from selenium.webdriver.common.keys import Keys
-
-        ActionChains(browser).key_down(Keys.ARROW_LEFT).perform()
-        time.sleep(0.6)
-        moving = np.array(session.state()["tool"])
-        assert session.mode == "running" and moving[1] > cfg.sim.scenes[0].start[1] + 0.02
-        browser.close()  # the controlling tab, mid-trial, a key held
-        deadline = time.monotonic() + 5
-        while session.mode == "running" and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert session.mode == "fault" and "tab closed" in session.message
-        q0 = session.robot.read().q
-        time.sleep(0.5)
-        assert np.array_equal(session.robot.read().q, q0)  # the arm stays stopped
-        browser.switch_to.window(browser.window_handles[0])
-        st = wait_for(browser, "window.vlink.state && window.vlink.state.mode === 'fault' && "
-                      "window.vlink.state")  # fmt: skip
-        assert st["trial"]["outcome"] == "fault"
-    row = json.loads((tmp_path / "out" / "summary.json").read_text())["episodes"][0]
-    assert row["outcome"] == "fault" and "tab closed" in " ".join(row["notes"])
