@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.vlink-installed
 # Tests run on both cores; each test module pins its own torch threads.
 PYTEST_ARGS ?= -n 2 --dist loadfile
 
-.PHONY: demo test lint format bench mutate clean venv
+.PHONY: demo test lint format bench mutate clean venv ray
 
 venv: $(STAMP)
 
@@ -39,6 +39,10 @@ lint: $(STAMP)
 format: $(STAMP)
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
+
+# the optional Ray backend of the studies (`vlink run ... --backend ray`)
+ray: $(STAMP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[ray]'
 
 bench: $(STAMP)
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

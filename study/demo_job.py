@@ -20,13 +20,14 @@ models/yolov2_balls.onnx); without it, it stops with a one-line error naming the
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from vlink.errors import ModelError
 from vlink.io import not_a_file
 from vlink.jobs import default_path, job_parser, print_summary, refuse_overrides, resolve_config
 from vlink.runtime.perception import resolve_model, runtime_config
 from vlink.study.config import TeleopConfig
+from vlink.study.scaling import add_scale_flags, scale_kwargs, shard_note
 
 if TYPE_CHECKING:
     from vlink.study.detector_study import DetectorStudy
@@ -53,18 +54,23 @@ def check_model(cfg: TeleopConfig) -> Path:
     return path
 
 
-def run(cfg: TeleopConfig, out: str | Path, show_progress: bool = True) -> DetectorStudy:
-    """The detector study beside the oracle (:mod:`vlink.study.detector_study`)."""
+def run(
+    cfg: TeleopConfig, out: str | Path, show_progress: bool = True, **scale: Any
+) -> DetectorStudy:
+    """The detector study beside the oracle (:mod:`vlink.study.detector_study`); ``scale``:
+    ``shard``, ``backend``, ``address`` (:func:`vlink.study.study.run_study`)."""
     check_model(cfg)  # before pybullet and the controller's stack are imported
     from vlink.study.detector_study import run_detector_study
 
-    return run_detector_study(cfg, out, "vlink demo", show_progress)
+    return run_detector_study(cfg, out, "vlink demo", show_progress, **scale)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = job_parser("demo", __doc__, DEFAULT_CONFIG)
     p.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
+    add_scale_flags(p)
     args = p.parse_args(argv)
+    scale = scale_kwargs(args)
     cfg = resolve_config(TeleopConfig, args)
     refuse_overrides(
         args,
@@ -72,8 +78,9 @@ def main(argv: list[str] | None = None) -> int:
         "vlink demo runs both operators, with the detector and the oracle, and without the "
         "avoidance; vlink run takes these keys to run fewer conditions",
     )
-    res = run(cfg, args.out)
-    print(res.report)
+    res = run(cfg, args.out, **scale)
+    if res.report:
+        print(res.report)
     head: dict[str, object] = {}
     for r in res.detector.rows:
         head[f"{r['condition']} (detector)"] = (
@@ -89,5 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     head["wall time detector / oracle [s]"] = (
         f"{res.wall_s['detector']:.0f} / {res.wall_s['oracle']:.0f}"
     )
-    print_summary("vlink demo", res.outputs, head)
+    outputs = dict(res.outputs)
+    if note := shard_note(scale["shard"]):
+        outputs["note"] = note
+    print_summary("vlink demo", outputs, head)
     return 0

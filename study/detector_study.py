@@ -9,8 +9,10 @@ those episodes are run once, with the oracle, and serve as the baseline of both.
 Episode ``i`` draws its scene and operator noise from the same streams in every condition
 (:func:`vlink.study.experiment.episode_rng`), so the with/without pairs and the
 detector/oracle pairs are the same scenes. Outputs in ``out/``: ``detector/`` and
-``oracle/`` (each a :func:`vlink.study.study.run_study` folder), and ``report.md`` +
-``summary.json`` of the combined comparison.
+``oracle/`` (each a :func:`vlink.study.study.run_study` folder), ``report.md`` +
+``summary.json`` of the combined comparison, and ``timing.json``, the wall time of each
+study [s] (the one figure that differs between runs, kept out of summary.json). A shard
+(``shard=(i, n)``) writes its two study folders only; ``vlink merge`` writes the rest.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from vlink.jobs import check_job_output
 from vlink.study.config import TeleopConfig
 from vlink.study.experiment import Condition, relative_change
 from vlink.study.preflight import check_study_perception
+from vlink.study.scaling import Backend
 from vlink.study.study import StudyResult, run_study
 
 OPERATORS = ("direct", "careful")
@@ -42,9 +45,17 @@ class DetectorStudy:
 
 
 def run_detector_study(
-    cfg: TeleopConfig, out: str | Path, title: str, show_progress: bool = True
+    cfg: TeleopConfig,
+    out: str | Path,
+    title: str,
+    show_progress: bool = True,
+    *,
+    shard: tuple[int, int] = (0, 1),
+    backend: Backend = "local",
+    address: str | None = None,
 ) -> DetectorStudy:
-    """Run both studies on ``cfg.episodes`` scenes and write the comparison (module docstring)."""
+    """Run both studies on ``cfg.episodes`` scenes and write the comparison (module docstring);
+    ``shard``, ``backend``, ``address``: :func:`vlink.study.study.run_study`'s."""
     check_study_perception(cfg.model_copy(update={"perception_kind": "detector"}))
     check_job_output(out, TeleopConfig)  # before the folder is made (inside a split, say)
     out = ensure_writable_dir(out)
@@ -52,28 +63,45 @@ def run_detector_study(
     every = [Condition(o, a) for o in OPERATORS for a in (True, False)]
     det_cfg = cfg.model_copy(update={"perception_kind": "detector"})
     ora_cfg = cfg.model_copy(update={"perception_kind": "oracle"})
+    kw = {"shard": shard, "backend": backend, "address": address}
     t0 = time.perf_counter()
-    det = run_study(det_cfg, with_, out / "detector", f"{title}: detector", show_progress)
+    det = run_study(det_cfg, with_, out / "detector", f"{title}: detector", show_progress, **kw)
     t1 = time.perf_counter()
-    ora = run_study(ora_cfg, every, out / "oracle", f"{title}: oracle", show_progress)
+    ora = run_study(ora_cfg, every, out / "oracle", f"{title}: oracle", show_progress, **kw)
     t2 = time.perf_counter()
+    wall = {"detector": t1 - t0, "oracle": t2 - t1}
+    if shard[1] > 1:
+        outputs = {f"{k} {n}": v for k, r in (("detector", det), ("oracle", ora))
+                   for n, v in r.outputs.items()}  # fmt: skip
+        outputs["timing"] = out / "timing.json"
+        write_json(outputs["timing"], {"wall_s": wall})
+        return DetectorStudy(det, ora, [], "", outputs, wall)
+    return write_comparison(det, ora, cfg.seed, out, title, {"wall_s": wall})
+
+
+def write_comparison(
+    det: StudyResult, ora: StudyResult, seed: int, out: Path, title: str, timing: dict
+) -> DetectorStudy:
+    """Write the combined report.md and summary.json of the two studies, and ``timing``
+    (``wall_s``: per study, or per shard for a merge) as timing.json."""
     baseline = [e for e in ora.episodes if not e.avoidance]
     changes = []
     for op in OPERATORS:
         for name, eps in (("detector", det.episodes), ("oracle", ora.episodes)):
             mine = [e for e in eps if e.avoidance] + baseline
-            c = relative_change(mine, Condition(op, True), Condition(op, False), cfg.seed)
+            c = relative_change(mine, Condition(op, True), Condition(op, False), seed)
             changes.append(c | {"perception": name})
     report = combined_report(det, ora, changes, title)
-    outputs = {"report": out / "report.md", "summary": out / "summary.json"}
+    outputs = {"report": out / "report.md", "summary": out / "summary.json",
+               "timing": out / "timing.json"}  # fmt: skip
     write_text(outputs["report"], report)
+    write_json(outputs["timing"], timing)
     write_json(
         outputs["summary"],
         {
             "detector_conditions": det.rows,
             "oracle_conditions": ora.rows,
             "relative_change": changes,
-            "wall_s": {"detector": t1 - t0, "oracle": t2 - t1},
             "detector_frames_per_episode_note": "30 Hz over each episode's duration",
             "perception_error_note": "mean distance of each true obstacle to the nearest "
             "estimate of each frame (world frame, mm), over the frames with its centre in "
@@ -84,9 +112,7 @@ def run_detector_study(
         outputs[f"detector {k}"] = v
     for k, v in ora.outputs.items():
         outputs[f"oracle {k}"] = v
-    return DetectorStudy(
-        det, ora, changes, report, outputs, {"detector": t1 - t0, "oracle": t2 - t1}
-    )
+    return DetectorStudy(det, ora, changes, report, outputs, timing.get("wall_s", {}))
 
 
 def combined_report(det: StudyResult, ora: StudyResult, changes: list[dict], title: str) -> str:

@@ -26,13 +26,14 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from vlink.errors import ConfigError
 from vlink.jobs import job_parser, print_summary, resolve_config
 from vlink.runtime.viewer import FLAG_HELP, parse_viewer, show_study
 from vlink.study.config import TeleopConfig
 from vlink.study.preflight import check_study_perception, refuse_detector_keys
+from vlink.study.scaling import add_scale_flags, scale_kwargs, shard_note
 
 if TYPE_CHECKING:  # the study's modules load pybullet: imported once the config is valid
     from vlink.study.study import StudyResult
@@ -40,14 +41,17 @@ if TYPE_CHECKING:  # the study's modules load pybullet: imported once the config
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
 
 
-def run(cfg: TeleopConfig, out: str | Path, show_progress: bool = True) -> StudyResult:
-    """Every (operator, avoidance) pair of ``cfg`` on ``cfg.episodes`` scenes."""
+def run(
+    cfg: TeleopConfig, out: str | Path, show_progress: bool = True, **scale: Any
+) -> StudyResult:
+    """Every (operator, avoidance) pair of ``cfg`` on ``cfg.episodes`` scenes; ``scale``:
+    ``shard``, ``backend``, ``address`` (:func:`vlink.study.study.run_study`)."""
     from vlink.study.experiment import Condition
     from vlink.study.study import run_study
 
     conds = [Condition(o, a) for o, a in itertools.product(cfg.operators, cfg.avoidance)]
     check_study_perception(cfg)
-    return run_study(cfg, conds, out, "vlink run", show_progress)
+    return run_study(cfg, conds, out, "vlink run", show_progress, **scale)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,7 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--record", metavar="DIR", help="also write a LeRobotDataset of the episodes")
     p.add_argument("--scenes", metavar="FILE", help="JSON or YAML scenes: one episode each")
     p.add_argument("--viewer", metavar="rerun[:FILE.rrd]", help=FLAG_HELP)
+    add_scale_flags(p)
     args = p.parse_args(argv)
+    scale = scale_kwargs(args)
     extra = []
     if args.perception:
         extra.append(f"perception_kind={args.perception}")
@@ -88,8 +94,12 @@ def main(argv: list[str] | None = None) -> int:
 
         check_recording(cfg, args.record, args.out)  # before the study, not after it
     viewer = parse_viewer(args.viewer)  # before the study, not after it
-    result = run(cfg, args.out)
+    if args.record and scale["shard"][1] > 1:
+        raise ConfigError("--record writes every episode's frames: run it without --shard")
+    result = run(cfg, args.out, **scale)
     outputs = dict(result.outputs)
+    if note := shard_note(scale["shard"]):
+        outputs["note"] = note
     show_study(viewer, result.episodes, "vlink run")
     if viewer is not None and viewer.path is not None:
         outputs["rerun recording"] = viewer.path

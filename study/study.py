@@ -5,12 +5,15 @@ operator, avoidance, perception, seed, index, success, collided, completion_time
 min_tool_obstacle_m, min_link_obstacle_m; ``conditions``: per-condition statistics;
 ``relative_change``: completion time with vs without avoidance), ``report.md`` (the
 table), ``config.yaml`` (the resolved config), ``top_view.png`` (Fig. 9a-style paths on
-the first scene) and ``completion_times.png``.
+the first scene) and ``completion_times.png``; ``study.json`` and ``episodes/``, one file
+per finished episode, from which a stopped study resumes and a sharded one is merged
+(:mod:`vlink.study.store`, :mod:`vlink.study.merge`).
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,29 +28,35 @@ from vlink.io import ensure_writable_dir, hold_folder, write_json, write_text
 from vlink.jobs import check_job_output
 from vlink.study.config import SceneConfig, TeleopConfig
 from vlink.study.episode import R_TOOL_DOWN, EpisodeResult
-from vlink.study.experiment import (
-    Condition,
-    EpisodeRunner,
-    relative_change,
-    report_markdown,
-    run_conditions,
-    summarize,
-)
+from vlink.study.experiment import Condition, relative_change, report_markdown, summarize
 from vlink.study.plots import plot_completion_times, plot_top_view
+from vlink.study.pool import Backend, run_tasks
 from vlink.study.safety import safety_markdown, safety_rows
 from vlink.study.scene import obstacle_center, overlap_risk, range_grid, scene_from_spec
 from vlink.study.sim import SimWorld
+from vlink.study.store import (
+    EPISODES,
+    MANIFEST,
+    Task,
+    manifest,
+    open_study,
+    plan_tasks,
+    read_episodes,
+    write_episode,
+)
 
 
 @dataclass
 class StudyResult:
-    """What a study produced: episodes, per-condition rows, changes, and the files."""
+    """What a study produced: episodes, per-condition rows, changes, and the files;
+    ``complete`` is False for one shard of a study (no summary written: merge the shards)."""
 
     episodes: list[EpisodeResult]
     rows: list[dict]
     changes: list[dict]
     report: str
     outputs: dict[str, Path]
+    complete: bool = True
 
 
 def default_workers() -> int:
@@ -144,14 +153,19 @@ def check_scenes(cfg: TeleopConfig) -> None:
                 )
 
 
-def study_workers(cfg: TeleopConfig) -> int:
+def study_workers(cfg: TeleopConfig, backend: str = "local") -> int:
     """Worker processes of a study: ``cfg.workers``, 0 for one per core; one where the
     detector runs in a ``vlink perceive`` process over TCP, which serves one controller
     process (a second would share its scene slot, tracker and estimates), and a
-    ConfigError where more are asked for."""
+    ConfigError where more are asked for, or Ray's workers."""
     tcp = cfg.perception_kind == "detector" and cfg.perception.detector.get("mode") == "tcp"
     if not tcp:
         return cfg.workers or default_workers()
+    if backend == "ray":
+        raise ConfigError(
+            "--backend ray runs episodes in many processes, but perception.detector.mode=tcp "
+            "serves one controller process: run it with the local backend"
+        )
     if cfg.workers > 1:
         raise ConfigError(
             f"workers={cfg.workers}, but perception.detector.mode=tcp serves one controller "
@@ -166,16 +180,29 @@ def run_study(
     out: str | os.PathLike[str],
     title: str,
     show_progress: bool = True,
+    *,
+    shard: tuple[int, int] = (0, 1),
+    backend: Backend = "local",
+    address: str | None = None,
 ) -> StudyResult:
-    """Run every condition on ``cfg.episodes`` scenes and write the outputs (module docstring)."""
+    """Run every condition on ``cfg.episodes`` scenes and write the outputs (module docstring).
+
+    ``shard=(i, n)`` runs the scenes with ``index % n == i`` only and writes their episodes,
+    for :func:`vlink.study.merge.merge_studies` to assemble. A folder holding episodes of
+    the same study (its manifest, :mod:`vlink.study.store`) resumes: they are kept, the others
+    run. ``backend`` and ``address``: :func:`vlink.study.pool.run_tasks`.
+    """
     check_reachable(cfg)
-    workers = study_workers(cfg)
+    workers = study_workers(cfg, backend)
+    if not (shard[1] >= 1 and 0 <= shard[0] < shard[1]):
+        raise ConfigError(f"--shard {shard[0]}/{shard[1]}: need 0 <= i < n")
     check_job_output(out, TeleopConfig)
     out = ensure_writable_dir(out)
     # a second study into this folder is refused (their files had interleaved: one's
     # summary.json beside the other's plots)
     with hold_folder(out, "vlink run or experiment"):
-        return _run_study(cfg, conditions, out, title, show_progress, workers)
+        return _run_study(cfg, conditions, out, title, show_progress, workers, shard, backend,
+                          address)  # fmt: skip
 
 
 def _run_study(
@@ -185,19 +212,49 @@ def _run_study(
     title: str,
     show_progress: bool,
     workers: int,
+    shard: tuple[int, int],
+    backend: Backend,
+    address: str | None,
 ) -> StudyResult:
     ran = {  # the saved config says which conditions ran, whatever the job was given
         "operators": tuple(dict.fromkeys(c.operator for c in conditions)),
         "avoidance": tuple(dict.fromkeys(c.avoidance for c in conditions)),
     }
-    cfg.model_copy(update=ran).save(out / "config.yaml")
-    workers = min(workers, len(conditions) * cfg.episodes)
-    total = len(conditions) * cfg.episodes
-    with tqdm(total=total, desc="episodes", unit="ep", disable=not show_progress) as bar:
-        episodes = run_conditions(
-            cfg, conditions, cfg.episodes, cfg.seed, cfg.perception_kind, workers,
-            progress=bar.update,
-        )  # fmt: skip
+    saved = cfg.model_copy(update=ran)
+    tasks = plan_tasks(cfg, conditions, shard)
+    _, have = open_study(out, manifest(saved, conditions, shard, title))
+    saved.save(out / "config.yaml")
+    todo = [t for t in tasks if t.name not in have]
+    desc = "episodes" if shard[1] == 1 else f"episodes of shard {shard[0]}/{shard[1]}"
+    with tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="ep",
+              disable=not show_progress, smoothing=0.05) as bar:  # fmt: skip
+
+        def done(task: Task, result: EpisodeResult) -> None:
+            write_episode(out, task, result)
+            bar.update()
+
+        run_tasks(cfg, todo, min(workers, len(todo)), done, backend, address)
+    episodes = read_episodes(out, [t for t in tasks if not t.extra])
+    if shard[1] > 1:  # a part: the merge writes the summary
+        rows = summarize(episodes, conditions)
+        outputs = {"config": out / "config.yaml", "manifest": out / MANIFEST,
+                   "episodes": out / EPISODES}  # fmt: skip
+        return StudyResult(episodes, rows, [], "", outputs, complete=False)
+    extra = read_episodes(out, [t for t in tasks if t.extra])
+    return write_study(saved, conditions, episodes, extra, out, title)
+
+
+def write_study(
+    cfg: TeleopConfig,
+    conditions: Sequence[Condition],
+    episodes: list[EpisodeResult],
+    extra: list[EpisodeResult],
+    out: Path,
+    title: str,
+) -> StudyResult:
+    """Write the study's summary.json, report.md and plots from its episodes, ordered by
+    (scene, condition); ``extra``: Fig. 9a's other condition on scene 0 (plotted only)."""
+    conditions = list(conditions)
     rows = summarize(episodes, conditions)
     changes = []
     for op in dict.fromkeys(c.operator for c in conditions):
@@ -223,14 +280,7 @@ def _run_study(
     )  # fmt: skip
     write_text(outputs["report"], report)
     if cfg.plot:
-        first = [e for e in episodes if e.index == 0]
-        if {e.avoidance for e in first} != {True, False}:  # add the other condition for Fig. 9a
-            runner = EpisodeRunner(cfg, cfg.perception_kind)
-            try:
-                c0 = conditions[0]
-                first.append(runner(Condition(c0.operator, not c0.avoidance), cfg.seed, 0, 10))
-            finally:
-                runner.close()
+        first = [e for e in episodes if e.index == 0] + list(extra)
         outputs["top_view"] = out / "top_view.png"
         plot_top_view(first, cfg.controller.threshold_m, outputs["top_view"])
         outputs["completion_times"] = out / "completion_times.png"

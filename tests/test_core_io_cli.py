@@ -138,12 +138,13 @@ def test_cli_help_and_unknown_job(capsys):
         ("synth", "vlink.data.synth_job", "run the same command again to resume"),
         ("train", "vlink.training.train_job", "add --resume to the same command"),
         ("eval-loc", "vlink.localizer.eval_job", "this job does not resume: run it again"),
-        ("run", "vlink.study.run_job", "run it again (a --record folder, new or emptied)"),
+        ("run", "vlink.study.run_job", "run the same command again to resume (a --record"),
+        ("experiment", "vlink.study.experiment_job", "finished episodes are kept"),
     ],
 )
 def test_ctrl_c_says_how_the_job_goes_on(job, module, says, monkeypatch, capsys):
-    """Only synth and train resume (train with --resume, a plain rerun is refused); the
-    studies and reports write at the end, and said "run again to resume" before."""
+    """synth and the studies resume on a plain rerun, train with --resume (a plain rerun is
+    refused); the reports write at the end and start again."""
     import importlib
 
     def stopped(argv):

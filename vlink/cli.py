@@ -10,6 +10,7 @@
     vlink experiment [CONFIG] --episodes N --out DIR
     vlink perceive [CONFIG]
     vlink demo
+    vlink merge OUT DIR...                      # the shard folders of one study (--shard i/n)
     vlink teleop [CONFIG] [--device keyboard|gamepad|spacemouse|forcedimension] [--out DIR]
     vlink config JOB [CONFIG] [key=value ...]   # the job's resolved config, with comments
 
@@ -41,6 +42,7 @@ JOBS: dict[str, tuple[str, str]] = {
     "experiment": ("vlink.study.experiment_job", "the paper's experiment: all conditions"),
     "perceive": ("vlink.runtime.perceive_job", "stream obstacle estimates over TCP"),
     "demo": ("vlink.study.demo_job", "short experiment with the shipped detector in the loop"),
+    "merge": ("vlink.study.merge_job", "combine the shard folders of a study into one"),
     "study": ("vlink.userstudy.study_job", "the user study: setup, sessions, NASA-TLX, analysis"),
     "teleop": ("vlink.teleop.teleop_job", "a live session in the browser: a person drives the arm"),
     "config": ("vlink.config_job", "print a job's resolved config, with the comments of its keys"),
@@ -55,7 +57,12 @@ _AGAIN = {
         "finished epochs are kept in last.pt: add --resume to the same command to go on "
         "(stopped inside the first epoch: run it again as it was)"
     ),
-    "run": "this job does not resume: run it again (a --record folder, new or emptied)",
+    "run": (
+        "finished episodes are kept: run the same command again to resume (a --record "
+        "folder, new or emptied)"
+    ),
+    "experiment": "finished episodes are kept: run the same command again to resume",
+    "demo": "finished episodes are kept: run the same command again to resume",
 }
 _AGAIN_DEFAULT = "this job does not resume: run it again"
 
