@@ -203,3 +203,15 @@ def test_a_session_killed_mid_trial_loses_only_that_trial_and_resumes(tmp_path):
     ran = run_session(store, "P00", lambda s: seen.append(s.key) or _fake_trial(s), _tlx)
     assert seen == [t.key for t in plan.trials[4:]] and ran == {"trials": 2, "tlx": 1}
     assert [r.key for r in store.trials("P00")] == [t.key for t in plan.trials]
+
+
+def test_same_scenes_pairs_the_conditions_trial_by_trial():
+    plan = make_plan(_cfg(2, trials=4, practice_trials=1, same_scenes=True), 1)
+    by = {c: [(t.practice, t.index, t.goal, t.scene_seed) for t in plan.trials
+              if t.condition == c] for c in plan.order}  # fmt: skip
+    assert by["with"] == by["without"] and len(by["with"]) == 5
+    assert len({s for *_, s in by["with"]}) == 5
+    free = make_plan(_cfg(2, trials=4, practice_trials=1), 1)
+    assert [t.scene_seed for t in free.trials if t.condition == "with"] != [
+        t.scene_seed for t in free.trials if t.condition == "without"
+    ]

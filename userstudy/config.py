@@ -52,9 +52,10 @@ class HumanModelConfig(Config):
     target_width_m: float = Field(0.02, gt=0, le=0.5)
     submove_fraction: float = Field(0.6, gt=0, le=1)
     dwell_s: dict[str, float] = Field(default_factory=lambda: {"skilled": 1.5, "non-skilled": 2.2})
-    time_scale: float = Field(1.0, gt=0, le=20)
+    # calibrated (vlink study calibrate, docs/userstudy.md) on the paper's without figures
+    time_scale: float = Field(1.2088, gt=0, le=20)
     depth_sigma_m: dict[str, float] = Field(
-        default_factory=lambda: {"skilled": 0.03, "non-skilled": 0.06}
+        default_factory=lambda: {"skilled": 0.08, "non-skilled": 0.1875}
     )
     lateral_sigma_m: float = Field(0.008, ge=0, le=0.5)
     margin_m: float = Field(0.04, ge=0, le=0.5)
@@ -150,6 +151,7 @@ class UserStudyConfig(Config):
     practice_trials: int = Field(1, ge=0, le=20)
     goals: tuple[str, ...] = ("red_ball", "yellow_ball", "white_ball")
     seed: int = Field(0, ge=0)
+    same_scenes: bool = False
     time_limit_s: float = Field(150.0, gt=0, le=1800)
     teleop: str | None = None
     human: HumanModelConfig = HumanModelConfig()

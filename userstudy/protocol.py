@@ -11,7 +11,9 @@ Trials: per condition, ``practice_trials`` practice trials (run, not analysed) t
 and its scene seed from ``numpy.random.default_rng([seed, participant_index])``, an
 explicit generator per participant: the plan does not depend on who else takes part or
 in which order sessions are run, and it is saved at setup so that a resumed session runs
-the same trials.
+the same trials. With ``same_scenes`` every condition's k-th trial has the same goal and
+scene (a paired design: a simulated study compares the conditions scene by scene; with
+people it invites remembering a scene, which the counterbalanced order only spreads out).
 """
 
 from __future__ import annotations
@@ -107,9 +109,17 @@ def make_plan(cfg: UserStudyConfig, index: int) -> ParticipantPlan:
     order = tuple(cfg.conditions[c] for c in rows[index % len(rows)])
     rng = np.random.default_rng([cfg.seed, index])
     trials = []
+    drawn: list[tuple[str, int]] = []
     for cond in order:
+        if not cfg.same_scenes:
+            drawn = []
+        k = 0
         for practice, n in ((True, cfg.practice_trials), (False, cfg.trials)):
-            for k in range(n):
-                goal = cfg.goals[int(rng.integers(len(cfg.goals)))]
-                trials.append(TrialSpec(cond, k, practice, goal, int(rng.integers(2**31))))
+            for i in range(n):
+                if len(drawn) <= k:
+                    drawn.append(
+                        (cfg.goals[int(rng.integers(len(cfg.goals)))], int(rng.integers(2**31)))
+                    )
+                trials.append(TrialSpec(cond, i, practice, *drawn[k]))
+                k += 1
     return ParticipantPlan(p.id, p.skill, index, order, tuple(trials))

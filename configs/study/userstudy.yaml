@@ -19,6 +19,8 @@ practice_trials: 1
 goals: [red_ball, yellow_ball, white_ball]
 # seed of every participant's plan (goals, scenes) and of the simulated participants
 seed: 0
+# true: every condition's k-th trial on the same goal and scene (paired; people may remember it)
+same_scenes: false
 # a trial that has not reached its goal by then ends (censored: no completion time) [s]
 time_limit_s: 150.0
 # the simulated trials' teleop config (YAML path; null: configs/sim/teleop.yaml's defaults)
