@@ -23,7 +23,7 @@ _EXPORTS = {
     "EstimateServer": "vlink.runtime.transport",
     "EstimateClient": "vlink.runtime.transport",
     "TransportError": "vlink.runtime.transport",
-    "PerceptionConfig": "vlink.runtime.config",
+    "PipelineConfig": "vlink.runtime.config",
     "TrackingConfig": "vlink.runtime.tracking",
     "BallTracker": "vlink.runtime.tracking",
     "PerceptionPipeline": "vlink.runtime.pipeline",

@@ -1,7 +1,9 @@
 """Typed configs of the perception runtime (every key documented in configs/runtime/*.yaml).
 
-``PerceptionConfig``: the deployed pipeline (model, obstacle classes, localisation method,
-camera rate and latency, staleness, gating and tracking, injected faults).
+``PipelineConfig``: the deployed pipeline (model, obstacle classes, localisation method,
+camera rate and latency, gating and tracking, injected faults).
+``RuntimePerceptionConfig``: the detector perception: the pipeline, its frame source
+(``source.type``: :mod:`vlink.runtime.sources`), and where it runs.
 ``TransportConfig``: the TCP link between ``vlink perceive`` and the controller's process.
 """
 
@@ -13,6 +15,8 @@ from pydantic import Field, field_validator
 
 from vlink.config import Config, validate_config
 from vlink.localizer.registry import MethodName
+from vlink.runtime.sources.kinect_sim import KinectSimConfig
+from vlink.runtime.sources.registry import FrameSourceConfig
 from vlink.runtime.tracking import TrackingConfig
 from vlink.runtime.transport import LOOPBACK_HOSTS
 
@@ -38,18 +42,13 @@ class FaultConfig(Config):
     garbage_frac: float = Field(0.0, ge=0.0, le=1.0)
 
 
-class PerceptionConfig(Config):
-    """The deployed perception: Kinect v2 frame -> detector -> localiser -> world estimate.
+class PipelineConfig(Config):
+    """The deployed perception: RGB-D frame -> detector -> localiser -> world estimate.
 
     ``method`` localises detections of the obstacle classes; ``others_method`` the other
     balls, which only feed the tracks' class vote (a cheaper method does: the default
     ``bbox_center+bc`` reads the box centre's depth, ``bbox_center`` 0.16 ms a box against
     1.54 ms for the sphere fit in docs/localizer.md).
-
-    ``shadows``: cast shadows in the simulated Kinect's colour image. Off by default: the
-    EGL renderer's shadow pass is more than half of a frame (13 against 34 ms on the 2-core
-    VM), and the detector is trained on both (``appearance.shadow_prob`` 0.7 of its frames
-    have shadows, the others none).
 
     ``pipelined`` (in process): frame k is detected, localised and tracked in a worker
     thread while the controller steps on and renders frame k+1; its estimates are collected
@@ -69,9 +68,6 @@ class PerceptionConfig(Config):
     others_method: Method = "bbox_center+bc"
     rate_hz: float = Field(30.0, gt=0.0, le=120.0)
     latency_s: float = Field(0.05, ge=0.0, le=5.0)
-    renderer: Literal["auto", "egl", "tiny"] = "auto"
-    depth_noise: bool = True
-    shadows: bool = False
     pipelined: bool = True
     sigma_floor_m: float = Field(0.003, ge=0.0, le=0.5)
     tracking: TrackingConfig = TrackingConfig()
@@ -109,19 +105,42 @@ class TransportConfig(Config):
         return v
 
 
-class RuntimePerceptionConfig(PerceptionConfig):
-    """:class:`PerceptionConfig` plus where the pipeline runs (``inprocess`` or ``tcp``)."""
+class RuntimePerceptionConfig(PipelineConfig):
+    """:class:`PipelineConfig` plus its frame source and where the pipeline runs
+    (``inprocess`` or ``tcp``). ``source``: one of :data:`vlink.runtime.sources.SOURCES`,
+    chosen by ``type`` (default the simulated Kinect v2, ``kinect_sim``); with ``mode: tcp``
+    the source is ``vlink perceive``'s."""
 
+    source: FrameSourceConfig = KinectSimConfig()
     mode: Literal["inprocess", "tcp"] = "inprocess"
     detector_kind: Literal["onnx", "color"] = "onnx"
     transport: TransportConfig = TransportConfig()
 
+    def get(self, key: str, default: Any = None) -> Any:
+        """The value of field ``key`` (``default`` where there is no such field): the read
+        of study/study.py's ``study_workers``, written against the mapping this section
+        was; read the attributes instead."""
+        return getattr(self, key, default) if key in type(self).model_fields else default
+
+    @field_validator("source", mode="before")
+    @classmethod
+    def _simulated_unless_said(cls, v: Any) -> Any:
+        # `source.renderer=tiny` alone names the default source's key: the simulated Kinect
+        if isinstance(v, dict) and "type" not in v:
+            return {"type": "kinect_sim", **v}
+        return v
+
 
 def runtime_config(cfg: Any) -> RuntimePerceptionConfig:
-    """The runtime config from the controller's perception section: its ``detector`` keys,
-    and its ``rate_hz`` / ``delay_s`` where set to other than their defaults
-    (:mod:`vlink.runtime.perception`'s docstring)."""
-    data = dict(getattr(cfg, "detector", None) or {})
+    """The runtime config from the study's perception section: its typed ``detector``
+    (the keys set there), and the section's ``rate_hz`` / ``delay_s`` where set to other
+    than their defaults and not set in ``detector`` (:mod:`vlink.runtime.perception`'s
+    docstring)."""
+    det = getattr(cfg, "detector", None)
+    if isinstance(det, Config):
+        data = det.model_dump(exclude_unset=True)
+    else:
+        data = dict(det or {})
     explicit = getattr(cfg, "model_fields_set", set())
     fields = getattr(type(cfg), "model_fields", {})
     for src, dst in (("rate_hz", "rate_hz"), ("delay_s", "latency_s")):

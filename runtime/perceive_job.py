@@ -15,14 +15,28 @@ Examples::
     vlink run --perception detector --out runs/tcp perception.detector.mode=tcp
 
 It serves until Ctrl-C, ``max_frames`` frames, or ``idle_exit_s`` seconds without a frame.
+
+With a source other than the simulated Kinect (``perception.source.type``: a replay or a
+camera, :mod:`vlink.runtime.sources`) it serves no scene: it reads the source's frames to
+its end (or ``max_frames``), perceives each as the live perception did
+(:func:`vlink.runtime.replay.perceive_source`), and writes every frame's estimates to
+``out/estimates.jsonl`` and the scores against the recording's simulator truth to
+``out/summary.json``::
+
+    vlink perceive perception.source.type=replay_lerobot perception.source.root=runs/rec \
+        out=runs/replay
+    vlink perceive perception.source.type=replay_dataset perception.source.split=data/t/test \
+        out=runs/replay_split
 """
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -30,10 +44,14 @@ from pydantic import Field, model_validator
 from tqdm import tqdm
 
 from vlink.config import Config
+from vlink.errors import ConfigError
+from vlink.io import ensure_writable_dir, write_text
 from vlink.jobs import job_parser, print_summary, resolve_config
 from vlink.runtime.config import TransportConfig
 from vlink.runtime.perception import DetectorPerception, RuntimePerceptionConfig
 from vlink.runtime.protocol import HEADER, EstimateMsg, SceneMsg
+from vlink.runtime.replay import FrameEstimates
+from vlink.runtime.sources import Frame
 from vlink.runtime.transport import EstimateServer
 from vlink.runtime.viewer import FLAG_HELP, RerunView, ViewerSpec, open_view, parse_viewer
 
@@ -49,6 +67,8 @@ class PerceiveConfig(Config):
     idle_exit_s: float | None = Field(None, gt=0)
     seed: int = Field(0, ge=0)
     progress: bool = True
+    #: where a replay writes estimates.jsonl and summary.json (a replay source only)
+    out: str | None = None
     #: keys of the sections that this job does not read, and refuses where given (``vlink
     #: config perceive`` leaves them out)
     unread_keys: ClassVar[frozenset[str]] = frozenset({"perception.transport"})
@@ -102,8 +122,10 @@ def serve(
     pool = ThreadPoolExecutor(1, "vlink-perceive") if cfg.perception.pipelined else None
     pending: list[Future] = []
 
-    def finish(scene: SceneMsg, seq: int, episode: int | None, frame: tuple, t0: float) -> None:
-        obstacles = perception.analyse_frame(scene.stamp_s, *frame)
+    def finish(
+        scene: SceneMsg, seq: int, episode: int | None, frame: Frame, t_read: float, t0: float
+    ) -> None:
+        obstacles = perception.analyse_frame(frame, t_read)
         spent = time.perf_counter() - t0
         msg = EstimateMsg(seq, scene.stamp_s + spent, scene.stamp_s, tuple(obstacles), episode)
         if garbage_rng.random() < f.garbage_frac:
@@ -114,7 +136,7 @@ def serve(
         if on_frame is not None:
             on_frame(msg)
         if view is not None:
-            view.frame(scene.stamp_s, frame[0], frame[1], list(obstacles))
+            view.frame(scene.stamp_s, frame.rgb, frame.depth_m, list(obstacles))
 
     def drain() -> None:
         while pending:
@@ -142,11 +164,11 @@ def serve(
                 counts["dropped"] += 1
                 continue
             t0 = time.perf_counter()
-            frame = perception.render_frame(scene.q, list(scene.balls), scene.stamp_s)
+            frame, t_read = perception.read_frame(scene.stamp_s, scene.q, list(scene.balls))
             if pool is None:
-                finish(scene, seq, episode, frame, t0)
+                finish(scene, seq, episode, frame, t_read, t0)
             else:
-                pending.append(pool.submit(finish, scene, seq, episode, frame, t0))
+                pending.append(pool.submit(finish, scene, seq, episode, frame, t_read, t0))
                 # collect finished frames (raising what the worker raised); at most two in
                 # flight, so a slow worker slows the renderer instead of queueing frames
                 while pending and (pending[0].done() or len(pending) > 2):
@@ -157,6 +179,40 @@ def serve(
         if pool is not None:
             pool.shutdown()
     return counts
+
+
+def replay(cfg: PerceiveConfig) -> dict[str, object]:
+    """Perceive every frame of ``cfg.perception.source`` (a replay or a camera) and write
+    ``out/estimates.jsonl`` and ``out/summary.json`` (module docstring); the summary."""
+    from vlink.runtime.replay import perceive_source
+
+    if cfg.out is None:
+        raise ConfigError("a replay needs out=DIR: where its estimates.jsonl goes")
+    out = ensure_writable_dir(cfg.out)
+    perception = DetectorPerception(cfg.perception, np.random.default_rng(cfg.seed))
+    bar = tqdm(total=cfg.max_frames, unit="frame", disable=not cfg.progress, desc="perceive")
+    lines: list[str] = []
+
+    def row(frame: Frame, fe: FrameEstimates) -> None:
+        obstacles = [
+            {"center": list(o.center), "radius": o.radius, "sigma": o.sigma,
+             "class_name": o.class_name, "track_id": o.track_id, "last_seen_s": o.last_seen_s,
+             "velocity": list(o.velocity)}
+            for o in fe.obstacles
+        ]  # fmt: skip
+        lines.append(json.dumps({"episode": fe.episode, "stamp_s": fe.stamp_s,
+                                 "obstacles": obstacles}))  # fmt: skip
+        bar.update(1)
+
+    try:
+        res = perceive_source(perception, row, cfg.max_frames)
+    finally:
+        bar.close()
+        perception.close()
+    write_text(out / "estimates.jsonl", "\n".join(lines) + ("\n" if lines else ""))
+    summary = {"source": cfg.perception.source.type, **res.summary()}
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
 
 
 def run(
@@ -197,6 +253,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--viewer", metavar="rerun[:FILE.rrd]", help=FLAG_HELP)
     args = parser.parse_args(argv)
     cfg = resolve_config(PerceiveConfig, args)
+    if cfg.perception.source.type != "kinect_sim":
+        summary = replay(cfg)
+        out = Path(str(cfg.out))
+        files = {"estimates": out / "estimates.jsonl", "summary": out / "summary.json"}
+        print_summary("vlink perceive", files, summary)
+        return 0
     viewer = parse_viewer(args.viewer)
     out = run(cfg, viewer=viewer)
     files = {"rerun recording": viewer.path} if viewer is not None and viewer.path else {}

@@ -27,8 +27,9 @@ from vlink.errors import ConfigError
 from vlink.localizer.api import localize
 from vlink.localizer.kmeans import load_libraries
 from vlink.localizer.types import to_world
-from vlink.runtime.config import PerceptionConfig
+from vlink.runtime.config import PipelineConfig
 from vlink.runtime.protocol import ObstacleMsg
+from vlink.runtime.sources.frame import Frame
 from vlink.runtime.tracking import BallTracker, Candidate, depth_gap
 
 
@@ -44,7 +45,7 @@ class FrameResult:
 
 def inject_faults(
     dets: list[Detection],
-    cfg: PerceptionConfig,
+    cfg: PipelineConfig,
     hw: tuple[int, int],
     rng: np.random.Generator,
 ) -> list[Detection]:
@@ -80,7 +81,7 @@ class PerceptionPipeline:
         rng: generator of the injected faults.
     """
 
-    def __init__(self, detector: Detector, cfg: PerceptionConfig, rng: np.random.Generator):
+    def __init__(self, detector: Detector, cfg: PipelineConfig, rng: np.random.Generator):
         unknown = [c for c in cfg.obstacle_classes if c not in detector.class_names]
         if unknown:  # a typo would switch the avoidance off, silently
             raise ConfigError(
@@ -93,7 +94,63 @@ class PerceptionPipeline:
             load_libraries()  # not in the first frame's latency
 
     def reset(self) -> None:
+        """Forget the tracks (their ids go on counting: none is reused in this process)."""
         self.tracker.reset()
+
+    def restart(self) -> None:
+        """Forget the tracks and number them from 0 again, as a new pipeline would."""
+        self.tracker = BallTracker(self.cfg.tracking, self.cfg.obstacle_classes)
+
+    def detect(self, frame: Frame) -> tuple[list[Detection], float]:
+        """The detector's boxes in ``frame.rgb`` with the injected faults, and the detector's
+        wall time [s]."""
+        t0 = time.perf_counter()
+        dets = self.detector(frame.rgb)
+        t1 = time.perf_counter()
+        return inject_faults(dets, self.cfg, frame.depth_m.shape, self.rng), t1 - t0
+
+    def update(
+        self,
+        frame: Frame,
+        dets: list[Detection],
+        free_space: Callable[[np.ndarray, float], bool] | None = None,
+    ) -> FrameResult:
+        """Localise ``dets`` in ``frame.depth_m`` (camera ``frame.K``, pose
+        ``frame.T_world_cam``) and track them at ``frame.stamp_s`` [s].
+
+        ``free_space``: see :meth:`~vlink.runtime.tracking.BallTracker.update`.
+        """
+        t1 = time.perf_counter()
+        depth_m, K = frame.depth_m, frame.K
+        cands = []
+        for d in dets:
+            obstacle = d.class_name in self.cfg.obstacle_classes
+            method = self.cfg.method if obstacle else self.cfg.others_method
+            est = localize(depth_m, d.box_xyxy, K, method=method)
+            if est is None:
+                continue
+            radius = est.radius
+            gap = None if radius is None else depth_gap(depth_m, d.box_xyxy, est.center, radius)
+            w = to_world(est, frame.T_world_cam)
+            sigma = (
+                float(np.sqrt(np.trace(w.cov) / 3)) if w.cov is not None else float(est.residual_m)
+            )
+            sigma = max(sigma, self.cfg.sigma_floor_m)
+            cands.append(Candidate(w.center, radius, sigma, d.class_name, float(d.score), gap))
+        t2 = time.perf_counter()
+        self.tracker.update(frame.stamp_s, cands, free_space)
+        t3 = time.perf_counter()
+        timings = {"localize": t2 - t1, "track": t3 - t2}
+        return FrameResult(frame.stamp_s, dets, cands, timings)
+
+    def process_frame(
+        self, frame: Frame, free_space: Callable[[np.ndarray, float], bool] | None = None
+    ) -> FrameResult:
+        """Detect, localise and track the balls of ``frame``."""
+        dets, t_detect = self.detect(frame)
+        res = self.update(frame, dets, free_space)
+        res.timings = {"detect": t_detect, **res.timings}
+        return res
 
     def process(
         self,
@@ -105,38 +162,16 @@ class PerceptionPipeline:
         free_space: Callable[[np.ndarray, float], bool] | None = None,
         depth_for: Callable[[list[Detection]], np.ndarray] | None = None,
     ) -> FrameResult:
-        """Detect, localise and track the balls of the frame taken at ``stamp_s`` [s].
-
-        ``free_space``: see :meth:`~vlink.runtime.tracking.BallTracker.update`.
-        ``depth_for(detections)``: the depth to localise in, once the boxes are known
-        (the simulation adds Kinect noise in the boxes only); default ``depth_m``.
-        """
-        t0 = time.perf_counter()
-        dets = self.detector(rgb)
-        t1 = time.perf_counter()
-        dets = inject_faults(dets, self.cfg, depth_m.shape, self.rng)
+        """:meth:`process_frame` of the frame ``(stamp_s, rgb, depth_m, K, T_world_cam)``;
+        ``depth_for(detections)``: the depth to localise in once the boxes are known (a
+        simulated camera's deferred noise; :mod:`vlink.runtime.sources.kinect_sim`)."""
+        frame = Frame(stamp_s, rgb, depth_m, K, T_world_cam)
+        dets, t_detect = self.detect(frame)
         if depth_for is not None:
-            depth_m = depth_for(dets)
-        cands = []
-        for d in dets:
-            obstacle = d.class_name in self.cfg.obstacle_classes
-            method = self.cfg.method if obstacle else self.cfg.others_method
-            est = localize(depth_m, d.box_xyxy, K, method=method)
-            if est is None:
-                continue
-            radius = est.radius
-            gap = None if radius is None else depth_gap(depth_m, d.box_xyxy, est.center, radius)
-            w = to_world(est, T_world_cam)
-            sigma = (
-                float(np.sqrt(np.trace(w.cov) / 3)) if w.cov is not None else float(est.residual_m)
-            )
-            sigma = max(sigma, self.cfg.sigma_floor_m)
-            cands.append(Candidate(w.center, radius, sigma, d.class_name, float(d.score), gap))
-        t2 = time.perf_counter()
-        self.tracker.update(stamp_s, cands, free_space)
-        t3 = time.perf_counter()
-        timings = {"detect": t1 - t0, "localize": t2 - t1, "track": t3 - t2}
-        return FrameResult(stamp_s, dets, cands, timings)
+            frame = frame.with_depth(depth_for(dets))
+        res = self.update(frame, dets, free_space)
+        res.timings = {"detect": t_detect, **res.timings}
+        return res
 
     def obstacles(self, now_s: float) -> list[ObstacleMsg]:
         """The confirmed obstacle tracks, sigma grown to ``now_s``, as wire messages."""

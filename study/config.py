@@ -6,12 +6,13 @@ load (:func:`vlink.config.load_config`); the models are frozen afterwards.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
 from vlink.controller.config import ArmConfig, ControllerConfig, FeedbackConfig, Vec3
+from vlink.runtime.config import RuntimePerceptionConfig, runtime_config
 
 
 class OperatorConfig(Config):
@@ -29,12 +30,16 @@ class OperatorConfig(Config):
 
 
 class PerceptionConfig(Config):
-    """Oracle perception parameters (and pass-through options for the detector)."""
+    """The study's perception: the oracle's noise, delay and rate, and the detector
+    perception's typed config (:class:`vlink.runtime.config.RuntimePerceptionConfig`: the
+    pipeline, its frame source, where it runs). With ``perception_kind: detector`` the
+    section's ``rate_hz`` / ``delay_s``, where set to other than their defaults and not set
+    in ``detector``, are the detector's ``rate_hz`` / ``latency_s`` (merged once, at load)."""
 
     noise_sigma_m: float = Field(0.0, ge=0, le=0.5)
     delay_s: float = Field(0.0, ge=0, le=2)
     rate_hz: float = Field(30.0, gt=0, le=1000)
-    detector: dict[str, Any] = Field(default_factory=dict)
+    detector: RuntimePerceptionConfig = RuntimePerceptionConfig()
 
 
 class ClutterConfig(Config):
@@ -181,6 +186,17 @@ class TeleopConfig(Config):
     seed: int = Field(0, ge=0)
     workers: int = Field(0, ge=0, le=64)
     plot: bool = True
+
+    @model_validator(mode="after")
+    def _detector_rate_and_latency(self) -> TeleopConfig:
+        # the section's rate and delay stand for the detector's where it does not set them
+        # (PerceptionConfig's docstring): merged here, so every reader sees one config
+        if self.perception_kind == "detector":
+            merged = runtime_config(self.perception)
+            if merged != self.perception.detector:
+                perception = self.perception.model_copy(update={"detector": merged})
+                object.__setattr__(self, "perception", perception)
+        return self
 
     @model_validator(mode="after")
     def _threshold_clears_the_ball(self) -> TeleopConfig:

@@ -1,8 +1,8 @@
 """Checks of a study's perception before its first episode (``vlink run`` / ``experiment`` /
 ``demo``).
 
-- The ``perception.detector`` section is validated even where the study runs the oracle: a
-  misspelt key would otherwise be saved silently with the run's config.
+- The ``perception.detector`` section is typed, so it is validated at load even where the
+  study runs the oracle (a misspelt key is refused, not saved with the run's config).
 - A ``mode: tcp`` study reads only the rate, latency and transport keys of
   ``perception.detector`` (:data:`TCP_CLIENT_KEYS`); the others (model, tracking, faults)
   are ``vlink perceive``'s, and giving them to the study is refused.
@@ -18,23 +18,19 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from vlink.config import validate_config
 from vlink.errors import ConfigError
 from vlink.jobs import refuse_overrides
-from vlink.runtime.config import RuntimePerceptionConfig, TransportConfig, runtime_config
+from vlink.runtime.config import TransportConfig, runtime_config
 
 
 def check_study_perception(cfg: Any) -> None:
     """Run the checks above on a :class:`~vlink.controller.config.TeleopConfig`."""
     if cfg.perception_kind != "detector":
-        if cfg.perception.detector:  # its own keys only: the oracle's rate and delay are not its
-            validate_config(
-                RuntimePerceptionConfig, dict(cfg.perception.detector), source="perception.detector"
-            )
-        return
+        return  # the typed detector section was validated at load, with its own keys only
     rc = runtime_config(cfg.perception)
     if rc.mode == "tcp":
-        if ignored := sorted(_flat(cfg.perception.detector) - TCP_CLIENT_KEYS):
+        given = cfg.perception.detector.model_dump(exclude_unset=True)
+        if ignored := sorted(_flat(given) - TCP_CLIENT_KEYS):
             raise ConfigError(
                 f"perception.detector.{', perception.detector.'.join(ignored)}: with mode: tcp "
                 "these are the perception server's; give them to `vlink perceive` "

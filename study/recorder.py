@@ -18,7 +18,20 @@ key                            dtype/shape  content
                                             operator's command before eq. (1) / (5)
 ``feedback.force``             float32 3    force fed back to the master F_m [N]
 ``shared.active``              bool 1       virtual chain active (eq. 5 vs eq. 1)
+``observation.camera.K``       float64 3 3  the depth image's intrinsics (pixel indices)
+``observation.camera.          float64 4 4  the camera's pose in the world
+T_world_cam``
+``observation.stamp_s``        float64 1    the frame's time [s], unrounded
+``truth.obstacles``            float64 N 5  the simulator's true obstacles when the frame
+                                            was taken: ``x y z`` (world) [m], radius [m],
+                                            valid (1/0)
 =============================  ===========  =========================================
+
+The last four are what a replay reads (``replay_lerobot``,
+:mod:`vlink.runtime.sources.replay_lerobot`): the frame as the perception analysed it
+(depth exactly, K and pose and stamp in float64), so ``vlink perceive`` on the recording
+gives the live run's estimates, and ``vlink eval-loc --recording`` scores them against the
+truth.
 
 These are LeRobot's conventions: its ``dataset_to_policy_features`` reads
 ``observation.images.*`` as the cameras, ``observation.*`` as state, and ``action`` as the
@@ -44,6 +57,7 @@ import numpy as np
 
 from vlink.errors import ConfigError, DataError
 from vlink.io import check_can_create
+from vlink.runtime.sources.replay_lerobot import KEYS
 
 REPO_ID = "vlink/teleop"
 
@@ -90,7 +104,24 @@ def features(
         },
         "feedback.force": {"dtype": f32, "shape": (3,), "names": ["fx", "fy", "fz"]},
         "shared.active": {"dtype": "bool", "shape": (1,), "names": None},
+        KEYS["K"]: {"dtype": "float64", "shape": (3, 3), "names": ["row", "col"]},
+        KEYS["T_world_cam"]: {"dtype": "float64", "shape": (4, 4), "names": ["row", "col"]},
+        KEYS["stamp"]: {"dtype": "float64", "shape": (1,), "names": ["t_s"]},
+        KEYS["truth"]: {
+            "dtype": "float64",
+            "shape": (max_obstacles, 5),
+            "names": ["obstacle", "x_y_z_radius_valid"],
+        },
     }
+
+
+def truth_rows(balls: list[tuple[np.ndarray, float]], max_obstacles: int) -> np.ndarray:
+    """(max_obstacles, 5) float64 rows ``x y z radius valid`` of the true obstacles
+    ``(center_world, radius)``; those beyond ``max_obstacles`` are dropped."""
+    rows = np.zeros((max_obstacles, 5), dtype=np.float64)
+    for i, (c, r) in enumerate(balls[:max_obstacles]):
+        rows[i, :3], rows[i, 3], rows[i, 4] = c, r, 1.0
+    return rows
 
 
 def obstacle_rows(
@@ -201,9 +232,14 @@ class EpisodeRecorder:
         active: bool,
         task: str,
         stamp_s: float,
+        K: np.ndarray | None = None,
+        T_world_cam: np.ndarray | None = None,
+        truth: np.ndarray | None = None,
     ) -> None:
         """Append one frame taken at episode time ``stamp_s`` [s]; ``obstacles`` as from
-        :func:`obstacle_rows`."""
+        :func:`obstacle_rows`, ``truth`` from :func:`truth_rows` (None: none known). Without
+        ``K`` and ``T_world_cam`` the camera is written as NaN, and a replay refuses the
+        frame (it cannot place what it sees)."""
         H, W = self.image_hw
         if rgb.shape != (H, W, 3) or depth_m.shape != (H, W):
             raise ValueError(f"rgb {rgb.shape} / depth {depth_m.shape} do not match {(H, W)}")
@@ -223,6 +259,12 @@ class EpisodeRecorder:
                 "feedback.force": np.asarray(force, dtype=f32).reshape(3),
                 "shared.active": np.array([bool(active)]),
                 "observation.stamp": np.array([stamp_s], dtype=f32),
+                KEYS["K"]: _matrix(K, 3),
+                KEYS["T_world_cam"]: _matrix(T_world_cam, 4),
+                KEYS["stamp"]: np.array([stamp_s], dtype=np.float64),
+                KEYS["truth"]: np.zeros((self.max_obstacles, 5))
+                if truth is None
+                else np.asarray(truth, dtype=np.float64).reshape(self.max_obstacles, 5),
                 "task": task,
             }
         )
@@ -263,6 +305,12 @@ class EpisodeRecorder:
         self.close()
 
 
+def _matrix(a: np.ndarray | None, n: int) -> np.ndarray:
+    if a is None:
+        return np.full((n, n), np.nan)
+    return np.asarray(a, dtype=np.float64).reshape(n, n)
+
+
 def load_dataset(root: str | os.PathLike[str], repo_id: str = REPO_ID) -> Any:
     """Open a recorded dataset offline: a ``LeRobotDataset`` (nothing reaches the network)."""
     root = Path(root)
@@ -295,7 +343,8 @@ class StepRecorder:
         perception.record_full_noise = True
         self._frames_seen = 0
         self._estimates: list[Any] = []
-        self._pending: tuple[np.ndarray, np.ndarray, float] | None = None
+        #: the new frame and the true obstacles when it was taken, until the next step
+        self._pending: tuple[Any, np.ndarray] | None = None
 
     # -- the ObstaclePerception protocol, passed through ----------------------------------
     def reset(self) -> None:
@@ -307,7 +356,8 @@ class StepRecorder:
         est = self.perception.estimates(t, world)
         if self.perception.stats.frames != self._frames_seen:  # a new Kinect frame
             self._frames_seen = self.perception.stats.frames
-            self._pending = self.perception.last_frame
+            truth = [(b.center_world, b.radius) for b in world.obstacles]
+            self._pending = (self.perception.last_frame, truth_rows(truth, self.rec.max_obstacles))
         self._estimates = est
         return est
 
@@ -325,15 +375,15 @@ class StepRecorder:
         """Called by the episode loop after each control step."""
         if self._pending is None:
             return
-        rgb, depth, stamp = self._pending
+        frame, truth = self._pending
         self._pending = None
         rows = obstacle_rows(
             [(e.center_world, e.radius or 0.0, e.sigma_m) for e in self._estimates],
             self.rec.max_obstacles,
         )
         self.rec.add(
-            rgb=rgb,
-            depth_m=depth,
+            rgb=frame.rgb,
+            depth_m=frame.depth_m,
             q=q,
             master_twist=np.asarray(xdot_master, dtype=np.float64).reshape(-1)[:6]
             if np.size(xdot_master) >= 6
@@ -343,7 +393,10 @@ class StepRecorder:
             force=res.force,
             active=res.mode == "shared",
             task=self.task,
-            stamp_s=stamp,
+            stamp_s=frame.stamp_s,
+            K=frame.K,
+            T_world_cam=frame.T_world_cam,
+            truth=truth,
         )
 
     def end_episode(self) -> None:

@@ -51,9 +51,8 @@ def test_bad_values_name_their_key(override, key):
 def test_detector_mapping_of_the_controller_config_is_validated():
     from vlink.study.config import TeleopConfig
 
-    cfg = TeleopConfig.model_validate({"perception": {"detector": {"latency": 1}}})
-    with pytest.raises(ConfigError, match=r"perception\.detector.*latency"):
-        runtime_config(cfg.perception)
+    with pytest.raises(ConfigError, match=r"perception\.detector\.latency: unknown key"):
+        load_config(TeleopConfig, None, ["perception.detector.latency=1"])  # at load
     ok = TeleopConfig.model_validate({"perception": {"delay_s": 0.1, "detector": {"mode": "tcp"}}})
     rc = runtime_config(ok.perception)
     assert isinstance(rc, RuntimePerceptionConfig) and rc.latency_s == 0.1 and rc.mode == "tcp"

@@ -100,10 +100,14 @@ def test_vlink_perceive_streams_each_served_frame_and_its_estimates(tmp_path):
         def reset(self):
             pass
 
-        def render_frame(self, q, balls, stamp):
-            return np.full((4, 6, 3), 7, np.uint8), np.full((4, 6), 1.5, np.float32), 0.0
+        def read_frame(self, stamp, q, balls):
+            from vlink.runtime.sources import Frame
 
-        def analyse_frame(self, stamp, rgb, depth, t_render):
+            K = np.array([[5.0, 0, 2.5], [0, 5.0, 1.5], [0, 0, 1]])
+            rgb, depth = np.full((4, 6, 3), 7, np.uint8), np.full((4, 6), 1.5, np.float32)
+            return Frame(stamp, rgb, depth, K, np.eye(4)), 0.0
+
+        def analyse_frame(self, frame, t_read):
             return [est]
 
     cfg = PerceiveConfig.model_validate({"max_frames": 3, "perception": {"pipelined": False}})

@@ -10,10 +10,18 @@ perception:
   others_method: bbox_center+bc   # other balls (they only vote on a track's class)
   rate_hz: 30.0               # Kinect v2 frame rate [Hz]
   latency_s: 0.05             # frame -> estimate latency on the simulation clock [s]
-  renderer: auto              # auto (EGL, else TinyRenderer) | egl | tiny
-  depth_noise: true           # Kinect v2 depth noise (vlink.data.kinect)
-  shadows: false              # cast shadows in the colour image (the EGL shadow pass is more
-                              # than half a frame; the detector is trained with and without)
+  source:                     # where the frames come from (vlink.runtime.sources), by type:
+    type: kinect_sim          # kinect_sim: the simulated Kinect v2, shown each scene; keys
+                              #   renderer (auto | egl | tiny), depth_noise (true: Kinect v2
+                              #   noise), shadows (false: the EGL shadow pass is more than
+                              #   half a frame; the detector is trained with and without)
+                              # replay_lerobot: a vlink run --record folder; keys root,
+                              #   episodes (null: all)
+                              # replay_dataset: a vlink synth split; keys split, rate_hz,
+                              #   start, max_frames
+                              # realsense: an Intel RealSense; keys bag (a .bag to play
+                              #   back; null: the live camera), serial, width, height, fps,
+                              #   T_world_cam (the camera's mount, 4x4), timeout_s
   sigma_floor_m: 0.003        # least reported 1-sigma of a centre [m]
   mode: inprocess             # (controller side) inprocess | tcp
   pipelined: true             # (in process) detect frame k in a worker thread while frame k+1
@@ -53,3 +61,4 @@ max_frames: null              # stop after this many frames (null: serve until C
 idle_exit_s: null             # stop after this long without a frame [s] (null: never)
 seed: 0                       # faults and depth noise
 progress: true
+out: null                     # a replay source: where estimates.jsonl and summary.json go

@@ -53,7 +53,8 @@ perception:
   noise_sigma_m: 0.0        # oracle: std of the centre noise per axis [m] (localiser-like: 0.003)
   delay_s: 0.0              # oracle: latency from measurement to availability [s] (e.g. 0.033)
   rate_hz: 30.0             # perception rate (Kinect v2: 30 Hz)
-  detector: {}              # options passed to vlink.runtime.perception for --perception detector
+  detector: {}              # --perception detector: its typed config (every key: the perception
+                            # section of configs/runtime/perceive.yaml; source.type picks the camera)
 
 scene:
   start: [0.41, -0.41, 0.45]  # tool start (tool pointing down)
