@@ -101,7 +101,8 @@ def evaluate_frame(
     """Samples of one :class:`~vlink.data.dataset.Frame`; also (balls, detector-missed balls).
 
     Args:
-        methods: ``{label: {"method": name, **options}}``.
+        methods: ``{label: {"method": name, **options}}``, the options as keywords or as
+            ``"options"``: one object (:func:`~vlink.localizer.registry.make_options`).
         jitters: corner-jitter fractions (> 0) for the ``jitter<f>`` sources.
         detections: the detector's output for this frame, or None (no ``detector`` source).
     """

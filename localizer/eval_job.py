@@ -38,7 +38,7 @@ from vlink.io import check_can_create, check_not_over_inputs, ensure_writable_di
 from vlink.jobs import check_job_output, job_parser, path_flags, print_summary, resolve_config
 from vlink.limits import MAX_THREADS
 from vlink.localizer.eval import Sample, evaluate_frame, summarize
-from vlink.localizer.registry import METHODS, check_options, method_options
+from vlink.localizer.registry import METHODS, check_options, make_options, method_options
 from vlink.localizer.report import write_report
 
 DEFAULT_CONFIG = "configs/loc/eval.yaml"
@@ -162,7 +162,11 @@ def run(cfg: EvalLocConfig, progress: bool = True) -> EvalLocResult:
         if det is None
         else warn_if_trained_on("vlink eval-loc", split, det.meta.train_scenes, n_frames)
     )
-    methods = {m: {"method": m, **cfg.method_options.get(m, {})} for m in cfg.methods}
+    # each method's options validated once, passed to every localisation as one object
+    methods = {
+        m: {"method": m, "options": make_options(m, cfg.method_options.get(m, {}))}
+        for m in cfg.methods
+    }
     rng = np.random.default_rng(cfg.seed)
     samples: list[Sample] = []
     balls = missed = 0

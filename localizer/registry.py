@@ -82,7 +82,9 @@ def make_options(
         return spec.options(**options, **spec.preset)
     except ValidationError as e:
         errors = {err["loc"][0]: err for err in e.errors() if err["loc"]}
-        name = next(n for n in options if n in errors)
+        name = next((n for n in options if n in errors), None)
+        if name is None:  # a default its rule refuses: method.problems() names it
+            raise InputError(f"{spec.name} options: {e.errors()[0]['msg']}") from None
         why = str(errors[name].get("ctx", {}).get("error", errors[name]["msg"]))
         raise InputError(f"{spec.name} option {name}={options[name]!r}: expected {why}") from None
 
