@@ -6,8 +6,8 @@ Minimises ``Σ ρ((f_i(x)/f_scale)²)`` for scipy's robust losses (the same ``ρ
 ``μ = 10⁻⁹ tr(Jᵀ W J)``, and halves the step while the cost rises. The model returns the
 residuals and the Jacobian together (``fun_jac``), so a step evaluates it once at the trial
 point, and the solution comes back with ``f`` and ``J`` there (the covariance needs them).
-For a handful of parameters and a few hundred residuals a step costs tens of microseconds,
-about a tenth of the trust-region bookkeeping of ``least_squares``.
+It minimises the same objective as ``least_squares`` without its trust-region bookkeeping
+(docs/decisions.md, "Reweighted Gauss-Newton for the sphere fit").
 """
 
 from __future__ import annotations
