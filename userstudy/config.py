@@ -153,6 +153,7 @@ class UserStudyConfig(Config):
     seed: int = Field(0, ge=0)
     same_scenes: bool = False
     time_limit_s: float = Field(150.0, gt=0, le=1800)
+    control_rate_hz: float = Field(100.0, ge=100, le=5000)
     teleop: str | None = None
     human: HumanModelConfig = HumanModelConfig()
     answers: AnswerModelConfig = AnswerModelConfig()

@@ -27,14 +27,16 @@ from vlink.userstudy.store import StudyStore, TrialRecord
 
 def teleop_config(cfg: UserStudyConfig):
     """The teleop config of the study's simulated trials: ``cfg.teleop`` (a YAML path) or
-    the defaults, with the study's time limit."""
+    the defaults, with the study's time limit and control rate. The rate is 100 Hz by
+    default, not ``vlink run``'s 500: a person's trial lasts about a minute, and at these
+    speeds (at most 0.12 m/s) the two rates give the same trials (docs/userstudy.md)."""
     from vlink.study.config import TeleopConfig
 
     return load_config(
         TeleopConfig,
         cfg.teleop,
-        [f"episode.time_limit_s={cfg.time_limit_s}"],
-        overrides_are="the study's time_limit_s",
+        [f"episode.time_limit_s={cfg.time_limit_s}", f"arm.control_rate_hz={cfg.control_rate_hz}"],
+        overrides_are="the study's time_limit_s and control_rate_hz",
     )
 
 

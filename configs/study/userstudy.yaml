@@ -23,6 +23,8 @@ seed: 0
 same_scenes: false
 # a trial that has not reached its goal by then ends (censored: no completion time) [s]
 time_limit_s: 150.0
+# the simulated trials' control rate [Hz] (100: the same trials as 500 at a fifth of the cost)
+control_rate_hz: 100.0
 # the simulated trials' teleop config (YAML path; null: configs/sim/teleop.yaml's defaults)
 teleop: null
 # human-operator model of simulated participants (vlink.userstudy.human), per skill group
