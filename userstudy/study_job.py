@@ -4,6 +4,8 @@
     vlink study run STUDY --participant P01 [--operator human|direct|careful]
     vlink study analyze STUDY [--out DIR]
     vlink study simulate [CONFIG] --out STUDY [--operator human] [key=value ...]
+    vlink study scenes STUDY --participant P01 --condition without --out scenes.yaml
+    vlink study import STUDY --participant P01 --condition without [--session DIR]
     vlink study tlx STUDY --participant P01 --condition with [--port 8766]
     vlink study calibrate --out calibration.json [--scenes 40]
 
@@ -13,7 +15,9 @@ trials, then the NASA-TLX after each condition; simulated operators take the TLX
 answer model. ``analyze`` writes STUDY/analysis/ (report.md, analysis.json, Figs. 9-11).
 ``simulate`` is setup, every session and analyze with simulated participants. ``tlx``
 serves the NASA-TLX form for a person (http://127.0.0.1:PORT/, this machine only) and
-saves the answer; a closed tab loses nothing until the form is submitted.
+saves the answer; a closed tab loses nothing until the form is submitted. A person's
+trials run in ``vlink teleop``: ``scenes`` writes a condition's planned trials as its
+scenes file, ``import`` reads the session's summary.json back (vlink.userstudy.bridge).
 ``calibrate`` fits the human-operator model to the paper's without-algorithm figures.
 Everything stays in STUDY on this machine (docs/userstudy.md).
 """
@@ -25,7 +29,7 @@ import argparse
 from vlink.jobs import job_parser, print_summary, resolve_config
 
 DEFAULT_CONFIG = "configs/study/userstudy.yaml"
-COMMANDS = ("setup", "run", "analyze", "simulate", "tlx", "calibrate")
+COMMANDS = ("setup", "run", "analyze", "simulate", "scenes", "import", "tlx", "calibrate")
 
 
 def _headline(result: dict) -> dict[str, object]:
@@ -142,6 +146,50 @@ def simulate(argv: list[str]) -> int:
     return 0
 
 
+def _person_flags(prog: str, what: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"vlink study {prog}", description=what)
+    p.add_argument("study", help="the study folder")
+    p.add_argument("--participant", required=True, help="the participant's id")
+    p.add_argument("--condition", required=True, help="the condition")
+    return p
+
+
+def scenes(argv: list[str]) -> int:
+    from vlink.userstudy.bridge import write_condition_scenes
+    from vlink.userstudy.simulated import teleop_config
+    from vlink.userstudy.store import StudyStore
+
+    p = _person_flags("scenes", "a condition's planned trials as a vlink teleop scenes file")
+    p.add_argument("--out", required=True, help="the scenes file (YAML)")
+    args = p.parse_args(argv)
+    store = StudyStore.open(args.study)
+    path = write_condition_scenes(
+        store, args.participant, args.condition, teleop_config(store.cfg), args.out
+    )
+    print(path.read_text().splitlines()[1].lstrip("# "))
+    print_summary("vlink study scenes", {"scenes": path}, {})
+    return 0
+
+
+def import_(argv: list[str]) -> int:
+    from vlink.userstudy.bridge import import_session
+    from vlink.userstudy.store import StudyStore
+
+    p = _person_flags("import", "a vlink teleop session's trials into the study")
+    p.add_argument(
+        "--session", help="vlink teleop's --out (default STUDY/participants/P/teleop/CONDITION)"
+    )
+    args = p.parse_args(argv)
+    store = StudyStore.open(args.study)
+    added = import_session(store, args.participant, args.condition, args.session)
+    print_summary(
+        "vlink study import",
+        {"participant": store.participant_dir(args.participant)},
+        {"trials added": len(added)},
+    )
+    return 0
+
+
 def tlx(argv: list[str]) -> int:
     import numpy as np
 
@@ -249,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
         "run": run,
         "analyze": analyze,
         "simulate": simulate,
+        "scenes": scenes,
+        "import": import_,
         "tlx": tlx,
         "calibrate": calibrate,
     }[cmd](rest)
