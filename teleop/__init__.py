@@ -21,8 +21,6 @@ _EXPORTS = {
     "PortTaken": "vlink.teleop.server",
     "Trial": "vlink.teleop.trial",
     "TrialRecords": "vlink.teleop.records",
-    "KinematicArm": "vlink.teleop.robot",
-    "WallClock": "vlink.teleop.robot",
 }
 
 __getattr__, __dir__, __all__ = lazy_exports(__name__, _EXPORTS)

@@ -120,6 +120,8 @@ class ScreensConfig(Config):
     experimenter_rate_hz: float = Field(5.0, ge=0, le=60)
     jpeg_quality: int = Field(70, ge=20, le=95)
     hand_eye_fov_deg: float = Field(70.0, gt=10, lt=170)
+    #: a worker silent this long [s] is dead (with the detector: the arm stops)
+    worker_timeout_s: float = Field(5.0, gt=0, le=600)
 
 
 class ServerConfig(Config):
@@ -144,10 +146,11 @@ class LoopConfig(Config):
     """The control loop on the wall clock: rate [Hz] and what a late step is."""
 
     rate_hz: float = Field(500.0, ge=50, le=2000)
-    #: a step that starts later than this many periods after its tick is an overrun
-    overrun_periods: float = Field(1.0, gt=0, le=100)
     #: a step this late [s] stops the arm (the loop lost control of it for that long)
-    stop_after_s: float = Field(0.25, gt=0, le=10)
+    stop_after_s: float = Field(0.25, gt=0, le=3600)
+    #: the wall clock spins (no sleep) this long before each tick [s]: on 2 cores a short
+    #: spin, as the screens' workers need the other core
+    spin_s: float = Field(0.0003, ge=0, le=0.002)
 
 
 class SessionConfig(Config):

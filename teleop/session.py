@@ -1,29 +1,30 @@
 """A live session: a person's device drives the simulated iiwa through the shared
 controller in real time, the trials are counted and written.
 
-Threads and processes (2 cores): the control loop runs on its own thread at
-``loop.rate_hz`` on the wall clock (:class:`~vlink.teleop.robot.WallClock`): each step
-reads the master, asks the perception, steps the shared controller
-(:class:`~vlink.controller.shared.SharedController`), renders eq. (6)'s force, commands
-the arm (:class:`~vlink.teleop.robot.KinematicArm` behind the Robot seam) and keeps the
-trial's figures (:class:`~vlink.teleop.trial.Trial`). The Kinect and the screens render in
-worker processes (:mod:`vlink.teleop.vision`), paced by :class:`~vlink.teleop.workers.
-WorkerLink` threads that read the loop's latest state.
+Threads and processes (2 cores): a trial runs in the study's loop,
+:func:`vlink.study.loop.teleop_loop`, on the wall clock (:class:`vlink.study.loop.
+WallClock`) at ``loop.rate_hz``, on its own thread: each tick reads the master, asks the
+perception, steps the shared controller (:class:`~vlink.controller.shared.
+SharedController`), renders eq. (6)'s force and commands the arm behind the Robot seam
+(:class:`vlink.study.robot_kinematic.KinematicRobot`; a real arm's driver takes its place);
+``on_tick`` keeps the trial's figures (:class:`~vlink.teleop.trial.Trial`). A tick later than
+``loop.stop_after_s``, a device fault, a bad twist or command is the loop's safe stop. The
+Kinect and the screens render in worker processes (:mod:`vlink.teleop.vision`), paced by
+:class:`~vlink.teleop.workers.WorkerLink` threads that read the loop's latest state.
 
 States: ``idle`` (a trial is set up; the arm holds until Start), ``running`` (the timer
 starts at the first motion), ``done`` (goal reached; Reset sets up the next trial),
 ``stopped`` (Stop pressed) and ``fault`` (the arm was stopped: a device fault or
 disconnect, NaN or huge values, the detector process gone, a command that is not finite,
 the loop unable to keep its rate; the message says which). Outside ``running`` the
-arm gets zero velocity every step. A trial that ends (success, stop, fault, time limit)
-is appended to the records at once (:mod:`vlink.teleop.records`).
+arm gets zero velocity at every poll of the device. A trial that ends (success, stop,
+fault, time limit) is appended to the records at once (:mod:`vlink.teleop.records`).
 """
 
 from __future__ import annotations
 
 import sys
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -31,22 +32,22 @@ from typing import Any
 import numpy as np
 
 from vlink.controller.kinematics import ArmModel
-from vlink.controller.perception import ObstacleEstimate, WorldState, has_reported
-from vlink.controller.protocols import DeviceError, MasterReading
+from vlink.controller.perception import ObstacleEstimate, WorldState
+from vlink.controller.protocols import DeviceError
 from vlink.controller.shared import SharedController
 from vlink.data.workspace import BALL_COLORS
+from vlink.study.loop import Tick, WallClock, teleop_loop
+from vlink.study.robot_kinematic import KinematicRobot
 from vlink.study.scene import R_TOOL_DOWN, Scene, draw_scene, sample_scene
 from vlink.study.sim import SimWorld
 from vlink.teleop.config import SessionConfig
 from vlink.teleop.devices import BrowserInput, make_master_device
 from vlink.teleop.records import TrialRecords
-from vlink.teleop.robot import KinematicArm, WallClock
 from vlink.teleop.trial import Trial
 from vlink.teleop.vision import request
 
-#: the longest a command is held for, in control periods (a loop later than this is
-#: stopped anyway, :attr:`LoopConfig.stop_after_s`)
-MAX_HOLD = 10
+#: how often the device is read between trials [s]
+IDLE_POLL_S = 0.01
 
 
 class LivePerception:
@@ -114,7 +115,7 @@ class Session:
         self.rng = np.random.default_rng(cfg.trials.seed)
         self.master = make_master_device(cfg.device, self.inbox, self.dt)
         self.master.connect()
-        self.clock = WallClock()
+        self.clock = WallClock(spin_s=cfg.loop.spin_s)
         self.records = (
             TrialRecords(out, {"device": cfg.device.type, "avoidance": cfg.avoidance,
                                "perception": sim.perception_kind})
@@ -133,18 +134,18 @@ class Session:
         self.message = ""
         self.orbit = (0.6, 0.5, 2.2)
         self.experimenter = cfg.experimenter_view
-        self.overruns = self.steps = self.late_in_row = 0
-        self.step_s: list[float] = []
+        #: ticks run, ticks that started late (the loop's overruns, counted per trial) and
+        #: ticks that ended after the next one's time (live), lateness of each tick's start [s]
+        self.steps = self.overruns = self.ticks_late = 0
         self.lateness_s: list[float] = []
         self.kinect_s: list[float] = []
+        #: the workers' per-frame costs [s] by part (render, detect, hand_eye, ...)
+        self.timings: dict[str, list[float]] = {}
         self.input_seq = 0
         self._next_index = len(self.records.rows) if self.records else 0
-        self._trial_t0 = 0.0
         self._reset_pending = True
         self._last: dict[str, Any] = {}
         self._device_ok = False
-        self._late = 0.0
-        self._prev_now = 0.0
         self._new_trial()
         # the interpreter hands its lock on every 0.5 ms, not 5: the loop's deadlines are 2 ms
         sys.setswitchinterval(5e-4)
@@ -162,9 +163,8 @@ class Session:
         self.scene = trial_scene(self.cfg, self.rng, index, self.arm)
         q = self.arm.solve_ik(self.scene.start, R_TOOL_DOWN)
         if not hasattr(self, "robot"):
-            self.robot = KinematicArm(self.arm, q)
-            self.robot.connect()
-        self.robot.place(q)
+            self.robot = KinematicRobot(self.arm, q)
+        self.robot.reset(q)
         self.ctl.reset(q, R_TOOL_DOWN)
         self.perception.reset()
         self.world.set_obstacles(self.scene.obstacles)
@@ -173,7 +173,6 @@ class Session:
             self.scene, index, self.cfg.avoidance, sim.perception_kind, self.cfg.trials.seed,
             sim.episode.goal_tolerance_m, self.cfg.trials.motion_mps, sim.controller.threshold_m,
         )  # fmt: skip
-        self._trial_t0 = self.clock.now()
         self._reset_pending = True
         p, R = self.arm.tool_pose(q)
         self._last = {"q": q, "p": p, "R": R, "res": None, "t": 0.0}
@@ -191,8 +190,7 @@ class Session:
         with self._lock:
             if name == "start" and self.mode == "idle" and self._device_ok:
                 self.mode, self.message = "running", ""
-                self._trial_t0 = self._prev_now = self.clock.now()  # the trial's t = 0
-                self.perception.reset()
+                self.perception.reset()  # the trial's clock starts at 0 with the loop
                 self._reset_pending = True
             elif name == "stop" and self.mode == "running":
                 self.robot.stop()
@@ -221,87 +219,81 @@ class Session:
 
     # -- the control loop -----------------------------------------------------------------
     def _loop(self) -> None:
-        dt, k = self.dt, 0
-        late_limit = self.cfg.loop.overrun_periods * dt
-        t_start = self.clock.now()
+        """The session's thread: a trial runs in :func:`~vlink.study.loop.teleop_loop`; between
+        trials the device is polled (its start button, its faults) and the arm held."""
         while not self._stop.is_set():
-            tick = t_start + k * dt
-            self.clock.wait_until(tick)
-            now = self.clock.now()
-            late = now - tick
-            k += 1
-            if late > 20 * dt:  # far behind (a pause): skip the missed ticks, count one
-                k = int((now - t_start) / dt) + 1
-            self.lateness_s.append(late)
-            self._late = late
-            if late > late_limit:
-                self.overruns += 1
-                self.late_in_row += 1
-            else:
-                self.late_in_row = 0
-            t0 = time.perf_counter()
-            with self._lock:
-                self._step(now)
-            self.step_s.append(time.perf_counter() - t0)
-            if len(self.step_s) > 20000:
-                del self.step_s[:10000], self.lateness_s[:10000]
-            self.steps += 1
-
-    def _step(self, now: float) -> None:
-        if self.mode == "running" and self._late > self.cfg.loop.stop_after_s:
-            self.fault(f"the control loop ran {1000 * self._late:.0f} ms late: the arm was stopped")
-        try:
-            reading = self.master.read(now)
-        except DeviceError as e:
             if self.mode == "running":
-                self.fault(str(e))
-            elif self.mode != "fault":
-                self.message = str(e)  # nothing moves: said, and Start waits for the device
-            reading = MasterReading.still()
-            self._device_ok = False
-        else:
+                self._run_trial()
+            else:
+                self._idle_poll()
+                self._stop.wait(IDLE_POLL_S)
+
+    def _idle_poll(self) -> None:
+        with self._lock:
+            self.robot.stop()
+            try:
+                reading = self.master.read(self.clock.now())
+            except DeviceError as e:
+                if self.mode != "fault":
+                    self.message = str(e)  # nothing moves: said, and Start waits for the device
+                self._device_ok = False
+                return
             if not self._device_ok and self.mode != "fault":
                 self.message = ""
             self._device_ok = True
-        self.input_seq = self.inbox.seq
+            self.input_seq = self.inbox.seq
+            self.master.apply_force(np.zeros(3))
         if reading.start:
             self.command("start" if self.mode == "idle" else "reset")
-        if reading.stop:
-            self.command("stop")
-        if self.mode != "running":
-            self._prev_now = now
-            self.robot.stop()
-            self.master.apply_force(np.zeros(3))
-            return
-        t = now - self._trial_t0
-        q = self.robot.read().q
+
+    def _world(self, t: float, q: np.ndarray) -> WorldState:
         sc = self.scene
-        xdot = reading.twist if reading.clutch else np.zeros(6)
-        balls = sc.obstacles_at(t)
-        ests = self.perception.estimates(t, WorldState(t, q, balls, sc.others))
-        # the period this command holds for: the time since the last step (a late loop
-        # moves the arm as far as the wall clock says, at most MAX_HOLD periods)
-        dt = min(max(now - self._prev_now, self.dt), MAX_HOLD * self.dt)
-        self._prev_now = now
-        res = self.ctl.step(q, xdot, t, ests, dt, perceiving=has_reported(self.perception))
-        try:
-            self.master.apply_force(res.force)
-            self.robot.command_velocity(res.qdot, dt)
-        except DeviceError as e:
-            self.fault(str(e))
-            return
-        q = self.robot.read().q
-        p, R = self.arm.tool_pose(q)
-        self.trial.step(self.world, t, dt, q, p, res, res.force)
-        self._last = {"q": q, "p": p, "R": R, "res": res, "t": t, "ests": ests}
-        if self.trial.outcome == "success":
+        return WorldState(t, q, sc.obstacles_at(t), sc.others)
+
+    def _run_trial(self) -> None:
+        loop = self.cfg.loop
+        self.clock = WallClock(spin_s=loop.spin_s)  # the trial's t = 0
+        report = teleop_loop(
+            self.master, self.robot, self.perception, self.ctl, self.clock, loop.rate_hz,
+            world=self._world, on_tick=self._on_tick, max_lateness_s=loop.stop_after_s,
+            keep_timing=True,
+        )  # fmt: skip
+        with self._lock:
             self.robot.stop()
-            self.mode, self.message = "done", "goal reached: Reset for the next trial"
-            self._finish()
-        elif t > self.cfg.sim.episode.time_limit_s:
-            self.robot.stop()
-            self.mode, self.message = "done", "time limit: Reset for the next trial"
-            self._finish("timeout", "time limit")
+            self.overruns += report.overruns
+            self.lateness_s += report.lateness_s
+            del self.lateness_s[:-100000]
+            if report.stop_reason == "stop pressed":
+                self.command("stop")
+            elif report.stop_reason != "done" and self.mode == "running":
+                why = report.stop_reason.removeprefix("device: ")
+                self.fault(why if "stopped" in why else f"{why}: the arm was stopped")
+
+    def _on_tick(self, tick: Tick) -> bool:
+        """Book one tick of the running trial; True ends the loop (the trial is over, or
+        the session left ``running``: stop, reset, a fault from another thread, close)."""
+        with self._lock:
+            if self.mode != "running" or self._stop.is_set():
+                return True
+            t = tick.t + self.dt
+            res = tick.result
+            self.steps += 1
+            self.ticks_late += self.clock.now() - t > self.dt  # ended after the next tick's time
+            self.input_seq = self.inbox.seq
+            self.trial.step(self.world, t, self.dt, tick.q_next, tick.p_next, res, res.force)
+            R = self.arm.tool_pose(tick.q_next)[1]
+            ests = self.perception.estimates(tick.t, self._world(tick.t, tick.q))
+            self._last = {"q": tick.q_next, "p": tick.p_next, "R": R, "res": res, "t": t,
+                          "ests": ests}  # fmt: skip
+            if self.trial.outcome == "success":
+                self.mode, self.message = "done", "goal reached: Reset for the next trial"
+                self._finish()
+                return True
+            if t > self.cfg.sim.episode.time_limit_s:
+                self.mode, self.message = "done", "time limit: Reset for the next trial"
+                self._finish("timeout", "time limit")
+                return True
+            return False
 
     # -- what the page and the workers see ------------------------------------------------
     def balls(self, t: float) -> list[tuple[str, list[float], float]]:
@@ -326,6 +318,10 @@ class Session:
             )  # fmt: skip
 
     def _on_reply(self, reply: dict) -> None:
+        for name, sec in reply["timings"].items():  # the workers' own costs [s]
+            if sec > 0:
+                self.timings.setdefault(name, []).append(sec)
+                del self.timings[name][:-4000]
         if "obstacles" in reply:
             self.kinect_s.append(sum(reply["timings"].values()))
             del self.kinect_s[:-2000]
@@ -350,7 +346,13 @@ class Session:
         )
         for role, hz in (("kinect", k_rate), ("screens", rate)):
             self.links[role] = WorkerLink(
-                role, js, hz, lambda r=role: self._request(r), self._on_reply, self._on_dead
+                role,
+                js,
+                hz,
+                lambda r=role: self._request(r),
+                self._on_reply,
+                self._on_dead,
+                timeout_s=self.cfg.screens.worker_timeout_s,
             )
 
     def state(self) -> dict[str, Any]:
@@ -387,7 +389,7 @@ class Session:
                 },
                 "tool": p.tolist(), "goal": sc.goal.tolist(),
                 "obstacles": [b.center_world.tolist() for b in sc.obstacles],
-                "loop": {"steps": self.steps, "overruns": self.overruns,
+                "loop": {"steps": self.steps, "overruns": self.overruns + self.ticks_late,
                          "rate_hz": self.cfg.loop.rate_hz},
                 "perception": self.cfg.sim.perception_kind,
                 "input_seq": self.input_seq,

@@ -230,7 +230,8 @@ class ScreensWorker:
         self._n += 1
         return {
             "seq": req["seq"], "t": req["t"], "input_seq": req["input_seq"], "jpegs": jpegs,
-            "timings": {"hand_eye": t1 - t0, "experimenter": time.perf_counter() - t1},
+            "timings": {"hand_eye": t1 - t0,
+                        "experimenter": time.perf_counter() - t1 if 3 in jpegs else 0.0},
         }  # fmt: skip
 
 

@@ -22,12 +22,27 @@ SCENE = {
 }
 
 
+#: the tests' control rate [Hz] and lateness limit [s]: the shared 2-core VM, with chromium
+#: and the render workers beside the loop (and other jobs), does not hold 500 Hz
+#: (benchmarks/bench_teleop.py measures that), and the loop stops the arm when it falls
+#: behind; here behaviour, not timing, is tested, so a slow loop only moves the arm slower
+TEST_RATE_HZ = 125.0
+TEST_LATENESS_S = 60.0
+
+
 def session_config(tmp: Path, **over: Any) -> SessionConfig:
-    """A small, quick session on a free port with :data:`SCENE` (``over``: top-level keys)."""
+    """A small, quick session on a free port with :data:`SCENE` (``over``: top-level keys),
+    its loop at :data:`TEST_RATE_HZ`, lateness and worker limits that a loaded VM meets."""
     from vlink.study.scenes_file import with_scenes
 
     f = tmp / "scenes.yaml"
     f.write_text(yaml.safe_dump({"scenes": [SCENE]}))
+    over = {
+        "loop": {"rate_hz": TEST_RATE_HZ, "stop_after_s": TEST_LATENESS_S},
+        "screens": {"worker_timeout_s": 60.0},
+        "sim": {"episode": {"time_limit_s": 120.0}},
+        **over,
+    }
     base = SessionConfig.model_validate({"server": {"port": 0}, **over})
     sim = with_scenes(base.sim, f)
     return SessionConfig.model_validate({**base.model_dump(), "sim": sim.model_dump()})

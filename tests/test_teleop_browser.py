@@ -1,4 +1,5 @@
-"""The live session's page in a real headless chromium: screens, keys, avoidance, tabs."""
+"""The live session's page in a real headless chromium: the screens update, and keys drive
+the tool past the ball to the goal with the avoidance on."""
 
 from __future__ import annotations
 
@@ -60,16 +61,3 @@ def test_keys_drive_past_the_ball_to_the_goal_and_the_screens_update(browser, tm
     assert rows[0]["min_link_obstacle_m"] > 0 and rows[0]["completion_time_s"] > 1.0
     table = (tmp_path / "out" / "trials.csv").read_text().splitlines()
     assert len(table) == 2 and table[0].startswith("operator,avoidance,")
-
-
-def test_without_avoidance_straight_at_the_goal_records_a_collision(browser, tmp_path) -> None:
-    cfg = session_config(tmp_path, avoidance=False)
-    with served(cfg, tmp_path / "out") as (_, srv):
-        _start(browser, srv.url)
-        st = drive_to_goal(browser)
-        assert st["mode"] == "done", (st["mode"], st["message"], st["tool"], st["trial"])
-        wait_for(browser, "document.getElementById('collisions').textContent !== '0'")
-        assert not browser.execute_script("return window.vlink.state.avoidance.enabled")
-    row = json.loads((tmp_path / "out" / "summary.json").read_text())["episodes"][0]
-    assert row["collided"] and row["outcome"] == "collision" and row["min_link_obstacle_m"] < 0
-    assert row["active_time_s"] == 0

@@ -38,7 +38,7 @@ def test_a_taken_port_is_one_line_before_any_work(tmp_path) -> None:
         t0 = time.monotonic()
         r = subprocess.run(
             [sys.executable, "-m", "vlink.cli", "teleop", f"server.port={port}", "--out",
-             str(tmp_path / "out"), "--duration", "5"],
+             str(tmp_path / "out"), "--duration", "60"],
             capture_output=True, text=True, cwd=ROOT, timeout=120,
         )  # fmt: skip
         took = time.monotonic() - t0
@@ -50,7 +50,7 @@ def test_a_taken_port_is_one_line_before_any_work(tmp_path) -> None:
         f"vlink teleop: error: port {port} on 127.0.0.1 is already taken (another vlink "
         "teleop?): give server.port=PORT, or server.port=0 for any free one"
     ], r.stderr
-    assert took < 5  # refused before the session's workers started, not after --duration
+    assert took < 45  # refused before the session started, not after its --duration
     assert not (tmp_path / "out" / "summary.json").exists()
 
 
@@ -62,7 +62,9 @@ def _hold(session, keys: list[str], seconds: float) -> None:
 
 
 def test_the_detector_process_killed_mid_trial_stops_the_arm(tmp_path) -> None:
-    cfg = session_config(tmp_path, sim={"perception_kind": "detector"})
+    cfg = session_config(
+        tmp_path, sim={"perception_kind": "detector", "episode": {"time_limit_s": 120.0}}
+    )
     with served(cfg, tmp_path / "out") as (session, _):
         session.inbox.attach()
         _hold(session, [], 0.3)

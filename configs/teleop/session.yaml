@@ -27,6 +27,7 @@ screens:
   rate_hz: 15.0                # hand-eye screens and the page's state [Hz]
   experimenter_rate_hz: 5.0    # the experimenter's orbit view [Hz] (0: never)
   jpeg_quality: 70
+  worker_timeout_s: 5.0        # a render worker silent this long is dead [s]
 
 server:
   port: 8765                   # on 127.0.0.1 only; 0 picks a free port
@@ -39,7 +40,7 @@ trials:
 
 loop:
   rate_hz: 500.0               # control rate on the wall clock [Hz]
-  overrun_periods: 1.0         # a step later than this many periods is an overrun
+  spin_s: 0.0003               # the clock spins, not sleeps, this long before a tick [s]
   stop_after_s: 0.25           # a step this late [s] stops the arm
 
 experimenter_view: true        # false: no tab shows the experimenter's 3-D view
