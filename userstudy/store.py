@@ -23,7 +23,7 @@ from pathlib import Path
 
 from vlink.config import read_yaml, validate_config
 from vlink.errors import ConfigError, DataError
-from vlink.io import write_json, write_text
+from vlink.io import write_json
 from vlink.userstudy.config import UserStudyConfig
 from vlink.userstudy.protocol import ParticipantPlan, TrialSpec, make_plan
 from vlink.userstudy.tlx import TLXAnswer, TLXError
@@ -214,9 +214,3 @@ class StudyStore:
                         f"NASA-TLX file {str(path)!r} is corrupt ({e}); {fix}"
                     ) from None
         return out
-
-    def write_text(self, rel: str, text: str) -> Path:
-        path = self.folder / rel
-        private_dir(path.parent)
-        write_text(path, text)
-        return path

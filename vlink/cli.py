@@ -63,6 +63,7 @@ _AGAIN = {
     ),
     "experiment": "finished episodes are kept: run the same command again to resume",
     "demo": "finished episodes are kept: run the same command again to resume",
+    "study": "finished trials and NASA-TLX answers are kept: run the same command to resume",
 }
 _AGAIN_DEFAULT = "this job does not resume: run it again"
 
