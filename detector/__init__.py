@@ -6,8 +6,8 @@ the code depends the other way round).
 The torch side (the model, its checkpoints, export, ``TorchDetector``) and
 ``OnnxDetector`` (onnxruntime) are imported on first use (PEP 562), so the deployed path,
 ``OnnxDetector`` with numpy, OpenCV and onnxruntime, does not import torch (most of a cold
-start: benchmarks/bench_startup.py), and ``vlink.detector.postprocess`` (the one box IoU, which the localiser's
-evaluation shares) imports neither. The names whose module
+start: benchmarks/bench_startup.py), and ``vlink.detector.postprocess`` (the one box IoU,
+which the localiser's evaluation shares) imports neither. The names whose module
 shares their name (``preprocess``) are imported here: once ``vlink.detector.preprocess``
 is imported, Python binds the package's attribute to the module.
 """
