@@ -59,6 +59,7 @@ def run_tasks_ray(
     ray = import_ray()
     from vlink.study.pool import run_task
 
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no report home from a study
     started = not ray.is_initialized()
     if started:
         kw: dict = {"address": address} if address else {"num_cpus": max(1, workers)}

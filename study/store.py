@@ -28,7 +28,7 @@ from pathlib import Path
 
 import vlink
 from vlink.errors import ConfigError
-from vlink.io import write_json
+from vlink.io import remove_stale_tmp, write_json
 from vlink.study.config import TeleopConfig
 from vlink.study.episode import EpisodeResult
 from vlink.study.experiment import Condition
@@ -192,6 +192,7 @@ def open_study(folder: Path, new: dict) -> tuple[dict, set[str]]:
         commits = list(dict.fromkeys([*old.get("commits", []), *new["commits"]]))
         new = {**new, "commits": commits}
     eps.mkdir(parents=True, exist_ok=True)
+    remove_stale_tmp(eps)  # a killed study's half-written episode (the caller holds the folder)
     write_json(folder / MANIFEST, new)
     return new, {p.name for p in eps.glob("*.json")}
 
