@@ -21,10 +21,11 @@ camera, :mod:`vlink.runtime.sources`) it serves no scene: it reads the source's 
 its end (or ``max_frames``), perceives each as the live perception did
 (:func:`vlink.runtime.replay.perceive_source`), and writes every frame's estimates to
 ``out/estimates.jsonl`` and the scores against the recording's simulator truth to
-``out/summary.json``::
+``out/summary.json`` (with ``score_methods``, each localisation method on the detector's
+boxes too: :mod:`vlink.runtime.recording_eval`)::
 
     vlink perceive perception.source.type=replay_lerobot perception.source.root=runs/rec \
-        out=runs/replay
+        out=runs/replay score_methods=[sphere,kmeans,bbox_center]
     vlink perceive perception.source.type=replay_dataset perception.source.split=data/t/test \
         out=runs/replay_split
 """
@@ -47,6 +48,7 @@ from vlink.config import Config
 from vlink.errors import ConfigError
 from vlink.io import ensure_writable_dir, write_text
 from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.localizer.registry import MethodName
 from vlink.runtime.config import TransportConfig
 from vlink.runtime.perception import DetectorPerception, RuntimePerceptionConfig
 from vlink.runtime.protocol import HEADER, EstimateMsg, SceneMsg
@@ -69,6 +71,9 @@ class PerceiveConfig(Config):
     progress: bool = True
     #: where a replay writes estimates.jsonl and summary.json (a replay source only)
     out: str | None = None
+    #: a recording replayed: also score these localisation methods on the detector's boxes
+    #: against the simulator's truth (summary.json's ``methods``)
+    score_methods: tuple[MethodName, ...] = ()
     #: keys of the sections that this job does not read, and refuses where given (``vlink
     #: config perceive`` leaves them out)
     unread_keys: ClassVar[frozenset[str]] = frozenset({"perception.transport"})
@@ -210,7 +215,15 @@ def replay(cfg: PerceiveConfig) -> dict[str, object]:
         bar.close()
         perception.close()
     write_text(out / "estimates.jsonl", "\n".join(lines) + ("\n" if lines else ""))
-    summary = {"source": cfg.perception.source.type, **res.summary()}
+    summary: dict[str, object] = {"source": cfg.perception.source.type, **res.summary()}
+    if cfg.score_methods:
+        from vlink.runtime.recording_eval import score_recording
+
+        scorer = DetectorPerception(cfg.perception, np.random.default_rng(cfg.seed))
+        try:
+            summary["methods"] = score_recording(scorer, cfg.score_methods, cfg.max_frames)
+        finally:
+            scorer.close()
     write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
 

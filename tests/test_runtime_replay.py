@@ -77,7 +77,8 @@ def test_vlink_perceive_reads_the_recording_and_writes_the_same_estimates(live, 
 
     root, seen = live
     argv = ["perceive", "perception.source.type=replay_lerobot",
-            f"perception.source.root={root}", f"out={tmp_path}", "progress=false"]  # fmt: skip
+            f"perception.source.root={root}", f"out={tmp_path}", "progress=false",
+            "score_methods=[sphere,bbox_center]"]  # fmt: skip
     assert main(argv) == 0
     rows = [json.loads(line) for line in (tmp_path / "estimates.jsonl").read_text().splitlines()]
 
@@ -90,6 +91,10 @@ def test_vlink_perceive_reads_the_recording_and_writes_the_same_estimates(live, 
     assert [r["episode"] for r in rows].count(1) > 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["source"] == "replay_lerobot" and summary["frames"] == len(seen)
+    assert summary["episodes"] == 2 and summary["error_mm_mean"] < 10.0  # against the truth
+    sphere, centre = summary["methods"]["sphere"], summary["methods"]["bbox_center"]
+    assert sphere["frames"] == len(seen) and sphere["boxes"] >= 12 and sphere["failures"] == 0
+    assert sphere["error_mm_mean"] < 10.0 < centre["error_mm_mean"]  # the front, not the centre
 
 
 def test_a_source_that_ends_mid_episode_stops_the_arm_and_says_why(live):
