@@ -97,6 +97,8 @@ class Session:
         out: folder of the trials table and summary (None: nothing written).
         inbox: the browser's input (the server writes it); a new one by default.
         workers: start the rendering workers (a test of the loop alone may not).
+        record: a LeRobotDataset folder (new or empty) for the trials' Kinect frames
+            (:mod:`vlink.teleop.recording`; needs the workers).
     """
 
     def __init__(
@@ -105,6 +107,7 @@ class Session:
         out: str | Path | None = None,
         inbox: BrowserInput | None = None,
         workers: bool = True,
+        record: str | Path | None = None,
     ) -> None:
         self.cfg = cfg
         sim = cfg.sim
@@ -128,6 +131,12 @@ class Session:
 
             self.perception = make_perception("oracle", sim.perception, self.rng)
         self.ctl = SharedController(self.arm, sim.controller, sim.feedback, cfg.avoidance)
+        self.recorder = None
+        if record is not None:
+            from vlink.teleop.recording import LiveRecorder
+
+            W, H = (512, 424) if sim.perception_kind == "detector" else cfg.screens.kinect_size
+            self.recorder = LiveRecorder(record, (H, W), round(self._kinect_rate()))
         self._lock = threading.RLock()
         self.on_screen: Callable[[int, int, float, bytes], None] | None = None
         self.mode = "idle"
@@ -183,6 +192,8 @@ class Session:
             self.trial.stop(outcome, note)
         if self.records is not None and self.trial.outcome != "running":
             self.records.append(self.trial.result(), {"device": self.cfg.device.type})
+        if self.recorder is not None:
+            self.recorder.end_trial()
         self._next_index = self.trial.index + 1
 
     def command(self, name: str) -> None:
@@ -315,6 +326,7 @@ class Session:
                 input_seq=self.input_seq, orbit=self.orbit,
                 experimenter=self.experimenter and self.cfg.experimenter_view,
                 reset=reset and role == "kinect",
+                record=self.recorder is not None and role == "kinect" and self.mode == "running",
             )  # fmt: skip
 
     def _on_reply(self, reply: dict) -> None:
@@ -322,6 +334,13 @@ class Session:
             if sec > 0:
                 self.timings.setdefault(name, []).append(sec)
                 del self.timings[name][:-4000]
+        if "record" in reply and self.recorder is not None:
+            with self._lock:
+                last, running = dict(self._last), self.mode == "running"
+                balls = [(b.center_world, b.radius) for b in self.scene.obstacles_at(last["t"])]
+                task = f"reach the {self.scene.goal_name.replace('_', ' ')}"
+            if running:
+                self.recorder.add(reply["record"], last, balls, task)
         if "obstacles" in reply:
             self.kinect_s.append(sum(reply["timings"].values()))
             del self.kinect_s[:-2000]
@@ -336,15 +355,18 @@ class Session:
             why = why.replace("kinect", "detector") + ": the arm was stopped"
         self.fault(why)
 
+    def _kinect_rate(self) -> float:
+        """The Kinect worker's rate [Hz]: the perception's with the detector, else the
+        screens' (it only shows the view)."""
+        sim = self.cfg.sim
+        detector = sim.perception_kind == "detector"
+        return sim.perception.rate_hz if detector else self.cfg.screens.rate_hz
+
     def _start_workers(self) -> None:
         from vlink.teleop.workers import WorkerLink
 
         js = self.cfg.model_dump_json()
-        rate = self.cfg.screens.rate_hz
-        k_rate = (
-            self.cfg.sim.perception.rate_hz if self.cfg.sim.perception_kind == "detector" else rate
-        )
-        for role, hz in (("kinect", k_rate), ("screens", rate)):
+        for role, hz in (("kinect", self._kinect_rate()), ("screens", self.cfg.screens.rate_hz)):
             self.links[role] = WorkerLink(
                 role,
                 js,
@@ -408,6 +430,8 @@ class Session:
                 self.mode = "stopped"
         for link in self.links.values():
             link.close()
+        if self.recorder is not None:
+            self.recorder.close()
         self.master.close()
         self.robot.close()
         self.world.close()

@@ -20,15 +20,20 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from vlink.errors import ConfigError
 from vlink.jobs import job_parser, print_summary, resolve_config
 from vlink.teleop.config import SessionConfig
 
 DEFAULT_CONFIG = "configs/teleop/session.yaml"
 
 
-def run(cfg: SessionConfig, out: str | Path, duration_s: float | None = None) -> dict:
-    """Serve one session until Ctrl-C (or ``duration_s``); its outputs and headline."""
+def run(
+    cfg: SessionConfig,
+    out: str | Path,
+    duration_s: float | None = None,
+    record: str | Path | None = None,
+) -> dict:
+    """Serve one session until Ctrl-C (or ``duration_s``); its outputs and headline.
+    ``record``: also a LeRobotDataset of the trials there."""
     import yaml
 
     from vlink.io import write_text
@@ -37,7 +42,7 @@ def run(cfg: SessionConfig, out: str | Path, duration_s: float | None = None) ->
 
     sock = reserve_port(cfg.server.port)
     try:
-        session = Session(cfg, out)
+        session = Session(cfg, out, record=record)
     except BaseException:
         sock.close()
         raise
@@ -62,8 +67,11 @@ def run(cfg: SessionConfig, out: str | Path, duration_s: float | None = None) ->
     rows = session.records.rows if session.records else []
     ok = sum(bool(r["success"]) for r in rows)
     hit = sum(bool(r["collided"]) for r in rows)
+    outputs = {"trials": Path(out) / "trials.csv", "summary": Path(out) / "summary.json"}
+    if session.recorder is not None:
+        outputs["lerobot_dataset"] = f"{record} ({session.recorder.n_frames} frames)"
     return {
-        "outputs": {"trials": Path(out) / "trials.csv", "summary": Path(out) / "summary.json"},
+        "outputs": outputs,
         "headline": f"{len(rows)} trials: {ok} reached the goal, {hit} with a collision; "
         f"{session.overruns} loop overruns in {session.steps} steps",
     }
@@ -96,7 +104,9 @@ def main(argv: list[str] | None = None) -> int:
         sim = with_scenes(cfg.sim, args.scenes)
         cfg = SessionConfig.model_validate({**cfg.model_dump(), "sim": sim.model_dump()})
     if args.record:
-        raise ConfigError("--record: the LeRobot recording of live trials is not built yet")
-    res = run(cfg, args.out, args.duration)
+        from vlink.study.recorder import check_record_root
+
+        check_record_root(args.record, args.out)  # before the session, not after it
+    res = run(cfg, args.out, args.duration, args.record)
     print_summary("vlink teleop", res["outputs"], res["headline"])
     return 0

@@ -166,7 +166,8 @@ class KinectWorker:
             "timings": {"render": t1 - t0, "detect": t2 - t1, "screen": time.perf_counter() - t2},
         }  # fmt: skip
         if req["record"]:
-            out["record"] = (rgb, depth)
+            out["record"] = {"rgb": rgb, "depth": depth, "K": K, "T_world_cam": self.T,
+                             "t": stamp}  # fmt: skip
         return out
 
 
