@@ -131,21 +131,22 @@ class RuntimePerceptionConfig(PipelineConfig):
         return v
 
 
-def runtime_config(cfg: Any) -> RuntimePerceptionConfig:
-    """The runtime config from the study's perception section: its typed ``detector``
-    (the keys set there), and the section's ``rate_hz`` / ``delay_s`` where set to other
-    than their defaults and not set in ``detector`` (:mod:`vlink.runtime.perception`'s
-    docstring)."""
-    det = getattr(cfg, "detector", None)
-    if isinstance(det, Config):
-        data = det.model_dump(exclude_unset=True)
-    else:
-        data = dict(det or {})
-    explicit = getattr(cfg, "model_fields_set", set())
-    fields = getattr(type(cfg), "model_fields", {})
-    for src, dst in (("rate_hz", "rate_hz"), ("delay_s", "latency_s")):
-        value = getattr(cfg, src, None)
-        default = fields[src].default if src in fields else None
-        if dst not in data and src in explicit and value != default:
-            data[dst] = value
+def runtime_config(section: Any) -> RuntimePerceptionConfig:
+    """The detector perception's config from the study's perception section: its typed
+    ``detector``, with the section's ``rate_hz`` / ``delay_s`` standing for ``rate_hz`` /
+    ``latency_s`` where they were set to other than their defaults and ``detector`` does
+    not set those (:mod:`vlink.runtime.perception`'s docstring); errors name
+    ``perception.detector``."""
+    det: RuntimePerceptionConfig = section.detector
+    fields = type(section).model_fields
+    update = {
+        dst: getattr(section, src)
+        for src, dst in (("rate_hz", "rate_hz"), ("delay_s", "latency_s"))
+        if dst not in det.model_fields_set
+        and src in section.model_fields_set
+        and getattr(section, src) != fields[src].default
+    }
+    if not update:
+        return det
+    data = {**det.model_dump(exclude_unset=True), **update}
     return validate_config(RuntimePerceptionConfig, data, source="perception.detector")

@@ -219,3 +219,18 @@ def test_the_simulated_kinect_adds_its_noise_only_in_the_windows_asked_for():
     assert src.finish(full, [box]) is full
     with pytest.raises(Exception, match="read\\(\\) before show\\(\\)"):
         src.read()
+
+
+def test_the_package_exports_what_it_lists_without_loading_the_vendors():
+    import subprocess
+    import sys
+
+    import vlink.runtime.sources as sources
+
+    assert all(getattr(sources, name) is not None for name in sources.__all__)
+    code = (
+        "import sys, vlink.runtime.sources\n"
+        "print(sorted(m for m in ('pybullet', 'lerobot', 'pyrealsense2') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
