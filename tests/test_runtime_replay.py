@@ -156,3 +156,32 @@ def test_a_recording_without_the_replay_keys_is_refused(tmp_path):
         src.read()
     with pytest.raises(SourceUnavailable, match="not a recording"):
         make_frame_source({"type": "replay_lerobot", "root": str(tmp_path)}).open()
+
+
+def test_an_episode_whose_source_ends_is_stopped_and_its_result_says_why(live):
+    """The recorded episode 0 (0.3 s of frames) replayed behind its own scene with a 5 s
+    limit: the episode ends ``stopped`` when the frames run out, the source's end in its notes."""
+    from vlink.controller.kinematics import ArmModel
+    from vlink.study.config import TeleopConfig
+    from vlink.study.episode import run_episode
+    from vlink.study.experiment import episode_rng
+    from vlink.study.scene import draw_scene
+    from vlink.study.sim import SimWorld
+
+    root, _ = live
+    cfg = TeleopConfig(plot=False, perception_kind="detector", episode={"time_limit_s": 5.0})
+    arm = ArmModel(cfg.arm.tool_offset, tool_radius=cfg.arm.tool_radius_m)
+    world = SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
+    rc = RuntimePerceptionConfig(
+        source={"type": "replay_lerobot", "root": str(root), "episodes": [0]}, pipelined=False
+    )
+    perception = DetectorPerception(rc, episode_rng(0, 0, 2))
+    try:
+        scene = draw_scene(cfg, episode_rng(0, 0, 0), 0, arm)
+        res = run_episode(cfg, scene, "direct", True, perception, "detector",
+                          episode_rng(0, 0, 1), world, arm)  # fmt: skip
+    finally:
+        world.close()
+    assert res.outcome == "stopped", res
+    assert any("SourceEnded: the frame source" in n for n in res.notes), res.notes
+    assert not res.success and res.perception_frames == 9  # stopped when the frames ran out
