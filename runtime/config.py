@@ -47,8 +47,7 @@ class PipelineConfig(Config):
 
     ``method`` localises detections of the obstacle classes; ``others_method`` the other
     balls, which only feed the tracks' class vote (a cheaper method does: the default
-    ``bbox_center+bc`` reads the box centre's depth, ``bbox_center`` 0.16 ms a box against
-    1.54 ms for the sphere fit in docs/localizer.md).
+    ``bbox_center+bc`` reads the box centre's depth; the costs are in docs/localizer.md).
 
     ``pipelined`` (in process): frame k is detected, localised and tracked in a worker
     thread while the controller steps on and renders frame k+1; its estimates are collected
