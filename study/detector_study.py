@@ -17,6 +17,7 @@ study [s] (the one figure that differs between runs, kept out of summary.json). 
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +28,7 @@ from vlink.study.config import TeleopConfig
 from vlink.study.experiment import Condition, relative_change
 from vlink.study.preflight import check_study_perception
 from vlink.study.scaling import Backend
-from vlink.study.study import StudyResult, run_study
+from vlink.study.study import StudyResult, default_workers, run_study
 
 OPERATORS = ("direct", "careful")
 
@@ -64,11 +65,17 @@ def run_detector_study(
     det_cfg = cfg.model_copy(update={"perception_kind": "detector"})
     ora_cfg = cfg.model_copy(update={"perception_kind": "oracle"})
     kw = {"shard": shard, "backend": backend, "address": address}
-    t0 = time.perf_counter()
-    det = run_study(det_cfg, with_, out / "detector", f"{title}: detector", show_progress, **kw)
-    t1 = time.perf_counter()
-    ora = run_study(ora_cfg, every, out / "oracle", f"{title}: oracle", show_progress, **kw)
-    t2 = time.perf_counter()
+    with contextlib.ExitStack() as session:
+        if backend == "ray":  # one Ray session for both studies
+            from vlink.study.ray_pool import ray_session
+
+            session.enter_context(ray_session(cfg.workers or default_workers(), address))
+        t0 = time.perf_counter()
+        det = run_study(det_cfg, with_, out / "detector", f"{title}: detector", show_progress,
+                        **kw)  # fmt: skip
+        t1 = time.perf_counter()
+        ora = run_study(ora_cfg, every, out / "oracle", f"{title}: oracle", show_progress, **kw)
+        t2 = time.perf_counter()
     wall = {"detector": t1 - t0, "oracle": t2 - t1}
     if shard[1] > 1:
         outputs = {f"{k} {n}": v for k, r in (("detector", det), ("oracle", ora))

@@ -19,8 +19,9 @@ model file) installed: Ray ships the task by reference to ``vlink.study.pool``.
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING
 
 from vlink.errors import ConfigError
@@ -59,26 +60,17 @@ def run_tasks_ray(
     ray = import_ray()
     from vlink.study.pool import run_task
 
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no report home from a study
-    started = not ray.is_initialized()
-    if started:
-        kw: dict = {"address": address} if address else {"num_cpus": max(1, workers)}
-        try:
-            ray.init(**kw, include_dashboard=False, log_to_driver=False,
-                     logging_level="ERROR", configure_logging=True)  # fmt: skip
-        except ConnectionError as e:
-            raise ConfigError(f"no Ray cluster at --address {address!r}: {e}") from None
-    try:
-        remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(run_task)
+    with ray_session(workers, address):
+        remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)
+        task_fn = remote(run_task)
         cfg_ref = ray.put(cfg.model_dump_json())
-        cpus = int(ray.cluster_resources().get("CPU", 1))
-        limit = max(2, IN_FLIGHT_PER_CPU * cpus)
+        limit = max(2, IN_FLIGHT_PER_CPU * int(ray.cluster_resources().get("CPU", 1)))
         todo, running = list(reversed(tasks)), {}
         try:
             while todo or running:
                 while todo and len(running) < limit:
                     t = todo.pop()
-                    running[remote.remote(cfg_ref, cfg.perception_kind, cfg.seed, t)] = t
+                    running[task_fn.remote(cfg_ref, cfg.perception_kind, cfg.seed, t)] = t
                 done, _ = ray.wait(list(running), num_returns=1)
                 for ref in done:
                     t = running.pop(ref)
@@ -94,9 +86,26 @@ def run_tasks_ray(
         finally:
             for ref in running:
                 ray.cancel(ref, force=True)
+
+
+@contextlib.contextmanager
+def ray_session(workers: int, address: str | None = None) -> Iterator[None]:
+    """This process in a Ray session for the block: the one it is in already, else the
+    cluster at ``address``, else a local instance of ``workers`` CPUs (stopped after)."""
+    ray = import_ray()
+    if ray.is_initialized():
+        yield
+        return
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no report home from a study
+    kw: dict = {"address": address} if address else {"num_cpus": max(1, workers)}
+    try:
+        ray.init(**kw, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    except ConnectionError as e:
+        raise ConfigError(f"no Ray cluster at --address {address!r}: {e}") from None
+    try:
+        yield
     finally:
-        if started:
-            ray.shutdown()
+        ray.shutdown()
 
 
 def local_ray(num_cpus: int) -> None:
