@@ -1,9 +1,12 @@
 """Benchmark of a live session (``vlink teleop``) with its page open in headless chromium.
 
     .venv/bin/python benchmarks/bench_teleop.py [--seconds 20] [--perception detector]
-        [--presses 30]
+        [--presses 30] [--frames 30]
 
-One session on a free port, the page open in Debian's chromium (Selenium, as the tests),
+0. each camera of the screens rendered alone, with and without the shadow pass, and its
+   JPEG encode (what the screens cost before anything else shares the CPU);
+
+Then one session on a free port, the page open in Debian's chromium (Selenium, as the tests),
 a trial started and the tool driven back and forth with the keyboard for ``--seconds``:
 
 1. the control loop at 500 Hz (:func:`vlink.study.loop.teleop_loop`): each tick's start
@@ -41,11 +44,60 @@ def _ms(x: list[float]) -> str:
     return f"{np.median(a):.2f} / {np.percentile(a, 99):.2f} ms" if a.size else "-"
 
 
+def camera_costs(cfg, n: int) -> list[str]:
+    """Each camera's render alone in this process (no loop, no browser), ``n`` frames:
+    median / p99, with and without the shadow pass, and the JPEG encode."""
+    from vlink.data.render import KinectCamera, Light, connect
+    from vlink.data.scene import add_ball, build_workspace, set_arm
+    from vlink.data.workspace import kinect_T_world_cam
+    from vlink.teleop.cameras import hand_eye_poses, orbit_pose, pinhole
+    from vlink.teleop.vision import jpeg
+
+    client = connect(cfg.screens.renderer)
+    wsp = build_workspace(client)
+    q = np.array([0.3, 0.6, 0.0, -1.2, 0.0, 1.0, 0.0])
+    set_arm(wsp, q)
+    add_ball(client, np.array([0.53, -0.1, 0.45]), 0.05, (0.05, 0.2, 0.85, 1.0), 4)
+    from vlink.controller.kinematics import ArmModel
+
+    p, R = ArmModel().tool_pose(q)
+    s = cfg.screens
+    cams = {
+        "Kinect 512x424 (the detector's)": (KinectCamera.kinect_v2(), kinect_T_world_cam()),
+        f"Kinect {s.kinect_size[0]}x{s.kinect_size[1]} (oracle)": (
+            pinhole(s.kinect_size, 70.6), kinect_T_world_cam()),
+        f"hand-eye {s.hand_eye_size[0]}x{s.hand_eye_size[1]} (one of 2)": (
+            pinhole(s.hand_eye_size, s.hand_eye_fov_deg), hand_eye_poses(p, R)[0]),
+        f"experimenter {s.experimenter_size[0]}x{s.experimenter_size[1]}": (
+            pinhole(s.experimenter_size, 55.0, near=0.1), orbit_pose(0.6, 0.5, 2.2)),
+    }  # fmt: skip
+    out = []
+    for name, (cam, T) in cams.items():
+        row = []
+        for shadow in (False, True):
+            light = Light(shadow=shadow)
+            cam.render(client, T, light, segmentation=False)
+            ts = []
+            for _ in range(n):
+                t0 = time.perf_counter()
+                rgb, _, _ = cam.render(client, T, light, segmentation=False)
+                ts.append(time.perf_counter() - t0)
+            row.append(_ms(ts))
+        t0 = time.perf_counter()
+        for _ in range(n):
+            jpeg(rgb, s.jpeg_quality)
+        row.append(f"{1000 * (time.perf_counter() - t0) / n:.2f} ms")
+        out.append(f"   {name}: {row[0]} (with shadows {row[1]}); JPEG {row[2]}")
+    client.disconnect()
+    return [f"0. each camera alone ({client.renderer}), median / p99:", *out]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=positive_int, default=20)
     ap.add_argument("--perception", choices=["oracle", "detector"], default="detector")
     ap.add_argument("--presses", type=positive_int, default=30)
+    ap.add_argument("--frames", type=positive_int, default=30, help="frames per camera in 0.")
     args = ap.parse_args()
     from browser import open_browser, wait_for
     from selenium.webdriver.common.action_chains import ActionChains
@@ -58,6 +110,7 @@ def main() -> int:
     cfg = session_config(tmp, sim={"perception_kind": args.perception,
                                    "episode": {"time_limit_s": 600}},
                          loop={"stop_after_s": 600}, screens={})  # fmt: skip
+    costs = camera_costs(cfg, args.frames)
     driver = open_browser()
     try:
         with served(cfg, tmp / "out") as (s, srv):
@@ -89,7 +142,7 @@ def main() -> int:
             lat = driver.execute_script("return window.vlink.latency")
             kin = len(s.links["kinect"].round_trips) - k0
             timings = dict(s.timings)
-            mode, msg = s.mode, s.message
+            mode, msg, k_aim = s.mode, s.message, s._kinect_rate()
             s.command("stop")  # the trial's loop returns its report: overruns, lateness
             wait_for(driver, "window.vlink.state.mode !== 'running'")
             time.sleep(0.2)
@@ -101,6 +154,7 @@ def main() -> int:
     print(f"vlink teleop benchmark: {wall:.1f} s, perception {args.perception}, "
           f"{os.cpu_count()} CPUs, load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}; "
           f"session ended {mode}{': ' + msg if msg else ''}")  # fmt: skip
+    print("\n".join(costs))
     rate = cfg.loop.rate_hz
     share = 100 * over / max(steps, 1)
     print(f"1. control loop at {rate:g} Hz (study.loop.teleop_loop, wall clock): "
@@ -108,7 +162,7 @@ def main() -> int:
           f"{_ms(late_s)}; overruns {over} of {steps} ticks ({share:.2f} %, aim < 0.1 %)"
           )  # fmt: skip
     print(f"2. Kinect{' + detector' if args.perception == 'detector' else ''}: "
-          f"{kin / wall:.1f} frames/s (aim {cfg.sim.perception.rate_hz:g}); render "
+          f"{kin / wall:.1f} frames/s (aim {k_aim:g}); render "
           f"{_ms(timings.get('render', []))}, detect+localise+track "
           f"{_ms(timings.get('detect', []))}")  # fmt: skip
     fps = {k: (f1[k] - f0[k]) / wall for k in f1}

@@ -74,6 +74,40 @@ class LivePerception:
             return self._current
 
 
+class _WhileRunning:
+    """The session's arm as the loop sees it: commands pass only while the session is
+    ``running``. A fault from another thread (the tab closed, the detector gone) stops the
+    arm under the session's lock; a command the loop had already computed is refused, not
+    applied, and the refusal ends the loop with its safe stop."""
+
+    def __init__(self, session: Session) -> None:
+        self.session = session
+        self.robot = session.robot
+
+    def connect(self) -> None:
+        self.robot.connect()
+
+    def close(self) -> None:
+        self.robot.close()
+
+    @property
+    def connected(self) -> bool:
+        return self.robot.connected
+
+    def read(self) -> Any:
+        return self.robot.read()
+
+    def stop(self) -> None:
+        self.robot.stop()
+
+    def command_velocity(self, qdot: np.ndarray, dt: float) -> None:
+        with self.session._lock:
+            if self.session.mode != "running":
+                self.robot.stop()
+                raise DeviceError(f"the session is {self.session.mode}: the arm holds")
+            self.robot.command_velocity(qdot, dt)
+
+
 def trial_scene(cfg: SessionConfig, rng: np.random.Generator, index: int, arm: ArmModel) -> Scene:
     """Trial ``index``'s scene: the scenes file's entry (cycled), else a drawn one whose goal
     is the schedule's (cycled) or a random one."""
@@ -265,7 +299,7 @@ class Session:
         loop = self.cfg.loop
         self.clock = WallClock(spin_s=loop.spin_s)  # the trial's t = 0
         report = teleop_loop(
-            self.master, self.robot, self.perception, self.ctl, self.clock, loop.rate_hz,
+            self.master, _WhileRunning(self), self.perception, self.ctl, self.clock, loop.rate_hz,
             world=self._world, on_tick=self._on_tick, max_lateness_s=loop.stop_after_s,
             keep_timing=True,
         )  # fmt: skip

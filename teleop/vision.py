@@ -9,8 +9,9 @@ workspace of :mod:`vlink.data.scene`:
   (512x424, nominal mount, no shadows), and with ``perception: detector`` runs the
   runtime's pipeline on it (detect, localise, track: :class:`vlink.runtime.pipeline.
   PerceptionPipeline`, the depth noise in the boxes); replies with the obstacle tracks,
-  the boxes, and the colour view scaled to ``screens.kinect_size`` with the boxes drawn,
-  as JPEG. With the oracle it draws the oracle's balls' outlines instead (labelled so).
+  the boxes, and, at the screens' rate, the colour view scaled to ``screens.kinect_size``
+  with the boxes drawn, as JPEG. With the oracle it draws the oracle's balls' outlines
+  instead (labelled so).
 - ``screens``: renders the two hand-eye cameras (:mod:`vlink.teleop.cameras`) and, when
   asked, the experimenter's orbit view; replies with their JPEGs.
 
@@ -109,6 +110,10 @@ class KinectWorker:
             self.pipeline = PerceptionPipeline(load_detector(rc), rc, self.rng)
         self.T = self.view.T_world_cam
         self.T_cam_world = np.linalg.inv(self.T)
+        # the Kinect screen is drawn at the screens' rate, not the detector's
+        rate = cfg.sim.perception.rate_hz if self.detector else cfg.screens.rate_hz
+        self.show_every = max(round(rate / cfg.screens.rate_hz), 1)
+        self._n = 0
 
     def handle(self, req: dict) -> dict:
         import cv2
@@ -145,6 +150,17 @@ class KinectWorker:
                     if b is not None:
                         boxes.append((list(b), "oracle", 1.0))
         t2 = time.perf_counter()
+        self._n += 1
+        out = {
+            "seq": req["seq"], "t": stamp, "input_seq": req["input_seq"], "jpegs": {},
+            "obstacles": obstacles, "boxes": boxes,
+            "timings": {"render": t1 - t0, "detect": t2 - t1},
+        }  # fmt: skip
+        if req["record"]:
+            out["record"] = {"rgb": rgb, "depth": depth, "K": K, "T_world_cam": self.T,
+                             "t": stamp}  # fmt: skip
+        if (self._n - 1) % self.show_every:  # the detector's rate is above the screens'
+            return out
         W, H = self.cfg.screens.kinect_size
         small = (
             rgb
@@ -159,15 +175,8 @@ class KinectWorker:
             label = "oracle" if name == "oracle" else f"{name.split('_')[0]} {score:.2f}"
             cv2.putText(small, label, (p0[0], max(p0[1] - 3, 8)), cv2.FONT_HERSHEY_PLAIN,
                         0.7, col, 1, cv2.LINE_AA)  # fmt: skip
-        out = {
-            "seq": req["seq"], "t": stamp, "input_seq": req["input_seq"],
-            "jpegs": {0: jpeg(small, self.cfg.screens.jpeg_quality)},
-            "obstacles": obstacles, "boxes": boxes,
-            "timings": {"render": t1 - t0, "detect": t2 - t1, "screen": time.perf_counter() - t2},
-        }  # fmt: skip
-        if req["record"]:
-            out["record"] = {"rgb": rgb, "depth": depth, "K": K, "T_world_cam": self.T,
-                             "t": stamp}  # fmt: skip
+        out["jpegs"][0] = jpeg(small, self.cfg.screens.jpeg_quality)
+        out["timings"]["screen"] = time.perf_counter() - t2
         return out
 
 

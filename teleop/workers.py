@@ -80,21 +80,21 @@ class WorkerLink:
             if req is None:
                 continue
             t0 = time.monotonic()
+            gone = False
             try:
                 self.conn.send(req)
                 ok = self.conn.poll(self.timeout_s)
                 reply: Any = self.conn.recv() if ok else None
-            except (EOFError, OSError, BrokenPipeError):
-                reply = None
+            except (EOFError, OSError, BrokenPipeError):  # the pipe's far end closed
+                reply, gone = None, True
             if reply is None:
                 if self._stop.is_set():
                     return
-                code = self.proc.exitcode if not self.proc.is_alive() else None
-                why = (
-                    f"the {self.role} process ended (exit code {code})"
-                    if code is not None or not self.proc.is_alive()
-                    else f"the {self.role} process did not answer within {self.timeout_s:g} s"
-                )
+                if gone:
+                    self.proc.join(timeout=2)  # reap it: its exit code says how it ended
+                    why = f"the {self.role} process ended (exit code {self.proc.exitcode})"
+                else:
+                    why = f"the {self.role} process did not answer within {self.timeout_s:g} s"
                 self.on_dead(why)
                 return
             self.round_trips.append(time.monotonic() - t0)

@@ -89,7 +89,12 @@ def test_the_detector_process_killed_mid_trial_stops_the_arm(tmp_path) -> None:
         _hold(session, ["ArrowLeft"], 0.4)  # the operator still pushes: nothing moves
         assert np.array_equal(session.robot.read().q, q)
     row = json.loads((tmp_path / "out" / "summary.json").read_text())["episodes"][0]
-    assert row["outcome"] == "fault" and row["perception"] == "detector"
+    assert row["outcome"] == "fault" and row["perception"] == "detector", (
+        row["notes"],
+        row["min_link_obstacle_m"],
+        row["closest_link"],
+        row["min_tool_obstacle_m"],
+    )
 
 
 def test_the_controlling_tab_closed_mid_trial_stops_the_arm_and_a_second_tab_watches(
