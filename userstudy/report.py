@@ -18,13 +18,14 @@ def _ci(s: dict, fmt: str = ".2f") -> str:
 
 
 def _p(x: float | None) -> str:
-    return "n/a" if x is None else (f"{x:.3g}" if x >= 1e-3 else "< 0.001")
+    """A p-value with its relation: ``= 0.0124``, ``< 0.001``, ``n/a``."""
+    return "n/a" if x is None else (f"= {x:.3g}" if x >= 1e-3 else "< 0.001")
 
 
 def _tests(ch: dict) -> str:
     return (
-        f"paired t = {_f(ch.get('t'), '.3f')}, p = {_p(ch.get('t_p'))}; Wilcoxon W = "
-        f"{_f(ch.get('wilcoxon_w'), '.1f')}, p = {_p(ch.get('wilcoxon_p'))} "
+        f"paired t = {_f(ch.get('t'), '.3f')}, p {_p(ch.get('t_p'))}; Wilcoxon W = "
+        f"{_f(ch.get('wilcoxon_w'), '.1f')}, p {_p(ch.get('wilcoxon_p'))} "
         f"(n = {ch.get('n', 0)} participants)"
     )
 
