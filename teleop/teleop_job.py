@@ -17,6 +17,7 @@ and perception are the study's (``sim.*`` keys); docs/teleop.md.
 
 from __future__ import annotations
 
+import signal
 import time
 from pathlib import Path
 
@@ -58,23 +59,35 @@ def run(
           f"{cfg.sim.perception_kind}, avoidance {'on' if cfg.avoidance else 'off'}); Ctrl-C ends",
           flush=True)  # fmt: skip
     t_end = None if duration_s is None else time.monotonic() + duration_s
+    # Ctrl-C (or a SIGTERM) is how a session ends: the trial running is written, then the
+    # summary
+    old = signal.signal(signal.SIGTERM, _interrupt)
     try:
         while t_end is None or time.monotonic() < t_end:
             time.sleep(0.2)
+    except KeyboardInterrupt:
+        print("vlink teleop: ending the session", flush=True)
     finally:
+        signal.signal(signal.SIGTERM, old)
         server.close()
         session.close()
     rows = session.records.rows if session.records else []
-    ok = sum(bool(r["success"]) for r in rows)
-    hit = sum(bool(r["collided"]) for r in rows)
     outputs = {"trials": Path(out) / "trials.csv", "summary": Path(out) / "summary.json"}
     if session.recorder is not None:
         outputs["lerobot_dataset"] = f"{record} ({session.recorder.n_frames} frames)"
     return {
         "outputs": outputs,
-        "headline": f"{len(rows)} trials: {ok} reached the goal, {hit} with a collision; "
-        f"{session.overruns} loop overruns in {session.steps} steps",
+        "headline": {
+            "trials": len(rows),
+            "reached the goal": sum(bool(r["success"]) for r in rows),
+            "with a collision": sum(bool(r["collided"]) for r in rows),
+            "loop ticks (overruns)": f"{session.steps} ({session.overruns})",
+        },
     }
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:

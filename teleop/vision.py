@@ -269,4 +269,7 @@ def worker_main(conn: Any, role: str, cfg_json: str) -> None:
             return
         if req is None:
             return
-        conn.send(worker.handle(req))
+        try:
+            conn.send(worker.handle(req))
+        except (BrokenPipeError, OSError):  # the session is gone: nobody reads the reply
+            return
