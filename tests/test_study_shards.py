@@ -115,6 +115,10 @@ def test_the_merge_refuses_what_is_not_one_whole_study_in_one_line(tmp_path, cap
         assert err.startswith("vlink merge: error: ")
     assert not (tmp_path / "m" / "summary.json").exists()
     assert cli(["merge", str(tmp_path / "m"), *map(str, halves)]) == 0  # 2 shards are whole too
+    # the unfinished shard, run again, finishes: its merge is the halves' to the byte
+    assert run(unfinished, "--shard", "2/3", args=small) == 0
+    assert cli(["merge", str(tmp_path / "m3"), p0, p1, str(unfinished)]) == 0
+    same_bytes(tmp_path / "m", tmp_path / "m3", ("summary.json", "report.md"))
 
 
 def test_a_killed_study_resumes_from_its_episodes_to_the_same_bytes(whole, tmp_path) -> None:
