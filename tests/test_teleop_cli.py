@@ -66,7 +66,9 @@ def test_the_timer_runs_from_the_first_motion_not_from_start(tmp_path) -> None:
             s.inbox.on_keys(["ArrowLeft"], s.inbox.seq + 1)
             time.sleep(0.05)
         st = s.state()
-        assert st["trial"]["started"] and 0 < st["trial"]["elapsed_s"] <= time.monotonic() - t0
+        # the timer is on the loop's clock, which the wall's bounds (plus a tick or two)
+        assert st["trial"]["started"]
+        assert 0 < st["trial"]["elapsed_s"] <= time.monotonic() - t0 + 0.05
         assert np.array(st["tool"])[1] > -0.30
     finally:
         s.close()
