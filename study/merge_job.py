@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         epilog=(__doc__ or "").strip().partition("\n\n")[2],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("out", help="folder of the merged study")
+    p.add_argument("out", metavar="OUT", help="folder of the merged study")
     p.add_argument("folders", nargs="+", metavar="DIR", help="the shards' folders")
     args = p.parse_args(argv)
     outputs, head = run(args.out, args.folders)

@@ -75,6 +75,20 @@ def test_three_shards_merged_equal_the_unsharded_run_byte_for_byte(whole, tmp_pa
     same_bytes(whole, merged)
 
 
+def test_the_fig9a_episode_of_the_other_condition_comes_from_the_shard_of_scene_0(tmp_path):
+    """One condition: the top view needs one more episode, without the avoidance, on scene 0;
+    the shard holding scene 0 runs it, and the merge plots it as the whole study does."""
+    one = ["--episodes", "4", "workers=1", "episode.time_limit_s=0.3", "--seed", "6"]
+    assert run(tmp_path / "whole", args=one) == 0
+    parts = [tmp_path / f"p{i}" for i in range(3)]
+    for i, p in enumerate(parts):
+        assert run(p, "--shard", f"{i}/3", args=one) == 0
+    extra = [sorted(f.name for f in (p / EPISODES).glob("extra.*")) for p in parts]
+    assert extra == [["extra.000000.direct.without.json"], [], []]
+    assert cli(["merge", str(tmp_path / "m"), *map(str, parts)]) == 0
+    same_bytes(tmp_path / "whole", tmp_path / "m")
+
+
 def test_the_merge_refuses_what_is_not_one_whole_study_in_one_line(tmp_path, capsys) -> None:
     small = ["--episodes", "3", "workers=1", "episode.time_limit_s=0.2", "plot=false"]
     parts = [tmp_path / f"p{i}" for i in range(3)]
