@@ -135,6 +135,7 @@ def test_the_merge_refuses_what_is_not_one_whole_study_in_one_line(tmp_path, cap
     same_bytes(tmp_path / "m", tmp_path / "m3", ("summary.json", "report.md"))
 
 
+@pytest.mark.slow
 def test_a_killed_study_resumes_from_its_episodes_to_the_same_bytes(whole, tmp_path) -> None:
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "vlink.cli", "run", "--out", str(out), *ARGS]
