@@ -1,7 +1,7 @@
 """Benchmark of a live session (``vlink teleop``) with its page open in headless chromium.
 
     .venv/bin/python benchmarks/bench_teleop.py [--seconds 20] [--perception detector]
-        [--presses 30] [--frames 30]
+        [--presses 30] [--frames 30] [--realtime PRIO]
 
 0. each camera of the screens rendered alone, with and without the shadow pass, and its
    JPEG encode (what the screens cost before anything else shares the CPU);
@@ -98,6 +98,13 @@ def main() -> int:
     ap.add_argument("--perception", choices=["oracle", "detector"], default="detector")
     ap.add_argument("--presses", type=positive_int, default=30)
     ap.add_argument("--frames", type=positive_int, default=30, help="frames per camera in 0.")
+    ap.add_argument(
+        "--realtime",
+        type=int,
+        default=0,
+        metavar="PRIO",
+        help="loop.realtime_priority (SCHED_FIFO 1-99; 0: an ordinary thread)",
+    )
     args = ap.parse_args()
     from browser import open_browser, wait_for
     from selenium.webdriver.common.action_chains import ActionChains
@@ -109,7 +116,8 @@ def main() -> int:
     # kept running when late (its overruns counted, not its safe stop)
     cfg = session_config(tmp, sim={"perception_kind": args.perception,
                                    "episode": {"time_limit_s": 600}},
-                         loop={"stop_after_s": 600}, screens={})  # fmt: skip
+                         loop={"stop_after_s": 600, "realtime_priority": args.realtime},
+                         screens={})  # fmt: skip
     costs = camera_costs(cfg, args.frames)
     driver = open_browser()
     try:
@@ -152,6 +160,7 @@ def main() -> int:
         driver.quit()
     load = os.getloadavg()
     print(f"vlink teleop benchmark: {wall:.1f} s, perception {args.perception}, "
+          f"loop priority {'SCHED_FIFO ' + str(args.realtime) if args.realtime else 'ordinary'}, "
           f"{os.cpu_count()} CPUs, load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}; "
           f"session ended {mode}{': ' + msg if msg else ''}")  # fmt: skip
     print("\n".join(costs))

@@ -151,6 +151,11 @@ class LoopConfig(Config):
     #: the wall clock spins (no sleep) this long before each tick [s]: on 2 cores a short
     #: spin, as the screens' workers need the other core
     spin_s: float = Field(0.0003, ge=0, le=0.002)
+    #: 1-99: run the loop's thread under SCHED_FIFO at this priority and the session
+    #: process's other threads one below (Linux; root or CAP_SYS_NICE / an rtprio limit),
+    #: ahead of every ordinary process (:mod:`vlink.teleop.realtime`); 0: ordinary threads.
+    #: Refused by the OS: one warning line, and ordinary threads
+    realtime_priority: int = Field(0, ge=0, le=99)
 
 
 class SessionConfig(Config):

@@ -110,6 +110,9 @@ class TeleopServer:
         return f"http://{HOST}:{self.port}/"
 
     def _serve(self) -> None:
+        from vlink.teleop.realtime import set_fifo
+
+        set_fifo(max(self.session.cfg.loop.realtime_priority - 1, 0), "the web server")
         loop = asyncio.new_event_loop()
         self._loop = loop
         asyncio.set_event_loop(loop)

@@ -42,6 +42,7 @@ from vlink.study.scene import R_TOOL_DOWN, Scene, draw_scene, sample_scene
 from vlink.study.sim import SimWorld
 from vlink.teleop.config import SessionConfig
 from vlink.teleop.devices import BrowserInput, make_master_device
+from vlink.teleop.realtime import set_fifo
 from vlink.teleop.records import TrialRecords
 from vlink.teleop.trial import Trial
 from vlink.teleop.vision import request
@@ -266,6 +267,7 @@ class Session:
     def _loop(self) -> None:
         """The session's thread: a trial runs in :func:`~vlink.study.loop.teleop_loop`; between
         trials the device is polled (its start button, its faults) and the arm held."""
+        set_fifo(self.cfg.loop.realtime_priority, "the control loop")
         while not self._stop.is_set():
             if self.mode == "running":
                 self._run_trial()
@@ -409,6 +411,7 @@ class Session:
                 self._on_reply,
                 self._on_dead,
                 timeout_s=self.cfg.screens.worker_timeout_s,
+                priority=max(self.cfg.loop.realtime_priority - 1, 0),
             )
 
     def state(self) -> dict[str, Any]:

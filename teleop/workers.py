@@ -6,7 +6,8 @@ greeting (a worker that fails to build says why, one line), then, on its own thr
 every ``1 / rate_hz`` seconds asks ``make_request()`` for a request (None: skip this
 tick), sends it, waits for the reply and hands it to ``on_reply``. A worker that dies
 (killed, crashed) or does not answer within ``timeout_s`` is reported once through
-``on_dead(why)`` and the thread ends.
+``on_dead(why)`` and the thread ends. ``priority``: the thread's SCHED_FIFO priority
+(:mod:`vlink.teleop.realtime`; 0 an ordinary thread).
 """
 
 from __future__ import annotations
@@ -33,10 +34,11 @@ class WorkerLink:
         on_dead: Callable[[str], None],
         timeout_s: float = 5.0,
         start_timeout_s: float = 120.0,
+        priority: int = 0,
     ) -> None:
         from vlink.teleop.vision import worker_main
 
-        self.role, self.rate_hz, self.timeout_s = role, rate_hz, timeout_s
+        self.role, self.rate_hz, self.timeout_s, self.priority = role, rate_hz, timeout_s, priority
         self.make_request, self.on_reply, self.on_dead = make_request, on_reply, on_dead
         ctx = multiprocessing.get_context("spawn")
         self.conn, child = ctx.Pipe()
@@ -68,6 +70,9 @@ class WorkerLink:
         return self._thread.is_alive()
 
     def _run(self) -> None:
+        from vlink.teleop.realtime import set_fifo
+
+        set_fifo(self.priority, f"the {self.role} link")  # (vlink.teleop.realtime)
         period = 1.0 / self.rate_hz
         next_t = time.monotonic()
         while not self._stop.is_set():

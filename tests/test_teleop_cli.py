@@ -72,3 +72,26 @@ def test_the_timer_runs_from_the_first_motion_not_from_start(tmp_path) -> None:
         assert np.array(st["tool"])[1] > -0.30
     finally:
         s.close()
+
+
+def test_realtime_priority_puts_the_calling_thread_under_fifo_or_warns(recwarn) -> None:
+    import os
+    import threading
+
+    from vlink.teleop.realtime import set_fifo
+
+    assert set_fifo(0, "nothing") is False
+    seen: dict[str, object] = {}
+
+    def body() -> None:
+        seen["took"] = set_fifo(3, "a test thread")
+        seen["policy"] = os.sched_getscheduler(0)
+
+    t = threading.Thread(target=body)
+    t.start()
+    t.join()
+    if seen["took"]:
+        assert seen["policy"] == os.SCHED_FIFO
+        assert os.sched_getscheduler(0) != os.SCHED_FIFO  # that thread only, not this one
+    else:
+        assert any("refused SCHED_FIFO for a test thread" in str(w.message) for w in recwarn)

@@ -41,6 +41,7 @@ trials:
 loop:
   rate_hz: 500.0               # control rate on the wall clock [Hz]
   spin_s: 0.0003               # the clock spins, not sleeps, this long before a tick [s]
+  realtime_priority: 0         # 1-99: the loop's thread under SCHED_FIFO (root / CAP_SYS_NICE)
   stop_after_s: 0.25           # a step this late [s] stops the arm
 
 experimenter_view: true        # false: no tab shows the experimenter's 3-D view

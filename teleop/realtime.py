@@ -1,0 +1,33 @@
+"""Real-time scheduling for the session's threads (Linux ``SCHED_FIFO``), opt-in.
+
+On a loaded machine an ordinary thread shares the cores with every runnable process, and
+a 500 Hz loop misses its ticks. ``loop.realtime_priority`` puts the loop's thread under
+``SCHED_FIFO`` at that priority, ahead of every ordinary process, and the threads of the
+session's process that may hold Python's lock when the loop wants it (the web server, the
+workers' links) one below it, so that none of them is preempted by an ordinary process
+while holding it. The render workers stay ordinary (``nice +5``). It needs root,
+``CAP_SYS_NICE`` or an ``rtprio`` limit; refused, it is one warning and ordinary threads.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+
+def set_fifo(priority: int, who: str) -> bool:
+    """Put the calling thread under ``SCHED_FIFO`` at ``priority`` (1-99); 0 does nothing.
+    Whether it took; a refusal warns once per call, naming ``who``."""
+    if priority <= 0:
+        return False
+    try:  # pid 0: the calling thread (Linux schedules threads)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as e:
+        warnings.warn(
+            f"loop.realtime_priority: the OS refused SCHED_FIFO for {who} ({e}); it runs as "
+            "an ordinary thread",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return False
+    return True
