@@ -17,6 +17,7 @@ from pydantic import Discriminator, Field, Tag, model_validator
 
 from vlink.config import Config
 from vlink.study.config import TeleopConfig
+from vlink.study.robot_kinematic import KinematicRobotConfig
 
 
 class RateControl(Config):
@@ -163,6 +164,9 @@ class SessionConfig(Config):
 
     sim: TeleopConfig = TeleopConfig()
     device: DeviceConfig = KeyboardConfig()
+    #: the arm, by ``type:`` from the study's robot registry (:data:`vlink.study.registry.
+    #: ROBOTS`): the simulated iiwa; a real arm's driver is one more entry
+    robot: KinematicRobotConfig = KinematicRobotConfig()
     avoidance: bool = True
     screens: ScreensConfig = ScreensConfig()
     server: ServerConfig = ServerConfig()

@@ -6,7 +6,8 @@ Threads and processes (2 cores): a trial runs in the study's loop,
 WallClock`) at ``loop.rate_hz``, on its own thread: each tick reads the master, asks the
 perception, steps the shared controller (:class:`~vlink.controller.shared.
 SharedController`), renders eq. (6)'s force and commands the arm behind the Robot seam
-(:class:`vlink.study.robot_kinematic.KinematicRobot`; a real arm's driver takes its place);
+(``robot.type``, from the study's robot registry: the kinematic iiwa; a real arm's driver
+is one more entry);
 ``on_tick`` keeps the trial's figures (:class:`~vlink.teleop.trial.Trial`). A tick later than
 ``loop.stop_after_s``, a device fault, a bad twist or command is the loop's safe stop. The
 Kinect and the screens render in worker processes (:mod:`vlink.teleop.vision`), paced by
@@ -37,7 +38,6 @@ from vlink.controller.protocols import DeviceError
 from vlink.controller.shared import SharedController
 from vlink.data.workspace import BALL_COLORS
 from vlink.study.loop import Tick, WallClock, teleop_loop
-from vlink.study.robot_kinematic import KinematicRobot
 from vlink.study.scene import R_TOOL_DOWN, Scene, draw_scene, sample_scene
 from vlink.study.sim import SimWorld
 from vlink.teleop.config import SessionConfig
@@ -207,8 +207,10 @@ class Session:
         self.scene = trial_scene(self.cfg, self.rng, index, self.arm)
         q = self.arm.solve_ik(self.scene.start, R_TOOL_DOWN)
         if not hasattr(self, "robot"):
-            self.robot = KinematicRobot(self.arm, q)
-        self.robot.reset(q)
+            from vlink.study.registry import ROBOTS
+
+            self.robot = ROBOTS.make(self.cfg.robot, self.arm, q)
+        self.robot.reset(q)  # the simulated arm is put at the start (a real one: driven there)
         self.ctl.reset(q, R_TOOL_DOWN)
         self.perception.reset()
         self.world.set_obstacles(self.scene.obstacles)

@@ -10,6 +10,7 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import get_args
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from vlink.config import load_config
 from vlink.controller.protocols import DeviceDisconnected, DeviceError, MasterDevice
 from vlink.errors import ConfigError
 from vlink.teleop.config import (
+    DeviceConfig,
     ForceDimensionConfig,
     RateControl,
     SessionConfig,
@@ -31,8 +33,10 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # -- registry and rate control ------------------------------------------------------------
 def test_every_registered_device_is_built_from_its_config_and_is_a_master_device() -> None:
-    types = set(DEVICES)
-    assert types == {"keyboard", "gamepad", "spacemouse", "forcedimension"}
+    types = DEVICES.names()
+    assert types == ["keyboard", "gamepad", "spacemouse", "forcedimension"]
+    union = {a.__args__[0] for a in get_args(get_args(DeviceConfig)[0])}  # Annotated[cls, Tag]
+    assert union == {DEVICES.config_class(n) for n in types}  # the config union is the registry
     for name in types:
         cfg = SessionConfig.model_validate({"device": {"type": name}}).device
         assert cfg.type == name

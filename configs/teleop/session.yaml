@@ -19,6 +19,9 @@ device:
 
 avoidance: true                # eq. (5)'s virtual link (--no-avoidance: eq. (1) only)
 
+robot:
+  type: kinematic_iiwa         # the arm behind the Robot seam (the study's robot registry)
+
 screens:
   renderer: auto               # auto (EGL, else TinyRenderer) | egl | tiny
   hand_eye_size: [192, 144]    # each hand-eye camera [px]

@@ -4,15 +4,14 @@ Each is a :class:`~vlink.controller.protocols.MasterDevice`: ``keyboard`` and ``
 through the browser (:mod:`.browser`), ``spacemouse`` through pyspacemouse
 (:mod:`.spacemouse`), ``forcedimension`` through forcedimension-core
 (:mod:`.forcedimension`). A config picks one by its ``type:``
-(:data:`vlink.teleop.config.DeviceConfig`); :func:`make_master_device` builds it.
+(:data:`vlink.teleop.config.DeviceConfig`, the same classes as the registry's entries);
+:func:`make_master_device` builds it. A new device is one file and one ``register`` line.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 from vlink.controller.protocols import MasterDevice
-from vlink.errors import ConfigError
+from vlink.registry import Registry
 from vlink.teleop.config import (
     DeviceConfig,
     ForceDimensionConfig,
@@ -24,13 +23,31 @@ from vlink.teleop.devices.browser import BrowserInput, GamepadMaster, KeyboardMa
 from vlink.teleop.devices.forcedimension import ForceDimensionMaster
 from vlink.teleop.devices.spacemouse import SpaceMouseMaster
 
-#: ``type:`` -> (config class, builder(cfg, inbox, period_s))
-DEVICES: dict[str, tuple[type, Callable[..., MasterDevice]]] = {
-    "keyboard": (KeyboardConfig, lambda c, inbox, dt: KeyboardMaster(c, inbox)),
-    "gamepad": (GamepadConfig, lambda c, inbox, dt: GamepadMaster(c, inbox)),
-    "spacemouse": (SpaceMouseConfig, lambda c, inbox, dt: SpaceMouseMaster(c)),
-    "forcedimension": (ForceDimensionConfig, lambda c, inbox, dt: ForceDimensionMaster(c, dt)),
-}
+
+def _keyboard(cfg: KeyboardConfig, inbox: BrowserInput, period_s: float) -> MasterDevice:
+    return KeyboardMaster(cfg, inbox)
+
+
+def _gamepad(cfg: GamepadConfig, inbox: BrowserInput, period_s: float) -> MasterDevice:
+    return GamepadMaster(cfg, inbox)
+
+
+def _spacemouse(cfg: SpaceMouseConfig, inbox: BrowserInput, period_s: float) -> MasterDevice:
+    return SpaceMouseMaster(cfg)
+
+
+def _forcedimension(
+    cfg: ForceDimensionConfig, inbox: BrowserInput, period_s: float
+) -> MasterDevice:
+    return ForceDimensionMaster(cfg, period_s)
+
+
+#: every master device: ``make(cfg, inbox, period_s)`` (:class:`vlink.registry.Registry`)
+DEVICES: Registry[MasterDevice] = Registry("master device")
+DEVICES.register(KeyboardConfig, _keyboard)
+DEVICES.register(GamepadConfig, _gamepad)
+DEVICES.register(SpaceMouseConfig, _spacemouse)
+DEVICES.register(ForceDimensionConfig, _forcedimension)
 
 
 def make_master_device(
@@ -38,10 +55,7 @@ def make_master_device(
 ) -> MasterDevice:
     """The device of ``cfg`` (not yet connected). ``inbox``: the browser's input, which
     the keyboard and the gamepad read; ``period_s``: the control period [s]."""
-    entry = DEVICES.get(cfg.type)
-    if entry is None or not isinstance(cfg, entry[0]):
-        raise ConfigError(f"unknown device type {cfg.type!r}; choose {', '.join(DEVICES)}")
-    return entry[1](cfg, inbox if inbox is not None else BrowserInput(), period_s)
+    return DEVICES.make(cfg, inbox if inbox is not None else BrowserInput(), period_s)
 
 
 __all__ = ["DEVICES", "BrowserInput", "make_master_device"]
