@@ -15,9 +15,9 @@ of :data:`vlink.teleop.vision.SCREENS`, the input sequence number the frame's st
 seen, the frame's trial time [s]) then the JPEG; each tab gets only the newest frame of
 each screen (a slow tab skips frames, never queues them). JSON text messages: ``role``
 once, ``state`` (:meth:`~vlink.teleop.session.Session.state`, with the gamepad's rumble)
-at ``screens.rate_hz``, ``pong`` to a ``ping``. Page to server: ``keys``, ``gamepad``
+at ``screens.rate_hz``. Page to server: ``keys``, ``gamepad``
 (:mod:`vlink.teleop.devices.browser`), ``cmd`` (``start``/``stop``/``reset``), ``orbit``
-(yaw, pitch [rad], dist [m]), ``experimenter`` (show the view or not), ``ping``.
+(yaw, pitch [rad], dist [m]), ``experimenter`` (show the view or not).
 """
 
 from __future__ import annotations
@@ -69,10 +69,14 @@ def static_dir() -> Any:
 
 
 class _Tab:
-    def __init__(self, ws: web.WebSocketResponse, role: str) -> None:
+    """One open page: its socket, role, the newest frame of each screen not yet sent, and
+    whether it shows the experimenter's view."""
+
+    def __init__(self, ws: web.WebSocketResponse, role: str, show_experimenter: bool) -> None:
         self.ws, self.role = ws, role
         self.frames: dict[int, bytes] = {}
         self.wake = asyncio.Event()
+        self.show_experimenter = show_experimenter
 
 
 class TeleopServer:
@@ -190,8 +194,7 @@ class TeleopServer:
             await ws.send_str(json.dumps({"type": "refused", "why": "another tab controls"}))
             await ws.close()
             return ws
-        tab = _Tab(ws, role)
-        tab.show_experimenter = self.session.cfg.experimenter_view  # type: ignore[attr-defined]
+        tab = _Tab(ws, role, self.session.cfg.experimenter_view)
         self.tabs.append(tab)
         if role == "control":
             self.controller = tab
@@ -221,17 +224,13 @@ class TeleopServer:
         except (ValueError, KeyError, TypeError):
             return  # not ours: ignored, as a page's garbage must not stop the server
         s = self.session
-        if kind == "ping":
-            tab.pending = asyncio.ensure_future(  # type: ignore[attr-defined]
-                tab.ws.send_str(json.dumps({"type": "pong", "t": m.get("t")}))
-            )
-        elif kind == "orbit":
+        if kind == "orbit":
             vals = [float(m.get(k, 0)) for k in ("yaw", "pitch", "dist")]
             if all(math.isfinite(v) for v in vals):
                 s.orbit = tuple(vals)  # type: ignore[assignment]
         elif kind == "experimenter":
-            tab.show_experimenter = bool(m.get("show")) and s.cfg.experimenter_view  # type: ignore[attr-defined]
-            s.experimenter = any(getattr(t, "show_experimenter", False) for t in self.tabs)
+            tab.show_experimenter = bool(m.get("show")) and s.cfg.experimenter_view
+            s.experimenter = any(t.show_experimenter for t in self.tabs)
         elif tab.role != "control":
             return
         elif kind == "keys":

@@ -30,7 +30,7 @@ def _start(driver, url: str) -> None:
 
 def test_keys_drive_past_the_ball_to_the_goal_and_the_screens_update(browser, tmp_path) -> None:
     cfg = session_config(tmp_path)
-    with served(cfg, tmp_path / "out") as (_, srv):
+    with served(cfg, tmp_path / "out") as (session, srv):
         browser.get(srv.url)
         wait_for(browser, "window.vlink.role === 'control'")
         # the three screens and the experimenter's view update
@@ -42,6 +42,19 @@ def test_keys_drive_past_the_ball_to_the_goal_and_the_screens_update(browser, tm
         assert all(f1[k] > f0[k] + 3 for k in ("0", "1", "2")), (f0, f1)
         for name, width in (("kinect", 256), ("hand_left", 192), ("hand_right", 192)):
             wait_for(browser, f"document.getElementById('{name}').naturalWidth === {width}")
+        # the experimenter's view orbits with a drag, and a participant's tab hides it
+        from selenium.webdriver.common.action_chains import ActionChains
+
+        view = browser.find_element("id", "experimenter")
+        ActionChains(browser).click_and_hold(view).move_by_offset(60, 20).release().perform()
+        yaw, pitch, _ = session.orbit
+        assert yaw == pytest.approx(0.6 - 0.6) and pitch == pytest.approx(0.5 + 0.2)
+        browser.find_element("id", "show_experimenter").click()
+        time.sleep(0.5)
+        n3 = browser.execute_script("return window.vlink.frames[3]")
+        time.sleep(1.5)
+        assert browser.execute_script("return window.vlink.frames[3]") == n3
+        assert not session.experimenter  # no tab shows it: the worker renders it no more
         browser.find_element("id", "start").click()
         st = wait_for(browser, "window.vlink.state.mode !== 'idle' && window.vlink.state")
         assert st["mode"] == "running", st["message"]
