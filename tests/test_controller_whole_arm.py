@@ -14,6 +14,7 @@ from vlink.controller.clearance import Balls, clearances, rows
 from vlink.controller.config import ControllerConfig
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.limits import priority_scale
+from vlink.controller.protocols import MasterReading
 from vlink.controller.whole_arm import WholeArmFilter
 from vlink.errors import ConfigError
 from vlink.study.config import TeleopConfig
@@ -41,12 +42,20 @@ class Still:
     """A master held still: the operator commands nothing."""
 
     peak_force = 0.0
+    connected = True
+
+    def connect(self) -> None: ...
+
+    def close(self) -> None: ...
 
     def observe(self, t, p) -> None:
         pass
 
     def read_twist(self, t):
         return np.zeros(6)
+
+    def read(self, t) -> MasterReading:
+        return MasterReading(self.read_twist(t))
 
     def apply_force(self, f) -> None:
         self.peak_force = max(self.peak_force, float(np.linalg.norm(f)))
