@@ -10,10 +10,16 @@ import urllib.request
 
 import numpy as np
 import pytest
-from browser import browser, wait_for  # noqa: F401  (the fixture)
+from browser import chromium, wait_for
 
 from vlink.userstudy.form import TLXForm
 from vlink.userstudy.tlx import PAIRS, SUBSCALES, pair_key, pair_order
+
+
+@pytest.fixture(scope="module")
+def browser():
+    yield from chromium()
+
 
 RATINGS = {
     "mental": 65,
@@ -44,7 +50,7 @@ def _fill_ratings(drv, which=SUBSCALES) -> None:
         _click(drv, f"rating-{s}-{RATINGS[s]}")
 
 
-def test_each_pair_once_in_random_order_and_the_weights_sum_to_15(browser):  # noqa: F811
+def test_each_pair_once_in_random_order_and_the_weights_sum_to_15(browser):
     orders = []
     for seed in (11, 12):
         order = pair_order(np.random.default_rng(seed))
@@ -75,7 +81,7 @@ def test_each_pair_once_in_random_order_and_the_weights_sum_to_15(browser):  # n
     assert orders[0] != orders[1] and orders[0] != list(PAIRS)
 
 
-def test_a_half_filled_form_cannot_be_submitted(browser):  # noqa: F811
+def test_a_half_filled_form_cannot_be_submitted(browser):
     order = pair_order(np.random.default_rng(3))
     got = []
     with TLXForm(order, got.append) as form:
@@ -111,7 +117,7 @@ def test_a_half_filled_form_cannot_be_submitted(browser):  # noqa: F811
     assert len(got) == 1 and sum(got[0].weights.values()) == 15
 
 
-def test_vlink_study_tlx_saves_the_persons_answer(browser, tmp_path):  # noqa: F811
+def test_vlink_study_tlx_saves_the_persons_answer(browser, tmp_path):
     import json
     import re
     import subprocess
