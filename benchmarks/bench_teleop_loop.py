@@ -47,7 +47,7 @@ class TimedController(SharedController):
         return res
 
 
-def run(ticks: int, rate: float, seed: int = 0) -> dict[str, np.ndarray | int]:
+def run(ticks: int, rate: float, spin_s: float, seed: int = 0) -> dict[str, np.ndarray | int]:
     cfg = TeleopConfig(plot=False)
     arm = ArmModel(cfg.arm.tool_offset, tool_radius=cfg.arm.tool_radius_m)
     rng = np.random.default_rng(seed)
@@ -65,7 +65,7 @@ def run(ticks: int, rate: float, seed: int = 0) -> dict[str, np.ndarray | int]:
         perc = OraclePerception(0.0, 0.0, 30.0, rng)
         perc.reset()
         rep = teleop_loop(
-            op, KinematicRobot(arm, q0), perc, ctl, WallClock(), rate,
+            op, KinematicRobot(arm, q0), perc, ctl, WallClock(spin_s), rate,
             world=lambda t, q, sc=scene: WorldState(t, q, sc.obstacles),
             on_tick=lambda k, g=scene.goal: float(np.linalg.norm(k.p_next - g)) < 0.02,
             max_ticks=min(ticks - done, round(cfg.episode.time_limit_s * rate)),
@@ -82,15 +82,24 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=positive_int, default=10000)
     ap.add_argument("--rate", type=float, default=500.0)
+    ap.add_argument("--spin-ms", type=float, default=0.3,
+                    help="the wall clock's busy wait before each tick [ms]")  # fmt: skip
+    ap.add_argument("--realtime", type=int, default=0, metavar="PRIO",
+                    help="run under SCHED_FIFO at this priority (1-99; root or "
+                         "CAP_SYS_NICE), as loop.realtime_priority does in a session")  # fmt: skip
     args = ap.parse_args()
-    r = run(args.ticks, args.rate)
+    if args.realtime:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))
+    r = run(args.ticks, args.rate, args.spin_ms / 1e3)
     period = 1.0 / args.rate
     late = r["lateness"]
     # tick k starts at k*period + late[k]: the period error is the difference of lateness
     err = np.abs(np.diff(late))
     ms = 1e3
+    sched = f"SCHED_FIFO {args.realtime}" if args.realtime else "ordinary scheduling"
     print(f"teleop_loop on the wall clock at {args.rate:g} Hz, {r['ticks']} ticks "
-          f"({r['ticks'] * period:.1f} s), load average {os.getloadavg()[0]:.2f}")  # fmt: skip
+          f"({r['ticks'] * period:.1f} s), {sched}, spin {args.spin_ms:g} ms, "
+          f"load average {os.getloadavg()[0]:.2f}")  # fmt: skip
     print(f"  period error  median {np.median(err) * ms:.3f} ms  p99 "
           f"{np.percentile(err, 99) * ms:.3f} ms  max {err.max() * ms:.2f} ms")  # fmt: skip
     print(f"  lateness      median {np.median(late) * ms:.3f} ms  p99 "

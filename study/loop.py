@@ -62,7 +62,7 @@ class WallClock:
     """``time.perf_counter`` from the clock's creation; waits sleep, then spin the last
     ``spin_s`` [s] (the OS wakes a sleeper up to a scheduler tick late)."""
 
-    def __init__(self, spin_s: float = 0.0015) -> None:
+    def __init__(self, spin_s: float = 0.0003) -> None:
         self.spin_s = spin_s
         self._t0 = time.perf_counter()
 
