@@ -169,8 +169,32 @@ class TeleopConfig(Config):
     perception: PerceptionConfig = PerceptionConfig()
     scene: SceneConfig = SceneConfig()
     episode: EpisodeConfig = EpisodeConfig()
-    perception_kind: Literal["oracle", "detector"] = "oracle"
-    operators: tuple[Literal["direct", "careful"], ...] = Field(("direct",), min_length=1)
+    perception_kind: str = "oracle"
+    operators: tuple[str, ...] = Field(("direct",), min_length=1)
+
+    @field_validator("perception_kind")
+    @classmethod
+    def _registered_perception(cls, v: str) -> str:
+        from vlink.study.registry import PERCEPTIONS
+
+        if v not in PERCEPTIONS.names():
+            raise ValueError(
+                f"unknown perception {v!r}; registered: {', '.join(PERCEPTIONS.names())}"
+            )
+        return v
+
+    @field_validator("operators")
+    @classmethod
+    def _registered_operators(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        from vlink.study.registry import OPERATORS
+
+        bad = [o for o in v if o not in OPERATORS.names()]
+        if bad:
+            raise ValueError(
+                f"unknown operator {bad[0]!r}; registered: {', '.join(OPERATORS.names())}"
+            )
+        return v
+
     avoidance: tuple[bool, ...] = Field((True,), min_length=1)
 
     @field_validator("operators", "avoidance")

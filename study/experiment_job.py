@@ -21,6 +21,7 @@ from vlink.jobs import job_parser, print_summary, refuse_overrides, resolve_conf
 from vlink.runtime.viewer import FLAG_HELP, parse_viewer, show_study
 from vlink.study.config import TeleopConfig
 from vlink.study.preflight import check_study_perception, refuse_detector_keys
+from vlink.study.registry import PERCEPTIONS
 from vlink.study.scaling import add_scale_flags, scale_kwargs, shard_note
 
 DEFAULT_CONFIG = "configs/sim/teleop.yaml"
@@ -49,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--episodes", type=int, help="number of randomised scenes per condition")
     p.add_argument("--seed", type=int, help="seed of the scenes and the noise")
-    p.add_argument("--perception", choices=["oracle", "detector"], help="obstacle perception")
+    p.add_argument("--perception", choices=PERCEPTIONS.names(), help="obstacle perception")
     p.add_argument("--workers", type=int, help="processes (0: one per core)")
     p.add_argument("--viewer", metavar="rerun[:FILE.rrd]", help=FLAG_HELP)
     add_scale_flags(p)

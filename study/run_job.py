@@ -33,6 +33,7 @@ from vlink.jobs import job_parser, print_summary, resolve_config
 from vlink.runtime.viewer import FLAG_HELP, parse_viewer, show_study
 from vlink.study.config import TeleopConfig
 from vlink.study.preflight import check_study_perception, refuse_detector_keys
+from vlink.study.registry import OPERATORS, PERCEPTIONS
 from vlink.study.scaling import add_scale_flags, scale_kwargs, shard_note
 
 if TYPE_CHECKING:  # the study's modules load pybullet: imported once the config is valid
@@ -57,8 +58,8 @@ def run(
 def main(argv: list[str] | None = None) -> int:
     p = job_parser("run", __doc__, DEFAULT_CONFIG)
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--perception", choices=["oracle", "detector"], help="obstacle perception")
-    p.add_argument("--operator", choices=["direct", "careful"], help="simulated operator")
+    p.add_argument("--perception", choices=PERCEPTIONS.names(), help="obstacle perception")
+    p.add_argument("--operator", choices=OPERATORS.names(), help="simulated operator")
     p.add_argument("--no-avoidance", action="store_true", help="eq. (1) only, no virtual link")
     p.add_argument("--episodes", type=int, help="number of randomised scenes")
     p.add_argument("--seed", type=int, help="seed of the scenes and the noise")

@@ -158,7 +158,7 @@ def study_workers(cfg: TeleopConfig, backend: str = "local") -> int:
     detector runs in a ``vlink perceive`` process over TCP, which serves one controller
     process (a second would share its scene slot, tracker and estimates), and a
     ConfigError where more are asked for, or Ray's workers."""
-    tcp = cfg.perception_kind == "detector" and cfg.perception.detector.get("mode") == "tcp"
+    tcp = cfg.perception_kind == "detector" and cfg.perception.detector.mode == "tcp"
     if not tcp:
         return cfg.workers or default_workers()
     if backend == "ray":
