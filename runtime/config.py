@@ -115,12 +115,6 @@ class RuntimePerceptionConfig(PipelineConfig):
     detector_kind: Literal["onnx", "color"] = "onnx"
     transport: TransportConfig = TransportConfig()
 
-    def get(self, key: str, default: Any = None) -> Any:
-        """The value of field ``key`` (``default`` where there is no such field): the read
-        of study/study.py's ``study_workers``, written against the mapping this section
-        was; read the attributes instead."""
-        return getattr(self, key, default) if key in type(self).model_fields else default
-
     @field_validator("source", mode="before")
     @classmethod
     def _simulated_unless_said(cls, v: Any) -> Any:
