@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 
 from vlink.errors import ConfigError
 from vlink.study.config import TeleopConfig
+from vlink.study.scaling import check_ray_address, import_ray
 from vlink.study.store import Task
 
 if TYPE_CHECKING:
@@ -36,17 +37,6 @@ MAX_RETRIES = 3
 #: tasks in flight per CPU: enough to keep every worker busy, few enough that a stopped
 #: study leaves little unfinished work behind
 IN_FLIGHT_PER_CPU = 4
-
-
-def import_ray():
-    """The ``ray`` module, or one line saying how to install it."""
-    try:
-        import ray
-    except ImportError:
-        raise ConfigError(
-            "--backend ray needs Ray, which is not installed: pip install -e '.[ray]' (or make ray)"
-        ) from None
-    return ray
 
 
 def run_tasks_ray(
@@ -97,6 +87,8 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[None]:
         yield
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no report home from a study
+    if address and address != "auto":
+        check_ray_address(address)
     kw: dict = {"address": address} if address else {"num_cpus": max(1, workers)}
     try:
         ray.init(**kw, include_dashboard=False, log_to_driver=False, logging_level="ERROR")

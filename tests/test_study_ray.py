@@ -115,3 +115,13 @@ def test_a_missing_ray_is_one_line(monkeypatch, tmp_path, capsys) -> None:
     assert not (tmp_path / "r").exists()  # refused before any work
     assert cli(["run", "--out", str(tmp_path / "r"), *ARGS, "--address", "x:1"]) == 2
     assert "give it with --backend ray" in capsys.readouterr().err
+
+
+def test_no_cluster_at_the_address_is_one_line_before_any_work(tmp_path, capsys) -> None:
+    for address, says in (("127.0.0.1:1", "no Ray cluster at --address '127.0.0.1:1'"),
+                          ("nonsense", "give host:port or ray://host:port")):  # fmt: skip
+        argv = ["run", "--out", str(tmp_path / "r"), *ARGS, "--backend", "ray"]
+        assert cli([*argv, "--address", address]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and says in err, err
+    assert not (tmp_path / "r").exists()
