@@ -215,3 +215,18 @@ def test_same_scenes_pairs_the_conditions_trial_by_trial():
     assert [t.scene_seed for t in free.trials if t.condition == "with"] != [
         t.scene_seed for t in free.trials if t.condition == "without"
     ]
+
+
+def test_the_shipped_config_sets_every_key_to_its_default():
+    import yaml
+
+    from vlink.config import load_config
+
+    path = ROOT / "configs" / "study" / "userstudy.yaml"
+    cfg = load_config(UserStudyConfig, path)
+    assert cfg == UserStudyConfig(participants=cfg.participants)
+    raw = yaml.safe_load(path.read_text())
+    assert set(raw) == set(UserStudyConfig.model_fields)
+    for section in ("human", "answers"):
+        assert set(raw[section]) == set(type(getattr(cfg, section)).model_fields)
+    assert len(cfg.participants) == 8 and [p.skill for p in cfg.participants].count("skilled") == 4
