@@ -82,7 +82,8 @@ def test_vlink_config_prints_every_key_with_comments_and_reads_back(job, tmp_pat
         {"synth": "vlink.data.synth_job", "train": "vlink.training.train_job",
          "eval-loc": "vlink.localizer.eval_job", "run": "vlink.study.run_job",
          "experiment": "vlink.study.experiment_job", "perceive": "vlink.runtime.perceive_job",
-         "demo": "vlink.study.demo_job"}.get(job, "vlink.cli")
+         "demo": "vlink.study.demo_job", "study": "vlink.userstudy.study_job"}.get(job,
+                                                                                  "vlink.cli")
     )  # fmt: skip
     assert getattr(module, "DEFAULT_CONFIG", None) == default
     assert main(["config", job]) == 0

@@ -28,6 +28,7 @@ CONFIGS: dict[str, tuple[str, str | None]] = {
     "experiment": ("vlink.study.config:TeleopConfig", "configs/sim/teleop.yaml"),
     "perceive": ("vlink.runtime.perceive_job:PerceiveConfig", "configs/runtime/perceive.yaml"),
     "demo": ("vlink.study.config:TeleopConfig", "configs/runtime/demo.yaml"),
+    "study": ("vlink.userstudy.config:UserStudyConfig", "configs/study/userstudy.yaml"),
 }
 
 
