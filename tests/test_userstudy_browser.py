@@ -149,3 +149,27 @@ def test_vlink_study_tlx_saves_the_persons_answer(browser, tmp_path):
     assert saved["ratings"] == RATINGS and sum(saved["weights"].values()) == 15
     assert [tuple(p) for p in saved["order"]] == shown
     assert store.tlx("P01")["with"].overall == pytest.approx(saved["overall"])
+
+
+def test_the_form_listens_on_this_machine_only():
+    import socket
+
+    form = TLXForm(pair_order(np.random.default_rng(0)), lambda a: None).start()
+    try:
+        assert form.url.startswith("http://127.0.0.1:")
+        with socket.create_connection(("127.0.0.1", form.port), timeout=5):
+            pass
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.connect(("10.255.255.255", 1))  # no packet is sent: the route's own address
+            ip = s.getsockname()[0]
+        except OSError:
+            ip = "127.0.0.1"
+        finally:
+            s.close()
+        if ip.startswith("127."):
+            pytest.skip("this machine has no other interface to try")
+        with pytest.raises(OSError):
+            socket.create_connection((ip, form.port), timeout=2).close()
+    finally:
+        form.close()
