@@ -152,27 +152,6 @@ class PerceptionPipeline:
         res.timings = {"detect": t_detect, **res.timings}
         return res
 
-    def process(
-        self,
-        stamp_s: float,
-        rgb: np.ndarray,
-        depth_m: np.ndarray,
-        K: np.ndarray,
-        T_world_cam: np.ndarray,
-        free_space: Callable[[np.ndarray, float], bool] | None = None,
-        depth_for: Callable[[list[Detection]], np.ndarray] | None = None,
-    ) -> FrameResult:
-        """:meth:`process_frame` of the frame ``(stamp_s, rgb, depth_m, K, T_world_cam)``;
-        ``depth_for(detections)``: the depth to localise in once the boxes are known (a
-        simulated camera's deferred noise; :mod:`vlink.runtime.sources.kinect_sim`)."""
-        frame = Frame(stamp_s, rgb, depth_m, K, T_world_cam)
-        dets, t_detect = self.detect(frame)
-        if depth_for is not None:
-            frame = frame.with_depth(depth_for(dets))
-        res = self.update(frame, dets, free_space)
-        res.timings = {"detect": t_detect, **res.timings}
-        return res
-
     def obstacles(self, now_s: float) -> list[ObstacleMsg]:
         """The confirmed obstacle tracks, sigma grown to ``now_s``, as wire messages."""
         out = []

@@ -83,6 +83,7 @@ class KinectWorker:
         from vlink.data.render import KinectCamera
         from vlink.geometry import intrinsics
         from vlink.runtime.scene_view import SceneView
+        from vlink.runtime.sources.kinect_sim import KinectSimSource
 
         self.cfg = cfg
         self.detector = cfg.sim.perception_kind == "detector"
@@ -100,6 +101,8 @@ class KinectWorker:
         )
         self.pipeline = None
         self.rng = np.random.default_rng(cfg.sim.seed)
+        # the detector reads the Kinect through the frame-source seam, as the study does
+        self.source = KinectSimSource(self.view, self.rng)
         if self.detector:
             from vlink.runtime.config import runtime_config
             from vlink.runtime.perception import load_detector
@@ -123,10 +126,11 @@ class KinectWorker:
         t0 = time.perf_counter()
         if req["reset"] and self.pipeline is not None:
             self.pipeline.reset()
-        self.view.set_state(req["q"], _ball_msgs(req["balls"]))
-        rgb, depth = self.view.render(None)
+        stamp = req["t"]
+        self.source.show(stamp, req["q"], _ball_msgs(req["balls"]))
+        frame = self.source.read()
+        rgb, depth, K = frame.rgb, frame.depth_m, frame.K
         t1 = time.perf_counter()
-        K, stamp = self.view.K, req["t"]
         boxes: list[tuple[list[float], str, float]] = []
         obstacles = []
         if self.pipeline is not None:
@@ -134,10 +138,9 @@ class KinectWorker:
             def free(c: np.ndarray, r: float) -> bool:
                 return sees_through(depth, K, self.T_cam_world, c)
 
-            def noisy(dets: list) -> np.ndarray:
-                return self.view.add_noise_in_boxes(depth, [d.box_xyxy for d in dets], self.rng)
-
-            res = self.pipeline.process(stamp, rgb, depth, K, self.T, free, noisy)
+            dets, _ = self.pipeline.detect(frame)
+            noisy = self.source.finish(frame, [d.box_xyxy for d in dets])
+            res = self.pipeline.update(noisy, dets, free)
             boxes = [(d.box_xyxy.tolist(), d.class_name, float(d.score)) for d in res.detections]
             obstacles = self.pipeline.obstacles(stamp)
         else:
