@@ -184,7 +184,7 @@ def test_perception(name):
 def _device_names():
     from vlink.teleop.devices import DEVICES
 
-    return list(DEVICES)
+    return DEVICES.names()
 
 
 @pytest.mark.parametrize("name", _device_names())
@@ -195,8 +195,7 @@ def test_master_device_is_built_from_its_config_and_refuses_when_absent(name):
     from vlink.controller.protocols import DeviceError, MasterDevice
     from vlink.teleop.devices import DEVICES, make_master_device
 
-    cfg_cls, _ = DEVICES[name]
-    dev = make_master_device(cfg_cls())
+    dev = make_master_device(DEVICES.config_class(name)())
     assert isinstance(dev, MasterDevice)
     if name in ("spacemouse", "forcedimension"):
         with pytest.raises(DeviceError) as e:

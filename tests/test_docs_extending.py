@@ -153,21 +153,27 @@ def test_add_a_robot(tmp_path):
 def test_add_a_master_device(tmp_path):
     from vlink.controller.kinematics import ArmModel
     from vlink.controller.protocols import DeviceError, MasterDevice
+    from vlink.registry import Registry
     from vlink.study.robot_kinematic import KinematicRobot
     from vlink.study.scene import R_TOOL_DOWN
     from vlink.teleop.devices import DEVICES
 
     module_src, registration = section_blocks("Add a master device")[:2]
     mod = import_file(tmp_path, "replay", module_src)
-    devices = dict(DEVICES)
-    exec("devices = {" + registration + "}", ns := {**vars(mod)})
-    devices.update(ns["devices"])
-    assert list(devices)[-1] == "replay"
+    # the registration line, run against a registry holding teleop/devices' entries
+    devices = Registry("master device")
+    for name in DEVICES.names():
+        cls = DEVICES.config_class(name)
+        devices.register(
+            cls, lambda cfg, inbox, period_s, n=name: DEVICES.make(cfg, inbox, period_s)
+        )
+    exec(registration, {"DEVICES": devices, **vars(mod)})
+    assert devices.names()[-1] == "replay" and "replay" not in DEVICES.names()
 
     csv = tmp_path / "trial.csv"
     csv.write_text("t,vx,vy,vz\n0.0,0.04,0,0\n0.2,0,0.04,0\n0.4,0,0,0\n", encoding="utf-8")
-    cfg_cls, build = devices["replay"]
-    master = build(cfg_cls(path=str(csv)), None, 0.002)
+    cfg_cls = devices.config_class("replay")
+    master = devices.make(cfg_cls(path=str(csv)), None, 0.002)
     assert isinstance(master, MasterDevice) and not master.connected
     arm = ArmModel()
     robot = KinematicRobot(arm, arm.solve_ik(np.array([0.55, -0.25, 0.45]), R_TOOL_DOWN))
@@ -181,6 +187,6 @@ def test_add_a_master_device(tmp_path):
     assert rep.ticks == 201
     np.testing.assert_allclose(dp, [0.008, 0.008, 0.0], atol=1e-3)
     np.testing.assert_array_equal(master.forces[-1], np.zeros(3))
-    bad = build(cfg_cls(path=str(tmp_path / "missing.csv")), None, 0.002)
+    bad = devices.make(cfg_cls(path=str(tmp_path / "missing.csv")), None, 0.002)
     with pytest.raises(DeviceError, match=r"replay: cannot read .*missing\.csv"):
         bad.connect()
