@@ -163,10 +163,7 @@ def test_add_a_master_device(tmp_path):
     # the registration line, run against a registry holding teleop/devices' entries
     devices = Registry("master device")
     for name in DEVICES.names():
-        cls = DEVICES.config_class(name)
-        devices.register(
-            cls, lambda cfg, inbox, period_s, n=name: DEVICES.make(cfg, inbox, period_s)
-        )
+        devices.register(DEVICES.config_class(name), DEVICES.make)
     exec(registration, {"DEVICES": devices, **vars(mod)})
     assert devices.names()[-1] == "replay" and "replay" not in DEVICES.names()
 
