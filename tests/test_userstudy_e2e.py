@@ -117,6 +117,12 @@ def test_the_report_matches_the_raw_data(study):
             if row["group"] in ("all", raw[p]["skill"])
         )
         assert row["collided"] == want
+        assert row["reached"] == sum(
+            t is not None
+            for p in ids
+            if row["group"] in ("all", raw[p]["skill"])
+            for t in raw[p]["times"][row["condition"]]
+        )
     # the mixed model of time has an EMM per cell; the figures exist as PNG files
     assert {(e["condition"], e["skill"]) for e in analysis["models"]["time"]["emm"]} == {
         (c, g) for c in ("with", "without") for g in ("skilled", "non-skilled")

@@ -5,8 +5,9 @@ is the mean over its recorded trials that reached the goal, its collision count 
 number of its recorded trials that touched the obstacle, its workload the NASA-TLX it
 filled after the condition. Practice trials are never analysed.
 
-- Collisions per condition and skill group: trials, collided trials, rate, and the mean
-  count per participant.
+- Collisions per condition and skill group: trials, collided trials, rate, the mean
+  count per participant, and the trials that reached the goal (a trial that did not has no
+  completion time: it is left out of the time figures, not counted as the time limit).
 - Completion time per condition: the mean over participants with a Student-t 95 %
   interval, and the relative change mean_with / mean_without − 1 (the paper: 50.64 s →
   46.27 s, −8.64 %); also the mean of the participants' own changes.
@@ -141,6 +142,7 @@ def analyze(data: StudyData) -> dict:
                     "group": s,
                     "trials": len(rs),
                     "collided": sum(r.collisions > 0 for r in rs),
+                    "reached": sum(r.success for r in rs),
                     "rate": (sum(r.collisions > 0 for r in rs) / len(rs)) if rs else None,
                     "per_participant": mean_ci(per),
                 }

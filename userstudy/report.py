@@ -59,13 +59,14 @@ def report_markdown(result: dict, models: dict, title: str = "vlink study") -> s
         "",
         "## Collisions (Fig. 9b)",
         "",
-        "| condition | group | trials | collided | rate | per participant (mean, 95 % CI) |",
-        "|---|---|---|---|---|---|",
+        "| condition | group | trials | collided | rate | per participant (mean, 95 % CI) "
+        "| reached the goal |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in result["collisions"]:
         L.append(
             f"| {r['condition']} | {r['group']} | {r['trials']} | {r['collided']} | "
-            f"{_f(r['rate'], '.3f')} | {_ci(r['per_participant'])} |"
+            f"{_f(r['rate'], '.3f')} | {_ci(r['per_participant'])} | {r['reached']} |"
         )
     L += [
         "",
