@@ -39,11 +39,15 @@ def test_all_nan_depth(method):
 
 @pytest.mark.parametrize("method", METHODS)
 def test_nan_holes_are_ignored(method, ball):
+    """A NaN pixel is missing data: a third of them gone moves no method's estimate by more
+    than 5 mm (a NaN read as 0 m, or as a far wall, would move it by the ball's size)."""
     depth, box = ball
     holes = depth.copy()
     holes[::3, ::2] = np.nan
     est = localize(holes, box, K, method)
+    whole = localize(depth, box, K, method)
     assert est is not None and np.all(np.isfinite(est.center))
+    assert np.linalg.norm(est.center - whole.center) < 0.005
 
 
 @pytest.mark.parametrize("method", METHODS)
