@@ -33,7 +33,38 @@ from vlink.study.config import OperatorConfig
 F64 = NDArray[np.float64]
 
 
-class SimulatedOperator:
+class SimulatedHand:
+    """The master side of a simulated person: the handle moves as the operator decides
+    (``_twist`` (6,), set by the operator's own loop) and is stiff to the rendered force,
+    which is recorded (``force``, ``peak_force`` [N]), not obeyed."""
+
+    _twist: F64
+    force: F64
+    peak_force: float
+
+    def connect(self) -> None:
+        """Nothing to open: the operator is simulated."""
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    @property
+    def connected(self) -> bool:
+        return True
+
+    def read(self, t: float) -> MasterReading:
+        return MasterReading(self._twist.copy())
+
+    def read_twist(self, t: float) -> F64:
+        """The twist part of :meth:`read` (6,): linear [m/s], angular [rad/s]."""
+        return self._twist.copy()
+
+    def apply_force(self, force: F64) -> None:
+        self.force = np.asarray(force, dtype=np.float64)
+        self.peak_force = max(self.peak_force, float(np.linalg.norm(self.force)))
+
+
+class SimulatedOperator(SimulatedHand):
     """An operator model behind :class:`MasterDevice` (see the module docstring).
 
     Args:
@@ -69,28 +100,6 @@ class SimulatedOperator:
         self.force = np.zeros(3)
         self.peak_force = 0.0
         self.waypoint: F64 | None = None
-
-    # -- MasterDevice --------------------------------------------------------------------
-    def connect(self) -> None:
-        """Nothing to open: the operator is simulated."""
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-    @property
-    def connected(self) -> bool:
-        return True
-
-    def read(self, t: float) -> MasterReading:
-        return MasterReading(self._twist.copy())
-
-    def read_twist(self, t: float) -> F64:
-        """The twist part of :meth:`read`."""
-        return self._twist.copy()
-
-    def apply_force(self, force: F64) -> None:
-        self.force = np.asarray(force, dtype=np.float64)
-        self.peak_force = max(self.peak_force, float(np.linalg.norm(self.force)))
 
     # -- the operator's loop -------------------------------------------------------------
     def observe(self, t: float, p_tool: ArrayLike) -> None:

@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vlink.controller.perception import BallState
-from vlink.controller.protocols import MasterReading
+from vlink.study.operators import SimulatedHand
 from vlink.userstudy.config import HumanModelConfig
 
 F64 = NDArray[np.float64]
@@ -72,7 +72,7 @@ def fitts_time(a: float, b: float, amplitude: float, width: float) -> float:
     return a + b * float(np.log2(amplitude / width + 1.0))
 
 
-class HumanOperator:
+class HumanOperator(SimulatedHand):
     """The model of the module docstring behind :class:`vlink.controller.protocols.Operator`.
 
     Args:
@@ -119,28 +119,6 @@ class HumanOperator:
         self.peak_force = 0.0
         self.submovements = 0
         self.waypoint: F64 | None = None
-
-    # -- MasterDevice ---------------------------------------------------------------------
-    def connect(self) -> None:
-        """Nothing to open: the operator is simulated."""
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-    @property
-    def connected(self) -> bool:
-        return True
-
-    def read(self, t: float) -> MasterReading:
-        return MasterReading(self._twist.copy())
-
-    def read_twist(self, t: float) -> F64:
-        """The twist part of :meth:`read` (6,): linear [m/s], angular zero."""
-        return self._twist.copy()
-
-    def apply_force(self, force: F64) -> None:
-        self.force = np.asarray(force, dtype=np.float64)
-        self.peak_force = max(self.peak_force, float(np.linalg.norm(self.force)))
 
     # -- the operator's loop --------------------------------------------------------------
     def beliefs(self) -> list[tuple[F64, float]]:
