@@ -1,7 +1,7 @@
 """vlink study: the study with people, from setup to figures.
 
     vlink study setup [CONFIG] --out STUDY [key=value ...]
-    vlink study run STUDY --participant P01 [--operator human|direct|careful]
+    vlink study run STUDY --participant P01 --operator human      # or direct, careful
     vlink study analyze STUDY [--out DIR]
     vlink study simulate [CONFIG] --out STUDY [--operator human] [key=value ...]
     vlink study scenes STUDY --participant P01 --condition without --out scenes.yaml
