@@ -1,13 +1,13 @@
 """vlink study: the study with people, from setup to figures.
 
-    vlink study setup [CONFIG] --out STUDY [key=value ...]
-    vlink study run STUDY --participant P01 --operator human      # or direct, careful
-    vlink study analyze STUDY [--out DIR]
-    vlink study simulate [CONFIG] --out STUDY [--operator human] [key=value ...]
-    vlink study scenes STUDY --participant P01 --condition without --out scenes.yaml
-    vlink study import STUDY --participant P01 --condition without [--session DIR]
-    vlink study tlx STUDY --participant P01 --condition with [--port 8766]
-    vlink study calibrate --out calibration.json [--scenes 40]
+    vlink study setup configs/study/userstudy.yaml --out runs/study trials=4
+    vlink study run runs/study --participant P01 --operator human   # or direct, careful
+    vlink study analyze runs/study --out runs/study/analysis
+    vlink study simulate configs/study/simulated.yaml --out runs/sim --operator human
+    vlink study scenes runs/study --participant P01 --condition without --out scenes.yaml
+    vlink study import runs/study --participant P01 --condition without --session runs/s1
+    vlink study tlx runs/study --participant P01 --condition with --port 8766
+    vlink study calibrate --out calibration.json --scenes 40
 
 ``setup`` writes STUDY/study.yaml and each participant's plan (counterbalanced condition
 order, goals drawn per trial). ``run`` runs (or resumes) one participant's session: the
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import argparse
 
-from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.jobs import JobParser, job_parser, print_summary, resolve_config
 
 DEFAULT_CONFIG = "configs/study/userstudy.yaml"
 COMMANDS = ("setup", "run", "analyze", "simulate", "scenes", "import", "tlx", "calibrate")
@@ -82,7 +82,7 @@ def run(argv: list[str]) -> int:
     from vlink.userstudy.simulated import simulate_sessions
     from vlink.userstudy.store import StudyStore
 
-    p = argparse.ArgumentParser(prog="vlink study run", description="run or resume a session")
+    p = JobParser(prog="vlink study run", description="run or resume a session")
     p.add_argument("study", help="the study folder (vlink study setup)")
     p.add_argument("--participant", required=True, help="the participant's id")
     _operator_flag(p)
@@ -114,7 +114,7 @@ def _trial_line(r) -> str:
 def analyze(argv: list[str]) -> int:
     from vlink.userstudy.simulated import analyze_folder
 
-    p = argparse.ArgumentParser(prog="vlink study analyze", description="the study's figures")
+    p = JobParser(prog="vlink study analyze", description="the study's figures")
     p.add_argument("study", help="the study folder")
     p.add_argument("--out", help="output folder (default STUDY/analysis)")
     args = p.parse_args(argv)
@@ -147,7 +147,7 @@ def simulate(argv: list[str]) -> int:
 
 
 def _person_flags(prog: str, what: str) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=f"vlink study {prog}", description=what)
+    p = JobParser(prog=f"vlink study {prog}", description=what)
     p.add_argument("study", help="the study folder")
     p.add_argument("--participant", required=True, help="the participant's id")
     p.add_argument("--condition", required=True, help="the condition")
@@ -198,7 +198,7 @@ def tlx(argv: list[str]) -> int:
     from vlink.userstudy.store import StudyStore
     from vlink.userstudy.tlx import pair_order
 
-    p = argparse.ArgumentParser(prog="vlink study tlx", description="the NASA-TLX form")
+    p = JobParser(prog="vlink study tlx", description="the NASA-TLX form")
     p.add_argument("study", help="the study folder")
     p.add_argument("--participant", required=True, help="the participant's id")
     p.add_argument("--condition", required=True, help="the condition just finished")
@@ -246,7 +246,7 @@ def calibrate(argv: list[str]) -> int:
     from vlink.userstudy.simulated import teleop_config
     from vlink.userstudy.trials import SimTrialRunner
 
-    p = argparse.ArgumentParser(
+    p = JobParser(
         prog="vlink study calibrate",
         description="fit the human model to the paper's without figures",
     )
