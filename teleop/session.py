@@ -53,22 +53,43 @@ IDLE_POLL_S = 0.01
 
 class LivePerception:
     """The detector's tracks as they come back from the ``kinect`` worker: the
-    :class:`~vlink.controller.perception.ObstaclePerception` the loop asks."""
+    :class:`~vlink.controller.perception.ObstaclePerception` the loop asks.
 
-    def __init__(self) -> None:
+    Each :meth:`reset` starts a new ``epoch``; the session's requests carry it and the
+    worker's replies echo it. A reply of an older epoch (in flight across a reset: another
+    trial's world, or the tracks the reset is about to drop) is ignored. ``delivered``
+    turns True only with a reply whose tracker has seen ``confirm_hits`` frames since its
+    reset: before that no track can be confirmed, and an empty list is no news, not free
+    space (:func:`vlink.controller.perception.has_reported`).
+
+    Args:
+        confirm_hits: the tracker's hits to confirm a track
+            (:class:`vlink.runtime.tracking.TrackingConfig`).
+    """
+
+    def __init__(self, confirm_hits: int = 1) -> None:
         self._lock = threading.Lock()
+        self.confirm_hits = confirm_hits
+        self.epoch = 0
         self.reset()
 
     def reset(self) -> None:
         with self._lock:
             self._current: list[ObstacleEstimate] = []
             self.delivered = False
+            self.epoch += 1
 
-    def update(self, obstacles: list) -> None:
+    def update(self, obstacles: list, epoch: int, frames: int) -> bool:
+        """Take a reply's ``obstacles`` if it is of this ``epoch``, the tracker having seen
+        ``frames`` frames since its reset; whether it was taken."""
         from vlink.runtime.perception import to_estimates
 
         with self._lock:
-            self._current, self.delivered = to_estimates(obstacles), True
+            if epoch != self.epoch:
+                return False
+            if frames >= self.confirm_hits:
+                self._current, self.delivered = to_estimates(obstacles), True
+            return True
 
     def estimates(self, t: float, world: WorldState) -> list[ObstacleEstimate]:
         with self._lock:
@@ -160,7 +181,10 @@ class Session:
             if out is not None else None
         )  # fmt: skip
         if sim.perception_kind == "detector":
-            self.perception: Any = LivePerception()
+            from vlink.runtime.config import runtime_config
+
+            hits = runtime_config(sim.perception).tracking.confirm_hits
+            self.perception: Any = LivePerception(hits)
         else:
             from vlink.study.perception import make_perception
 
@@ -357,6 +381,7 @@ class Session:
     def _request(self, role: str) -> dict | None:
         with self._lock:
             last, reset = self._last, self._reset_pending
+            epoch = getattr(self.perception, "epoch", 0)
             if role == "kinect":
                 self._reset_pending = False
             return request(
@@ -365,6 +390,7 @@ class Session:
                 experimenter=self.experimenter and self.cfg.experimenter_view,
                 reset=reset and role == "kinect",
                 record=self.recorder is not None and role == "kinect" and self.mode == "running",
+                epoch=epoch,
             )  # fmt: skip
 
     def _on_reply(self, reply: dict) -> None:
@@ -383,7 +409,7 @@ class Session:
             self.kinect_s.append(sum(reply["timings"].values()))
             del self.kinect_s[:-2000]
             if isinstance(self.perception, LivePerception):
-                self.perception.update(reply["obstacles"])
+                self.perception.update(reply["obstacles"], reply["epoch"], reply["frames"])
         if self.on_screen is not None:
             for sid, data in reply["jpegs"].items():
                 self.on_screen(sid, reply["input_seq"], reply["t"], data)

@@ -11,7 +11,9 @@ workspace of :mod:`vlink.data.scene`:
   PerceptionPipeline`, the depth noise in the boxes); replies with the obstacle tracks,
   the boxes, and, at the screens' rate, the colour view scaled to ``screens.kinect_size``
   with the boxes drawn, as JPEG. With the oracle it draws the oracle's balls' outlines
-  instead (labelled so).
+  instead (labelled so). A reply echoes the request's ``epoch`` and counts the ``frames``
+  the tracker has seen since its last reset: before ``confirm_hits`` of them no track can
+  be confirmed, so its empty list is no news (:class:`vlink.teleop.session.LivePerception`).
 - ``screens``: renders the two hand-eye cameras (:mod:`vlink.teleop.cameras`) and, when
   asked, the experimenter's orbit view; replies with their JPEGs.
 
@@ -46,17 +48,19 @@ def request(
     experimenter: bool = False,
     reset: bool = False,
     record: bool = False,
+    epoch: int = 0,
 ) -> dict[str, Any]:
     """One render request: the world at loop time ``t`` [s] (joints ``q`` (7,) [rad], balls
     as (class name, centre [m], radius [m]), tool pose), the latest input's sequence number
     (carried to the screens, for the input-to-screen latency), the orbit (yaw, pitch [rad],
     distance [m]); ``reset``: a new trial (the tracker forgets); ``record``: reply with the
-    full Kinect colour and depth too."""
+    full Kinect colour and depth too; ``epoch``: the session's perception epoch, echoed in
+    the reply (a reply of an older epoch is no news of this trial)."""
     return {
         "seq": seq, "t": float(t), "q": [float(x) for x in q], "balls": balls,
         "p_tool": [float(x) for x in p_tool], "R_tool": np.asarray(R_tool).tolist(),
         "input_seq": int(input_seq), "orbit": orbit, "experimenter": experimenter,
-        "reset": reset, "record": record,
+        "reset": reset, "record": record, "epoch": int(epoch),
     }  # fmt: skip
 
 
@@ -117,6 +121,8 @@ class KinectWorker:
         rate = cfg.sim.perception.rate_hz if self.detector else cfg.screens.rate_hz
         self.show_every = max(round(rate / cfg.screens.rate_hz), 1)
         self._n = 0
+        #: frames the tracker has seen since its last reset (a reply's ``frames``)
+        self._frames = 0
 
     def handle(self, req: dict) -> dict:
         import cv2
@@ -126,6 +132,7 @@ class KinectWorker:
         t0 = time.perf_counter()
         if req["reset"] and self.pipeline is not None:
             self.pipeline.reset()
+            self._frames = 0
         stamp = req["t"]
         self.source.show(stamp, req["q"], _ball_msgs(req["balls"]))
         frame = self.source.read()
@@ -143,6 +150,7 @@ class KinectWorker:
             res = self.pipeline.update(noisy, dets, free)
             boxes = [(d.box_xyxy.tolist(), d.class_name, float(d.score)) for d in res.detections]
             obstacles = self.pipeline.obstacles(stamp)
+            self._frames += 1
         else:
             from vlink.teleop.cameras import sphere_box
 
@@ -156,8 +164,8 @@ class KinectWorker:
         self._n += 1
         out = {
             "seq": req["seq"], "t": stamp, "input_seq": req["input_seq"], "jpegs": {},
-            "obstacles": obstacles, "boxes": boxes,
-            "timings": {"render": t1 - t0, "detect": t2 - t1},
+            "obstacles": obstacles, "boxes": boxes, "epoch": req.get("epoch", 0),
+            "frames": self._frames, "timings": {"render": t1 - t0, "detect": t2 - t1},
         }  # fmt: skip
         if req["record"]:
             out["record"] = {"rgb": rgb, "depth": depth, "K": K, "T_world_cam": self.T,
