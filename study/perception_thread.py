@@ -11,6 +11,11 @@ Faults reach the loop as :class:`vlink.controller.protocols.DeviceError`, which 
 arm (:func:`vlink.study.loop.teleop_loop`): the inner perception raised (the message names
 its error), or it has not answered for ``stall_s`` [s] (a camera that stopped sending).
 The thread is a daemon and :meth:`close` joins it.
+
+``delivered`` is the inner perception's, taken with the list it came with: it turns True
+only once :meth:`estimates` returns that first report (never while the worker still holds
+it). A worker that :meth:`close` could not join in time keeps its own stop flag and hands
+nothing more over (an old episode's estimates never reach a new one).
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ class BackgroundPerception:
         self._lock = threading.Lock()
         self._world: WorldState | None = None
         self._current: list[ObstacleEstimate] = []
+        self._delivered = False
         self._error: BaseException | None = None
         self._busy_since: float | None = None
         self._stop = threading.Event()
@@ -45,16 +51,21 @@ class BackgroundPerception:
 
     @property
     def delivered(self) -> bool:
-        """Whether the inner perception has released its first report."""
-        return bool(getattr(self.inner, "delivered", True))
+        """Whether the inner perception's first report is the list :meth:`estimates` gives."""
+        with self._lock:
+            return self._delivered
 
     def reset(self) -> None:
         """Stop the worker, reset the inner perception, and start a fresh worker."""
         self.close()
         self.inner.reset()
-        self._world, self._current, self._error, self._busy_since = None, [], None, None
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._work, name="vlink-perception", daemon=True)
+        with self._lock:
+            self._world, self._current, self._error, self._busy_since = None, [], None, None
+            self._delivered = False
+        self._stop = threading.Event()
+        self._thread = threading.Thread(
+            target=self._work, args=(self._stop,), name="vlink-perception", daemon=True
+        )
         self._thread.start()
 
     def estimates(self, t: float, world: WorldState) -> list[ObstacleEstimate]:
@@ -78,9 +89,9 @@ class BackgroundPerception:
             self._thread.join(timeout=5.0)
             self._thread = None
 
-    def _work(self) -> None:
+    def _work(self, stop: threading.Event) -> None:
         seen: WorldState | None = None
-        while not self._stop.is_set():
+        while not stop.is_set():
             with self._lock:
                 world = self._world
             if world is None or world is seen:
@@ -93,7 +104,11 @@ class BackgroundPerception:
                 out = list(self.inner.estimates(world.t, world))
             except BaseException as e:
                 with self._lock:
-                    self._error, self._busy_since = e, None
+                    if not stop.is_set():
+                        self._error, self._busy_since = e, None
                 return
+            delivered = bool(getattr(self.inner, "delivered", True))
             with self._lock:
-                self._current, self._busy_since = out, None
+                if stop.is_set():
+                    return
+                self._current, self._delivered, self._busy_since = out, delivered, None
