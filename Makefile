@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml constraints.txt scripts/system_deps.sh scripts/check_di
 		|| { rm -rf $(VENV); $(PYTHON) -m venv $(VENV); }
 	$(BIN)/python -m pip install --quiet --upgrade "pip>=24" "setuptools>=71,<81" wheel
 	$(BIN)/python -m pip install --quiet -c constraints.txt torch torchvision
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev,devices]'
 	@touch $(STAMP)
 
 demo: $(STAMP)

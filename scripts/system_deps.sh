@@ -6,11 +6,12 @@
 #                                    torch.compile's C++ kernels need a compiler and Python.h
 #   python3-venv                     Debian's Python makes no venv without it (ensurepip)
 #   chromium, chromium-driver        the headless browser of the `vlink teleop` page's tests
+#   libhidapi-hidraw0                 hidapi, which easyhid opens for a SpaceMouse (--device spacemouse)
 #                                    (Selenium drives /usr/bin/chromedriver; nothing downloaded)
 # As root this installs them with apt-get; otherwise it prints the one command to run.
 set -euo pipefail
 pkgs=(libusb-1.0-0 libegl1 libegl-mesa0 libgl1 build-essential python3-dev python3-venv
-      chromium chromium-driver)
+      chromium chromium-driver libhidapi-hidraw0)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
