@@ -34,13 +34,17 @@ CHROMEDRIVER = "/usr/bin/chromedriver"
 
 
 def open_browser(width: int = 1100, height: int = 900) -> Any:
-    """A headless chromium (Selenium WebDriver); skips the test where it is not installed."""
+    """A headless chromium (Selenium WebDriver). Where it is not installed the test skips,
+    except in CI (``CI`` set, as ``.ci/run`` does), where `make` must have installed it."""
     webdriver = pytest.importorskip("selenium.webdriver")
     from selenium.webdriver.chrome.service import Service
 
     for path in (CHROMIUM, CHROMEDRIVER):
         if not os.access(path, os.X_OK):
-            pytest.skip(f"{path} is not installed (scripts/system_deps.sh installs it)")
+            why = f"{path} is not installed (scripts/system_deps.sh installs it)"
+            if os.environ.get("CI"):
+                pytest.fail(why)
+            pytest.skip(why)
     opts = webdriver.ChromeOptions()
     opts.binary_location = CHROMIUM
     for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
