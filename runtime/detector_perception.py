@@ -85,7 +85,9 @@ class DetectorPerception:
         self.source = source
         self.source.open()
         self.pipeline = PerceptionPipeline(self.detector, cfg, np.random.default_rng(seeds[2]))
-        self.ticks = Ticks(cfg.rate_hz, cfg.latency_s + cfg.faults.extra_latency_s)
+        self.ticks = Ticks(
+            cfg.rate_hz, cfg.latency_s + cfg.faults.extra_latency_s, cfg.tracking.confirm_hits
+        )
         self.stats = PerceptionStats()
         if isinstance(source, KinectSimSource):  # the camera is known before its first frame
             cam = source.view.camera
@@ -184,7 +186,8 @@ class DetectorPerception:
 
     @property
     def delivered(self) -> bool:
-        """Whether a frame's estimates have been released this episode."""
+        """Whether the tracker's ``confirm_hits``-th frame of this episode has been released
+        (before it no track can be confirmed: an empty list is no news)."""
         return self.ticks.delivered
 
     def figures(self) -> PerceptionFigures:

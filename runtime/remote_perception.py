@@ -35,7 +35,7 @@ class RemotePerception:
         self.cfg = cfg
         self.client = client or shared_client(cfg.transport)
         self.latency_s = cfg.latency_s + cfg.faults.extra_latency_s
-        self.ticks = Ticks(cfg.rate_hz, 0.0)
+        self.ticks = Ticks(cfg.rate_hz, 0.0, cfg.tracking.confirm_hits)
         # the camera of `vlink perceive`'s view: the Kinect v2 on its nominal mount
         from vlink.data.render import KinectCamera
         from vlink.data.workspace import kinect_T_world_cam
@@ -73,13 +73,13 @@ class RemotePerception:
                 continue
             self.stats.frames += 1
             self.stats.score(truth, got.obstacles)
-            self.ticks.current = to_estimates(got.obstacles)
-            self.ticks.delivered = True
+            self.ticks.deliver(to_estimates(got.obstacles))
         return self.ticks.current
 
     @property
     def delivered(self) -> bool:
-        """Whether an estimate has come back this episode."""
+        """Whether the server's tracker has had ``confirm_hits`` frames of this episode
+        (:class:`~vlink.runtime.ticks.Ticks`: before, an empty list is no news)."""
         return self.ticks.delivered
 
     def figures(self) -> PerceptionFigures:
