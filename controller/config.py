@@ -12,6 +12,7 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
+from vlink.errors import ConfigError
 
 Vec3 = tuple[float, float, float]
 
@@ -45,7 +46,7 @@ class WholeArmConfig(Config):
     @model_validator(mode="after")
     def _band(self) -> WholeArmConfig:
         if self.influence_m <= self.margin_m:
-            raise ValueError(
+            raise ConfigError(
                 f"whole_arm.influence_m={self.influence_m:g} must exceed "
                 f"whole_arm.margin_m={self.margin_m:g}: the damper acts between the two"
             )
@@ -86,9 +87,9 @@ class ControllerConfig(Config):
     @model_validator(mode="after")
     def _hysteresis(self) -> ControllerConfig:
         if self.release_cos < 0 or -self.release_cos > self.activate_cos:
-            raise ValueError("need -release_cos <= activate_cos (a hysteresis band)")
+            raise ConfigError("need -release_cos <= activate_cos (a hysteresis band)")
         if not any(abs(c) > 0 for c in self.bias_direction):
-            raise ValueError("bias_direction must not be the zero vector")
+            raise ConfigError("bias_direction must not be the zero vector")
         return self
 
 
@@ -102,5 +103,5 @@ class FeedbackConfig(Config):
     @classmethod
     def _positive(cls, v: Vec3) -> Vec3:
         if any(not x > 0 for x in v):
-            raise ValueError("damping gains must be > 0")
+            raise ConfigError("damping gains must be > 0")
         return v

@@ -22,6 +22,8 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
+from vlink.errors import InputError
+
 F64 = NDArray[np.float64]
 
 
@@ -50,9 +52,9 @@ def dls_inverse(J: ArrayLike, lam: float) -> F64:
     """
     J = np.asarray(J, dtype=np.float64)
     if J.ndim != 2:
-        raise ValueError(f"J must be 2-D, got shape {J.shape}")
+        raise InputError(f"J must be 2-D, got shape {J.shape}")
     if not lam >= 0:
-        raise ValueError(f"damping must be >= 0, got {lam}")
+        raise InputError(f"damping must be >= 0, got {lam}")
     A = J @ J.T
     A[np.diag_indices(J.shape[0])] += lam * lam
     return spd_solve(A, J).T  # A symmetric: (A⁻¹ J)ᵀ = Jᵀ A⁻¹

@@ -28,6 +28,8 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from vlink.errors import InputError
+
 F64 = NDArray[np.float64]
 
 #: KUKA LBR iiwa R820 joint ranges [deg] and speed limits [deg/s] (data sheet, docs/design.md).
@@ -75,10 +77,10 @@ class ArmModel:
         self.nq = int(self.model.nq)
         offset = np.asarray(tool_offset, dtype=np.float64)
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
-            raise ValueError(f"tool_offset must be 3 finite numbers, got {tool_offset!r}")
+            raise InputError(f"tool_offset must be 3 finite numbers, got {tool_offset!r}")
         if not self.model.existFrame(flange_link):
             names = [f.name for f in self.model.frames]
-            raise ValueError(f"link {flange_link!r} not in the URDF; frames: {names}")
+            raise InputError(f"link {flange_link!r} not in the URDF; frames: {names}")
         parent = self.model.getFrameId(flange_link)
         joint = self.model.frames[parent].parentJoint
         placement = self.model.frames[parent].placement * pin.SE3(np.eye(3), offset)
@@ -91,7 +93,7 @@ class ArmModel:
         q_lim = np.deg2rad(np.asarray(q_limit_deg, dtype=np.float64))
         qd_lim = np.deg2rad(np.asarray(qd_limit_deg, dtype=np.float64))
         if q_lim.shape != (self.nq,) or qd_lim.shape != (self.nq,):
-            raise ValueError(f"limits need {self.nq} entries each")
+            raise InputError(f"limits need {self.nq} entries each")
         self.q_min, self.q_max, self.qd_max = -q_lim, q_lim, qd_lim
         self.q_home = np.array(Q_HOME)
         self.urdf_path = path
@@ -182,4 +184,4 @@ class ArmModel:
                 return q
             dq = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), err)
             q = np.clip(q + dq, self.q_min, self.q_max)
-        raise ValueError(f"IK did not reach the tool pose at {np.round(p_t, 3).tolist()}")
+        raise InputError(f"IK did not reach the tool pose at {np.round(p_t, 3).tolist()}")

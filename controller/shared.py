@@ -82,6 +82,7 @@ from vlink.controller.perception import ObstacleEstimate
 from vlink.controller.shaping import guard_elevation, norm3, sanitize_command, tangential_bias
 from vlink.controller.virtual_chain import VirtualChain
 from vlink.controller.whole_arm import FilterResult, WholeArmFilter
+from vlink.errors import InputError
 
 F64 = NDArray[np.float64]
 
@@ -257,9 +258,9 @@ class SharedController:
         x = np.asarray(xdot_master, dtype=np.float64)
         m, cfg = self.arm.nq, self.cfg
         if q.shape != (m,) or not np.isfinite(q).all():
-            raise ValueError(f"q must be {m} finite joint angles, got {q!r}")
+            raise InputError(f"q must be {m} finite joint angles, got {q!r}")
         if x.shape not in ((3,), (6,)):
-            raise ValueError(f"master command must have shape (3,) or (6,), got {x.shape}")
+            raise InputError(f"master command must have shape (3,) or (6,), got {x.shape}")
         v_master, status = sanitize_command(x, cfg.command_max_speed)
         if self.protect is not None:
             p, R, J, oMi, J_joints = self.arm.joint_kinematics(q)

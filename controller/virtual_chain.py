@@ -32,6 +32,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vlink.errors import InputError
+
 F64 = NDArray[np.float64]
 
 #: Direction of the virtual link in the last virtual joint's frame.
@@ -88,7 +90,7 @@ class VirtualChain:
         self, p_tool: ArrayLike, p_obstacle: ArrayLike, d: float, reanchor_rad: float = 0.5
     ) -> None:
         if not d > 0:
-            raise ValueError(f"virtual link length must be > 0, got {d}")
+            raise InputError(f"virtual link length must be > 0, got {d}")
         direction = np.asarray(p_obstacle, dtype=np.float64) - np.asarray(p_tool, dtype=float)
         if not np.linalg.norm(direction) > 1e-9:
             direction = -_EZ  # tool exactly on the centre: point the link down

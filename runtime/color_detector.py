@@ -20,6 +20,7 @@ import numpy as np
 
 from vlink.data.workspace import BALL_COLORS
 from vlink.detector import Detection
+from vlink.errors import InputError
 
 
 class ColorDetector:
@@ -39,7 +40,7 @@ class ColorDetector:
 
     def __call__(self, rgb: np.ndarray) -> list[Detection]:
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-            raise ValueError(f"rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+            raise InputError(f"rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
         x = rgb.astype(np.float32)
         s = cv2.add(cv2.add(x[..., 0], x[..., 1]), x[..., 2]) + 1e-3  # (H, W), 0..765
         rg = np.dstack([x[..., 0] / s, x[..., 1] / s])  # chromaticity (r, g); b = 1 - r - g

@@ -14,6 +14,7 @@ from typing import Any, Literal
 from pydantic import Field, field_validator
 
 from vlink.config import Config, validate_config
+from vlink.errors import ConfigError
 from vlink.localizer.registry import MethodName
 from vlink.runtime.sources.kinect_sim import KinectSimConfig
 from vlink.runtime.sources.registry import FrameSourceConfig
@@ -76,7 +77,7 @@ class PipelineConfig(Config):
     @classmethod
     def _nonempty(cls, v: tuple[str, ...]) -> tuple[str, ...]:
         if not v or not all(v):
-            raise ValueError("obstacle_classes must name at least one class")
+            raise ConfigError("obstacle_classes must name at least one class")
         return v
 
 
@@ -100,7 +101,7 @@ class TransportConfig(Config):
     @classmethod
     def _loopback(cls, v: str) -> str:
         if v not in LOOPBACK_HOSTS:
-            raise ValueError(f"must be a loopback address ({', '.join(LOOPBACK_HOSTS)})")
+            raise ConfigError(f"must be a loopback address ({', '.join(LOOPBACK_HOSTS)})")
         return v
 
 

@@ -81,7 +81,7 @@ class PerceiveConfig(Config):
     @model_validator(mode="after")
     def _one_address(self) -> PerceiveConfig:
         if "transport" in self.perception.model_fields_set:
-            raise ValueError(
+            raise ConfigError(
                 "perception.transport is where a controller looks for vlink perceive; "
                 "vlink perceive serves on transport (e.g. transport.port=6001)"
             )

@@ -20,6 +20,7 @@ from vlink.data._bullet import p
 from vlink.data.render import KinectCamera, Light, connect
 from vlink.data.scene import add_ball, build_workspace, set_arm
 from vlink.data.workspace import BALL_COLORS, kinect_T_world_cam
+from vlink.errors import InputError
 from vlink.runtime.protocol import BallMsg
 
 #: Joints of the iiwa.
@@ -62,7 +63,7 @@ class SceneView:
         """Put the arm at ``q`` (7,) [rad] and the balls where they are [m, world]."""
         cid = self.client.id
         if len(q) != N_JOINTS:
-            raise ValueError(f"q must have {N_JOINTS} joint angles, got {len(q)}")
+            raise InputError(f"q must have {N_JOINTS} joint angles, got {len(q)}")
         self.client.make_current()
         set_arm(self.workspace, np.asarray(q, dtype=np.float64))
         key = [(b.class_name, round(b.radius, 6)) for b in balls]

@@ -59,7 +59,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
-from vlink.errors import InputError
+from vlink.errors import ConfigError, InputError
 
 
 class TrackingConfig(Config):
@@ -84,14 +84,14 @@ class TrackingConfig(Config):
     @classmethod
     def _ordered(cls, v: tuple[float, float]) -> tuple[float, float]:
         if not 0 < v[0] < v[1]:
-            raise ValueError("radius_range must be 0 < min < max")
+            raise ConfigError("radius_range must be 0 < min < max")
         return v
 
     @model_validator(mode="after")
     def _a_box(self) -> TrackingConfig:
         # an inverted box gates every estimate out: the study ran blind without a word
         if not all(a < b for a, b in zip(self.workspace_min, self.workspace_max, strict=True)):
-            raise ValueError(
+            raise ConfigError(
                 f"workspace_min {list(self.workspace_min)} must be below workspace_max "
                 f"{list(self.workspace_max)} on every axis"
             )

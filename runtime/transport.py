@@ -39,7 +39,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from vlink.errors import VlinkError
+from vlink.errors import InputError, VlinkError
 from vlink.runtime.protocol import (
     EstimateMsg,
     FrameReader,
@@ -62,7 +62,7 @@ class TransportError(VlinkError, OSError):
 def check_loopback(host: str) -> str:
     """Return ``host`` if it is a loopback address, else raise ValueError."""
     if host not in LOOPBACK_HOSTS:
-        raise ValueError(f"host {host!r} is not loopback; estimates are served on 127.0.0.1 only")
+        raise InputError(f"host {host!r} is not loopback; estimates are served on 127.0.0.1 only")
     return host
 
 
@@ -267,7 +267,7 @@ class EstimateClient:
     ) -> None:
         check_loopback(host)
         if not 0 < port < 65536:
-            raise ValueError(f"port must be in 1..65535, got {port}")
+            raise InputError(f"port must be in 1..65535, got {port}")
         self.host, self.port = host, port
         self.reconnect_s, self.stall_s, self.max_bad_in_row = reconnect_s, stall_s, max_bad_in_row
         self._clock = clock

@@ -12,6 +12,7 @@ from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
 from vlink.controller.config import ArmConfig, ControllerConfig, FeedbackConfig, Vec3
+from vlink.errors import ConfigError
 from vlink.runtime.config import RuntimePerceptionConfig, runtime_config
 
 
@@ -68,7 +69,7 @@ class ClutterConfig(Config):
     @classmethod
     def _counts(cls, v: tuple[int, int]) -> tuple[int, int]:
         if not 1 <= v[0] <= v[1] <= 8:
-            raise ValueError(f"need 1 <= low <= high <= 8 balls, got {v}")
+            raise ConfigError(f"need 1 <= low <= high <= 8 balls, got {v}")
         return v
 
     @field_validator("placement_weights")
@@ -76,9 +77,9 @@ class ClutterConfig(Config):
     def _placements(cls, v: dict[str, float]) -> dict[str, float]:
         known = {"path", "above", "below", "base", "outward", "table"}
         if unknown := set(v) - known:
-            raise ValueError(f"unknown placements {sorted(unknown)}; known: {sorted(known)}")
+            raise ConfigError(f"unknown placements {sorted(unknown)}; known: {sorted(known)}")
         if any(w < 0 for w in v.values()) or not sum(v.values()) > 0:
-            raise ValueError("placement weights must be >= 0 and not all 0")
+            raise ConfigError("placement weights must be >= 0 and not all 0")
         return v
 
     @field_validator("radius_m", "height_m", "start_range_m", "start_angle_deg", "goal_range_m",
@@ -86,7 +87,7 @@ class ClutterConfig(Config):
     @classmethod
     def _range(cls, v: tuple[float, float]) -> tuple[float, float]:
         if v[0] > v[1]:
-            raise ValueError(f"range must be (low, high) with low <= high, got {v}")
+            raise ConfigError(f"range must be (low, high) with low <= high, got {v}")
         return v
 
 
@@ -116,21 +117,21 @@ class SceneConfig(Config):
     @classmethod
     def _range(cls, v: tuple[float, float]) -> tuple[float, float]:
         if v[0] > v[1]:
-            raise ValueError(f"range must be (low, high) with low <= high, got {v}")
+            raise ConfigError(f"range must be (low, high) with low <= high, got {v}")
         return v
 
     @field_validator("obstacle_radius_m")
     @classmethod
     def _positive_radius(cls, v: tuple[float, float]) -> tuple[float, float]:
         if v[0] <= 0:
-            raise ValueError(f"obstacle radii must be > 0 m, got {v}")
+            raise ConfigError(f"obstacle radii must be > 0 m, got {v}")
         return v
 
     @field_validator("goals")
     @classmethod
     def _goals(cls, v: dict[str, Vec3]) -> dict[str, Vec3]:
         if not v:
-            raise ValueError("at least one goal is needed")
+            raise ConfigError("at least one goal is needed")
         return v
 
 
@@ -178,7 +179,7 @@ class TeleopConfig(Config):
         from vlink.study.registry import PERCEPTIONS
 
         if v not in PERCEPTIONS.names():
-            raise ValueError(
+            raise ConfigError(
                 f"unknown perception {v!r}; registered: {', '.join(PERCEPTIONS.names())}"
             )
         return v
@@ -190,7 +191,7 @@ class TeleopConfig(Config):
 
         bad = [o for o in v if o not in OPERATORS.names()]
         if bad:
-            raise ValueError(
+            raise ConfigError(
                 f"unknown operator {bad[0]!r}; registered: {', '.join(OPERATORS.names())}"
             )
         return v
@@ -202,7 +203,7 @@ class TeleopConfig(Config):
     def _each_once(cls, v: tuple) -> tuple:
         # a condition given twice ran twice and was counted as one of twice the episodes
         if len(set(v)) != len(v):
-            raise ValueError("names a condition twice")
+            raise ConfigError("names a condition twice")
         return v
 
     episodes: int = Field(4, ge=1, le=100000)
@@ -235,7 +236,7 @@ class TeleopConfig(Config):
                     + [b.radius for sc in self.scenes for b in sc.obstacles])  # fmt: skip
         reach = r_max + self.arm.tool_radius_m + margin
         if self.controller.threshold_m <= reach:
-            raise ValueError(
+            raise ConfigError(
                 f"controller.threshold_m={self.controller.threshold_m:g} m must exceed the "
                 f"largest obstacle's radius plus the tool's plus whole_arm.margin_m ({r_max:g}"
                 f" + {self.arm.tool_radius_m:g} + {margin:g} m): d is measured from the ball's "

@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vlink.controller.perception import BallState
 from vlink.controller.protocols import MasterReading
+from vlink.errors import InputError
 from vlink.study.config import OperatorConfig
 
 F64 = NDArray[np.float64]
@@ -86,7 +87,7 @@ class SimulatedOperator(SimulatedHand):
         tool_radius: float = 0.025,
     ) -> None:
         if kind not in ("direct", "careful"):
-            raise ValueError(f"unknown operator {kind!r}; choose direct or careful")
+            raise InputError(f"unknown operator {kind!r}; choose direct or careful")
         self.kind, self.cfg, self.rng = kind, cfg, rng
         self.goal = np.asarray(goal, dtype=np.float64)
         self.guesses = [

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from vlink.controller.perception import ObstacleEstimate, ObstaclePerception, WorldState
+from vlink.errors import InputError
 
 
 class OraclePerception:
@@ -31,7 +32,7 @@ class OraclePerception:
         self, noise_sigma_m: float, delay_s: float, rate_hz: float, rng: np.random.Generator
     ) -> None:
         if not (noise_sigma_m >= 0 and delay_s >= 0 and rate_hz > 0):
-            raise ValueError(
+            raise InputError(
                 f"oracle needs noise >= 0, delay >= 0, rate > 0; got "
                 f"{noise_sigma_m}, {delay_s}, {rate_hz}"
             )

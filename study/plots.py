@@ -21,6 +21,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from vlink.data.workspace import BALL_COLORS
+from vlink.errors import InputError
 from vlink.io import write_bytes
 from vlink.study.episode import EpisodeResult
 
@@ -55,7 +56,7 @@ def top_view_figure(episodes: Sequence[EpisodeResult], threshold_m: float) -> pl
     episode's colour), the link and its distance named in the legend.
     """
     if not episodes:
-        raise ValueError("no episodes to plot")
+        raise InputError("no episodes to plot")
     ref = episodes[0]
     fig, (ax, side) = plt.subplots(1, 2, figsize=(11, 5.5), gridspec_kw={"width_ratios": [1, 1]})
     start, goal = np.asarray(ref.start_xyz), np.asarray(ref.goal_xyz)

@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from vlink.errors import ConfigError, DataError
+from vlink.errors import ConfigError, DataError, InputError
 from vlink.io import check_can_create
 from vlink.runtime.sources.replay_lerobot import KEYS
 
@@ -242,9 +242,9 @@ class EpisodeRecorder:
         frame (it cannot place what it sees)."""
         H, W = self.image_hw
         if rgb.shape != (H, W, 3) or depth_m.shape != (H, W):
-            raise ValueError(f"rgb {rgb.shape} / depth {depth_m.shape} do not match {(H, W)}")
+            raise InputError(f"rgb {rgb.shape} / depth {depth_m.shape} do not match {(H, W)}")
         if stamp_s is None or not np.isfinite(stamp_s):
-            raise ValueError(f"frame stamp {stamp_s!r} is not a finite time in seconds")
+            raise InputError(f"frame stamp {stamp_s!r} is not a finite time in seconds")
         f32 = np.float32
         self._ds.add_frame(
             {

@@ -36,6 +36,7 @@ from vlink.controller.clearance import Balls, clearances
 from vlink.controller.kinematics import ArmModel
 from vlink.controller.perception import BallState
 from vlink.data.workspace import OBSTACLE_CLASS
+from vlink.errors import InputError
 from vlink.study.config import SceneConfig, SceneSpec, TeleopConfig
 
 F64 = NDArray[np.float64]
@@ -212,7 +213,7 @@ def sample_clutter_scene(
             continue
         break
     else:
-        raise ValueError("no reachable start and goal in the clutter ranges")
+        raise InputError("no reachable start and goal in the clutter ranges")
     names = sorted(cfg.goals)
     goal_name = names[int(rng.integers(len(names)))]
     kinds = sorted(c.placement_weights)

@@ -16,6 +16,7 @@ from typing import Annotated, Literal
 from pydantic import Discriminator, Field, Tag, model_validator
 
 from vlink.config import Config
+from vlink.errors import ConfigError
 from vlink.study.config import TeleopConfig
 from vlink.study.robot_kinematic import KinematicRobotConfig
 
@@ -180,7 +181,7 @@ class SessionConfig(Config):
     def _schedule_names_goals(self) -> SessionConfig:
         unknown = [g for g in self.trials.schedule if g not in self.sim.scene.goals]
         if unknown:
-            raise ValueError(
+            raise ConfigError(
                 f"trials.schedule names goals {unknown} that sim.scene.goals does not have "
                 f"({', '.join(self.sim.scene.goals)})"
             )

@@ -14,8 +14,9 @@ import pytest
 from vlink.errors import ConfigError, InputError, VlinkError
 
 ROOT = Path(__file__).resolve().parent.parent
-#: the stages whose validation is typed (the others follow as they are tidied)
-TYPED = ["vlink", "data", "detector", "training", "localizer"]
+#: every stage: validation is typed throughout
+TYPED = ["vlink", "data", "detector", "training", "localizer", "controller", "runtime", "study",
+         "teleop", "userstudy"]  # fmt: skip
 
 
 def bare_value_errors(source: str) -> list[int]:

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
+from vlink.errors import InputError
 from vlink.userstudy.store import StudyStore, TrialRecord
 from vlink.userstudy.tlx import SUBSCALES, TLXAnswer
 
@@ -36,7 +37,7 @@ SKILLS = ("skilled", "non-skilled")
 def relative_change(without: float, with_: float) -> float:
     """with / without − 1: −0.0863 for the paper's 50.64 s → 46.27 s."""
     if not without:
-        raise ValueError("relative change from a mean of 0 is undefined")
+        raise InputError("relative change from a mean of 0 is undefined")
     return with_ / without - 1.0
 
 

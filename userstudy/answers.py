@@ -29,6 +29,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from vlink.errors import InputError
 from vlink.userstudy.config import AnswerModelConfig
 from vlink.userstudy.store import TrialRecord
 from vlink.userstudy.tlx import SUBSCALES, TLXAnswer, pair_key, pair_order
@@ -39,7 +40,7 @@ def trial_figures(
 ) -> tuple[float, float, float]:
     """(collision rate, near-miss rate, mean time [s]) of a condition's recorded trials."""
     if not records:
-        raise ValueError("a NASA-TLX answer needs the condition's trials")
+        raise InputError("a NASA-TLX answer needs the condition's trials")
     n = len(records)
     c = sum(r.collisions > 0 for r in records) / n
     m = sum(r.collisions == 0 and r.min_clearance_m < near_miss_m for r in records) / n

@@ -13,6 +13,7 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 
 from vlink.config import Config
+from vlink.errors import ConfigError
 
 #: the conditions a study may hold: the shared controller's avoidance off or on
 KNOWN_CONDITIONS = ("without", "with")
@@ -33,7 +34,7 @@ class Participant(Config):
     @classmethod
     def _pseudonym(cls, v: str) -> str:
         if not _ID.match(v):
-            raise ValueError(
+            raise ConfigError(
                 f"participant id {v!r} must be 1-32 letters, digits, '_' or '-' (a pseudonym "
                 "such as P01, which also names the participant's folder)"
             )
@@ -85,9 +86,9 @@ class HumanModelConfig(Config):
     @classmethod
     def _per_group(cls, v: dict[str, float]) -> dict[str, float]:
         if set(v) != {"skilled", "non-skilled"}:
-            raise ValueError(f"needs exactly the groups skilled and non-skilled, got {sorted(v)}")
+            raise ConfigError(f"needs exactly the groups skilled and non-skilled, got {sorted(v)}")
         if any(x < 0 for x in v.values()):
-            raise ValueError("values must be >= 0")
+            raise ConfigError("values must be >= 0")
         return v
 
 
@@ -157,7 +158,7 @@ class AnswerModelConfig(Config):
         from vlink.userstudy.tlx import SUBSCALES
 
         if set(v) != set(SUBSCALES):
-            raise ValueError(f"needs exactly the subscales {list(SUBSCALES)}, got {sorted(v)}")
+            raise ConfigError(f"needs exactly the subscales {list(SUBSCALES)}, got {sorted(v)}")
         return v
 
 
@@ -200,16 +201,16 @@ class UserStudyConfig(Config):
     def _conditions(cls, v: tuple[str, ...]) -> tuple[str, ...]:
         for c in v:
             if c not in KNOWN_CONDITIONS:
-                raise ValueError(f"unknown condition {c!r}; known: {', '.join(KNOWN_CONDITIONS)}")
+                raise ConfigError(f"unknown condition {c!r}; known: {', '.join(KNOWN_CONDITIONS)}")
         if len(set(v)) != len(v) or not v:
-            raise ValueError("conditions must be given once each, at least one")
+            raise ConfigError("conditions must be given once each, at least one")
         return v
 
     @field_validator("goals")
     @classmethod
     def _goals(cls, v: tuple[str, ...]) -> tuple[str, ...]:
         if not v or len(set(v)) != len(v):
-            raise ValueError("goals must be given once each, at least one")
+            raise ConfigError("goals must be given once each, at least one")
         return v
 
     @model_validator(mode="after")
@@ -220,7 +221,7 @@ class UserStudyConfig(Config):
             seen.setdefault(p.id.lower(), p.id)
             if first is not None:
                 same = "" if first == p.id else f" (as {first!r} too: ids differ by more than case)"
-                raise ValueError(f"participant id {p.id!r} is given twice{same}")
+                raise ConfigError(f"participant id {p.id!r} is given twice{same}")
         return self
 
     def participant(self, pid: str) -> tuple[int, Participant]:

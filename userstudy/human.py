@@ -50,6 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vlink.controller.perception import BallState
+from vlink.errors import InputError
 from vlink.study.operators import SimulatedHand
 from vlink.userstudy.config import HumanModelConfig
 
@@ -96,7 +97,7 @@ class HumanOperator(SimulatedHand):
         tool_radius: float = 0.025,
     ) -> None:
         if skill not in ("skilled", "non-skilled"):
-            raise ValueError(f"unknown skill group {skill!r}; choose skilled or non-skilled")
+            raise InputError(f"unknown skill group {skill!r}; choose skilled or non-skilled")
         self.goal = np.asarray(goal, dtype=np.float64)
         self.cfg, self.skill, self.rng = cfg, skill, rng
         self.trusting = avoidance and cfg.trust_avoidance

@@ -22,13 +22,14 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from vlink.errors import InputError
 from vlink.userstudy.config import UserStudyConfig
 
 
 def balanced_latin_square(n: int) -> list[list[int]]:
     """The rows of a balanced Latin square over ``n`` >= 1 conditions (module docstring)."""
     if n < 1:
-        raise ValueError("need at least one condition")
+        raise InputError("need at least one condition")
     first, lo, hi = [0], 1, n - 1
     while len(first) < n:
         first.append(lo)
