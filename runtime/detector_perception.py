@@ -10,7 +10,10 @@ world at ``t_k``), runs the detector, localises and tracks
 while the controller steps on and reads frame k+1 (the same results, in the same order).
 
 Each :class:`~vlink.controller.perception.ObstacleEstimate` carries the stamp of the frame
-that last saw the obstacle, so lost frames or an occluded ball make the estimate age.
+that last saw the obstacle, so lost frames or an occluded ball make the estimate age. The
+stamps are on the controller's clock: a source whose frames are stamped on another clock (a
+camera's, a recording's) has its tracks' stamps shifted by ``t_k - frame.stamp_s`` (none
+for a simulated source, whose frame is taken at ``t_k``).
 
 A source that ends (``read()`` gives None) or stalls (:class:`SourceStalled`) mid-episode
 makes :meth:`DetectorPerception.estimates` raise :class:`SourceEnded` /
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -157,10 +161,18 @@ class DetectorPerception:
         self.stats.add({"render": t_read, "detect": t_detect, **res.timings})
         return self.pipeline.obstacles(frame.stamp_s)
 
-    def _frame_estimates(self, frame: Frame, t_read: float, truth: list) -> list[ObstacleEstimate]:
+    def _frame_estimates(
+        self, frame: Frame, t_read: float, truth: list, stamp: float
+    ) -> list[ObstacleEstimate]:
+        """Frame ``frame``, read at tick ``stamp`` [s, controller clock], as estimates whose
+        stamps are on the controller's clock (module docstring)."""
         obs = self.analyse_frame(frame, t_read)
         self.stats.score(truth, obs)
-        return to_estimates(obs)
+        out = to_estimates(obs)
+        shift = stamp - frame.stamp_s
+        if shift != 0.0:
+            out = [replace(e, stamp_s=e.stamp_s + shift) for e in out]
+        return out
 
     def estimates(self, t: float, world: WorldState) -> list[ObstacleEstimate]:
         if self.fault is not None:
@@ -178,10 +190,10 @@ class DetectorPerception:
             if self.cfg.pipelined and not self.record_full_noise:
                 # frame k is analysed while the controller steps on and reads frame k+1;
                 # its estimates are collected when due (t_k + latency): the same as in line
-                fut = shared_worker().submit(self._frame_estimates, frame, t_read, truth)
+                fut = shared_worker().submit(self._frame_estimates, frame, t_read, truth, stamp)
                 self.ticks.release(stamp, fut)
             else:
-                self.ticks.release(stamp, self._frame_estimates(frame, t_read, truth))
+                self.ticks.release(stamp, self._frame_estimates(frame, t_read, truth, stamp))
         return self.ticks.current_at(t)
 
     @property
