@@ -9,10 +9,10 @@ protection, inside every tick), episode after episode until ``--ticks`` ticks ha
 
 Prints the period error (each tick's start minus the previous tick's start, minus the
 period) as median and p99 [ms], the lateness (start minus schedule) median and p99 [ms],
-overruns (ticks starting more than one period late) per 10,000 ticks, and the control
-step's own median and p99 [ms]. Aims (issue 30): p99 period error <= 0.2 ms, overruns
-< 0.1 % (10 per 10,000). The figures depend on what else the machine runs: say so
-beside them.
+overruns (ticks starting more than one period late) and the whole periods skipped after
+them, per 10,000 scheduled ticks, and the control step's own median and p99 [ms].
+Aims: p99 period error <= 0.2 ms, overruns < 0.1 % (10 per 10,000). The figures depend
+on what else the machine runs: say so beside them.
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def run(ticks: int, rate: float, spin_s: float, seed: int = 0) -> dict[str, np.n
     rng = np.random.default_rng(seed)
     lateness: list[float] = []
     steps: list[float] = []
-    overruns = done = 0
+    overruns = skipped = done = 0
     while done < ticks:
         scene = sample_scene(cfg.scene, rng)
         q0 = arm.solve_ik(scene.start, R_TOOL_DOWN)
@@ -71,11 +71,13 @@ def run(ticks: int, rate: float, spin_s: float, seed: int = 0) -> dict[str, np.n
             max_ticks=min(ticks - done, round(cfg.episode.time_limit_s * rate)),
             keep_timing=True,
         )  # fmt: skip
-        done += rep.ticks
+        done += rep.ticks + rep.skipped
         overruns += rep.overruns
+        skipped += rep.skipped
         lateness.extend(rep.lateness_s)
     late = np.asarray(lateness)
-    return {"lateness": late, "steps": np.asarray(steps), "overruns": overruns, "ticks": done}
+    return {"lateness": late, "steps": np.asarray(steps), "overruns": overruns,
+            "skipped": skipped, "ticks": done}  # fmt: skip
 
 
 def main() -> None:
@@ -105,7 +107,8 @@ def main() -> None:
     print(f"  lateness      median {np.median(late) * ms:.3f} ms  p99 "
           f"{np.percentile(late, 99) * ms:.3f} ms")  # fmt: skip
     print(f"  overruns      {r['overruns'] * 10000 / r['ticks']:.1f} per 10,000 ticks "
-          f"({100 * r['overruns'] / r['ticks']:.3f} %)")  # fmt: skip
+          f"({100 * r['overruns'] / r['ticks']:.3f} %); periods skipped after them "
+          f"{r['skipped'] * 10000 / r['ticks']:.1f} per 10,000")  # fmt: skip
     s = r["steps"]
     print(
         f"  control step  median {np.median(s) * ms:.3f} ms  p99 {np.percentile(s, 99) * ms:.3f} ms"

@@ -11,7 +11,9 @@ Each tick k, scheduled at t_k = k / rate_hz on the loop's :class:`Clock`:
 
 With :class:`SimClock` the loop runs as fast as the parts allow and every tick is exactly
 1 / rate_hz long. With :class:`WallClock` it holds the schedule t_k: a tick that starts
-later than t_k + 1 / rate_hz is an *overrun* (counted); one that starts later than
+later than t_k + 1 / rate_hz is an *overrun* (counted); the whole periods it missed are
+skipped (the loop goes on at the next t_k on the schedule, with the clock's time, so a
+stall never turns into a burst of commands); a tick that starts later than
 ``max_lateness_s`` after t_k stops the arm.
 
 **Safe stop.** A fault anywhere stops the arm before anything else: the robot gets
@@ -114,6 +116,8 @@ class LoopReport:
             ``"missed deadline: ..."``, ``"stop pressed"``).
         safe_stopped: whether the loop stopped the arm for a fault.
         overruns: ticks that started more than one period late (wall clock).
+        skipped: scheduled ticks skipped after an overrun, whole periods that were missed:
+            the loop resumes on the schedule instead of running them in a burst.
         lateness_s: each tick's start minus its scheduled time [s] (wall clock only,
             when ``keep_timing``).
     """
@@ -122,6 +126,7 @@ class LoopReport:
     stop_reason: str = "max_ticks"
     safe_stopped: bool = False
     overruns: int = 0
+    skipped: int = 0
     lateness_s: list[float] = field(default_factory=list)
 
 
@@ -209,6 +214,15 @@ def teleop_loop(
                 return _stopped(
                     report, robot, master, f"missed deadline: tick {k} {late * 1e3:.1f} ms late"
                 )
+            if late > dt:
+                # whole periods were missed: they are skipped, not run in a burst (a burst
+                # would hand a real arm's driver the missed motion all at once)
+                missed = int(late // dt)
+                report.skipped += missed
+                k += missed
+                t = k * dt
+                if max_ticks is not None and k >= max_ticks:
+                    break
             if observe is not None:
                 observe(t, p)
             reading = master.read(t)
@@ -227,9 +241,9 @@ def teleop_loop(
             robot.command_velocity(res.qdot, dt)
             q_next = robot.read().q
             p_next, _ = arm.tool_pose(q_next)
+            tick = Tick(k, t, q, p, reading, twist, res, q_next, p_next)
             k += 1
-            report.ticks = k
-            tick = Tick(k - 1, t, q, p, reading, twist, res, q_next, p_next)
+            report.ticks += 1
             if on_tick is not None and on_tick(tick):
                 report.stop_reason = "done"
                 return report

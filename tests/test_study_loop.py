@@ -196,11 +196,13 @@ def test_a_bug_in_a_part_stops_the_arm_and_keeps_its_traceback(arm) -> None:
 
 def test_wall_clock_missed_deadline_stops_the_arm(arm) -> None:
     _, ctl, robot = _parts(arm)
-    perc = StallingPerception(at=30, stall_s=0.08)
+    perc = StallingPerception(at=30, stall_s=0.4)
     rep = teleop_loop(ScriptedMaster(), robot, perc, ctl, WallClock(), RATE, max_ticks=2000,
-                      max_lateness_s=0.05, keep_timing=True)  # fmt: skip
-    assert rep.safe_stopped and rep.stop_reason.startswith("missed deadline: tick 30 ")
-    assert rep.overruns >= 1 and len(rep.lateness_s) == 31
+                      max_lateness_s=0.25, keep_timing=True)  # fmt: skip
+    # the 30th tick run stalls in the perception; the next one starts 400 ms late
+    assert rep.safe_stopped and rep.stop_reason.startswith("missed deadline: tick ")
+    assert rep.ticks == 30 and rep.overruns >= 1 and len(rep.lateness_s) == 31
+    assert rep.lateness_s[-1] > 0.25
     assert robot.stops == 1
 
 
@@ -211,7 +213,7 @@ def test_wall_clock_holds_the_schedule(arm) -> None:
     clock = WallClock()
     rep = teleop_loop(ScriptedMaster(), robot, _oracle(), ctl, clock, RATE, max_ticks=100,
                       keep_timing=True)  # fmt: skip
-    assert rep.ticks == 100 and not rep.safe_stopped
+    assert rep.ticks + rep.skipped == 100 and not rep.safe_stopped
     assert min(rep.lateness_s) >= 0.0
     assert clock.now() >= 99 / RATE
 
@@ -272,7 +274,7 @@ def test_a_slow_perception_in_its_thread_keeps_the_wall_clock_schedule(arm) -> N
     rep = teleop_loop(ScriptedMaster(), robot, perc, ctl, clock, RATE, max_ticks=200,
                       on_tick=lambda k: seen.append(perc.delivered) or False)  # fmt: skip
     perc.close()
-    assert not rep.safe_stopped and rep.ticks == 200, rep.stop_reason
+    assert not rep.safe_stopped and rep.ticks + rep.skipped == 200, rep.stop_reason
     # answered at its own rate, not the loop's: inline, 200 answers would take 4 s
     assert 3 <= inner.calls < 100 and seen[-1]
     assert clock.now() < 200 * 0.02
@@ -291,3 +293,40 @@ def test_a_perception_thread_that_fails_or_stalls_stops_the_arm(arm, inner, why)
     rep = teleop_loop(ScriptedMaster(), robot, perc, ctl, WallClock(), RATE, max_ticks=1000)
     assert rep.safe_stopped and rep.stop_reason == f"device: {why}" and robot.stops == 1
     perc.close()
+
+
+class StallingMaster(ScriptedMaster):
+    """A master whose driver blocks for ``stall_s`` once, at read ``at``."""
+
+    def __init__(self, at: int, stall_s: float) -> None:
+        super().__init__()
+        self.at, self.stall_s = at, stall_s
+
+    def read(self, t: float) -> MasterReading:
+        if self.reads + 1 == self.at:
+            time.sleep(self.stall_s)
+        return super().read(t)
+
+
+def test_a_stall_is_skipped_on_the_wall_clock_not_run_as_a_burst(arm) -> None:
+    """After a 0.2 s stall the loop goes on at the schedule's next tick: the missed ticks are
+    skipped (counted), so the arm is not handed 0.2 s of motion in a few milliseconds."""
+    _, ctl, robot = _parts(arm)
+    ticks = []
+    rep = teleop_loop(StallingMaster(at=50, stall_s=0.2), robot, _oracle(), ctl, WallClock(),
+                      RATE, max_ticks=400, max_lateness_s=0.5,
+                      on_tick=lambda k: ticks.append(k) or False)  # fmt: skip
+    assert not rep.safe_stopped and rep.overruns >= 1 and rep.skipped >= 95
+    assert rep.ticks + rep.skipped == 400 == ticks[-1].k + 1
+    gaps = np.diff([k.t for k in ticks])
+    assert gaps.max() >= 0.19 and np.sum(gaps > 0.1) == 1  # one jump, over the stall
+    # the motion commanded per tick stays that of one period at the operator's speed
+    steps = [np.linalg.norm(k.p_next - k.p_tool) for k in ticks]
+    assert max(steps) < 0.05 / RATE * 1.5
+
+
+def test_the_simulation_clock_never_skips(arm) -> None:
+    _, ctl, robot = _parts(arm)
+    rep = teleop_loop(StallingMaster(at=20, stall_s=0.05), robot, _oracle(), ctl, SimClock(),
+                      RATE, max_ticks=100)  # fmt: skip
+    assert rep.ticks == 100 and rep.skipped == 0 and rep.overruns == 0
