@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -262,6 +263,9 @@ class Session:
         with self._lock:
             if name == "start" and self.mode == "idle" and self._device_ok:
                 self.mode, self.message = "running", ""
+                # nothing a step of the last trial left behind (chains, last-good estimates)
+                # carries into this one: the controller starts afresh from the arm's joints
+                self.ctl.reset(self.robot.read().q, R_TOOL_DOWN)
                 self.perception.reset()  # the trial's clock starts at 0 with the loop
                 self._reset_pending = True
             elif name == "stop" and self.mode == "running":
@@ -296,7 +300,11 @@ class Session:
         set_fifo(self.cfg.loop.realtime_priority, "the control loop")
         while not self._stop.is_set():
             if self.mode == "running":
-                self._run_trial()
+                try:
+                    self._run_trial()
+                except Exception as e:  # a bug: the loop stopped the arm; the page must say so
+                    traceback.print_exc()
+                    self.fault(f"internal error, the arm was stopped: {type(e).__name__}: {e}")
             else:
                 self._idle_poll()
                 self._stop.wait(IDLE_POLL_S)
