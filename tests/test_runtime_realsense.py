@@ -105,6 +105,28 @@ def test_bag_playback_gives_every_frame_converted_exactly(bag):
         np.testing.assert_array_equal(f.T_world_cam, T_WORLD_CAM)
 
 
+def test_every_frame_is_played_back_however_late_the_colour_sensor_starts(bag, monkeypatch):
+    """A loaded machine can leave the playback thread, started with the depth sensor, a
+    long while before the colour sensor starts; the playback waits for both (a colour
+    frame dropped meanwhile is lost, and the file can seem to have none)."""
+    start = rs.sensor.start
+
+    def late_start(self, *args):
+        start(self, *args)
+        time.sleep(0.5)  # the next sensor starts half a second later
+
+    monkeypatch.setattr(rs.sensor, "start", late_start)
+    src = make_frame_source(RealSenseConfig(bag=str(bag), T_world_cam=T_WORLD_CAM.tolist()))
+    src.open()
+    frames = []
+    while (f := src.read()) is not None:
+        frames.append(f)
+    src.close()
+    assert [f.stamp_s for f in frames] == pytest.approx([1.0 + i / 30 for i in range(N)])
+    for i, f in enumerate(frames):
+        np.testing.assert_array_equal(f.rgb, color(i))
+
+
 def test_a_missing_or_foreign_file_is_unavailable(tmp_path):
     cfg = {
         "type": "realsense",

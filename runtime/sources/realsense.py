@@ -192,12 +192,9 @@ class RealSenseSource:
             ) from None
         pb = dev.as_playback()
         pb.set_real_time(False)  # the file at the reader's pace: no frame dropped
-
-        def on_status(status: Any) -> None:
-            if status == rs.playback_status.stopped:
-                self._ended.set()
-
-        pb.set_status_changed_callback(on_status)
+        # paused while the sensors start: else the playback, started with the first sensor,
+        # drops the second one's frames until it starts
+        pb.pause()
         profiles: dict[str, tuple[Any, Any]] = {}
         for s in dev.query_sensors():
             for prof in s.get_stream_profiles():
@@ -245,6 +242,17 @@ class RealSenseSource:
             s.open(prof)
             s.start(on_frame)
             self._sensors.append(s)
+        pb.resume()
+
+        def on_status(status: Any) -> None:
+            if status == rs.playback_status.stopped:
+                self._ended.set()
+
+        # set once playing (a pause or resume that reports to it waits for the GIL this
+        # thread holds); a file that has ended meanwhile is seen here
+        pb.set_status_changed_callback(on_status)
+        if pb.current_status() == rs.playback_status.stopped:
+            self._ended.set()
         self._device = dev
 
     # -- reading -------------------------------------------------------------------------
