@@ -123,3 +123,16 @@ def drive_to_goal(driver: Any, timeout_s: float = 40.0) -> dict:
             chain.key_up(names[k])
         chain.perform()
     return st
+
+
+def start_trial(driver: Any, url: str) -> None:
+    """Open the page as the controlling tab and press Start; the trial is running."""
+    from browser import wait_for
+
+    driver.get(url)
+    wait_for(driver, "window.vlink.role === 'control' && window.vlink.state")
+    wait_for(driver, "window.vlink.state.message === 'press Start (Enter) to begin' || "
+             "window.vlink.state.mode === 'idle'")  # fmt: skip
+    driver.find_element("id", "start").click()
+    st = wait_for(driver, "window.vlink.state.mode !== 'idle' && window.vlink.state")
+    assert st["mode"] == "running", st["message"]

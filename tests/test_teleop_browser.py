@@ -18,16 +18,6 @@ def browser():
     yield from chromium()
 
 
-def _start(driver, url: str) -> None:
-    driver.get(url)
-    wait_for(driver, "window.vlink.role === 'control' && window.vlink.state")
-    wait_for(driver, "window.vlink.state.message === 'press Start (Enter) to begin' || "
-             "window.vlink.state.mode === 'idle'")  # fmt: skip
-    driver.find_element("id", "start").click()
-    st = wait_for(driver, "window.vlink.state.mode !== 'idle' && window.vlink.state")
-    assert st["mode"] == "running", st["message"]
-
-
 def test_keys_drive_past_the_ball_to_the_goal_and_the_screens_update(browser, tmp_path) -> None:
     cfg = session_config(tmp_path)
     with served(cfg, tmp_path / "out") as (session, srv):

@@ -7,7 +7,7 @@ import json
 
 import pytest
 from browser import chromium, wait_for
-from teleop_helpers import drive_to_goal, served, session_config
+from teleop_helpers import drive_to_goal, served, session_config, start_trial
 
 pytestmark = pytest.mark.slow
 
@@ -17,20 +17,10 @@ def browser():
     yield from chromium()
 
 
-def _start(driver, url: str) -> None:
-    driver.get(url)
-    wait_for(driver, "window.vlink.role === 'control' && window.vlink.state")
-    wait_for(driver, "window.vlink.state.message === 'press Start (Enter) to begin' || "
-             "window.vlink.state.mode === 'idle'")  # fmt: skip
-    driver.find_element("id", "start").click()
-    st = wait_for(driver, "window.vlink.state.mode !== 'idle' && window.vlink.state")
-    assert st["mode"] == "running", st["message"]
-
-
 def test_without_avoidance_straight_at_the_goal_records_a_collision(browser, tmp_path) -> None:
     cfg = session_config(tmp_path, avoidance=False)
     with served(cfg, tmp_path / "out") as (_, srv):
-        _start(browser, srv.url)
+        start_trial(browser, srv.url)
         st = drive_to_goal(browser)
         assert st["mode"] == "done", (st["mode"], st["message"], st["tool"], st["trial"])
         wait_for(browser, "document.getElementById('collisions').textContent !== '0'")
