@@ -25,7 +25,7 @@ _ID = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
 
 class Participant(Config):
     """One participant: a pseudonymous id (letters, digits, ``_``, ``-``; never a name) and
-    the skill group (``skilled``: used to teleoperation, ``non-skilled``: not)."""
+    the skill group (``skilled``: practised at teleoperation, ``non-skilled``: not)."""
 
     id: str
     skill: Skill
