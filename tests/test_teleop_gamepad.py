@@ -70,17 +70,22 @@ def test_sticks_drive_start_button_starts_rumble_follows_the_force(browser, tmp_
         wait_for(browser, "window.vlink.state.mode === 'stopped'")
 
 
+def _start_pushing(browser, url: str) -> None:
+    """Open the page with the scripted pad, press Start, and push the left stick."""
+    browser.get(url)
+    wait_for(browser, "window.vlink.state && window.vlink.state.mode === 'idle'")
+    time.sleep(0.3)
+    browser.find_element("id", "start").click()
+    wait_for(browser, "window.vlink.state.mode === 'running'")
+    browser.execute_script("window.__pad.axes = [-1, 0, 0, 0]")
+
+
 @pytest.mark.parametrize("bad", ["NaN", "1e9"])
 def test_nan_or_huge_stick_values_stop_the_arm(browser, tmp_path, bad) -> None:
     inject(browser, PAD)
     cfg = session_config(tmp_path, device={"type": "gamepad"})
     with served(cfg, tmp_path / "out", workers=False) as (session, srv):
-        browser.get(srv.url)
-        wait_for(browser, "window.vlink.state && window.vlink.state.mode === 'idle'")
-        time.sleep(0.3)
-        browser.find_element("id", "start").click()
-        wait_for(browser, "window.vlink.state.mode === 'running'")
-        browser.execute_script("window.__pad.axes = [-1, 0, 0, 0]")
+        _start_pushing(browser, srv.url)
         time.sleep(0.5)
         browser.execute_script(f"window.__pad.axes = [-1, {bad}, 0, 0]")
         st = wait_for(browser, "window.vlink.state.mode === 'fault' && window.vlink.state")
@@ -95,12 +100,7 @@ def test_pad_unplugged_mid_trial_stops_the_arm(browser, tmp_path) -> None:
     inject(browser, PAD)
     cfg = session_config(tmp_path, device={"type": "gamepad"})
     with served(cfg, tmp_path / "out", workers=False) as (session, srv):
-        browser.get(srv.url)
-        wait_for(browser, "window.vlink.state && window.vlink.state.mode === 'idle'")
-        time.sleep(0.3)
-        browser.find_element("id", "start").click()
-        wait_for(browser, "window.vlink.state.mode === 'running'")
-        browser.execute_script("window.__pad.axes = [-1, 0, 0, 0]")
+        _start_pushing(browser, srv.url)
         time.sleep(0.4)
         browser.execute_script("window.__pad.connected = false")  # unplugged: no pad at all
         st = wait_for(browser, "window.vlink.state.mode === 'fault' && window.vlink.state")
