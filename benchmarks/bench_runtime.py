@@ -11,7 +11,7 @@
 
 The detector is the shipped models/yolov2_balls.onnx with ``--threads`` onnxruntime threads
 (default 1, as the runtime config); ``--shadows`` renders the colour image with cast shadows
-(the runtime's ``shadows`` key, off by default: the EGL shadow pass is more than half a
+(the source's ``shadows`` key, off by default: the EGL shadow pass is more than half a
 frame). Without the shipped model the learning-free colour detector stands in and the
 output says so. The machine is shared: other jobs load the CPU, so figures vary from run
 to run.
@@ -52,7 +52,7 @@ def stats_ms(x: list[float]) -> str:
 def bench_frames(n: int, threads: int, shadows: bool) -> float:
     cfg = TeleopConfig()
     scene = sample_scene(cfg.scene, np.random.default_rng(0), 0)
-    rc = RuntimePerceptionConfig(detector_kind=KIND, threads=threads, shadows=shadows)
+    rc = _perception_config(threads, shadows)
     perc = DetectorPerception(rc, np.random.default_rng(0))
     arm = ArmModel()
     q0 = arm.q_home if hasattr(arm, "q_home") else np.zeros(7)
@@ -61,7 +61,8 @@ def bench_frames(n: int, threads: int, shadows: bool) -> float:
         q = np.asarray(q0) + 0.2 * np.sin(0.1 * k)
         world = WorldState(k / 30, q, scene.obstacles, scene.others)
         t0 = time.perf_counter()
-        perc.process_frame(k / 30, world.q, _balls(scene.obstacles + scene.others))
+        frame, t_read = perc.read_frame(k / 30, world.q, _balls(scene.obstacles + scene.others))
+        perc.analyse_frame(frame, t_read)
         if k >= 5:  # warm-up frames excluded
             walls.append(time.perf_counter() - t0)
     print(f"\n[1] perception per frame, detector={KIND}, 512x424 Kinect v2 frame")
@@ -69,6 +70,13 @@ def bench_frames(n: int, threads: int, shadows: bool) -> float:
         print(f"    {key:<9} {stats_ms(v[5:])}")
     print(f"    {'total':<9} {stats_ms(walls)}")
     return float(np.median(walls))
+
+
+def _perception_config(threads: int, shadows: bool) -> RuntimePerceptionConfig:
+    """The in-process detector perception on the simulated Kinect v2 (shadows or not)."""
+    return RuntimePerceptionConfig.model_validate(
+        {"detector_kind": KIND, "threads": threads, "source": {"shadows": shadows}}
+    )
 
 
 def _balls(balls: tuple[BallState, ...]):
@@ -86,7 +94,7 @@ def _free_port() -> int:
 def bench_loop(episodes: int, tcp: bool, threads: int, shadows: bool) -> None:
     cfg = TeleopConfig()
     arm, world = ArmModel(), SimWorld(cfg.arm.tool_offset, cfg.arm.tool_radius_m)
-    rc = RuntimePerceptionConfig(detector_kind=KIND, threads=threads, shadows=shadows)
+    rc = _perception_config(threads, shadows)
     runs: dict[str, object] = {
         "oracle": lambda: OraclePerception(0.0, 0.05, 30.0, np.random.default_rng(0)),
         "detector, in process": lambda: DetectorPerception(rc, np.random.default_rng(0)),
@@ -96,7 +104,7 @@ def bench_loop(episodes: int, tcp: bool, threads: int, shadows: bool) -> None:
         port = _free_port()
         cmd = [sys.executable, "-m", "vlink.cli", "perceive", f"transport.port={port}",
                f"perception.detector_kind={KIND}", f"perception.threads={threads}",
-               f"perception.shadows={str(shadows).lower()}", "progress=false"]  # fmt: skip
+               f"perception.source.shadows={str(shadows).lower()}", "progress=false"]  # fmt: skip
         log = tempfile.TemporaryFile(mode="w+")
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log)
         rt = RuntimePerceptionConfig.model_validate(
@@ -148,6 +156,7 @@ def main() -> int:
     ap.add_argument("--frames", type=positive_int, default=60)
     ap.add_argument("--episodes", type=positive_int, default=2)
     ap.add_argument("--no-tcp", action="store_true")
+    ap.add_argument("--no-loop", action="store_true", help="the per-frame figures only")
     ap.add_argument(
         "--threads", type=positive_int, default=1, help="onnxruntime threads of the detector"
     )
@@ -158,7 +167,8 @@ def main() -> int:
     print(f"vlink runtime benchmark: {os.cpu_count()} CPUs (shared), detector={KIND}{note}, "
           f"{args.threads} onnxruntime thread(s), shadows {shadows}")  # fmt: skip
     bench_frames(args.frames, args.threads, args.shadows)
-    bench_loop(args.episodes, not args.no_tcp, args.threads, args.shadows)
+    if not args.no_loop:
+        bench_loop(args.episodes, not args.no_tcp, args.threads, args.shadows)
     return 0
 
 

@@ -143,15 +143,6 @@ class PerceptionPipeline:
         timings = {"localize": t2 - t1, "track": t3 - t2}
         return FrameResult(frame.stamp_s, dets, cands, timings)
 
-    def process_frame(
-        self, frame: Frame, free_space: Callable[[np.ndarray, float], bool] | None = None
-    ) -> FrameResult:
-        """Detect, localise and track the balls of ``frame``."""
-        dets, t_detect = self.detect(frame)
-        res = self.update(frame, dets, free_space)
-        res.timings = {"detect": t_detect, **res.timings}
-        return res
-
     def obstacles(self, now_s: float) -> list[ObstacleMsg]:
         """The confirmed obstacle tracks, sigma grown to ``now_s``, as wire messages."""
         out = []

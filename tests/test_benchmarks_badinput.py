@@ -57,3 +57,13 @@ def test_moving_obstacle_refuses_a_bad_speed_and_a_file_for_its_out(tmp_path):
     r = bench("scripts/moving_obstacle.py", "--out", str(tmp_path / "file"), "--speeds", "0")
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert r.stderr.strip().splitlines()[-1].startswith("moving_obstacle: error: vlink run")
+
+
+def test_the_runtime_benchmark_runs_the_perception_it_times():
+    """``bench_runtime.py`` drives the in-process perception through its public methods: a
+    renamed or removed method fails here, not only when someone next times the runtime."""
+    run = bench("benchmarks/bench_runtime.py", "--frames", "2", "--no-loop")
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "[1] perception per frame" in run.stdout
+    for stage in ("render", "detect", "total"):
+        assert f"    {stage}" in run.stdout, run.stdout

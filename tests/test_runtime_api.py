@@ -183,3 +183,31 @@ def test_missing_model_is_a_one_line_error(tmp_path):
     # pybullet prints its build banner when vlink.controller imports it; the rest is one line
     err = [ln for ln in out.stderr.splitlines() if ln.strip() and "pybullet build" not in ln]
     assert len(err) == 1 and "none.onnx" in err[0] and "not found" in err[0], out.stderr
+
+
+def test_reset_keeps_counting_track_ids_and_restart_numbers_them_from_0():
+    """A reset between episodes forgets the tracks but never reuses an id in the process; a
+    restart (a replay's new recording) is a new pipeline: no tracks, ids from 0, the
+    config's tracking and obstacle classes kept."""
+    import numpy as np
+
+    from vlink.runtime.pipeline import PerceptionPipeline
+    from vlink.runtime.tracking import Candidate
+
+    class Named:
+        class_names = ("blue_ball", "red_ball")
+
+    rc = RuntimePerceptionConfig(obstacle_classes=("red_ball",), tracking={"confirm_hits": 2})
+    pipe = PerceptionPipeline(Named(), rc, np.random.default_rng(0))
+
+    def see(t: float) -> list[int]:
+        c = Candidate(np.array([0.6, 0.1, 0.05]), 0.05, 0.005, "red_ball", 0.9, 0.0)
+        pipe.tracker.update(t, [c])
+        return [m.track_id for m in pipe.obstacles(t)]
+
+    assert see(0.0) == [] and see(1 / 30) == [0]
+    pipe.reset()
+    assert pipe.obstacles(0.1) == [] and see(0.2) == [] and see(0.2 + 1 / 30) == [1]
+    pipe.restart()
+    assert pipe.obstacles(0.3) == [] and see(0.4) == [] and see(0.4 + 1 / 30) == [0]
+    assert pipe.tracker.cfg == rc.tracking and pipe.tracker.obstacle_classes == ("red_ball",)
