@@ -76,7 +76,9 @@ def clearances(capsules: tuple[LinkCapsule, ...], oMi: list, balls: Balls) -> Cl
     D = P - balls.centers[None, :, :]
     norm = np.sqrt(np.einsum("knj,knj->kn", D, D))
     safe = np.where(norm > 1e-12, norm, 1.0)
-    N = D / safe[..., None]
+    # a centre within 1e-12 m of the segment has no direction: a zero normal, which
+    # :func:`rows` turns away from the joint's origin (a tiny D would give a zero row)
+    N = np.where((norm > 1e-12)[..., None], D / safe[..., None], 0.0)
     dist = norm - rad[:, None] - balls.radii[None, :]
     return Clearances(dist, P, N)
 

@@ -135,6 +135,21 @@ def test_a_centre_on_the_axis_has_no_normal_and_clears_by_minus_both_radii() -> 
     assert cl.distance[0, 0] == pytest.approx(-0.625, abs=1e-12)
 
 
+@pytest.mark.parametrize("off", [1e-13, 5e-13])
+def test_a_centre_within_1e_12_of_the_axis_has_no_normal_and_a_unit_row(off: float) -> None:
+    """Within 1e-12 m of the segment (not exactly on it) the normal is zero, not the tiny
+    offset: :func:`rows` then turns it away from the joint's origin, a unit row, where the
+    offset itself would give a row of norm ~1e-12 (a damper that does nothing)."""
+    balls = balls_of([[1.0 + off, 0.0, 3.0]], [0.125])
+    cl = clearances(CAPS, OMI, balls)
+    np.testing.assert_array_equal(cl.normals[0, 0], np.zeros(3))
+    a, _ = rows(CAPS, OMI, _unit_jacobians(linear=True), cl, np.array([[0, 0]]), balls)
+    assert np.linalg.norm(a[0]) == pytest.approx(1.0, abs=1e-12)
+    # just beyond the guard the normal is the offset's own direction, unit length
+    cl = clearances(CAPS, OMI, balls_of([[1.0 + 4e-12, 0.0, 3.0]], [0.125]))
+    np.testing.assert_allclose(cl.normals[0, 0], [-1.0, 0.0, 0.0], atol=1e-3)
+
+
 def test_clearances_to_no_balls_are_empty() -> None:
     cl = clearances(CAPS, OMI, Balls.empty())
     assert cl.distance.shape == (2, 0) and cl.points.shape == (2, 0, 3)
