@@ -52,62 +52,94 @@ NO_TESTS = {5, 33}
 class Target:
     """Modules mutated together and the tests that must notice.
 
-    ``files`` are import paths (``vlink/runtime/tracking.py``); ``tests`` are pytest paths;
-    ``deselect`` is a ``-k`` expression leaving out tests too slow to run per mutant (each
-    left out is covered by a faster one on the same code, or the target's note says so).
-    ``aim`` is issue 35's share of non-equivalent mutants to kill.
+    ``files`` are import paths (``vlink/runtime/tracking.py``); ``tests`` are pytest paths
+    or node ids, ``added`` those of them written for the mutation run (``--before`` leaves
+    them out: the score the suite had without them). ``deselect`` is a ``-k`` expression
+    leaving out tests too slow to run once per mutant (docs/testing.md names each and
+    what covers its code). ``aim`` is issue 35's share of non-equivalent mutants to kill.
     """
 
     files: tuple[str, ...]
     tests: tuple[str, ...]
     aim: float
+    added: tuple[str, ...] = ()
     deselect: str = ""
 
+    def selection(self, before: bool) -> tuple[str, ...]:
+        """The tests of the run: all of them, or (``before``) those not ``added``."""
+        return tuple(t for t in self.tests if not (before and t in self.added))
+
+
+WA = "tests/test_controller_whole_arm.py::"
+#: the episode tests too slow to run per mutant (20-30 s each; the clutter and whole-arm
+#: studies and the faster whole-arm tests cover the same code)
+SLOW_EPISODES = (
+    "not test_1_a_ball_above_the_tools_path_touches_no_link"
+    " and not test_4_working_higher_keeps_link_4_off_the_ball"
+)
 
 TARGETS: dict[str, Target] = {
     "limits": Target(
-        files=(
-            "vlink/controller/limits.py",
-            "vlink/controller/clearance.py",
-            "vlink/controller/capsules.py",
-            "vlink/controller/beliefs.py",
-            "vlink/controller/dls.py",
-        ),
+        files=("vlink/controller/limits.py", "vlink/controller/dls.py"),
         tests=(
             "tests/test_controller_dls.py",
-            "tests/test_controller_shared.py",
-            "tests/test_controller_whole_arm.py",
-            "tests/test_controller_badinput.py",
+            WA + "test_priority_scale_slows_only_the_operators_part",
+            "tests/test_controller_limits_units.py",
         ),
+        added=("tests/test_controller_limits_units.py",),
         aim=0.90,
-        deselect="not test_1_a_ball_above_the_tools_path_touches_no_link"
-        " and not test_4_working_higher_keeps_link_4_off_the_ball",
     ),
-    "controller": Target(
+    "clearance": Target(
+        files=("vlink/controller/clearance.py", "vlink/controller/capsules.py"),
+        tests=(
+            WA + "test_every_capsule_holds_its_mesh_vertex_by_vertex",
+            WA + "test_the_column_holds_links_0_and_1_in_any_turn",
+            WA + "test_damper_rows_are_the_clearances_derivatives",
+            "tests/test_controller_clearance_units.py",
+        ),
+        added=("tests/test_controller_clearance_units.py",),
+        aim=0.90,
+    ),
+    "filter": Target(
+        files=("vlink/controller/beliefs.py", "vlink/controller/whole_arm.py"),
+        tests=(
+            WA + "test_the_filter_is_the_identity_far_from_balls_and_keeps_every_damper_near_them",
+            WA + "test_a_garbled_estimate_keeps_the_last_good_one",
+            "tests/test_controller_shared.py::test_stale_estimates_follow_the_policy",
+            "tests/test_controller_filter_units.py",
+        ),
+        added=("tests/test_controller_filter_units.py",),
+        aim=0.90,
+    ),
+    "chain": Target(
         files=(
-            "vlink/controller/shared.py",
             "vlink/controller/virtual_chain.py",
-            "vlink/controller/whole_arm.py",
             "vlink/controller/shaping.py",
             "vlink/controller/bias_side.py",
         ),
         tests=(
             "tests/test_controller_virtual_chain.py",
             "tests/test_controller_shaping.py",
+            "tests/test_controller_shared.py::test_head_on_deadlock_and_its_bias",
+            WA + "test_2_the_bias_goes_where_the_arm_has_room",
+        ),
+        aim=0.90,
+    ),
+    "shared": Target(
+        files=("vlink/controller/shared.py",),
+        tests=(
             "tests/test_controller_shared.py",
             "tests/test_controller_whole_arm.py",
             "tests/test_controller_badinput.py",
         ),
         aim=0.90,
-        deselect="not test_1_a_ball_above_the_tools_path_touches_no_link"
-        " and not test_4_working_higher_keeps_link_4_off_the_ball",
+        deselect=SLOW_EPISODES,
     ),
     "checker": Target(
         files=("vlink/study/sim.py",),
         tests=("tests/test_controller_collision_checker.py", "tests/test_controller_whole_arm.py"),
         aim=0.90,
-        deselect="not test_1_a_ball_above_the_tools_path_touches_no_link"
-        " and not test_4_working_higher_keeps_link_4_off_the_ball",
+        deselect=SLOW_EPISODES,
     ),
     "tracking": Target(
         files=("vlink/runtime/tracking.py",),
@@ -132,8 +164,12 @@ TARGETS: dict[str, Target] = {
     ),
     "resume": Target(
         files=("vlink/training/resume.py", "vlink/training/ema.py"),
-        tests=("tests/test_training_resume.py",),
+        tests=("tests/test_training_resume.py", "tests/test_training_resume_units.py"),
+        added=("tests/test_training_resume_units.py",),
         aim=0.90,
+        # the end-to-end runs of `vlink train` (20-100 s each) stay in `make test`; the
+        # ModelEMA tests and the EMA's resume test run per mutant
+        deselect="test_model_ema or resume_restores_the_ema or resume_units",
     ),
     "sphere_fit": Target(
         files=("vlink/localizer/sphere_fit.py",),
@@ -162,7 +198,7 @@ class MutateError(RuntimeError):
     """A target or the equivalents file that cannot be used, named in one line."""
 
 
-def setup_cfg(target: Target) -> str:
+def setup_cfg(target: Target, before: bool) -> str:
     """mutmut's ``[mutmut]`` section for ``target`` (a list is one item a line)."""
     cli = ["-p", "no:xdist", "-p", "no:cacheprovider"]
     if target.deselect:
@@ -172,15 +208,17 @@ def setup_cfg(target: Target) -> str:
         "source_paths =\n    vlink",
         "only_mutate =" + "".join(f"\n    {f}" for f in target.files),
         "pytest_add_cli_args =" + "".join(f"\n    {a}" for a in cli),
-        "pytest_add_cli_args_test_selection =" + "".join(f"\n    {t}" for t in target.tests),
+        "pytest_add_cli_args_test_selection ="
+        + "".join(f"\n    {t}" for t in target.selection(before)),
         "",
     ]
     return "\n".join(lines)
 
 
-def lay_out(name: str, target: Target) -> Path:
-    """``build/mutate/<name>/``: each package at its import path, the tests, pyproject.toml."""
-    stage = BUILD / name
+def lay_out(name: str, target: Target, before: bool = False) -> Path:
+    """``build/mutate/<name>/`` (``--before``: ``<name>.before/``): each package at its
+    import path, the tests, pyproject.toml."""
+    stage = BUILD / (f"{name}.before" if before else name)
     shutil.rmtree(stage, ignore_errors=True)
     stage.mkdir(parents=True)
     setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
@@ -193,7 +231,7 @@ def lay_out(name: str, target: Target) -> Path:
     for f in target.files:
         if not (stage / f).is_file():
             raise MutateError(f"target {name!r}: no module {f} in the laid-out tree")
-    (stage / "setup.cfg").write_text(setup_cfg(target))
+    (stage / "setup.cfg").write_text(setup_cfg(target, before))
     return stage
 
 
@@ -255,9 +293,9 @@ def score(name: str, target: Target, stage: Path, seconds: float) -> dict:
     return result
 
 
-def run_target(name: str, target: Target) -> dict:
+def run_target(name: str, target: Target, before: bool = False) -> dict:
     """Lay out, run mutmut on one core, score."""
-    stage = lay_out(name, target)
+    stage = lay_out(name, target, before)
     mutmut = Path(sys.executable).with_name("mutmut")
     if not mutmut.exists():
         raise MutateError(f"no mutmut beside {sys.executable}: run `make mutate`")
@@ -289,6 +327,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--score-only", action="store_true", help="re-score the last runs (new equivalents)"
     )
+    parser.add_argument(
+        "--before", action="store_true", help="without the tests written for the mutation run"
+    )
     args = parser.parse_args(argv)
     unknown = [t for t in args.targets if t not in TARGETS]
     if unknown:
@@ -298,15 +339,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.list:
         for n in names:
             t = TARGETS[n]
-            print(f"{n}: {' '.join(t.files)}\n    tests: {' '.join(t.tests)}")
+            print(f"{n}: {' '.join(t.files)}\n    tests: {' '.join(t.selection(args.before))}")
         return 0
     rows = []
     try:
         for n in names:
             if args.score_only:
-                rows.append(score(n, TARGETS[n], BUILD / n, float("nan")))
+                stage = BUILD / (f"{n}.before" if args.before else n)
+                rows.append(score(n, TARGETS[n], stage, float("nan")))
             else:
-                rows.append(run_target(n, TARGETS[n]))
+                rows.append(run_target(n, TARGETS[n], args.before))
             r = rows[-1]
             print(f"{n}: {100 * r['score']:.1f} % of {r['mutants'] - r['equivalent']} killed")
             for s in r["survivors"]:
