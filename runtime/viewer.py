@@ -15,6 +15,22 @@ entity                                          what
                                                 1 while the virtual chain (eq. 5) acts
 ``episodes/<condition>/<i>/obstacles``          the balls, moved by their velocity
 ``episodes/<condition>/<i>/start``, ``/goal``   static points
+``teleop/tool``                                 ``vlink teleop``: the tool point of the tick
+                                                last booked, on the ``session_time``
+                                                timeline (seconds since the session began),
+                                                at most ``screens.viewer_rate_hz``
+``teleop/active``, ``teleop/force``             scalars: 1 while the virtual chain (eq. 5)
+                                                acts; the damper force on the master [N]
+``teleop/virtual_link``                         a segment from the tool to each active
+                                                chain's virtual tip on its obstacle
+                                                (``StepResult.tips``); none while free
+``teleop/balls``, ``teleop/estimates``          the true balls (their colours), the believed
+                                                ones (what the controller was given), each
+                                                when it changes
+``teleop/arm``                                  the arm's joint origins, base to tool
+``kinect/rgb``, ``kinect/rgb/boxes``            ``vlink teleop``: each Kinect screen the
+                                                worker sent (JPEG) and its boxes (Boxes2D),
+                                                on ``session_time`` at its arrival
 ==============================================  =========================================
 
 rerun is imported on first use: a job without ``--viewer`` never loads it.
@@ -23,6 +39,7 @@ rerun is imported on first use: a job without ``--viewer`` never loads it.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -68,11 +85,16 @@ class RerunView:
 
         self._rr = rr
         self.rec = rr.RecordingStream(app_id)
+        self._teleop_last: dict[str, Any] = {}  # the balls logged last (teleop_tick)
         if spec.path is not None:
             spec.path.parent.mkdir(parents=True, exist_ok=True)
             self.rec.save(os.fspath(spec.path))
         else:
             self.rec.spawn()
+        # rerun sets its archetypes up on the first one built (most of a second): done here,
+        # so no log call of a job's costs more than the next (a live loop runs beside them)
+        rr.Points3D(np.zeros((1, 3), np.float32), radii=0.01, colors=[[0, 0, 0]])
+        rr.LineStrips3D([np.zeros((2, 3), np.float32)])
 
     def frame(
         self, stamp_s: float, rgb: np.ndarray, depth_m: np.ndarray, obstacles: list[Any]
@@ -109,6 +131,68 @@ class RerunView:
                            for b in balls]  # fmt: skip
                 radii = [b["radius"] for b in balls]
                 rec.log(f"{base}/obstacles", rr.Points3D(centers, radii=radii))
+
+    def teleop_tick(
+        self,
+        session_s: float,
+        tool: Any,
+        active: bool,
+        force_n: float,
+        tips: Sequence[Any],
+        balls: Sequence[tuple[str, Any, float]],
+        estimates: Sequence[Any],
+        arm: Any = None,
+    ) -> None:
+        """One tick of a live session booked ``session_s`` [s] after the session began: the
+        tool point (3,) [m], whether the virtual chain acts, the damper force's magnitude
+        [N], the active chains' virtual tips (3,) each [m], the true balls (class name,
+        centre [m], radius [m]), the believed ones (``center_world``, ``radius``), logged
+        only when they differ from the last logged, and the arm's joint origins (n, 3) [m]
+        (None: not logged)."""
+        from vlink.data.workspace import BALL_COLORS
+
+        rr, rec = self._rr, self.rec
+        p = np.asarray(tool, np.float64)
+        rec.set_time("session_time", duration=float(session_s))
+        rec.log("teleop/tool", rr.Points3D([p], radii=0.01))
+        rec.log("teleop/active", rr.Scalars(float(active)))
+        rec.log("teleop/force", rr.Scalars(float(force_n)))
+        rec.log("teleop/virtual_link", rr.LineStrips3D([[p, np.asarray(t)] for t in tips]))
+        true = [(n, tuple(map(float, c)), float(r)) for n, c, r in balls]
+        if true != self._teleop_last.get("balls"):  # logged when they move (latest-at holds)
+            self._teleop_last["balls"] = true
+            grey = (0.5, 0.5, 0.5)
+            rec.log("teleop/balls", rr.Points3D(
+                np.array([c for _, c, _ in true], np.float32).reshape(-1, 3),
+                radii=[r for *_, r in true],
+                colors=[[round(255 * x) for x in BALL_COLORS.get(n, grey)] for n, *_ in true],
+            ))  # fmt: skip
+        believed = [(*map(float, e.center_world), float(e.radius or 0.0)) for e in estimates]
+        if believed != self._teleop_last.get("estimates"):
+            self._teleop_last["estimates"] = believed
+            b = np.array(believed, np.float32).reshape(-1, 4)
+            rec.log("teleop/estimates", rr.Points3D(b[:, :3], radii=b[:, 3]))
+        if arm is not None:
+            rec.log("teleop/arm", rr.LineStrips3D([np.asarray(arm, np.float32)]))
+
+    def kinect_screen(
+        self,
+        session_s: float,
+        jpeg: bytes,
+        boxes: Sequence[tuple[Sequence[float], str, float]],
+        scale: tuple[float, float] = (1.0, 1.0),
+    ) -> None:
+        """A Kinect screen that arrived ``session_s`` [s] after the session began: its JPEG
+        and the boxes (x0, y0, x1, y1 [px of the Kinect frame], class name, score), scaled
+        by ``scale`` (sx, sy) to the screen's pixels."""
+        rr, rec = self._rr, self.rec
+        rec.set_time("session_time", duration=float(session_s))
+        rec.log("kinect/rgb", rr.EncodedImage(contents=bytes(jpeg), media_type="image/jpeg"))
+        xyxy = np.array([b for b, _, _ in boxes], np.float32).reshape(-1, 4)
+        xyxy *= np.array([*scale, *scale], np.float32)
+        labels = [f"{n} {s:.2f}" for _, n, s in boxes]
+        boxes2d = rr.Boxes2D(array=xyxy, array_format=rr.Box2DFormat.XYXY, labels=labels)
+        rec.log("kinect/rgb/boxes", boxes2d)
 
     def close(self) -> None:
         """Send what is buffered and end the recording (the file is complete after this)."""

@@ -124,6 +124,9 @@ class ScreensConfig(Config):
     hand_eye_fov_deg: float = Field(70.0, gt=10, lt=170)
     #: a worker silent this long [s] is dead (with the detector: the arm stops)
     worker_timeout_s: float = Field(5.0, gt=0, le=600)
+    #: ticks logged per second at most to the rerun view (``--viewer``; the loop's 500 Hz
+    #: decimated, :mod:`vlink.teleop.live_view`)
+    viewer_rate_hz: float = Field(30.0, gt=0, le=120)
 
 
 class ServerConfig(Config):

@@ -4,8 +4,8 @@ On a loaded machine an ordinary thread shares the cores with every runnable proc
 a 500 Hz loop misses its ticks. ``loop.realtime_priority`` puts the loop's thread under
 ``SCHED_FIFO`` at that priority, ahead of every ordinary process, and the threads of the
 session's process that may hold Python's lock when the loop wants it (the web server, the
-workers' links) one below it, so that none of them is preempted by an ordinary process
-while holding it. The render workers stay ordinary (``nice +5``). It needs root,
+workers' links, the rerun view) one below it, so that none of them is preempted by an
+ordinary process while holding it. The render workers stay ordinary (``nice +5``). It needs root,
 ``CAP_SYS_NICE`` or an ``rtprio`` limit; refused, it is one warning and ordinary threads.
 """
 

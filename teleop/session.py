@@ -11,7 +11,8 @@ is one more entry);
 ``on_tick`` keeps the trial's figures (:class:`~vlink.teleop.trial.Trial`). A tick later than
 ``loop.stop_after_s``, a device fault, a bad twist or command is the loop's safe stop. The
 Kinect and the screens render in worker processes (:mod:`vlink.teleop.vision`), paced by
-:class:`~vlink.teleop.workers.WorkerLink` threads that read the loop's latest state.
+:class:`~vlink.teleop.workers.WorkerLink` threads that read the loop's latest state; a rerun
+view (``viewer``, :mod:`vlink.teleop.live_view`) reads it on a thread of its own.
 
 States: ``idle`` (a trial is set up; the arm holds until Start), ``running`` (the timer
 starts at the first motion), ``done`` (goal reached; Reset sets up the next trial),
@@ -26,10 +27,11 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -47,6 +49,9 @@ from vlink.teleop.realtime import set_fifo
 from vlink.teleop.records import TrialRecords
 from vlink.teleop.trial import Trial
 from vlink.teleop.vision import request
+
+if TYPE_CHECKING:
+    from vlink.runtime.viewer import ViewerSpec
 
 #: how often the device is read between trials [s]
 IDLE_POLL_S = 0.01
@@ -156,6 +161,7 @@ class Session:
         workers: start the rendering workers (a test of the loop alone may not).
         record: a LeRobotDataset folder (new or empty) for the trials' Kinect frames
             (:mod:`vlink.teleop.recording`; needs the workers).
+        viewer: a rerun view of the session (:mod:`vlink.teleop.live_view`; None: none).
     """
 
     def __init__(
@@ -165,7 +171,9 @@ class Session:
         inbox: BrowserInput | None = None,
         workers: bool = True,
         record: str | Path | None = None,
+        viewer: ViewerSpec | None = None,
     ) -> None:
+        self.t0 = time.perf_counter()
         self.cfg = cfg
         sim = cfg.sim
         self.dt = 1.0 / cfg.loop.rate_hz
@@ -195,7 +203,7 @@ class Session:
         if record is not None:
             from vlink.teleop.recording import LiveRecorder
 
-            W, H = (512, 424) if sim.perception_kind == "detector" else cfg.screens.kinect_size
+            W, H = self._kinect_frame_size()
             self.recorder = LiveRecorder(record, (H, W), round(self._kinect_rate()))
         self._lock = threading.RLock()
         self.on_screen: Callable[[int, int, float, bytes], None] | None = None
@@ -220,6 +228,15 @@ class Session:
         sys.setswitchinterval(5e-4)
         self._stop = threading.Event()
         self.links: dict[str, Any] = {}
+        self.view = None
+        if viewer is not None:
+            from vlink.teleop.live_view import LiveView
+
+            W, H = self._kinect_frame_size()
+            sw, sh = cfg.screens.kinect_size
+            self.view = LiveView(viewer, self._view_sample, cfg.screens.viewer_rate_hz,
+                                 self.arm, (sw / W, sh / H), self.t0,
+                                 max(cfg.loop.realtime_priority - 1, 0))  # fmt: skip
         if workers:
             self._start_workers()
         self._thread = threading.Thread(target=self._loop, name="vlink-teleop-loop", daemon=True)
@@ -365,7 +382,7 @@ class Session:
             R = self.arm.tool_pose(tick.q_next)[1]
             ests = self.perception.estimates(tick.t, self._world(tick.t, tick.q))
             self._last = {"q": tick.q_next, "p": tick.p_next, "R": R, "res": res, "t": t,
-                          "ests": ests}  # fmt: skip
+                          "ests": ests, "wall_s": time.perf_counter()}  # fmt: skip
             if self.trial.outcome == "success":
                 self.mode, self.message = "done", "goal reached: Reset for the next trial"
                 self._finish()
@@ -401,7 +418,17 @@ class Session:
                 epoch=epoch,
             )  # fmt: skip
 
+    def _view_sample(self) -> dict | None:
+        """The tick booked last for the rerun view (None before the first tick of a trial)."""
+        with self._lock:
+            last = self._last
+            if "wall_s" not in last:
+                return None
+            return {**last, "balls": self.balls(last["t"])}
+
     def _on_reply(self, reply: dict) -> None:
+        if self.view is not None:
+            self.view.kinect(reply)
         for name, sec in reply["timings"].items():  # the workers' own costs [s]
             if sec > 0:
                 self.timings.setdefault(name, []).append(sec)
@@ -426,6 +453,13 @@ class Session:
         if self.cfg.sim.perception_kind == "detector" and "kinect" in why:
             why = why.replace("kinect", "detector") + ": the arm was stopped"
         self.fault(why)
+
+    def _kinect_frame_size(self) -> tuple[int, int]:
+        """The Kinect frame's (width, height) [px]: the detector's 512x424, else the screen's."""
+        if self.cfg.sim.perception_kind == "detector":
+            return 512, 424
+        w, h = self.cfg.screens.kinect_size
+        return int(w), int(h)
 
     def _kinect_rate(self) -> float:
         """The Kinect worker's rate [Hz]: the perception's with the detector, else the
@@ -503,6 +537,8 @@ class Session:
                 self.mode = "stopped"
         for link in self.links.values():
             link.close()
+        if self.view is not None:
+            self.view.close()
         if self.recorder is not None:
             self.recorder.close()
         self.master.close()

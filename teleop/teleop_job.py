@@ -6,12 +6,15 @@
     vlink teleop --device forcedimension device.mode=position --out runs/omega
     vlink teleop --no-avoidance --scenes my_scenes.yaml --out runs/off
     vlink teleop --record runs/rec --perception detector server.port=0
+    vlink teleop --viewer rerun:runs/teleop/session.rrd
 
 Open the printed address (127.0.0.1 only) in a browser: the first tab controls, later tabs
 watch. Start (Enter), drive to the goal ball, Reset for the next trial; Ctrl-C ends the
 session. Each trial is appended at once to OUT/trials.csv and OUT/summary.json (the
 fields of a study's episodes); ``--record DIR`` also writes a LeRobotDataset (the
-Kinect frames at the screen rate, joints, twist, command, force). The world, controller
+Kinect frames at the screen rate, joints, twist, command, force); ``--viewer rerun``
+streams the session to a rerun viewer (``rerun:FILE.rrd``: to a file;
+:mod:`vlink.teleop.live_view`). The world, controller
 and perception are the study's (``sim.*`` keys); docs/teleop.md.
 """
 
@@ -22,6 +25,7 @@ import time
 from pathlib import Path
 
 from vlink.jobs import job_parser, print_summary, resolve_config
+from vlink.runtime.viewer import FLAG_HELP, ViewerSpec, parse_viewer
 from vlink.teleop.config import SessionConfig
 
 DEFAULT_CONFIG = "configs/teleop/session.yaml"
@@ -32,9 +36,10 @@ def run(
     out: str | Path,
     duration_s: float | None = None,
     record: str | Path | None = None,
+    viewer: ViewerSpec | None = None,
 ) -> dict:
     """Serve one session until Ctrl-C (or ``duration_s``); its outputs and headline.
-    ``record``: also a LeRobotDataset of the trials there."""
+    ``record``: also a LeRobotDataset of the trials there; ``viewer``: a rerun view."""
     import yaml
 
     from vlink.io import write_text
@@ -43,7 +48,7 @@ def run(
 
     sock = reserve_port(cfg.server.port)
     try:
-        session = Session(cfg, out, record=record)
+        session = Session(cfg, out, record=record, viewer=viewer)
     except BaseException:
         sock.close()
         raise
@@ -75,6 +80,9 @@ def run(
     outputs = {"trials": Path(out) / "trials.csv", "summary": Path(out) / "summary.json"}
     if session.recorder is not None:
         outputs["lerobot_dataset"] = f"{record} ({session.recorder.n_frames} frames)"
+    if viewer is not None and viewer.path is not None and session.view is not None:
+        if not session.view.failed:
+            outputs["rerun recording"] = viewer.path
     return {
         "outputs": outputs,
         "headline": {
@@ -102,7 +110,9 @@ def main(argv: list[str] | None = None) -> int:
         "--out", default="runs/teleop", help="trials table and summary (default %(default)s)"
     )
     p.add_argument("--duration", type=float, help="end the session after this many seconds")
+    p.add_argument("--viewer", metavar="rerun[:FILE.rrd]", help=FLAG_HELP)
     args = p.parse_args(argv)
+    viewer = parse_viewer(args.viewer)  # before the session, not after it
     extra = []
     if args.device:
         extra.append(f"device.type={args.device}")
@@ -120,6 +130,6 @@ def main(argv: list[str] | None = None) -> int:
         from vlink.study.recorder import check_record_root
 
         check_record_root(args.record, args.out)  # before the session, not after it
-    res = run(cfg, args.out, args.duration, args.record)
+    res = run(cfg, args.out, args.duration, args.record, viewer)
     print_summary("vlink teleop", res["outputs"], res["headline"])
     return 0

@@ -31,6 +31,7 @@ screens:
   experimenter_rate_hz: 5.0    # the experimenter's orbit view [Hz] (0: never)
   jpeg_quality: 70
   worker_timeout_s: 5.0        # a render worker silent this long is dead [s]
+  viewer_rate_hz: 30.0         # ticks per second at most to the rerun view (--viewer) [Hz]
 
 server:
   port: 8765                   # on 127.0.0.1 only; 0 picks a free port
