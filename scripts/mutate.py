@@ -122,7 +122,9 @@ TARGETS: dict[str, Target] = {
             "tests/test_controller_shaping.py",
             "tests/test_controller_shared.py::test_head_on_deadlock_and_its_bias",
             WA + "test_2_the_bias_goes_where_the_arm_has_room",
+            "tests/test_controller_chain_units.py",
         ),
+        added=("tests/test_controller_chain_units.py",),
         aim=0.90,
     ),
     "shared": Target(
