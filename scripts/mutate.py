@@ -71,13 +71,6 @@ class Target:
 
 
 WA = "tests/test_controller_whole_arm.py::"
-#: the episode tests too slow to run per mutant (20-30 s each; the clutter and whole-arm
-#: studies and the faster whole-arm tests cover the same code)
-SLOW_EPISODES = (
-    "not test_1_a_ball_above_the_tools_path_touches_no_link"
-    " and not test_4_working_higher_keeps_link_4_off_the_ball"
-)
-
 TARGETS: dict[str, Target] = {
     "limits": Target(
         files=("vlink/controller/limits.py", "vlink/controller/dls.py"),
@@ -129,19 +122,21 @@ TARGETS: dict[str, Target] = {
     ),
     "shared": Target(
         files=("vlink/controller/shared.py",),
-        tests=(
-            "tests/test_controller_shared.py",
-            "tests/test_controller_whole_arm.py",
-            "tests/test_controller_badinput.py",
-        ),
+        # the episode tests of tests/test_controller_shared.py (2-8 s each) stay in `make test`
+        tests=("tests/test_controller_shared_units.py",),
+        added=("tests/test_controller_shared_units.py",),
         aim=0.90,
-        deselect=SLOW_EPISODES,
     ),
     "checker": Target(
         files=("vlink/study/sim.py",),
-        tests=("tests/test_controller_collision_checker.py", "tests/test_controller_whole_arm.py"),
+        tests=(
+            "tests/test_controller_collision_checker.py::"
+            "test_each_link_placed_into_a_ball_is_a_contact_of_that_link",
+            WA + "test_capsule_clearance_never_exceeds_pybullets_distance",
+            "tests/test_study_sim_units.py",
+        ),
+        added=("tests/test_study_sim_units.py",),
         aim=0.90,
-        deselect=SLOW_EPISODES,
     ),
     "tracking": Target(
         files=("vlink/runtime/tracking.py",),
@@ -348,7 +343,11 @@ def main(argv: list[str] | None = None) -> int:
         for n in names:
             if args.score_only:
                 stage = BUILD / (f"{n}.before" if args.before else n)
-                rows.append(score(n, TARGETS[n], stage, float("nan")))
+                last = stage / "score.json"
+                if not last.exists():
+                    raise MutateError(f"target {n!r}: no run in {stage} to score")
+                seconds = json.loads(last.read_text())["seconds"]
+                rows.append(score(n, TARGETS[n], stage, seconds))
             else:
                 rows.append(run_target(n, TARGETS[n], args.before))
             r = rows[-1]
