@@ -185,7 +185,9 @@ TARGETS: dict[str, Target] = {
             "tests/test_detector_model.py",
             "tests/test_localizer_one_iou.py",
             "tests/test_training_loss.py",
+            "tests/test_detector_postprocess_units.py",
         ),
+        added=("tests/test_detector_postprocess_units.py",),
         aim=0.80,
     ),
 }
