@@ -44,7 +44,8 @@ BUILD = ROOT / "build" / "mutate"
 EQUIVALENTS = Path(__file__).resolve().with_name("mutants_equivalent")
 
 #: mutmut's exit codes, as its ``stats.status_by_exit_code`` reads them
-KILLED, SURVIVED, TIMEOUT = {1, 3}, {0}, {36, -24, 24, 152, 255}
+#: (a segfault, -11, is the test process crashing on the mutant: a defect caught)
+KILLED, SURVIVED, TIMEOUT = {1, 3, -11}, {0}, {36, -24, 24, 152, 255}
 NO_TESTS = {5, 33}
 
 
