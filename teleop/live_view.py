@@ -101,17 +101,10 @@ class LiveView:
         self._screens.append((time.perf_counter() - self.t0, reply["jpegs"][0], reply["boxes"]))
 
     def _run(self) -> None:
-        from vlink.teleop.realtime import set_fifo
+        from vlink.teleop.realtime import paced, set_fifo
 
         set_fifo(self.priority, "the rerun view")
-        period = 1.0 / self.rate_hz
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            now = time.monotonic()
-            if now < next_t:
-                self._stop.wait(next_t - now)
-                continue
-            next_t = max(next_t + period, now)  # late: the next one is from now, no burst
+        for _ in paced(self._stop, self.rate_hz):
             try:
                 self.log_once()
             except Exception as e:

@@ -12,7 +12,10 @@ ordinary process while holding it. The render workers stay ordinary (``nice +5``
 from __future__ import annotations
 
 import os
+import threading
+import time
 import warnings
+from collections.abc import Iterator
 
 
 def set_fifo(priority: int, who: str) -> bool:
@@ -31,3 +34,18 @@ def set_fifo(priority: int, who: str) -> bool:
         )
         return False
     return True
+
+
+def paced(stop: threading.Event, rate_hz: float) -> Iterator[None]:
+    """Yield once a period of ``rate_hz`` [Hz] until ``stop`` is set (waiting on it, so a
+    stop ends the wait at once); a late tick makes the next one a period from now, not a
+    burst of the missed ones."""
+    period = 1.0 / rate_hz
+    next_t = time.monotonic()
+    while not stop.is_set():
+        now = time.monotonic()
+        if now < next_t:
+            stop.wait(next_t - now)
+            continue
+        next_t = max(next_t + period, now)
+        yield

@@ -70,17 +70,10 @@ class WorkerLink:
         return self._thread.is_alive()
 
     def _run(self) -> None:
-        from vlink.teleop.realtime import set_fifo
+        from vlink.teleop.realtime import paced, set_fifo
 
         set_fifo(self.priority, f"the {self.role} link")  # (vlink.teleop.realtime)
-        period = 1.0 / self.rate_hz
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            now = time.monotonic()
-            if now < next_t:
-                self._stop.wait(next_t - now)
-                continue
-            next_t = max(next_t + period, now)  # late: the next tick is from now, no burst
+        for _ in paced(self._stop, self.rate_hz):
             req = self.make_request()
             if req is None:
                 continue
