@@ -165,9 +165,9 @@ TARGETS: dict[str, Target] = {
         tests=("tests/test_training_resume.py", "tests/test_training_resume_units.py"),
         added=("tests/test_training_resume_units.py",),
         aim=0.90,
-        # the end-to-end runs of `vlink train` (20-100 s each) stay in `make test`; the
-        # ModelEMA tests and the EMA's resume test run per mutant
-        deselect="test_model_ema or resume_restores_the_ema or resume_units",
+        # the end-to-end runs of `vlink train` (20-100 s each; a broken restore can hang
+        # their data loader) stay in `make test`; the ModelEMA tests and the unit tests run
+        deselect="test_model_ema or resume_units",
     ),
     "sphere_fit": Target(
         files=("vlink/localizer/sphere_fit.py",),
