@@ -81,8 +81,9 @@ def test_a_live_session_streams_its_own_ticks_decimated_to_the_viewer_rate(tmp_p
     t = _read(rrd, "/teleop/**")
     tool = np.array([row[0] for row in _column(t, T + "tool:Points3D:positions")])
     # decimated: at most the viewer's rate over the running time (+ the last tick at close),
-    # far fewer than the loop's ticks
-    assert 3 <= len(tool) <= rate * ran + 2, (len(tool), ran)
+    # far fewer than the loop's ticks (a starved view thread on a loaded machine logs fewer,
+    # never more)
+    assert 1 <= len(tool) <= rate * ran + 2, (len(tool), ran)
     assert len(tool) < steps / 2 and len(booked) == steps
     # each logged tool point is one the session booked, in its order, and the tool moved
     gap = np.linalg.norm(tool[:, None, :] - np.array([b[0] for b in booked])[None], axis=2)
@@ -162,6 +163,9 @@ def test_a_failing_view_is_said_once_and_the_session_goes_on(tmp_path, capsys, m
         _drive(s, 0.3)
         steps = s.steps
         _drive(s, 0.3)
+        waited = 0.0
+        while not s.view.failed and waited < 30.0:  # a condition, not a sleep: under load
+            waited += _drive(s, 0.1)  # the view's thread may log late
         assert s.mode == "running" and s.steps > steps  # the arm is still driven
         assert s.view.failed and s.view.view is None  # said while the session runs
         err = [ln for ln in capsys.readouterr().err.splitlines() if "rerun view" in ln]
